@@ -1,0 +1,48 @@
+cmake_minimum_required(VERSION 3.25)
+project(fdtune VERSION 0.1.0 LANGUAGES CXX)
+
+# C++20 everywhere except Simbody translation units (see models/CMakeLists.txt).
+set(CMAKE_CXX_STANDARD 20)
+set(CMAKE_CXX_STANDARD_REQUIRED ON)
+set(CMAKE_CXX_EXTENSIONS OFF)
+set(CMAKE_EXPORT_COMPILE_COMMANDS ON)
+if(NOT CMAKE_BUILD_TYPE AND NOT CMAKE_CONFIGURATION_TYPES)
+  set(CMAKE_BUILD_TYPE RelWithDebInfo CACHE STRING "Build type" FORCE)
+endif()
+
+find_program(CCACHE_PROGRAM ccache)
+if(CCACHE_PROGRAM)
+  set(CMAKE_CXX_COMPILER_LAUNCHER "${CCACHE_PROGRAM}")
+endif()
+
+set(CMAKE_RUNTIME_OUTPUT_DIRECTORY ${PROJECT_BINARY_DIR}/bin)
+set(CMAKE_LIBRARY_OUTPUT_DIRECTORY ${PROJECT_BINARY_DIR}/lib)
+set(CMAKE_ARCHIVE_OUTPUT_DIRECTORY ${PROJECT_BINARY_DIR}/lib)
+
+option(FDTUNE_BUILD_TESTS "Build the GoogleTest suites" ON)
+option(FDTUNE_BUILD_BENCH "Build the benchmark programs (use Release)" ON)
+
+# Warning flags live on an interface target that every fdtune target links, not globally.
+add_library(fdtune_warnings INTERFACE)
+target_compile_options(fdtune_warnings INTERFACE -Wall -Wextra)
+
+find_package(Eigen3 3.4 REQUIRED NO_MODULE)
+find_package(nlohmann_json 3.10 REQUIRED)
+find_package(Threads REQUIRED)
+find_package(PkgConfig REQUIRED)
+pkg_check_modules(MATIO REQUIRED IMPORTED_TARGET matio)
+
+add_subdirectory(engine)
+add_subdirectory(models)
+add_subdirectory(server)
+add_subdirectory(cli)
+
+if(FDTUNE_BUILD_BENCH)
+  add_subdirectory(bench)
+endif()
+if(FDTUNE_BUILD_TESTS)
+  enable_testing()
+  find_package(GTest REQUIRED)
+  include(GoogleTest)
+  add_subdirectory(tests)
+endif()

@@ -1,0 +1,1 @@
+# Benchmarks: build in Release (scripts/bench.sh) and record the printed tables in BENCHMARKS.md.

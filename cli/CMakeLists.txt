@@ -1,0 +1,9 @@
+# The fdtune CLI: a thin layer over the library functions the server calls. Lands at build/bin/fdtune.
+add_library(cli_commands
+  commands.cpp
+)
+target_include_directories(cli_commands PUBLIC ${CMAKE_CURRENT_SOURCE_DIR})
+target_link_libraries(cli_commands PUBLIC fdtune::engine fdtune::models PRIVATE fdtune_warnings)
+
+add_executable(fdtune main.cpp)
+target_link_libraries(fdtune PRIVATE cli_commands fdtune_warnings)

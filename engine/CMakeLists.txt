@@ -1,0 +1,21 @@
+# engine: pure numerics (Eigen) plus its own JSON/CSV/MAT codecs. No Simbody, no networking.
+add_library(engine
+  src/types.cpp
+  src/frequency_response.cpp
+  src/lti.cpp
+  src/linalg.cpp
+  src/interconnect.cpp
+  src/discretize.cpp
+  src/reduction.cpp
+  src/analysis.cpp
+  src/weights.cpp
+  src/codec_json.cpp
+  src/codec_csv.cpp
+  src/codec_mat.cpp
+  src/file_io.cpp
+)
+add_library(fdtune::engine ALIAS engine)
+target_include_directories(engine PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/include)
+target_link_libraries(engine
+  PUBLIC Eigen3::Eigen nlohmann_json::nlohmann_json
+  PRIVATE PkgConfig::MATIO Threads::Threads fdtune_warnings)

@@ -1,0 +1,82 @@
+#pragma once
+// Analysis of open and closed loops on frequency-response data and on state-space models.
+
+#include "fdtune/engine/frequency_response.h"
+#include "fdtune/engine/lti.h"
+
+#include <limits>
+#include <vector>
+
+namespace fdtune {
+
+/// Singular values per frequency: result(i, k) = σ_i(G(jω_k)), descending in i. min(ny,nu)×nf.
+MatrixXd singular_values(const FrequencyResponse& g);
+
+/// Peak of the largest singular value over the grid.
+struct PeakGain {
+  double value = 0.0;        ///< max_k σ̄(G(jω_k)) (absolute, not dB)
+  double frequency = 0.0;    ///< rad/s where it occurs
+  Eigen::Index index = 0;    ///< grid index
+};
+PeakGain hinf_peak(const FrequencyResponse& g);
+/// H∞ norm of a stable state-space model (bisection on the Hamiltonian / symplectic pencil),
+/// relative accuracy `tol`.
+PeakGain hinf_norm(const StateSpace& sys, double tol = 1e-10);
+
+/// Sampled H2 norm squared by the trapezoid rule, normalised as robotic-arm eq. (20):
+/// ||T||² ≈ 1/(2π·Ts) ∫_Ω tr(T* T) dω over both signs of ω (i.e. 2× the one-sided integral)
+/// for sampled data; for continuous data 1/(2π) ∫ over both signs.
+double h2_squared_sampled(const FrequencyResponse& g);
+
+/// Classical SISO margins. Infinite margins are +inf; absent crossovers are NaN.
+struct Margins {
+  double gain_margin = std::numeric_limits<double>::infinity();   ///< absolute (not dB)
+  double gain_margin_db = std::numeric_limits<double>::infinity();
+  double phase_crossover_rad_s = std::numeric_limits<double>::quiet_NaN();  ///< where ∠L = -180°
+  double phase_margin_deg = std::numeric_limits<double>::infinity();
+  double crossover_rad_s = std::numeric_limits<double>::quiet_NaN();        ///< where |L| = 1
+  double delay_margin_s = std::numeric_limits<double>::infinity();
+  double delay_margin_samples = std::numeric_limits<double>::infinity();    ///< for Ts > 0
+};
+/// Margins of a SISO loop L from FRF data (crossings located by interpolation between grid points:
+/// log-magnitude and unwrapped phase linear in log ω). Smallest margins over all crossings, as
+/// MATLAB/Octave `margin` report them.
+Margins margins(const FrequencyResponse& loop);
+/// Margins of a SISO state-space loop, crossings located exactly (root refinement to 1e-12).
+Margins margins(const StateSpace& loop);
+
+/// Loop-at-a-time margins of a square MIMO loop L = P K: for channel i, the loop broken at input i
+/// with all other loops closed. One entry per channel.
+std::vector<Margins> loop_at_a_time_margins(const FrequencyResponse& plant, const FrequencyResponse& controller);
+
+/// Sensitivity peaks of the output loop: max_k σ̄((I + P K)^{-1}) and max_k σ̄(P K (I + P K)^{-1}) in dB.
+struct SensitivityPeaks {
+  double max_sensitivity_db = 0.0;
+  double max_sensitivity_rad_s = 0.0;
+  double max_complementary_db = 0.0;
+  double max_complementary_rad_s = 0.0;
+};
+SensitivityPeaks sensitivity_peaks(const FrequencyResponse& plant, const FrequencyResponse& controller);
+
+/// Closed-loop stability of the negative-feedback loop (I + L) from FRF data by the generalized
+/// Nyquist criterion: the winding of det(I + L) around 0 along the Nyquist contour (both signs of ω,
+/// indented around the `integrators` open-loop poles at s = 0 / z = 1) must equal
+/// -`open_loop_unstable` (counter-clockwise encirclements = unstable open-loop poles).
+struct NyquistResult {
+  bool stable = false;
+  int encirclements = 0;          ///< counter-clockwise encirclements of the origin by det(I+L)
+  int closed_loop_unstable = 0;   ///< inferred: open_loop_unstable - encirclements
+  double min_distance = 0.0;      ///< min_k |det(I + L(jω_k))| (how close to the critical point)
+  double max_phase_step_deg = 0.0;///< largest phase step between grid points (grid resolution check)
+};
+NyquistResult nyquist_stability(const FrequencyResponse& loop, int open_loop_unstable, int integrators = 0);
+
+/// Closed-loop stability by eigenvalues: poles of feedback(P·K, I) for the state-space models.
+struct EigenStabilityResult {
+  bool stable = false;
+  VectorXcd poles;
+  double spectral_abscissa = 0.0;  ///< max Re λ (continuous) or max |λ| (discrete)
+};
+EigenStabilityResult closed_loop_stability(const StateSpace& plant, const StateSpace& controller);
+
+}  // namespace fdtune

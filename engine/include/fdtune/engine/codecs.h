@@ -1,0 +1,45 @@
+#pragma once
+// Readers and writers for FRF sets and state-space models: native JSON, CSV and MATLAB .mat.
+// These are the engine's only I/O. All writers write atomically (temp file, fsync, rename).
+
+#include "fdtune/engine/frequency_response.h"
+#include "fdtune/engine/lti.h"
+
+#include <nlohmann/json_fwd.hpp>
+#include <string>
+
+namespace fdtune {
+
+/// fdtune.frf/1 JSON (see docs/FORMATS.md). Parsing validates the set; errors name the JSON path.
+nlohmann::json to_json(const FrequencyResponseSet& set);
+FrequencyResponseSet frf_set_from_json(const nlohmann::json& j);
+/// fdtune.ss/1 JSON.
+nlohmann::json to_json(const StateSpace& sys);
+StateSpace state_space_from_json(const nlohmann::json& j);
+
+/// CSV layout documented in docs/FORMATS.md.
+std::string to_csv(const FrequencyResponseSet& set);
+FrequencyResponseSet frf_set_from_csv(const std::string& text);
+
+enum class MatVersion { V5, V73 };
+/// MATLAB .mat with MATLAB's frdata layout (ny×nu×nf complex `response`, `frequencies` vector).
+void write_mat(const FrequencyResponseSet& set, const std::string& path, MatVersion version = MatVersion::V5);
+FrequencyResponseSet read_mat(const std::string& path);
+
+/// File helpers: format chosen from the extension (.json, .csv, .mat; .mat73 is not an extension —
+/// use write_frf_file with an explicit version for v7.3).
+FrequencyResponseSet read_frf_file(const std::string& path);
+void write_frf_file(const FrequencyResponseSet& set, const std::string& path, MatVersion mat_version = MatVersion::V5);
+StateSpace read_state_space_file(const std::string& path);
+void write_state_space_file(const StateSpace& sys, const std::string& path);
+
+/// Parses JSON text with a nesting-depth cap; throws std::invalid_argument with the parse position.
+nlohmann::json parse_json(const std::string& text, const std::string& source = "input", int max_depth = 64);
+/// Serialises after checking every number is finite (nlohmann writes NaN/Inf as null silently);
+/// throws std::invalid_argument naming the JSON path of the first non-finite number.
+std::string dump_json_checked(const nlohmann::json& j, int indent = -1);
+/// Writes `contents` to `path` atomically: temp file in the same directory, fsync, rename.
+void write_file_atomic(const std::string& path, const std::string& contents);
+std::string read_file(const std::string& path);
+
+}  // namespace fdtune

@@ -1,0 +1,111 @@
+#pragma once
+// Linear time-invariant systems: state space and transfer functions, and their frequency response.
+
+#include "fdtune/engine/frequency_response.h"
+#include "fdtune/engine/types.h"
+
+#include <vector>
+
+namespace fdtune {
+
+/// x' = A x + B u, y = C x + D u (continuous, sample_time = 0) or
+/// x[k+1] = A x[k] + B u[k], y[k] = C x[k] + D u[k] (discrete, sample_time > 0 in s).
+///
+/// | matrix | size  |
+/// |--------|-------|
+/// | A      | nx×nx |
+/// | B      | nx×nu |
+/// | C      | ny×nx |
+/// | D      | ny×nu |
+struct StateSpace {
+  static constexpr const char* kSchema = "fdtune.ss/1";
+
+  MatrixXd A, B, C, D;
+  double sample_time = 0.0;
+
+  StateSpace() = default;
+  /// Validates dimensions and finiteness (throws std::invalid_argument naming the matrix).
+  StateSpace(MatrixXd a, MatrixXd b, MatrixXd c, MatrixXd d, double ts = 0.0);
+  /// A static gain D (nx = 0).
+  static StateSpace gain(const MatrixXd& d, double ts = 0.0);
+
+  Eigen::Index states() const { return A.rows(); }
+  Eigen::Index inputs() const { return D.cols(); }
+  Eigen::Index outputs() const { return D.rows(); }
+  bool is_discrete() const { return sample_time > 0.0; }
+
+  void validate(const std::string& field = "state_space") const;
+  /// Eigenvalues of A.
+  VectorXcd poles() const;
+  /// Asymptotic stability: Re λ < 0 (continuous) or |λ| < 1 (discrete), with margin `tol`.
+  bool is_stable(double tol = 0.0) const;
+};
+
+/// Number of poles strictly in the unstable region (Re λ > tol or |λ| > 1 + tol) and the number
+/// on the stability boundary at s = 0 / z = 1 (integrators, |λ - boundary point| ≤ tol).
+struct PoleCount {
+  int unstable = 0;
+  int integrators = 0;
+  int other_boundary = 0;  ///< on the boundary elsewhere (imaginary axis / unit circle, not s=0/z=1)
+};
+PoleCount count_poles(const StateSpace& sys, double tol = 1e-9);
+
+/// Evaluation point of frequency ω (rad/s): jω or exp(jω·Ts).
+cd frequency_point(double omega, double sample_time);
+
+/// Frequency response on a grid (rad/s). Reduces A once to Hessenberg form and solves one
+/// Hessenberg system per frequency (O(nx²·nu) each). Throws if the grid is invalid.
+FrequencyResponse frequency_response(const StateSpace& sys, const VectorXd& frequencies);
+/// Frequency response at one complex point s (or z): C (sI - A)^{-1} B + D.
+MatrixXcd evaluate(const StateSpace& sys, cd point);
+
+/// Reusable evaluator: the Hessenberg reduction is done once in the constructor.
+class FrequencyEvaluator {
+ public:
+  explicit FrequencyEvaluator(const StateSpace& sys);
+  /// Response at complex point s (continuous) or z (discrete) into `out` (ny×nu, resized).
+  void evaluate(cd point, MatrixXcd& out) const;
+  const StateSpace& system() const { return sys_; }
+
+ private:
+  StateSpace sys_;
+  MatrixXd hessenberg_;  ///< Q^T A Q
+  MatrixXd qtb_;         ///< Q^T B
+  MatrixXd cq_;          ///< C Q
+  mutable MatrixXcd work_;
+  mutable MatrixXcd rhs_;
+};
+
+/// Matrix of SISO rational functions num[i][j](s)/den[i][j](s); coefficients in descending powers
+/// of s (continuous) or z (discrete, sample_time > 0).
+struct TransferFunction {
+  std::vector<std::vector<VectorXd>> num;  ///< ny × nu polynomials
+  std::vector<std::vector<VectorXd>> den;  ///< ny × nu polynomials (leading coefficient ≠ 0)
+  double sample_time = 0.0;
+
+  TransferFunction() = default;
+  /// SISO constructor.
+  TransferFunction(VectorXd numerator, VectorXd denominator, double ts = 0.0);
+
+  Eigen::Index outputs() const { return static_cast<Eigen::Index>(num.size()); }
+  Eigen::Index inputs() const { return num.empty() ? 0 : static_cast<Eigen::Index>(num.front().size()); }
+  void validate(const std::string& field = "transfer_function") const;
+  /// Response at a complex point.
+  MatrixXcd evaluate(cd point) const;
+};
+
+/// Frequency response of a transfer function on a grid (rad/s).
+FrequencyResponse frequency_response(const TransferFunction& tf, const VectorXd& frequencies);
+
+/// Realisation of a transfer function (each entry in controllable canonical form, stacked, then
+/// made minimal). Requires proper entries (deg num ≤ deg den).
+StateSpace to_state_space(const TransferFunction& tf);
+/// Transfer function of a state-space model (entry-wise, from poles and transmission zeros).
+TransferFunction to_transfer_function(const StateSpace& sys);
+
+/// Polynomial helpers (descending powers).
+VectorXd poly_from_roots(const VectorXcd& roots);
+VectorXd poly_multiply(const VectorXd& a, const VectorXd& b);
+cd poly_evaluate(const VectorXd& p, cd x);
+
+}  // namespace fdtune

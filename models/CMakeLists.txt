@@ -1,0 +1,16 @@
+# models: simulated arms (Simbody) and experiment procedures. Depends on engine only.
+# Simbody 3.7 headers do not compile as C++20: Simbody translation units are listed in
+# SIMBODY_SOURCES and compiled as C++17; nothing outside models/src includes Simbody.
+find_package(Simbody 3.7 REQUIRED)
+
+set(SIMBODY_SOURCES
+  src/simbody_pendulum.cpp
+)
+add_library(models
+  src/cylindrical_kinematics.cpp
+  ${SIMBODY_SOURCES}
+)
+add_library(fdtune::models ALIAS models)
+set_source_files_properties(${SIMBODY_SOURCES} PROPERTIES COMPILE_OPTIONS "-std=c++17")
+target_include_directories(models PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/include)
+target_link_libraries(models PUBLIC fdtune::engine PRIVATE SimTKsimbody fdtune_warnings)

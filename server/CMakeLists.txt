@@ -1,0 +1,8 @@
+# server: HTTP/WebSocket front end (Boost.Beast), jobs and persistence. Depends on engine and models.
+find_package(Boost 1.74 REQUIRED COMPONENTS system)
+add_library(server
+  src/problem.cpp
+)
+add_library(fdtune::server ALIAS server)
+target_include_directories(server PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/include)
+target_link_libraries(server PUBLIC fdtune::engine fdtune::models Boost::headers PRIVATE Boost::system Threads::Threads fdtune_warnings)
