@@ -21,8 +21,11 @@ StateSpace state_space_from_json(const nlohmann::json& j);
 std::string to_csv(const FrequencyResponseSet& set);
 FrequencyResponseSet frf_set_from_csv(const std::string& text);
 
-enum class MatVersion { V5, V73 };
-/// MATLAB .mat with MATLAB's frdata layout (ny×nu×nf complex `response`, `frequencies` vector).
+/// .mat container: V5 = MAT5 with zlib-compressed variables (what MATLAB's `save -v7` writes),
+/// V73 = HDF5-based v7.3, V5Uncompressed = MAT5 without compression (`save -v6`).
+enum class MatVersion { V5, V73, V5Uncompressed };
+/// MATLAB .mat with MATLAB's frdata layout (ny×nu×nf complex `response`, `frequencies` vector);
+/// variables and shapes in docs/FORMATS.md. Reading accepts any of the three containers.
 void write_mat(const FrequencyResponseSet& set, const std::string& path, MatVersion version = MatVersion::V5);
 FrequencyResponseSet read_mat(const std::string& path);
 
