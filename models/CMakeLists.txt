@@ -4,7 +4,7 @@
 find_package(Simbody 3.7 REQUIRED)
 
 set(SIMBODY_SOURCES
-  src/simbody_pendulum.cpp
+  src/simbody_check.cpp
 )
 add_library(models
   src/cylindrical_kinematics.cpp

@@ -23,7 +23,7 @@ void throw_invalid(const std::string& field, const std::string& message) {
 
 std::string format_number(double value) {
   std::ostringstream os;
-  os.precision(17);
+  os.precision(10);
   os << value;
   return os.str();
 }

@@ -48,7 +48,9 @@ struct PoleCount {
   int integrators = 0;
   int other_boundary = 0;  ///< on the boundary elsewhere (imaginary axis / unit circle, not s=0/z=1)
 };
-PoleCount count_poles(const StateSpace& sys, double tol = 1e-9);
+/// `tol` is absolute on |λ| scales of order one (defective eigenvalues such as a double
+/// integrator are only accurate to about sqrt(eps), hence the loose default).
+PoleCount count_poles(const StateSpace& sys, double tol = 1e-6);
 
 /// Evaluation point of frequency ω (rad/s): jω or exp(jω·Ts).
 cd frequency_point(double omega, double sample_time);

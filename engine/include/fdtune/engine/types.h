@@ -28,7 +28,7 @@ double to_rad_per_second(FrequencyUnit unit);
 /// Throws std::invalid_argument("<field>: <message>") — the one way engine code reports bad input.
 [[noreturn]] void throw_invalid(const std::string& field, const std::string& message);
 
-/// Formats a double with enough digits to identify it (for error messages).
+/// Formats a double with 10 significant digits (for error messages).
 std::string format_number(double value);
 
 }  // namespace fdtune
