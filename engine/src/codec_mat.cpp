@@ -3,6 +3,7 @@
 #include "fdtune/engine/codecs.h"
 
 #include <matio.h>
+#include <nlohmann/json.hpp>
 
 #include <fcntl.h>
 #include <unistd.h>
@@ -309,6 +310,16 @@ void write_mat(const FrequencyResponseSet& set, const std::string& path, MatVers
     }
     if (Mat_Close(mat.release()) != 0)
       throw std::runtime_error("write \"" + path + "\": closing the MAT file failed" + matio_detail());
+    // matio does not report failed fwrite calls (e.g. disk full), so read the file back before
+    // it replaces `path`.
+    std::string readback;
+    try {
+      readback = dump_json_checked(to_json(read_mat(temp)));
+    } catch (const std::exception& e) {
+      throw std::runtime_error("write \"" + path + "\": the written MAT file does not read back: " + e.what());
+    }
+    if (readback != dump_json_checked(to_json(set)))
+      throw std::runtime_error("write \"" + path + "\": the written MAT file does not read back identically");
   } catch (...) {
     detail::discard_temp_file(temp);
     throw;
