@@ -265,6 +265,15 @@ cd horner(const VectorXd& p, cd x) {
   return r;
 }
 
+/// Coefficients of q(x) = p(x + 1) (Taylor shift, descending powers). Evaluating q at δ = z - 1 avoids the
+/// cancellation of Horner in z close to z = 1, where the integrator weights have their poles.
+VectorXd shift_by_one(VectorXd a) {
+  const Eigen::Index n = a.size() - 1;
+  for (Eigen::Index i = 0; i < n; ++i)
+    for (Eigen::Index j = 1; j <= n - i; ++j) a(j) += a(j - 1);
+  return a;
+}
+
 }  // namespace
 
 TransferFunction make_weight(const nlohmann::json& spec, const std::string& field) { return build(spec, field, 0.0); }
@@ -277,11 +286,25 @@ VectorXcd evaluate_weight(const TransferFunction& weight, const VectorXd& freque
   const VectorXd& den = weight.den[0][0];
   if (num.size() == 0 || den.size() == 0) throw_invalid("weight", "has an empty polynomial");
   validate_frequency_grid(frequencies, weight.sample_time, "frequencies");
+  const bool discrete = weight.sample_time > 0.0;
+  const VectorXd num1 = discrete ? shift_by_one(num) : num;
+  const VectorXd den1 = discrete ? shift_by_one(den) : den;
   VectorXcd out(frequencies.size());
   for (Eigen::Index k = 0; k < frequencies.size(); ++k) {
-    const cd x = weight.sample_time > 0.0 ? std::polar(1.0, frequencies(k) * weight.sample_time)
-                                          : cd(0.0, frequencies(k));
-    out(k) = horner(num, x) / horner(den, x);
+    if (!discrete) {
+      const cd s(0.0, frequencies(k));
+      out(k) = horner(num, s) / horner(den, s);
+      continue;
+    }
+    const double theta = frequencies(k) * weight.sample_time;
+    if (theta < 1.0) {
+      const double h = std::sin(0.5 * theta);
+      const cd delta(-2.0 * h * h, std::sin(theta));  // exp(jθ) - 1 without cancellation
+      out(k) = horner(num1, delta) / horner(den1, delta);
+    } else {
+      const cd z = std::polar(1.0, theta);
+      out(k) = horner(num, z) / horner(den, z);
+    }
   }
   return out;
 }

@@ -13,6 +13,18 @@
 //   {"type": "tf", "num": [...], "den": [...], "sample_time": Ts}
 // Continuous kinds are discretised by Tustin (prewarped at their characteristic frequency) when
 // "sample_time" > 0 is given.
+//
+// Details:
+//   - "gain" defaults to 1 (lowpass kinds: must be nonzero); "inverse" defaults to false and swaps num/den
+//     (the inverse of a low-pass is improper in s, proper after Tustin).
+//   - notch: α = (ω_max - ω_min)/ε̄ · sqrt((1 - ε̄²)/(1 - ε_max²)), W = (s² + αs + ω_min ω_max)/(s² + ε_max α s +
+//     ω_min ω_max); |W(jω0)| = 1/ε_max at ω0 = sqrt(ω_min ω_max) (ω0 is the prewarp frequency); requires
+//     0 < ω_min < ω_max, 0 < ε_max < ε̄ < 1.
+//   - a factor of "product" inherits the product's "sample_time" unless it sets its own; all factors must end
+//     up with the same one.
+//   - "tf" takes an optional "domain": "z" (coefficients in z, causal; the default when a sample time applies)
+//     or "s" (continuous coefficients, plain Tustin s = 2/Ts·(z-1)/(z+1) if a sample time applies).
+//   - unknown keys are rejected (typo guard).
 
 #include "fdtune/engine/lti.h"
 
@@ -23,7 +35,8 @@ namespace fdtune {
 /// Builds the SISO weight; throws std::invalid_argument naming the JSON field (e.g.
 /// "weights.T.factors[1].cutoff_rad_s: must be positive").
 TransferFunction make_weight(const nlohmann::json& spec, const std::string& field = "weight");
-/// Response of the weight on a grid (rad/s).
+/// Response of the weight on a grid (rad/s): W(jω), or W(e^{jωTs}) evaluated in δ = z - 1 for ωTs < 1 (accurate
+/// next to the integrator poles at z = 1). Throws if the weight is not SISO or the grid is invalid.
 VectorXcd evaluate_weight(const TransferFunction& weight, const VectorXd& frequencies);
 
 }  // namespace fdtune
