@@ -121,13 +121,16 @@ endfunction
 
 ## ---------------------------------------------------------------- registry of systems
 
-function reg = add_sys (reg, name, sys, note)
+## `ts` overrides the sample time written for static gains, which Octave keeps sample-time free
+## (tsam = -2) but fdtune needs to match the system they are connected to.
+function reg = add_sys (reg, name, sys, note, ts = NaN)
   if (isfield (reg.sys, name))
     error ("make_golden: duplicate system %s", name);
   endif
   reg.sys.(name) = sys;
   reg.names{end+1} = name;
   reg.notes{end+1} = note;
+  reg.ts{end+1} = ts;
 endfunction
 
 function w = grid_for (sys, nf)
@@ -158,6 +161,7 @@ endfunction
 reg.sys = struct ();
 reg.names = {};
 reg.notes = {};
+reg.ts = {};
 NF = 90;
 
 ## ---------------------------------------------------------------- continuous SISO
@@ -450,7 +454,7 @@ reg = add_sys (reg, "k_chain_pd", ss (-50 * eye (3), eye (3), -450 * kchain, 10 
                "diagonal lead controller diag(30,20,25)(0.2s+1)/(0.02s+1)");
 zd = tf ("z", 1e-3);
 reg = add_sys (reg, "k_d_pi", ss (0.02 * (zd - 0.99) / (zd - 0.999)), "discrete lag controller, Ts 1e-3");
-reg = add_sys (reg, "k_dm_gain", ss (zeros (0), zeros (0, 3), zeros (3, 0), [0.02, 0.005, 0; -0.003, 0.01, 0.002; 0.001, 0, 0.015], 1e-3), "3x3 static gain, Ts 1e-3");
+reg = add_sys (reg, "k_dm_gain", ss (zeros (0), zeros (0, 3), zeros (3, 0), [0.02, 0.005, 0; -0.003, 0.01, 0.002; 0.001, 0, 0.015], 1e-3), "3x3 static gain, Ts 1e-3", 1e-3);
 reg = add_sys (reg, "k_c_lowpass", ss (1 / (s + 10)), "1/(s+10)");
 
 feedback_cases = {"c4_flexible_joint", "k_flex_lead", -1; "c2_resonance", "k_gain_half", -1;
@@ -510,7 +514,9 @@ for i = 1:numel (reg.names)
   name = reg.names{i};
   g = reg.sys.(name);
   [a, b, c, d] = ssdata (g);
-  if (isct (g))
+  if (! isnan (reg.ts{i}))
+    ts = reg.ts{i};
+  elseif (isct (g))
     ts = 0;
   else
     ts = g.tsam;
