@@ -1,5 +1,7 @@
 // Golden comparison against GNU Octave 7.3 / control 3.4 (tests/golden/octave_golden.json, produced
 // by scripts/golden/make_golden.m). Responses must agree to 1e-8 relative, margins to 1e-6.
+// scripts/golden/check_golden.py verifies the golden data themselves against 40-digit recomputation
+// (Octave is within 8e-10 on responses and 7e-10 on margins, so the tolerances test fdtune).
 //
 // Conventions on the Octave side (see the script header):
 //  - freqresp/sigma evaluate C (sI - A)^{-1} B + D at s = jω or z = exp(jωTs), like fdtune.
