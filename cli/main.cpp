@@ -1,1 +1,10 @@
-int main() { return 0; }
+#include "commands.h"
+
+#include <iostream>
+#include <string>
+#include <vector>
+
+int main(int argc, char** argv) {
+  const std::vector<std::string> args(argv + 1, argv + argc);
+  return fdtune::run_cli(args, std::cout, std::cerr);
+}

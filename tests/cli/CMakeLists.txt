@@ -1,1 +1,8 @@
-# CLI tests
+# CLI tests: run_cli in-process, plus the real binary for exit status and stderr.
+fdtune_test(test_cli cli_test.cpp)
+target_link_libraries(test_cli PRIVATE cli_commands GTest::gmock)
+
+add_test(NAME cli_binary_help COMMAND $<TARGET_FILE:fdtune> --help)
+set_tests_properties(cli_binary_help PROPERTIES PASS_REGULAR_EXPRESSION "Usage: fdtune <command>")
+add_test(NAME cli_binary_usage_error
+         COMMAND ${CMAKE_COMMAND} -DFDTUNE=$<TARGET_FILE:fdtune> -P ${CMAKE_CURRENT_SOURCE_DIR}/expect_usage_error.cmake)
