@@ -278,6 +278,10 @@ json parse_json(const std::string& text, const std::string& source, int max_dept
     // Drop nlohmann's "[json.exception.parse_error.101] " prefix; keep its line/column text.
     if (const auto pos = what.find("] "); pos != std::string::npos) what = what.substr(pos + 2);
     throw_invalid(source, "invalid JSON at byte " + std::to_string(e.byte) + ": " + what);
+  } catch (const json::exception& e) {  // e.g. out_of_range 406: a number too large for a double
+    std::string what = e.what();
+    if (const auto pos = what.find("] "); pos != std::string::npos) what = what.substr(pos + 2);
+    throw_invalid(source, "invalid JSON: " + what);
   }
 }
 

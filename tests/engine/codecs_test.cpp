@@ -303,6 +303,12 @@ json small_json() {
   return to_json(random_set(rng, o));
 }
 
+TEST(CodecsJson, NullVarianceMeansAbsent) {
+  json j = small_json();
+  j["operating_points"][0]["variance"] = nullptr;
+  EXPECT_TRUE(frf_set_from_json(j).operating_points[0].variance.empty());
+}
+
 TEST(CodecsJson, RejectsWrongSchema) {
   json j = small_json();
   j["schema"] = "fdtune.frf/2";
@@ -365,6 +371,8 @@ TEST(CodecsJson, ParseCapsDepthAndReportsBytePosition) {
   // The stray 3 is byte 15 (1-based): a key was expected after the comma.
   EXPECT_THAT(ErrorOf([&] { parse_json(R"({"a": [1, 2], 3})", "bad.json"); }),
               HasSubstr("bad.json: invalid JSON at byte 15: parse error at line 1, column 15"));
+  EXPECT_EQ(ErrorOf([&] { parse_json(R"({"sample_time": 1e400})", "big.json"); }),
+            "big.json: invalid JSON: number overflow parsing '1e400'");
 }
 
 TEST(CodecsJson, DumpRejectsNonFiniteNamingThePath) {
