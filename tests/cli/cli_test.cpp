@@ -328,6 +328,53 @@ TEST_F(AnalyzeTest, IntegratingControllerAndInfiniteGainMargin) {
   EXPECT_TRUE(inf["phase_crossover_rad_s"].is_null());
 }
 
+/// SISO FRF set of g(point) on `frequencies` (rad/s).
+template <typename G>
+FrequencyResponseSet siso_set(const std::vector<double>& frequencies, double ts, G g) {
+  FrequencyResponseSet set;
+  set.sample_time = ts;
+  set.frequencies = frequencies;
+  set.inputs = {"u"};
+  set.outputs = {"y"};
+  OperatingPointResponse op;
+  op.point.name = "nominal";
+  for (const double w : frequencies) op.response.push_back(MatrixXcd::Constant(1, 1, g(w)));
+  set.operating_points.push_back(std::move(op));
+  return set;
+}
+
+TEST_F(AnalyzeTest, SampledDelayMarginInSamples) {
+  // L(z) = 1/(z - 0.5), Ts = 10 ms: |L| = 1 where cos(ωTs) = 1/4, and there PM (rad) = ωTs, so one
+  // extra sample of delay makes z^2 - 0.5 z + 1 (roots on the unit circle): delay margin = 1 sample.
+  const double ts = 0.01;
+  std::vector<double> w;
+  for (int k = 0; k < 4000; ++k) w.push_back(0.1 + (0.999 * std::numbers::pi / ts - 0.1) * k / 3999.0);
+  Write(siso_set(w, ts, [&](double x) { return 1.0 / (std::exp(cd(0.0, x * ts)) - 0.5); }),
+        StateSpace::gain(MatrixXd::Constant(1, 1, 1.0), ts));
+  const Result r = Analyze({"--json"});
+  ASSERT_EQ(r.code, 0) << r.err;
+  const json op = json::parse(r.out)["operating_points"][0];
+  EXPECT_EQ(op["stable"], true);
+  const json& c = op["channels"][0];
+  const double wc = std::acos(0.25) / ts;
+  EXPECT_TRUE(test::CompareScalars(c["crossover_rad_s"].get<double>(), wc, 1e-6));
+  EXPECT_TRUE(test::CompareScalars(c["phase_margin_deg"].get<double>(), std::acos(0.25) * 180.0 / std::numbers::pi, 1e-6));
+  EXPECT_TRUE(test::CompareScalars(c["delay_margin_samples"].get<double>(), 1.0, 1e-6));
+  EXPECT_TRUE(test::CompareScalars(NumberAfter(Analyze().out, "delay_margin_samples"), 1.0, 1e-6));
+}
+
+TEST_F(AnalyzeTest, PlantUnstablePolesEnterTheNyquistCount) {
+  // P = 1/(s - 1), K = 2: closed loop s + 1 is stable, but only if the open-loop RHP pole is declared.
+  std::vector<double> w;
+  for (int k = 0; k < 2000; ++k) w.push_back(std::pow(10.0, -3.0 + 6.0 * k / 1999.0));
+  Write(siso_set(w, 0.0, [](double x) { return 1.0 / cd(-1.0, x); }), StateSpace::gain(MatrixXd::Constant(1, 1, 2.0)));
+  const json declared = json::parse(Analyze({"--json", "--plant-unstable-poles", "1"}).out);
+  EXPECT_EQ(declared["open_loop_unstable_poles"], 1);
+  EXPECT_EQ(declared["operating_points"][0]["stable"], true);
+  const json undeclared = json::parse(Analyze({"--json"}).out);
+  EXPECT_EQ(undeclared["operating_points"][0]["stable"], false);
+}
+
 TEST_F(AnalyzeTest, MimoLoopAtATime) {
   // Decoupled 2x2 plant diag(1, 0.5)/(s+1)^3 with K = 2 I: channel margins are those of the SISO
   // loops 2/(s+1)^3 (GM 4) and 1/(s+1)^3 (GM 8).
