@@ -10,4 +10,5 @@ endfunction()
 
 add_subdirectory(engine)
 add_subdirectory(models)
+add_subdirectory(server)
 add_subdirectory(cli)
