@@ -1,7 +1,6 @@
 #include "fdtune/engine/discretize.h"
 
 #include <Eigen/LU>
-#include <unsupported/Eigen/MatrixFunctions>
 
 #include <cmath>
 #include <numbers>
@@ -9,14 +8,74 @@
 namespace fdtune {
 namespace {
 
+/// Diagonal similarity D^{-1} A D with power-of-two entries (so exact) that roughly equalises row
+/// and column norms (Parlett–Reinsch, as LAPACK dgebal without permutations). Returns D's diagonal.
+VectorXd balance(MatrixXd& a) {
+  const Eigen::Index n = a.rows();
+  VectorXd d = VectorXd::Ones(n);
+  constexpr double radix = 2.0, radix2 = radix * radix;
+  for (bool converged = false; !converged;) {
+    converged = true;
+    for (Eigen::Index i = 0; i < n; ++i) {
+      double c = a.col(i).cwiseAbs().sum() - std::abs(a(i, i));
+      double r = a.row(i).cwiseAbs().sum() - std::abs(a(i, i));
+      if (c == 0.0 || r == 0.0) continue;
+      const double s = c + r;
+      double f = 1.0;
+      while (c < r / radix) {
+        f *= radix;
+        c *= radix2;
+      }
+      while (c >= r * radix) {
+        f /= radix;
+        c /= radix2;
+      }
+      if ((c + r) / f < 0.95 * s) {
+        converged = false;
+        d[i] *= f;
+        a.row(i) /= f;
+        a.col(i) *= f;
+      }
+    }
+  }
+  return d;
+}
+
+/// exp(M) - I by scaling and squaring in the form (I + X)² = I + (2X + X²), with a Taylor series
+/// for the scaled matrix (‖M/2^s‖₁ ≤ 1/4). Keeping X instead of I + X through the squarings keeps
+/// the small deviation from I accurate: with ts ≪ 1/‖A‖ an integrator's eigenvalue stays at 1 to
+/// ~eps·‖A ts‖, whereas squaring I + X (as Eigen's MatrixBase::exp does) loses ~eps per step.
+MatrixXd expm1(const MatrixXd& m) {
+  const double norm = m.cwiseAbs().colwise().sum().maxCoeff();
+  const int squarings = norm > 0.25 ? static_cast<int>(std::ceil(std::log2(norm / 0.25))) : 0;
+  const MatrixXd scaled = m / std::ldexp(1.0, squarings);
+  MatrixXd term = scaled;
+  MatrixXd x = scaled;
+  for (int k = 2; k <= 40; ++k) {
+    term = (term * scaled / static_cast<double>(k)).eval();
+    x += term;
+    if (term.cwiseAbs().sum() <= 1e-18 * x.cwiseAbs().sum()) break;
+  }
+  for (int i = 0; i < squarings; ++i) x = (2.0 * x + x * x).eval();
+  return x;
+}
+
 StateSpace zero_order_hold(const StateSpace& sys, double ts) {
   const Eigen::Index n = sys.states(), m = sys.inputs();
   // exp([[A, B], [0, 0]]·ts) = [[Ad, Bd], [0, I]] with Ad = e^{A ts}, Bd = ∫_0^ts e^{A τ} dτ B.
+  // Stiff models (joint stiffness ~1e4 next to O(1) entries) are balanced first: with
+  // Â = D^{-1} A D the exponential of the augmented matrix is diag(D^{-1}, I)·exp(·)·diag(D, I),
+  // and the smaller norm means fewer squarings.
+  MatrixXd ab = sys.A;
+  const VectorXd d = balance(ab);
   MatrixXd aug = MatrixXd::Zero(n + m, n + m);
-  aug.topLeftCorner(n, n) = sys.A * ts;
-  aug.topRightCorner(n, m) = sys.B * ts;
-  const MatrixXd e = aug.exp();
-  return StateSpace(e.topLeftCorner(n, n), e.topRightCorner(n, m), sys.C, sys.D, ts);
+  aug.topLeftCorner(n, n) = ab * ts;
+  aug.topRightCorner(n, m) = d.cwiseInverse().asDiagonal() * sys.B * ts;
+  const MatrixXd x = expm1(aug);
+  MatrixXd ad = d.asDiagonal() * x.topLeftCorner(n, n) * d.cwiseInverse().asDiagonal();
+  ad.diagonal().array() += 1.0;
+  MatrixXd bd = d.asDiagonal() * x.topRightCorner(n, m);
+  return StateSpace(std::move(ad), std::move(bd), sys.C, sys.D, ts);
 }
 
 StateSpace tustin(const StateSpace& sys, double ts, double c) {
