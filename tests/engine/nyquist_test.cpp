@@ -1,1 +1,243 @@
+// Generalized Nyquist criterion on FRF data versus closed-loop eigenvalues, on seeded random loops.
+
 #include <gtest/gtest.h>
+
+#include <Eigen/Eigenvalues>
+#include <algorithm>
+#include <cmath>
+#include <cstdio>
+#include <numbers>
+#include <random>
+#include <string>
+
+#include "fdtune/engine/analysis.h"
+#include "test_utilities.h"
+
+namespace fdtune {
+namespace {
+
+constexpr double kPi = std::numbers::pi;
+
+/// Random real model with the given number of states; poles drawn in the s-plane (continuous) or directly in
+/// the z-plane (discrete), a fraction of them unstable; `integrators` extra states at s = 0 / z = 1.
+StateSpace random_model(std::mt19937& rng, int nx, int ny, int nu, double ts, double p_unstable, int integrators,
+                        bool feedthrough) {
+  std::uniform_real_distribution<double> u(0.0, 1.0);
+  std::normal_distribution<double> n(0.0, 1.0);
+  const bool discrete = ts > 0.0;
+  const int total = nx + integrators;
+  MatrixXd a = MatrixXd::Zero(total, total);
+  int i = 0;
+  while (i < nx) {
+    const bool unstable = u(rng) < p_unstable;
+    if (discrete) {
+      const double r = unstable ? 1.0 + 0.3 * u(rng) : 0.2 + 0.78 * u(rng);
+      if (i + 1 < nx && u(rng) < 0.6) {
+        const double phi = kPi * (0.01 + 0.95 * u(rng));
+        a(i, i) = a(i + 1, i + 1) = r * std::cos(phi);
+        a(i, i + 1) = r * std::sin(phi);
+        a(i + 1, i) = -a(i, i + 1);
+        i += 2;
+      } else {
+        a(i, i) = (u(rng) < 0.8 ? 1.0 : -1.0) * r;
+        ++i;
+      }
+    } else {
+      const double wn = std::pow(10.0, -1.0 + 3.0 * u(rng));
+      if (i + 1 < nx && u(rng) < 0.6) {
+        const double zeta = (unstable ? -1.0 : 1.0) * (0.01 + 0.7 * u(rng));
+        a(i, i) = a(i + 1, i + 1) = -zeta * wn;
+        a(i, i + 1) = wn * std::sqrt(1.0 - zeta * zeta);
+        a(i + 1, i) = -a(i, i + 1);
+        i += 2;
+      } else {
+        a(i, i) = unstable ? wn : -wn;
+        ++i;
+      }
+    }
+  }
+  for (int k = nx; k < total; ++k) a(k, k) = discrete ? 1.0 : 0.0;
+  MatrixXd t = MatrixXd::NullaryExpr(total, total, [&]() { return 0.3 * n(rng); }) +
+               MatrixXd::Identity(total, total);
+  const MatrixXd ti = t.inverse();
+  a = t * a * ti;
+  const MatrixXd b = t * MatrixXd::NullaryExpr(total, nu, [&]() { return n(rng); });
+  const MatrixXd c = MatrixXd::NullaryExpr(ny, total, [&]() { return n(rng); }) * ti;
+  const MatrixXd d = feedthrough ? MatrixXd(0.3 * MatrixXd::NullaryExpr(ny, nu, [&]() { return n(rng); }))
+                                 : MatrixXd::Zero(ny, nu);
+  return StateSpace(a, b, c, d, ts);
+}
+
+double boundary_distance(const VectorXcd& poles, bool discrete, bool skip_integrators) {
+  double dist = std::numeric_limits<double>::infinity();
+  for (Eigen::Index i = 0; i < poles.size(); ++i) {
+    const cd p = poles(i);
+    if (skip_integrators && std::abs(discrete ? p - 1.0 : p) < 1e-9) continue;
+    dist = std::min(dist, discrete ? std::abs(std::abs(p) - 1.0) : std::abs(p.real()));
+  }
+  return dist;
+}
+
+/// Characteristic frequency range of the loop: the open- and closed-loop poles (zeros of det(I+L)), as
+/// continuous-time magnitudes (discrete: |ln z|/Ts).
+void frequency_span(const VectorXcd& poles, double ts, double& lo, double& hi) {
+  for (Eigen::Index i = 0; i < poles.size(); ++i) {
+    cd p = poles(i);
+    if (ts > 0.0) p = std::log(p) / ts;
+    const double m = std::abs(p);
+    if (m > 1e-9 && std::isfinite(m)) {
+      lo = std::min(lo, m);
+      hi = std::max(hi, m);
+    }
+  }
+}
+
+FrequencyResponse loop_response(const StateSpace& p, const StateSpace& k, const VectorXd& w) {
+  const FrequencyResponse fp = frequency_response(p, w), fk = frequency_response(k, w);
+  FrequencyResponse l = fp;
+  for (Eigen::Index i = 0; i < w.size(); ++i) l.data[i] = fp.data[i] * fk.data[i];
+  return l;
+}
+
+TEST(Nyquist, RandomLoopsAgreeWithClosedLoopEigenvalues) {
+  std::mt19937 rng(1234);
+  std::uniform_real_distribution<double> u(0.0, 1.0);
+  const int per_class = 40;  // 3 sizes × 2 domains × 40 = 240 pairs
+  int pairs = 0, disagreements = 0, count_mismatch = 0, redrawn_closed = 0, redrawn_open = 0;
+  int stable_count = 0, unstable_ol = 0, with_integrators = 0, refined = 0;
+  double worst_step = 0.0;
+  for (int size : {1, 2, 3}) {
+    for (double ts : {0.0, 1e-3}) {
+      for (int c = 0; c < per_class; ++c) {
+        for (;;) {
+          const int np = 1 + static_cast<int>(u(rng) * 4.0);
+          const int nk = static_cast<int>(u(rng) * 3.0);
+          const int plant_int = u(rng) < 0.15 ? 1 : 0;
+          const int ctrl_int = u(rng) < 0.4 ? size : 0;
+          const StateSpace p = random_model(rng, np, size, size, ts, 0.3, plant_int, u(rng) < 0.3);
+          StateSpace k = random_model(rng, nk, size, size, ts, 0.2, ctrl_int, true);
+          const double gain = std::pow(10.0, -1.5 + 3.0 * u(rng));
+          k.C *= gain;
+          k.D *= gain;
+          const PoleCount cp = count_poles(p), ck = count_poles(k);
+          if (cp.other_boundary + ck.other_boundary > 0 ||
+              boundary_distance(p.poles(), ts > 0, true) < 1e-3 || boundary_distance(k.poles(), ts > 0, true) < 1e-3) {
+            ++redrawn_open;
+            continue;
+          }
+          const EigenStabilityResult eig = closed_loop_stability(p, k);
+          if (boundary_distance(eig.poles, ts > 0, false) < 1e-3) {
+            ++redrawn_closed;
+            continue;
+          }
+          const int ol_unstable = cp.unstable + ck.unstable;
+          const int integrators = cp.integrators + ck.integrators;
+          ASSERT_EQ(integrators, plant_int + ctrl_int);
+          int cl_unstable = 0;
+          for (Eigen::Index i = 0; i < eig.poles.size(); ++i)
+            cl_unstable += ts > 0 ? std::abs(eig.poles(i)) > 1.0 : eig.poles(i).real() > 0.0;
+
+          double lo = std::numeric_limits<double>::infinity(), hi = 0.0;
+          frequency_span(p.poles(), ts, lo, hi);
+          frequency_span(k.poles(), ts, lo, hi);
+          frequency_span(eig.poles, ts, lo, hi);
+          if (!std::isfinite(lo)) lo = hi = 1.0;
+          const double wlo = lo * 1e-4;
+          const double whi = ts > 0 ? kPi / ts : hi * 1e4;
+          // Start at 200 points per decade; refine until the phase of det(I+L) moves < 10° per step.
+          int per_decade = 200;
+          NyquistResult nyq;
+          for (int attempt = 0; attempt < 7; ++attempt) {
+            const int npts = static_cast<int>(std::ceil(std::log10(whi / wlo) * per_decade)) + 1;
+            VectorXd w(npts);
+            for (int i = 0; i < npts; ++i) w(i) = wlo * std::pow(whi / wlo, static_cast<double>(i) / (npts - 1));
+            w(npts - 1) = whi;
+            nyq = nyquist_stability(loop_response(p, k, w), ol_unstable, integrators);
+            if (nyq.max_phase_step_deg < 10.0) break;
+            per_decade *= 2;
+            ++refined;
+          }
+          worst_step = std::max(worst_step, nyq.max_phase_step_deg);
+          ++pairs;
+          stable_count += eig.stable;
+          unstable_ol += ol_unstable > 0;
+          with_integrators += integrators > 0;
+          if (nyq.stable != eig.stable) {
+            ++disagreements;
+            ADD_FAILURE() << "pair " << pairs << " size " << size << " Ts " << ts << ": Nyquist says "
+                          << (nyq.stable ? "stable" : "unstable") << " (encirclements " << nyq.encirclements
+                          << ", open-loop unstable " << ol_unstable << ", integrators " << integrators
+                          << "), eigenvalues say " << (eig.stable ? "stable" : "unstable") << " (abscissa "
+                          << eig.spectral_abscissa << ")";
+          }
+          if (nyq.closed_loop_unstable != cl_unstable) {
+            ++count_mismatch;
+            ADD_FAILURE() << "pair " << pairs << ": inferred " << nyq.closed_loop_unstable
+                          << " unstable closed-loop poles, eigenvalues give " << cl_unstable;
+          }
+          break;
+        }
+      }
+    }
+  }
+  std::printf(
+      "nyquist: %d pairs, %d stability disagreements, %d unstable-count mismatches; redrawn: %d (closed-loop "
+      "pole within 1e-3 of the boundary), %d (open-loop pole within 1e-3 of the boundary); %d stable closed "
+      "loops, %d unstable open loops, %d with integrators; %d grid refinements, worst phase step %.2f deg\n",
+      pairs, disagreements, count_mismatch, redrawn_closed, redrawn_open, stable_count, unstable_ol,
+      with_integrators, refined, worst_step);
+  EXPECT_GE(pairs, 200);
+  EXPECT_EQ(disagreements, 0);
+  EXPECT_EQ(count_mismatch, 0);
+  // Both verdicts and all the hard cases occur often enough for the comparison to mean something.
+  EXPECT_GE(stable_count, pairs / 5);
+  EXPECT_LE(stable_count, pairs - pairs / 5);
+  EXPECT_GE(unstable_ol, pairs / 5);
+  EXPECT_GE(with_integrators, pairs / 5);
+}
+
+TEST(Nyquist, IntegratorArcAndClassicalCases) {
+  // L = k/(s(s+1)(s+2)): stable for k < 6, two RHP closed-loop poles for k > 6.
+  MatrixXd a(3, 3), b(3, 1), c(1, 3), d = MatrixXd::Zero(1, 1);
+  a << 0, 1, 0, 0, 0, 1, 0, -2, -3;
+  b << 0, 0, 1;
+  VectorXd w(6001);
+  for (int i = 0; i < w.size(); ++i) w(i) = std::pow(10.0, -4.0 + 8.0 * i / (w.size() - 1.0));
+  for (double k : {1.0, 5.9, 6.1, 20.0}) {
+    c << k, 0, 0;
+    const NyquistResult r = nyquist_stability(frequency_response(StateSpace(a, b, c, d), w), 0, 1);
+    EXPECT_EQ(r.stable, k < 6.0) << "k " << k;
+    EXPECT_EQ(r.closed_loop_unstable, k < 6.0 ? 0 : 2) << "k " << k;
+    EXPECT_EQ(r.encirclements, k < 6.0 ? 0 : -2) << "k " << k;
+  }
+  // P = 1/(s-1), K = k: one counter-clockwise encirclement makes the loop stable for k > 1.
+  MatrixXd one = MatrixXd::Ones(1, 1);
+  for (double k : {0.5, 2.0}) {
+    const NyquistResult r = nyquist_stability(frequency_response(StateSpace(one, one, k * one, 0 * one), w), 1, 0);
+    EXPECT_EQ(r.stable, k > 1.0) << "k " << k;
+    EXPECT_EQ(r.encirclements, k > 1.0 ? 1 : 0) << "k " << k;
+  }
+  // Double integrator with lead: L = k (s + 0.1)/(s² (s + 10)), q = 2, stable for large enough k.
+  MatrixXd a2(3, 3), b2(3, 1), c2(1, 3);
+  a2 << 0, 1, 0, 0, 0, 1, 0, 0, -10;
+  b2 << 0, 0, 1;
+  for (double k : {0.05, 20.0}) {
+    c2 << 0.1 * k, k, 0;
+    // closed loop s³ + 10 s² + k s + 0.1 k: Routh 10·k > 0.1·k, stable for every k > 0.
+    const StateSpace l(a2, b2, c2, MatrixXd::Zero(1, 1));
+    const EigenStabilityResult e = closed_loop_stability(l, StateSpace::gain(one));
+    const NyquistResult r = nyquist_stability(frequency_response(l, w), 0, 2);
+    EXPECT_TRUE(e.stable) << "k " << k;
+    EXPECT_TRUE(r.stable) << "k " << k;
+    EXPECT_EQ(r.closed_loop_unstable, 0) << "k " << k;
+  }
+  // Conditionally unstable double integrator without lead: L = k/(s²(s+1)): always 2 RHP closed-loop poles.
+  c2 << 1.0, 0, 0;
+  a2 << 0, 1, 0, 0, 0, 1, 0, 0, -1;
+  const NyquistResult r = nyquist_stability(frequency_response(StateSpace(a2, b2, c2, MatrixXd::Zero(1, 1)), w), 0, 2);
+  EXPECT_FALSE(r.stable);
+  EXPECT_EQ(r.closed_loop_unstable, 2);
+}
+
+}  // namespace
+}  // namespace fdtune

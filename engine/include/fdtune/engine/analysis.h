@@ -26,9 +26,17 @@ PeakGain hinf_norm(const StateSpace& sys, double tol = 1e-10);
 /// Sampled H2 norm squared by the trapezoid rule, normalised as robotic-arm eq. (20):
 /// ||T||² ≈ 1/(2π·Ts) ∫_Ω tr(T* T) dω over both signs of ω (i.e. 2× the one-sided integral)
 /// for sampled data; for continuous data 1/(2π) ∫ over both signs.
+/// The integral runs over the grid only (no extrapolation to 0, π/Ts or ∞). With ω in rad/s over
+/// [-π/Ts, π/Ts], eq. (20) equals Ts⁻² · Σ_k ||h[k]||²_F, i.e. Ts⁻² times the usual discrete-time H2 norm
+/// squared (which is Ts/(2π) ∫ dω); the continuous value is the usual H2 norm squared.
 double h2_squared_sampled(const FrequencyResponse& g);
 
 /// Classical SISO margins. Infinite margins are +inf; absent crossovers are NaN.
+/// Conventions of Octave's `margin`: phase crossovers are ω > 0 where L is real negative (for sampled loops
+/// including ω = π/Ts); GM = 1/|L| there, the smallest one ≥ 1 if any, else the largest one < 1. Gain
+/// crossovers are ω > 0 with |L| = 1; PM = 180° + ∠L with ∠L in (-180°, 180°] (so PM ∈ (0°, 360°]), the
+/// smallest one. Without a gain crossover PM = +inf (Octave reports 180). The delay margin is the smallest
+/// delay that makes the loop marginal: min over gain crossovers of PM_i(rad)/ω_i.
 struct Margins {
   double gain_margin = std::numeric_limits<double>::infinity();   ///< absolute (not dB)
   double gain_margin_db = std::numeric_limits<double>::infinity();
@@ -69,6 +77,11 @@ struct NyquistResult {
   double min_distance = 0.0;      ///< min_k |det(I + L(jω_k))| (how close to the critical point)
   double max_phase_step_deg = 0.0;///< largest phase step between grid points (grid resolution check)
 };
+/// Assumptions on the grid: it starts below the loop dynamics (det(I+L) ≈ c/(jω)^q there, c real,
+/// q = `integrators`), ends where det(I+L) has settled on the real axis (continuous: |L| small or L ≈ D;
+/// sampled: the grid reaches π/Ts), and resolves the phase (check `max_phase_step_deg`, e.g. < 10-20°).
+/// The indentation around the q poles at s = 0 (z = 1) contributes -qπ to the phase of det(I+L).
+/// If det(I+L) vanishes at a grid point the result is `stable = false`, `closed_loop_unstable = -1`.
 NyquistResult nyquist_stability(const FrequencyResponse& loop, int open_loop_unstable, int integrators = 0);
 
 /// Closed-loop stability by eigenvalues: poles of feedback(P·K, I) for the state-space models.
