@@ -13,6 +13,8 @@ add_library(engine
   src/codec_csv.cpp
   src/codec_mat.cpp
   src/file_io.cpp
+  src/excitation.cpp
+  src/frf_estimation.cpp
 )
 add_library(fdtune::engine ALIAS engine)
 target_include_directories(engine PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/include)
