@@ -196,6 +196,27 @@ TEST(DiscretizeZoh, PolesMapByExponential) {
   std::cout << "[ worst    ] ZOH pole map exp(λ Ts): " << worst << " (tol 1e-10)\n";
 }
 
+TEST(DiscretizeZoh, StiffModelWithIntegratorIsAccurateNearDc) {
+  // Flexible joint (stiffness 1e4, rigid-body integrator) at Ts = 1 ms: near z = 1 the response
+  // amplifies errors in Ad by 1/|z - 1| ≈ 1e5. Reference: the same ZOH computed with 60-digit
+  // arithmetic (mpmath expm of the augmented matrix, then C (zI - Ad)^{-1} Bd).
+  const MatrixXd a = (MatrixXd(4, 4) << 0, 1, 0, 0, -10000, -5.2, 10000, 5, 0, 0, 0, 1, 5000, 2.5, -5000, -2.5).finished();
+  const MatrixXd b = (MatrixXd(4, 1) << 0, 100, 0, 0).finished();
+  const MatrixXd c = (MatrixXd(1, 4) << 0, 0, 1, 0).finished();
+  const double ts = 0.001;
+  const StateSpace d = discretize(StateSpace(a, b, c, MatrixXd::Zero(1, 1)), ts);
+  const struct {
+    double omega;
+    cd reference;
+  } points[] = {{0.01, cd(-7335.208064042758150, -48899.71977488932296)},
+                {3138.4510609362023, cd(1.0448473078789210024e-8, -1.6255593388352098922e-11)}};
+  for (const auto& p : points) {
+    const cd h = direct(d, std::exp(cd(0.0, p.omega * ts)))(0, 0);
+    EXPECT_TRUE(CompareScalars(std::abs(h - p.reference) / std::abs(p.reference), 0.0, 0.0, 1e-10))
+        << "omega " << p.omega << ": " << h << " vs " << p.reference;
+  }
+}
+
 TEST(DiscretizeZoh, MatchesOctaveC2d) {
   // Octave 7.3 / control 3.4: c2d(ss(A, B, C, D), 0.1, 'zoh'), printed with %.17g.
   const MatrixXd a = (MatrixXd(3, 3) << -1, 2, 0, -3, -0.5, 1, 0.2, 0.1, -2).finished();
