@@ -13,6 +13,11 @@ add_library(engine
   src/codec_csv.cpp
   src/codec_mat.cpp
   src/file_io.cpp
+  src/sdp/ipm_core.cpp
+  src/sdp/problem.cpp
+  src/sdp/sdpa_format.cpp
+  src/sdp/frequency_lmi.cpp
+  src/sdp/synthetic.cpp
   src/excitation.cpp
   src/frf_estimation.cpp
 )

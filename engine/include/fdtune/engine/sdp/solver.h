@@ -1,0 +1,78 @@
+#pragma once
+// Interior-point solver options and results shared by the generic (SDPA) and the structured
+// (frequency-sampled LMI) modes. See docs/SOLVER.md.
+
+#include <Eigen/Dense>
+
+#include <atomic>
+#include <functional>
+#include <limits>
+#include <string>
+#include <vector>
+
+namespace fdtune::sdp {
+
+enum class Status {
+  Optimal,            ///< gap and residuals below tolerance
+  Infeasible,         ///< the LMIs have no solution (dual certificate); see Result::min_gamma
+  Unbounded,          ///< the objective is unbounded below (primal ray)
+  IterationLimit,     ///< max_iterations reached
+  TimeLimit,          ///< time_limit_s reached
+  Cancelled,          ///< the cancellation token was set
+  NumericalTrouble,   ///< Newton matrix singular, non-finite values or collapsing steps
+};
+
+/// "optimal", "infeasible", "unbounded", "iteration_limit", "time_limit", "cancelled",
+/// "numerical_trouble".
+std::string to_string(Status status);
+
+/// One line of progress, passed to Options::progress after every iteration.
+struct IterationInfo {
+  int iteration = 0;
+  double primal_objective = 0, dual_objective = 0;
+  double primal_residual = 0, dual_residual = 0;  ///< relative
+  double gap = 0;                                 ///< relative |p - d| / (1 + |p| + |d|)
+  double mu = 0;                                  ///< Σ tr(S Z) / Σ n_j
+  double step_primal = 0, step_dual = 0;
+  double elapsed_s = 0;
+};
+
+/// All solver settings with their defaults.
+struct Options {
+  double gap_tolerance = 1e-8;         ///< relative duality gap
+  double feasibility_tolerance = 1e-8; ///< relative primal and dual residuals
+  double infeasibility_tolerance = 1e-8;
+  int max_iterations = 100;
+  double time_limit_s = 1e30;
+  int threads = 1;                     ///< worker threads (results do not depend on it)
+  double step_fraction = 0.95;         ///< fraction of the step to the cone boundary
+  std::function<void(const IterationInfo&)> progress;  ///< called after each iteration
+  const std::atomic<bool>* cancel = nullptr;           ///< polled in every work chunk
+};
+
+/// A previous solution to start from (the design iterates). Empty members are ignored.
+struct WarmStart {
+  Eigen::VectorXd x;                   ///< shared variables (problem's x layout)
+  std::vector<Eigen::VectorXd> local;  ///< per block local variables (may be empty)
+  std::vector<Eigen::MatrixXcd> Z;     ///< per block dual matrices (may be empty)
+};
+
+/// Outcome of a solve. Objectives in the "minimise c^T x" convention (SDPA's).
+struct Result {
+  Status status = Status::NumericalTrouble;
+  Eigen::VectorXd x;                   ///< shared variables
+  std::vector<Eigen::VectorXd> local;  ///< local variables per block (empty vector if none)
+  std::vector<Eigen::MatrixXcd> Z;     ///< dual matrices per block (for warm starts)
+  double objective = 0;                ///< primal objective c^T x (+ offset)
+  double dual_objective = 0;
+  double primal_residual = 0, dual_residual = 0, gap = 0;  ///< relative, as in IterationInfo
+  int iterations = 0;
+  double wall_time_s = 0;
+  double newton_time_s = 0;            ///< time spent forming and solving Newton systems
+  /// Structured mode: when infeasible, the smallest γ with [γI, N; N^*, Q] ⪰ 0 (phase I);
+  /// NaN if not computed.
+  double min_gamma = std::numeric_limits<double>::quiet_NaN();
+  std::string message;                 ///< human-readable detail for non-optimal statuses
+};
+
+}  // namespace fdtune::sdp

@@ -1,0 +1,697 @@
+// Structured mode: frequency-sampled LMIs with the Newton system in the shared parameters.
+#include "fdtune/engine/sdp/frequency_lmi.h"
+
+#include "fdtune/engine/types.h"
+#include "ipm_core.h"
+
+#include <Eigen/Eigenvalues>
+#include <Eigen/QR>
+
+#include <cmath>
+#include <memory>
+#include <string>
+
+namespace fdtune::sdp {
+namespace {
+
+using cd = std::complex<double>;
+using detail::Block;
+using detail::CoordinateMap;
+
+// ---------------------------------------------------------------------------------------------
+/// F = F0 + T11 + [0 | K U] + [0 | K U]^H. Group coordinates u = [vec Re U; vec Im U] (+ γ).
+/// Extra directions (top-left nz×nz Hermitian): the local Γ basis, or γ I as a coordinate.
+class FrequencyBlock final : public Block<cd> {
+ public:
+  FrequencyBlock(const LmiBlock& b, int r, int q, bool gamma, int gamma_coord)
+      : nz_(b.nz), q_(q), r_(r), n_(b.nz + q), K_(b.K), F0_(b.F0), gamma_(gamma), gcoord_(gamma_coord) {
+    if (b.kind == LmiKind::H2) {
+      nl_ = nz_ * nz_;
+      cost_ = Eigen::VectorXd::Zero(nl_);
+      cost_.head(nz_).setConstant(b.weight);
+      for (int a = 0; a < nz_; ++a) {
+        Eigen::MatrixXcd G = Eigen::MatrixXcd::Zero(nz_, nz_);
+        G(a, a) = 1;
+        G_.push_back(G);
+      }
+      for (int a = 0; a < nz_; ++a)
+        for (int c = a + 1; c < nz_; ++c) {
+          Eigen::MatrixXcd G = Eigen::MatrixXcd::Zero(nz_, nz_);
+          G(a, c) = G(c, a) = 1;
+          G_.push_back(G);
+        }
+      for (int a = 0; a < nz_; ++a)
+        for (int c = a + 1; c < nz_; ++c) {
+          Eigen::MatrixXcd G = Eigen::MatrixXcd::Zero(nz_, nz_);
+          G(a, c) = cd(0, 1);
+          G(c, a) = cd(0, -1);
+          G_.push_back(G);
+        }
+    } else if (gamma_) {
+      G_.push_back(Eigen::MatrixXcd::Identity(nz_, nz_));
+    } else {
+      F0_.topLeftCorner(nz_, nz_) += Eigen::MatrixXcd::Identity(nz_, nz_);
+    }
+    KH_ = K_.adjoint();
+  }
+  int size() const override { return n_; }
+  int num_local() const override { return nl_; }
+  const Eigen::VectorXd& local_cost() const override { return cost_; }
+
+  void value(const Eigen::VectorXd& u, const Eigen::VectorXd& l, Eigen::MatrixXcd& F) const override {
+    apply(u, l, F);
+    F += F0_;
+  }
+  void apply(const Eigen::VectorXd& du, const Eigen::VectorXd& dl, Eigen::MatrixXcd& dF) const override {
+    Eigen::MatrixXcd U(r_, q_);
+    const int rq = r_ * q_;
+    for (int b = 0; b < q_; ++b)
+      for (int i = 0; i < r_; ++i) U(i, b) = cd(du(i + r_ * b), du(rq + i + r_ * b));
+    const Eigen::MatrixXcd L = K_ * U;  // n × q
+    dF = Eigen::MatrixXcd::Zero(n_, n_);
+    dF.rightCols(q_) = L;
+    dF.bottomRows(q_) += L.adjoint();
+    for (int s = 0; s < extras(); ++s) dF.topLeftCorner(nz_, nz_) += extra_value(s, du, dl) * G_[s];
+  }
+  void adjoint(const Eigen::MatrixXcd& W, Eigen::VectorXd& gu, Eigen::VectorXd& gl) const override {
+    const Eigen::MatrixXcd Wh = (W + W.adjoint()) * 0.5;
+    const Eigen::MatrixXcd Mq = Wh.bottomRows(q_) * K_;  // q × r
+    const int rq = r_ * q_;
+    for (int b = 0; b < q_; ++b)
+      for (int i = 0; i < r_; ++i) {
+        gu(i + r_ * b) += 2 * Mq(b, i).real();
+        gu(rq + i + r_ * b) -= 2 * Mq(b, i).imag();
+      }
+    gl.resize(nl_);
+    const Eigen::MatrixXcd W11 = Wh.topLeftCorner(nz_, nz_);
+    for (int s = 0; s < extras(); ++s) {
+      const double v = (G_[s].array() * W11.transpose().array()).sum().real();
+      if (gamma_) {
+        gu(gcoord_) += v;
+      } else {
+        gl(s) = v;
+      }
+    }
+  }
+  void schur(const Eigen::MatrixXcd& Sinv, const Eigen::MatrixXcd& Z, Eigen::MatrixXd& Huu, Eigen::MatrixXd& Hul,
+             Eigen::MatrixXd& Hll) const override {
+    const Eigen::MatrixXcd P1 = Sinv.bottomRows(q_) * K_;  // q × r
+    const Eigen::MatrixXcd P2 = Z.bottomRows(q_) * K_;
+    const Eigen::MatrixXcd R1 = Sinv.bottomRightCorner(q_, q_);
+    const Eigen::MatrixXcd R3 = Z.bottomRightCorner(q_, q_);
+    const Eigen::MatrixXcd R2 = KH_ * Z * K_;     // r × r
+    const Eigen::MatrixXcd R4 = KH_ * Sinv * K_;
+    const int rq = r_ * q_;
+    for (int b = 0; b < q_; ++b)
+      for (int i = 0; i < r_; ++i) {
+        const int t = i + r_ * b;
+        for (int bb = 0; bb < q_; ++bb)
+          for (int ii = 0; ii < r_; ++ii) {
+            const int s = ii + r_ * bb;
+            if (s > t) continue;  // lower triangle, mirrored below
+            const cd A = P1(b, ii) * P2(bb, i) + P1(bb, i) * P2(b, ii);
+            const cd C = R1(b, bb) * R2(ii, i) + R3(b, bb) * R4(ii, i);
+            const cd AC = A + C, CA = C - A;
+            Huu(t, s) += AC.real();
+            Huu(rq + t, rq + s) += CA.real();
+            Huu(rq + t, s) += -AC.imag();  // (Im_t, Re_s)
+            if (s != t) {
+              Huu(rq + s, t) += CA.imag();  // (Im_s, Re_t) = (Re_t, Im_s)
+              Huu(s, t) += AC.real();
+              Huu(rq + s, rq + t) += CA.real();
+            }
+          }
+      }
+    // Mirror the Im/Re cross block: Huu(Re_a, Im_b) = Huu(Im_b, Re_a).
+    for (int a = 0; a < rq; ++a)
+      for (int c = 0; c < rq; ++c) Huu(a, rq + c) = Huu(rq + c, a);
+    const int ne = extras();
+    if (ne == 0) {
+      Hul.resize(rq * 2, 0);
+      Hll.resize(0, 0);
+      return;
+    }
+    // Cross terms with the top-left directions: Re tr(L_t V_s), V_s = S^-1 G_s Z + Z G_s S^-1.
+    Eigen::MatrixXd cross(2 * rq, ne), ee(ne, ne);
+    const Eigen::MatrixXcd S11 = Sinv.topLeftCorner(nz_, nz_), Z11 = Z.topLeftCorner(nz_, nz_);
+    for (int s = 0; s < ne; ++s) {
+      // Only rows nz.. of V_s matter: V_s.bottomRows(q) = Sinv_21 G Z_1: + Z_21 G Sinv_1:
+      const Eigen::MatrixXcd Vb = Sinv.bottomLeftCorner(q_, nz_) * G_[s] * Z.topRows(nz_) +
+                                  Z.bottomLeftCorner(q_, nz_) * G_[s] * Sinv.topRows(nz_);
+      const Eigen::MatrixXcd Mv = Vb * K_;  // q × r
+      for (int b = 0; b < q_; ++b)
+        for (int i = 0; i < r_; ++i) {
+          cross(i + r_ * b, s) = Mv(b, i).real();
+          cross(rq + i + r_ * b, s) = -Mv(b, i).imag();
+        }
+      const Eigen::MatrixXcd T = S11 * G_[s] * Z11;
+      for (int s2 = 0; s2 < ne; ++s2) ee(s2, s) = (G_[s2].array() * T.transpose().array()).sum().real();
+    }
+    const Eigen::MatrixXd ees = 0.5 * (ee + ee.transpose());
+    if (gamma_) {
+      Huu.block(0, gcoord_, 2 * rq, 1) += cross;
+      Huu.block(gcoord_, 0, 1, 2 * rq) += cross.transpose();
+      Huu(gcoord_, gcoord_) += ees(0, 0);
+      Hul.resize(Huu.rows(), 0);
+      Hll.resize(0, 0);
+    } else {
+      Hul = Eigen::MatrixXd::Zero(Huu.rows(), ne);
+      Hul.topRows(2 * rq) = cross;
+      Hll = ees;
+    }
+  }
+
+ private:
+  int extras() const { return static_cast<int>(G_.size()); }
+  double extra_value(int s, const Eigen::VectorXd& u, const Eigen::VectorXd& l) const {
+    return gamma_ ? u(gcoord_) : l(s);
+  }
+  int nz_, q_, r_, n_;
+  int nl_ = 0;
+  Eigen::MatrixXcd K_, KH_, F0_;
+  bool gamma_;
+  int gcoord_;
+  std::vector<Eigen::MatrixXcd> G_;
+  Eigen::VectorXd cost_;
+};
+
+// ---------------------------------------------------------------------------------------------
+/// θ ↦ u_k = [vec Re U_k; vec Im U_k] (+ γ) with U_k[:, b] = Θ_b a_kb, a_kb = lift_b β_kb.
+class FrequencyMap final : public CoordinateMap {
+ public:
+  explicit FrequencyMap(const FrequencyLmiProblem& p) : p_(p) {
+    r_ = p.nu + p.ny;
+    q_ = p.ny;
+    gamma_ = p.minimize_gamma;
+    int off = 0;
+    for (int b = 0; b < q_; ++b) {
+      off_.push_back(off);
+      off += r_ * p.column_params[b];
+    }
+    ntheta_ = off + (gamma_ ? 1 : 0);
+    gdim_ = 2 * r_ * q_ + (gamma_ ? 1 : 0);
+    int g = 0;
+    for (const auto& pt : p.points) {
+      first_.push_back(g);
+      g += static_cast<int>(pt.samples.size());
+      std::vector<Eigen::MatrixXcd> A;
+      for (int b = 0; b < q_; ++b) A.push_back(pt.basis[b] * pt.lift[b].transpose());  // K_p × d_b
+      a_.push_back(std::move(A));
+    }
+    ngroups_ = g;
+    for (size_t pi = 0; pi < p.points.size(); ++pi)
+      for (int b = 0; b < q_; ++b)
+        for (int b2 = b; b2 < q_; ++b2) units_.push_back({static_cast<int>(pi), b, b2});
+    unit_out_.resize(units_.size());
+  }
+  int num_shared() const override { return ntheta_; }
+  int num_groups() const override { return ngroups_; }
+  int group_dim(int) const override { return gdim_; }
+  int gamma_coord() const { return 2 * r_ * q_; }
+
+  void forward(const Eigen::VectorXd& x, bool, std::vector<Eigen::VectorXd>& u, int threads) const override {
+    u.resize(ngroups_);
+    const int rq = r_ * q_;
+    detail::parallel_for(static_cast<int>(p_.points.size()), threads, [&](int pi, int) {
+      const int K = static_cast<int>(p_.points[pi].samples.size());
+      for (int k = 0; k < K; ++k) u[first_[pi] + k].resize(gdim_);
+      for (int b = 0; b < q_; ++b) {
+        const int d = p_.column_params[b];
+        const Eigen::Map<const Eigen::MatrixXd> Th(x.data() + off_[b], r_, d);
+        const Eigen::MatrixXcd Ub = a_[pi][b] * Th.transpose();  // K × r (row k = U_k[:, b]^T)
+        for (int k = 0; k < K; ++k) {
+          Eigen::VectorXd& uk = u[first_[pi] + k];
+          for (int i = 0; i < r_; ++i) {
+            uk(i + r_ * b) = Ub(k, i).real();
+            uk(rq + i + r_ * b) = Ub(k, i).imag();
+          }
+        }
+      }
+      if (gamma_)
+        for (int k = 0; k < K; ++k) u[first_[pi] + k](gamma_coord()) = x(ntheta_ - 1);
+    });
+  }
+  void adjoint(const std::vector<Eigen::VectorXd>& gu, Eigen::VectorXd& g, int threads) const override {
+    const int np = static_cast<int>(p_.points.size());
+    std::vector<Eigen::VectorXd> part(np);
+    const int rq = r_ * q_;
+    detail::parallel_for(np, threads, [&](int pi, int) {
+      Eigen::VectorXd& out = part[pi];
+      out = Eigen::VectorXd::Zero(ntheta_);
+      const int K = static_cast<int>(p_.points[pi].samples.size());
+      for (int b = 0; b < q_; ++b) {
+        const int d = p_.column_params[b];
+        Eigen::MatrixXd Gre(r_, K), Gim(r_, K);
+        for (int k = 0; k < K; ++k)
+          for (int i = 0; i < r_; ++i) {
+            Gre(i, k) = gu[first_[pi] + k](i + r_ * b);
+            Gim(i, k) = gu[first_[pi] + k](rq + i + r_ * b);
+          }
+        Eigen::Map<Eigen::MatrixXd> T(out.data() + off_[b], r_, d);
+        T.noalias() += Gre * a_[pi][b].real();
+        T.noalias() += Gim * a_[pi][b].imag();
+      }
+      if (gamma_)
+        for (int k = 0; k < K; ++k) out(ntheta_ - 1) += gu[first_[pi] + k](gamma_coord());
+    });
+    g = Eigen::VectorXd::Zero(ntheta_);
+    for (int pi = 0; pi < np; ++pi) g += part[pi];
+  }
+  void hessian(const std::vector<Eigen::MatrixXd>& Hu, Eigen::MatrixXd& H, int threads) const override {
+    const int rq = r_ * q_;
+    const int nunits = static_cast<int>(units_.size());
+    const int np = static_cast<int>(p_.points.size());
+    // Unit work: C = Σ_k Σ_ss' Hk[(s,·,b),(s',·,b')] ⊗ s(β_kb) s'(β_kb')^T as (r² × e e') GEMM.
+    std::vector<Eigen::VectorXd> gam(gamma_ ? np : 0);
+    detail::parallel_for(nunits + (gamma_ ? np : 0), threads, [&](int unit, int) {
+      if (unit >= nunits) {
+        const int pi = unit - nunits;
+        const int K = static_cast<int>(p_.points[pi].samples.size());
+        Eigen::VectorXd row = Eigen::VectorXd::Zero(ntheta_);  // Σ_k Hk[γ, ·] P_k
+        for (int b = 0; b < q_; ++b) {
+          const int d = p_.column_params[b];
+          Eigen::MatrixXd Gre(r_, K), Gim(r_, K);
+          for (int k = 0; k < K; ++k)
+            for (int i = 0; i < r_; ++i) {
+              Gre(i, k) = Hu[first_[pi] + k](gamma_coord(), i + r_ * b);
+              Gim(i, k) = Hu[first_[pi] + k](gamma_coord(), rq + i + r_ * b);
+            }
+          Eigen::Map<Eigen::MatrixXd> T(row.data() + off_[b], r_, d);
+          T.noalias() += Gre * a_[pi][b].real();
+          T.noalias() += Gim * a_[pi][b].imag();
+        }
+        for (int k = 0; k < K; ++k) row(ntheta_ - 1) += Hu[first_[pi] + k](gamma_coord(), gamma_coord());
+        gam[pi] = row;
+        return;
+      }
+      const Unit& un = units_[unit];
+      const auto& pt = p_.points[un.point];
+      const int K = static_cast<int>(pt.samples.size());
+      const Eigen::MatrixXcd& B1 = pt.basis[un.b];
+      const Eigen::MatrixXcd& B2 = pt.basis[un.b2];
+      const int e1 = static_cast<int>(B1.cols()), e2 = static_cast<int>(B2.cols());
+      Eigen::MatrixXd Hm(4 * K, r_ * r_), Gm(4 * K, e1 * e2);
+      for (int k = 0; k < K; ++k) {
+        const Eigen::MatrixXd& Hk = Hu[first_[un.point] + k];
+        for (int s = 0; s < 2; ++s)
+          for (int s2 = 0; s2 < 2; ++s2) {
+            const int row = 4 * k + 2 * s + s2;
+            for (int i2 = 0; i2 < r_; ++i2)
+              for (int i = 0; i < r_; ++i)
+                Hm(row, i + r_ * i2) = Hk(s * rq + i + r_ * un.b, s2 * rq + i2 + r_ * un.b2);
+            for (int c2 = 0; c2 < e2; ++c2) {
+              const double v2 = s2 == 0 ? B2(k, c2).real() : B2(k, c2).imag();
+              for (int c = 0; c < e1; ++c) {
+                const double v1 = s == 0 ? B1(k, c).real() : B1(k, c).imag();
+                Gm(row, c + e1 * c2) = v1 * v2;
+              }
+            }
+          }
+      }
+      unit_out_[unit].noalias() = Hm.transpose() * Gm;  // (i,i') × (c,c')
+    });
+    H = Eigen::MatrixXd::Zero(ntheta_, ntheta_);
+    for (int unit = 0; unit < nunits; ++unit) {
+      const Unit& un = units_[unit];
+      const auto& pt = p_.points[un.point];
+      const Eigen::MatrixXd& L1 = pt.lift[un.b];
+      const Eigen::MatrixXd& L2 = pt.lift[un.b2];
+      const int e1 = static_cast<int>(L1.cols()), e2 = static_cast<int>(L2.cols());
+      const int d1 = static_cast<int>(L1.rows()), d2 = static_cast<int>(L2.rows());
+      const Eigen::MatrixXd& C = unit_out_[unit];
+      for (int i2 = 0; i2 < r_; ++i2)
+        for (int i = 0; i < r_; ++i) {
+          const Eigen::MatrixXd Cv = C.row(i + r_ * i2);
+          const Eigen::Map<const Eigen::MatrixXd> Cm(Cv.data(), e1, e2);
+          const Eigen::MatrixXd D = L1 * Cm * L2.transpose();  // d1 × d2
+          for (int c2 = 0; c2 < d2; ++c2)
+            for (int c = 0; c < d1; ++c) {
+              const int ta = off_[un.b] + i + r_ * c, tb = off_[un.b2] + i2 + r_ * c2;
+              H(ta, tb) += D(c, c2);
+              if (un.b != un.b2) H(tb, ta) += D(c, c2);
+            }
+        }
+    }
+    if (gamma_) {
+      for (int pi = 0; pi < np; ++pi) {
+        H.row(ntheta_ - 1) += gam[pi].transpose();
+        H.col(ntheta_ - 1).head(ntheta_ - 1) += gam[pi].head(ntheta_ - 1);
+      }
+    }
+  }
+
+ private:
+  struct Unit {
+    int point, b, b2;
+  };
+  const FrequencyLmiProblem& p_;
+  int r_ = 0, q_ = 0, ntheta_ = 0, gdim_ = 0, ngroups_ = 0;
+  bool gamma_ = false;
+  std::vector<int> off_, first_;
+  std::vector<std::vector<Eigen::MatrixXcd>> a_;
+  std::vector<Unit> units_;
+  mutable std::vector<Eigen::MatrixXd> unit_out_;
+};
+
+/// z ↦ θ = θ_p + N z, then the inner map.
+class NullSpaceMap final : public CoordinateMap {
+ public:
+  NullSpaceMap(const CoordinateMap& inner, Eigen::MatrixXd N, Eigen::VectorXd xp)
+      : in_(inner), N_(std::move(N)), xp_(std::move(xp)) {}
+  int num_shared() const override { return static_cast<int>(N_.cols()); }
+  int num_groups() const override { return in_.num_groups(); }
+  int group_dim(int g) const override { return in_.group_dim(g); }
+  void forward(const Eigen::VectorXd& z, bool with_offset, std::vector<Eigen::VectorXd>& u,
+               int threads) const override {
+    Eigen::VectorXd x = N_ * z;
+    if (with_offset) x += xp_;
+    in_.forward(x, with_offset, u, threads);
+  }
+  void adjoint(const std::vector<Eigen::VectorXd>& gu, Eigen::VectorXd& g, int threads) const override {
+    Eigen::VectorXd gx;
+    in_.adjoint(gu, gx, threads);
+    g = N_.transpose() * gx;
+  }
+  void hessian(const std::vector<Eigen::MatrixXd>& Hu, Eigen::MatrixXd& H, int threads) const override {
+    Eigen::MatrixXd Hx;
+    in_.hessian(Hu, Hx, threads);
+    const Eigen::MatrixXd HN = Hx * N_;
+    H.noalias() = N_.transpose() * HN;
+  }
+
+ private:
+  const CoordinateMap& in_;
+  Eigen::MatrixXd N_;
+  Eigen::VectorXd xp_;
+};
+
+/// Null space of the equalities (with γ appended when present).
+void nullspace(const FrequencyLmiProblem& p, int ntheta, Eigen::MatrixXd& N, Eigen::VectorXd& xp) {
+  const int neq = static_cast<int>(p.A_eq.rows());
+  if (neq == 0) {
+    N = Eigen::MatrixXd::Identity(ntheta, ntheta);
+    xp = Eigen::VectorXd::Zero(ntheta);
+    return;
+  }
+  Eigen::MatrixXd A = Eigen::MatrixXd::Zero(neq, ntheta);
+  A.leftCols(p.A_eq.cols()) = p.A_eq;
+  Eigen::ColPivHouseholderQR<Eigen::MatrixXd> qr(A.transpose());
+  qr.setThreshold(1e-12);
+  const int rank = static_cast<int>(qr.rank());
+  const Eigen::MatrixXd Q = qr.householderQ() * Eigen::MatrixXd::Identity(ntheta, ntheta);
+  N = Q.rightCols(ntheta - rank);
+  Eigen::CompleteOrthogonalDecomposition<Eigen::MatrixXd> cod(A);
+  xp = cod.solve(p.b_eq);
+  const double res = (A * xp - p.b_eq).norm();
+  if (res > 1e-9 * (1 + p.b_eq.norm()))
+    throw_invalid("b_eq", "equalities are inconsistent (least-squares residual " + format_number(res) + ")");
+}
+
+struct Built {
+  std::unique_ptr<FrequencyMap> map;
+  std::unique_ptr<NullSpaceMap> reduced;
+  std::vector<std::unique_ptr<FrequencyBlock>> blocks;
+  detail::CoreProblem<cd> core;
+  Eigen::MatrixXd N;
+  Eigen::VectorXd xp, c_theta;
+};
+
+void build(const FrequencyLmiProblem& p, Built& B) {
+  B.map = std::make_unique<FrequencyMap>(p);
+  const int ntheta = B.map->num_shared();
+  const int r = p.nu + p.ny, q = p.ny;
+  int g = 0;
+  for (const auto& pt : p.points)
+    for (const auto& sample : pt.samples) {
+      std::vector<int> ids;
+      for (const LmiBlock& lb : sample) {
+        if (p.minimize_gamma && lb.kind == LmiKind::H2) continue;
+        B.blocks.push_back(std::make_unique<FrequencyBlock>(lb, r, q, p.minimize_gamma, B.map->gamma_coord()));
+        ids.push_back(static_cast<int>(B.core.blocks.size()));
+        B.core.blocks.push_back(B.blocks.back().get());
+      }
+      B.core.group_blocks.push_back(ids);
+      ++g;
+    }
+  nullspace(p, ntheta, B.N, B.xp);
+  B.c_theta = Eigen::VectorXd::Zero(ntheta);
+  if (p.minimize_gamma) B.c_theta(ntheta - 1) = 1.0;
+  B.reduced = std::make_unique<NullSpaceMap>(*B.map, B.N, B.xp);
+  B.core.map = B.reduced.get();
+  B.core.c = B.N.transpose() * B.c_theta;
+  B.core.offset = B.c_theta.dot(B.xp);
+}
+
+void check_finite(const Eigen::MatrixXcd& M, const std::string& field) {
+  for (Eigen::Index j = 0; j < M.cols(); ++j)
+    for (Eigen::Index i = 0; i < M.rows(); ++i)
+      if (!std::isfinite(M(i, j).real()) || !std::isfinite(M(i, j).imag()))
+        throw_invalid(field, "entry (" + std::to_string(i) + ", " + std::to_string(j) + ") is not finite");
+}
+
+}  // namespace
+
+LmiBlock make_lmi_block(LmiKind kind, const Eigen::MatrixXcd& G11, const Eigen::MatrixXcd& G12,
+                        const Eigen::MatrixXcd& G22, const Eigen::MatrixXcd& Phi_c, double weight) {
+  const Eigen::Index nz = G11.rows(), ny = G11.cols(), nu = G12.cols();
+  if (G12.rows() != nz)
+    throw_invalid("G12", "has " + std::to_string(G12.rows()) + " rows, expected " + std::to_string(nz) + " (G11)");
+  if (G22.rows() != ny || G22.cols() != nu)
+    throw_invalid("G22", "is " + std::to_string(G22.rows()) + "x" + std::to_string(G22.cols()) + ", expected " +
+                             std::to_string(ny) + "x" + std::to_string(nu));
+  if (Phi_c.rows() != ny || Phi_c.cols() != ny)
+    throw_invalid("Phi_c", "is " + std::to_string(Phi_c.rows()) + "x" + std::to_string(Phi_c.cols()) +
+                               ", expected " + std::to_string(ny) + "x" + std::to_string(ny));
+  LmiBlock b;
+  b.kind = kind;
+  b.nz = static_cast<int>(nz);
+  b.weight = weight;
+  b.K.resize(nz + ny, nu + ny);
+  b.K.topLeftCorner(nz, nu) = G12 - G11 * G22;
+  b.K.topRightCorner(nz, ny) = G11;
+  b.K.bottomLeftCorner(ny, nu) = -Phi_c.adjoint() * G22;
+  b.K.bottomRightCorner(ny, ny) = Phi_c.adjoint();
+  b.F0 = Eigen::MatrixXcd::Zero(nz + ny, nz + ny);
+  b.F0.bottomRightCorner(ny, ny) = -Phi_c.adjoint() * Phi_c;
+  return b;
+}
+
+int num_params(const FrequencyLmiProblem& p) {
+  int n = 0;
+  for (int d : p.column_params) n += (p.nu + p.ny) * d;
+  return n;
+}
+
+void validate(const FrequencyLmiProblem& p) {
+  if (p.nu <= 0 || p.ny <= 0)
+    throw_invalid("nu/ny", "must be positive, got nu = " + std::to_string(p.nu) + ", ny = " + std::to_string(p.ny));
+  if (static_cast<int>(p.column_params.size()) != p.ny)
+    throw_invalid("column_params", "has " + std::to_string(p.column_params.size()) + " entries, expected ny = " +
+                                       std::to_string(p.ny));
+  if (p.points.empty()) throw_invalid("points", "no operating points");
+  const int r = p.nu + p.ny;
+  for (size_t pi = 0; pi < p.points.size(); ++pi) {
+    const auto& pt = p.points[pi];
+    const std::string pf = "points[" + std::to_string(pi) + "]";
+    const Eigen::Index K = static_cast<Eigen::Index>(pt.samples.size());
+    if (static_cast<int>(pt.basis.size()) != p.ny || static_cast<int>(pt.lift.size()) != p.ny)
+      throw_invalid(pf + ".basis/lift", "need one entry per column (ny = " + std::to_string(p.ny) + ")");
+    for (int b = 0; b < p.ny; ++b) {
+      const std::string bf = pf + ".basis[" + std::to_string(b) + "]";
+      if (pt.basis[b].rows() != K)
+        throw_invalid(bf, "has " + std::to_string(pt.basis[b].rows()) + " rows, expected " + std::to_string(K) +
+                              " (samples)");
+      check_finite(pt.basis[b], bf);
+      if (pt.lift[b].rows() != p.column_params[b] || pt.lift[b].cols() != pt.basis[b].cols())
+        throw_invalid(pf + ".lift[" + std::to_string(b) + "]",
+                      "is " + std::to_string(pt.lift[b].rows()) + "x" + std::to_string(pt.lift[b].cols()) +
+                          ", expected " + std::to_string(p.column_params[b]) + "x" + std::to_string(pt.basis[b].cols()));
+      if (!pt.lift[b].allFinite()) throw_invalid(pf + ".lift[" + std::to_string(b) + "]", "is not finite");
+    }
+    for (Eigen::Index k = 0; k < K; ++k)
+      for (size_t j = 0; j < pt.samples[k].size(); ++j) {
+        const LmiBlock& lb = pt.samples[k][j];
+        const std::string f = pf + ".samples[" + std::to_string(k) + "][" + std::to_string(j) + "]";
+        const int n = lb.nz + p.ny;
+        if (lb.nz <= 0) throw_invalid(f + ".nz", "must be positive, got " + std::to_string(lb.nz));
+        if (lb.K.rows() != n || lb.K.cols() != r)
+          throw_invalid(f + ".K", "is " + std::to_string(lb.K.rows()) + "x" + std::to_string(lb.K.cols()) +
+                                      ", expected " + std::to_string(n) + "x" + std::to_string(r));
+        if (lb.F0.rows() != n || lb.F0.cols() != n)
+          throw_invalid(f + ".F0", "is " + std::to_string(lb.F0.rows()) + "x" + std::to_string(lb.F0.cols()) +
+                                       ", expected " + std::to_string(n) + "x" + std::to_string(n));
+        check_finite(lb.K, f + ".K");
+        check_finite(lb.F0, f + ".F0");
+        const double herm = (lb.F0 - lb.F0.adjoint()).norm();
+        if (herm > 1e-12 * (1 + lb.F0.norm()))
+          throw_invalid(f + ".F0", "is not Hermitian (|F0 - F0^H| = " + format_number(herm) + ")");
+        if (!(lb.weight >= 0) || !std::isfinite(lb.weight))
+          throw_invalid(f + ".weight", "must be finite and >= 0, got " + format_number(lb.weight));
+      }
+  }
+  const int np = num_params(p);
+  if (p.A_eq.rows() > 0 && p.A_eq.cols() != np)
+    throw_invalid("A_eq", "has " + std::to_string(p.A_eq.cols()) + " columns, expected " + std::to_string(np));
+  if (p.b_eq.size() != p.A_eq.rows())
+    throw_invalid("b_eq", "has " + std::to_string(p.b_eq.size()) + " entries, expected " + std::to_string(p.A_eq.rows()));
+  if (!p.A_eq.allFinite() || !p.b_eq.allFinite()) throw_invalid("A_eq/b_eq", "not finite");
+}
+
+Result solve(const FrequencyLmiProblem& p, const Options& options, const WarmStart* warm) {
+  validate(p);
+  Built B;
+  build(p, B);
+  WarmStart w;
+  const WarmStart* wp = nullptr;
+  if (warm && warm->x.size() > 0) {
+    Eigen::VectorXd xt = Eigen::VectorXd::Zero(B.map->num_shared());
+    if (warm->x.size() != num_params(p) && warm->x.size() != xt.size())
+      throw_invalid("warm.x", "has " + std::to_string(warm->x.size()) + " entries, expected " +
+                                  std::to_string(num_params(p)));
+    xt.head(warm->x.size()) = warm->x;
+    w.x = B.N.transpose() * (xt - B.xp);
+    if (warm->local.size() == B.core.blocks.size()) w.local = warm->local;
+    if (warm->Z.size() == B.core.blocks.size()) w.Z = warm->Z;
+    wp = &w;
+  }
+  detail::Workspace<cd> ws;
+  Result r = detail::run_ipm(B.core, options, wp, ws);
+  r.x = B.xp + B.N * r.x;
+  if (r.status == Status::Infeasible && !p.minimize_gamma) {
+    FrequencyLmiProblem g = p;
+    g.minimize_gamma = true;
+    const Result rg = solve(g, options);
+    if (rg.status == Status::Optimal) r.min_gamma = rg.objective;
+    r.message += "; min-gamma phase I: " + to_string(rg.status) + ", gamma* = " + std::to_string(rg.objective);
+  }
+  return r;
+}
+
+std::vector<Eigen::MatrixXcd> controller_factors(const FrequencyLmiProblem& p, const Eigen::VectorXd& x) {
+  validate(p);
+  FrequencyMap map(p);
+  Eigen::VectorXd xt = Eigen::VectorXd::Zero(map.num_shared());
+  if (x.size() != num_params(p) && x.size() != xt.size())
+    throw_invalid("x", "has " + std::to_string(x.size()) + " entries, expected " + std::to_string(num_params(p)));
+  xt.head(x.size()) = x;
+  std::vector<Eigen::VectorXd> u;
+  map.forward(xt, true, u, 1);
+  const int r = p.nu + p.ny, q = p.ny;
+  std::vector<Eigen::MatrixXcd> out;
+  for (const Eigen::VectorXd& uk : u) {
+    Eigen::MatrixXcd U(r, q);
+    for (int b = 0; b < q; ++b)
+      for (int i = 0; i < r; ++i) U(i, b) = cd(uk(i + r * b), uk(r * q + i + r * b));
+    out.push_back(U);
+  }
+  return out;
+}
+
+std::vector<double> scaled_min_eigenvalues(const FrequencyLmiProblem& p, const Result& res) {
+  validate(p);
+  Built B;
+  build(p, B);
+  if (res.x.size() != B.map->num_shared())
+    throw_invalid("result.x", "has " + std::to_string(res.x.size()) + " entries, expected " +
+                                  std::to_string(B.map->num_shared()));
+  std::vector<Eigen::VectorXd> u;
+  B.map->forward(res.x, true, u, 1);
+  std::vector<double> out;
+  for (size_t g = 0; g < B.core.group_blocks.size(); ++g)
+    for (int j : B.core.group_blocks[g]) {
+      Eigen::VectorXd l = Eigen::VectorXd::Zero(B.blocks[j]->num_local());
+      if (j < static_cast<int>(res.local.size()) && res.local[j].size() == l.size()) l = res.local[j];
+      Eigen::MatrixXcd F;
+      B.blocks[j]->value(u[g], l, F);
+      Eigen::SelfAdjointEigenSolver<Eigen::MatrixXcd> eig(F, Eigen::EigenvaluesOnly);
+      const double scale = std::max(1.0, eig.eigenvalues().cwiseAbs().maxCoeff());
+      out.push_back(eig.eigenvalues().minCoeff() / scale);
+    }
+  return out;
+}
+
+Eigen::VectorXd SdpaExport::params_from_sdpa(const Eigen::VectorXd& sdpa_x) const {
+  return x_p + N * sdpa_x.head(N.cols());
+}
+
+namespace {
+void add_embedded(SdpaProblem& sp, int matrix, int block, const Eigen::MatrixXcd& H, double sign) {
+  const int n = static_cast<int>(H.rows());
+  // [Re, -Im; Im, Re], upper triangle.
+  for (int c = 0; c < 2 * n; ++c)
+    for (int rr = 0; rr <= c; ++rr) {
+      const int i = rr % n, j = c % n;
+      const bool top = rr < n, left = c < n;
+      double v;
+      if (top == left) {
+        v = H(i, j).real();
+      } else if (top) {  // top-right: -Im
+        v = -H(i, j).imag();
+      } else {
+        v = H(i, j).imag();
+      }
+      v *= sign;
+      if (v != 0.0) sp.entries.push_back({matrix, block, rr, c, v});
+    }
+}
+}  // namespace
+
+SdpaExport to_sdpa(const FrequencyLmiProblem& p) {
+  validate(p);
+  Built B;
+  build(p, B);
+  SdpaExport ex;
+  ex.N = B.N;
+  ex.x_p = B.xp;
+  SdpaProblem& sp = ex.sdpa;
+  const int mz = static_cast<int>(B.N.cols());
+  const int nb = static_cast<int>(B.core.blocks.size());
+  std::vector<int> local_first(nb);
+  int m = mz;
+  for (int j = 0; j < nb; ++j) {
+    local_first[j] = m;
+    m += B.blocks[j]->num_local();
+  }
+  sp.num_variables = m;
+  sp.c = Eigen::VectorXd::Zero(m);
+  sp.c.head(mz) = B.core.c;
+  for (int j = 0; j < nb; ++j) sp.c.segment(local_first[j], B.blocks[j]->num_local()) = B.blocks[j]->local_cost();
+  sp.objective_offset = B.core.offset;
+  std::vector<int> group_of(nb);
+  for (size_t g = 0; g < B.core.group_blocks.size(); ++g)
+    for (int j : B.core.group_blocks[g]) group_of[j] = static_cast<int>(g);
+  for (int j = 0; j < nb; ++j) sp.block_sizes.push_back(2 * B.blocks[j]->size());
+  // F_0 (SDPA: Σ x_i F_i − F_0), so F_0 = −(constant part).
+  std::vector<Eigen::VectorXd> u;
+  B.reduced->forward(Eigen::VectorXd::Zero(mz), true, u, 1);
+  for (int j = 0; j < nb; ++j) {
+    Eigen::MatrixXcd F;
+    B.blocks[j]->value(u[group_of[j]], Eigen::VectorXd::Zero(B.blocks[j]->num_local()), F);
+    add_embedded(sp, 0, j, F, -1.0);
+  }
+  for (int i = 0; i < mz; ++i) {
+    B.reduced->forward(Eigen::VectorXd::Unit(mz, i), false, u, 1);
+    for (int j = 0; j < nb; ++j) {
+      Eigen::MatrixXcd F;
+      B.blocks[j]->apply(u[group_of[j]], Eigen::VectorXd::Zero(B.blocks[j]->num_local()), F);
+      add_embedded(sp, i + 1, j, F, 1.0);
+    }
+  }
+  for (int j = 0; j < nb; ++j) {
+    const int nl = B.blocks[j]->num_local();
+    const Eigen::VectorXd zero = Eigen::VectorXd::Zero(B.map->group_dim(group_of[j]));
+    for (int s = 0; s < nl; ++s) {
+      Eigen::MatrixXcd F;
+      B.blocks[j]->apply(zero, Eigen::VectorXd::Unit(nl, s), F);
+      add_embedded(sp, local_first[j] + s + 1, j, F, 1.0);
+    }
+  }
+  return ex;
+}
+
+SdpaProblem to_sdpa_lifted(const FrequencyLmiProblem& p) {
+  (void)p;
+  throw_invalid("to_sdpa_lifted", "not implemented yet");
+}
+
+}  // namespace fdtune::sdp

@@ -1,0 +1,89 @@
+#pragma once
+// Internal: the interior-point core shared by the generic and the structured modes.
+// Blocks see the shared variables x only through their group's coordinates u_g = P_g x (+ offset);
+// a CoordinateMap implements P, P^T and Σ P_g^T H_g P_g. See docs/SOLVER.md.
+
+#include "fdtune/engine/sdp/solver.h"
+
+#include <Eigen/Dense>
+
+#include <functional>
+#include <vector>
+
+namespace fdtune::sdp::detail {
+
+template <typename Scalar>
+using Mat = Eigen::Matrix<Scalar, Eigen::Dynamic, Eigen::Dynamic>;
+
+/// Runs fn(unit, worker) for unit in [0, units) on up to `threads` threads (dynamic assignment;
+/// worker in [0, threads) indexes per-thread scratch). The caller makes each unit write its own
+/// output, so results do not depend on the thread count.
+void parallel_for(int units, int threads, const std::function<void(int, int)>& fn);
+
+/// One Hermitian LMI F(u, l) = F0 + Σ_t u_t E_t + Σ_s l_s G_s ⪰ 0 in its group coordinates u
+/// and its own local variables l.
+template <typename Scalar>
+class Block {
+ public:
+  virtual ~Block() = default;
+  virtual int size() const = 0;
+  virtual int num_local() const = 0;
+  virtual const Eigen::VectorXd& local_cost() const = 0;
+  /// F(u, l) (u includes the map's offset).
+  virtual void value(const Eigen::VectorXd& u, const Eigen::VectorXd& l, Mat<Scalar>& F) const = 0;
+  /// Linear part: Σ du_t E_t + Σ dl_s G_s.
+  virtual void apply(const Eigen::VectorXd& du, const Eigen::VectorXd& dl, Mat<Scalar>& dF) const = 0;
+  /// gu_t += Re tr(E_t W); gl_s = Re tr(G_s W).
+  virtual void adjoint(const Mat<Scalar>& W, Eigen::VectorXd& gu, Eigen::VectorXd& gl) const = 0;
+  /// HKM Schur pieces H(a, b) = Re tr(E_a S^-1 E_b Z): Huu += uu part, Hul = ul part, Hll = ll part.
+  virtual void schur(const Mat<Scalar>& Sinv, const Mat<Scalar>& Z, Eigen::MatrixXd& Huu, Eigen::MatrixXd& Hul,
+                     Eigen::MatrixXd& Hll) const = 0;
+};
+
+/// x ↦ (u_g)_g and its adjoints.
+class CoordinateMap {
+ public:
+  virtual ~CoordinateMap() = default;
+  virtual int num_shared() const = 0;
+  virtual int num_groups() const = 0;
+  virtual int group_dim(int g) const = 0;
+  /// u_g = P_g x (+ offset_g if with_offset).
+  virtual void forward(const Eigen::VectorXd& x, bool with_offset, std::vector<Eigen::VectorXd>& u,
+                       int threads) const = 0;
+  /// g = Σ_g P_g^T gu_g.
+  virtual void adjoint(const std::vector<Eigen::VectorXd>& gu, Eigen::VectorXd& g, int threads) const = 0;
+  /// H = Σ_g P_g^T Hu_g P_g (only the lower triangle of each Hu_g need be valid; H full).
+  virtual void hessian(const std::vector<Eigen::MatrixXd>& Hu, Eigen::MatrixXd& H, int threads) const = 0;
+};
+
+template <typename Scalar>
+struct CoreProblem {
+  const CoordinateMap* map = nullptr;
+  Eigen::VectorXd c;                          ///< cost of the shared variables
+  double offset = 0;                          ///< added to both objectives
+  std::vector<const Block<Scalar>*> blocks;   ///< ordered by group
+  std::vector<std::vector<int>> group_blocks; ///< blocks of each group
+};
+
+/// Reusable storage (keep one across solves of the same size to avoid reallocation).
+template <typename Scalar>
+struct Workspace {
+  struct PerBlock {
+    Mat<Scalar> S, Z, Sinv, LS, LZ, F0, Rp, dS, dZ, dSa, dZa, W, tmp;
+    Eigen::VectorXd l, dl, rdl, gl, rl, yl;
+    Eigen::MatrixXd Hul, Hll, HllInvHlu;
+    Eigen::LLT<Eigen::MatrixXd> Hll_llt;
+  };
+  std::vector<PerBlock> blocks;
+  std::vector<Eigen::VectorXd> u, du, gu, rg;
+  std::vector<Eigen::MatrixXd> Hg;
+  Eigen::MatrixXd M;
+  Eigen::LLT<Eigen::MatrixXd> M_llt;
+  Eigen::VectorXd x, dx, rd, rhs, grad;
+};
+
+template <typename Scalar>
+Result run_ipm(const CoreProblem<Scalar>& problem, const Options& options, const WarmStart* warm,
+               Workspace<Scalar>& ws);
+
+}  // namespace fdtune::sdp::detail

@@ -1,0 +1,59 @@
+// fdtune sdp solve: output on a small file, JSON, usage errors.
+#include "fdtune/engine/sdp/sdpa_format.h"
+
+#include <gmock/gmock.h>
+#include <gtest/gtest.h>
+#include <nlohmann/json.hpp>
+
+#include <filesystem>
+#include <fstream>
+#include <sstream>
+
+namespace fdtune {
+int run_sdp_command(const std::vector<std::string>& args, std::ostream& out, std::ostream& err);
+}
+
+namespace {
+
+using ::testing::HasSubstr;
+
+std::string tiny_file() {
+  const std::string path = (std::filesystem::temp_directory_path() / "fdtune_sdp_cli_tiny.dat-s").string();
+  std::ofstream(path) << "\"min x1 s.t. [x1 1; 1 x2] >= 0, x2 <= 2\n2\n2\n2 -1\n1 0\n0 1 1 2 1\n0 2 1 1 -2\n"
+                         "1 1 1 1 1\n2 1 2 2 1\n2 2 1 1 -1\n";
+  return path;
+}
+
+TEST(SdpCli, SolvePrintsStatusObjectiveAndIterations) {
+  std::ostringstream out, err;
+  ASSERT_EQ(fdtune::run_sdp_command({"solve", tiny_file()}, out, err), 0) << err.str();
+  EXPECT_THAT(out.str(), HasSubstr("status: optimal"));
+  EXPECT_THAT(out.str(), HasSubstr("objective: 0.5"));
+  EXPECT_THAT(out.str(), HasSubstr("iterations:"));
+}
+
+TEST(SdpCli, JsonOutputHasTheOptimum) {
+  std::ostringstream out, err;
+  ASSERT_EQ(fdtune::run_sdp_command({"solve", tiny_file(), "--json", "--threads", "2"}, out, err), 0) << err.str();
+  const nlohmann::json j = nlohmann::json::parse(out.str());
+  EXPECT_EQ(j["status"], "optimal");
+  EXPECT_NEAR(j["objective"].get<double>(), 0.5, 1e-8);
+  EXPECT_NEAR(j["x"][1].get<double>(), 2.0, 1e-6);
+}
+
+TEST(SdpCli, UsageErrorsExitTwoWithOneLine) {
+  std::ostringstream out, err;
+  EXPECT_EQ(fdtune::run_sdp_command({"solve"}, out, err), 2);
+  EXPECT_THAT(err.str(), HasSubstr("fdtune: sdp: missing FILE.dat-s"));
+  err.str("");
+  EXPECT_EQ(fdtune::run_sdp_command({"solve", "/nonexistent.dat-s"}, out, err), 2);
+  EXPECT_THAT(err.str(), HasSubstr("cannot open '/nonexistent.dat-s'"));
+  err.str("");
+  EXPECT_EQ(fdtune::run_sdp_command({"solve", tiny_file(), "--threads", "x"}, out, err), 2);
+  EXPECT_THAT(err.str(), HasSubstr("--threads: expected a positive integer, got 'x'"));
+  err.str("");
+  EXPECT_EQ(fdtune::run_sdp_command({"frobnicate"}, out, err), 2);
+  EXPECT_THAT(err.str(), HasSubstr("unknown subcommand 'frobnicate'"));
+}
+
+}  // namespace

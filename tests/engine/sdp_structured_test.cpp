@@ -1,0 +1,189 @@
+// Structured mode: seeded synthetic instances (SISO and 3×3; H2, H∞, mixed; equalities; one
+// infeasible) against csdp and the generic mode on the exported SDPA file; block feasibility;
+// thread independence; warm start; bad input.
+#include "fdtune/engine/sdp/frequency_lmi.h"
+#include "fdtune/engine/sdp/sdpa_format.h"
+#include "fdtune/engine/sdp/synthetic.h"
+
+#include "sdp_csdp_util.h"
+#include "test_utilities.h"
+
+#include <gmock/gmock.h>
+#include <gtest/gtest.h>
+
+#include <filesystem>
+#include <string>
+
+namespace fdtune::sdp {
+namespace {
+
+using ::testing::HasSubstr;
+
+struct Case {
+  std::string name;
+  SyntheticOptions options;
+};
+
+SyntheticOptions opts(int outputs, int points, int freqs, int order, bool lpv, bool h2, bool hinf, bool integral,
+                      unsigned seed) {
+  SyntheticOptions o;
+  o.outputs = outputs;
+  o.points = points;
+  o.frequencies = freqs;
+  o.chain_order = order;
+  o.lpv = lpv;
+  o.h2 = h2;
+  o.hinf = hinf;
+  o.integral_action = integral;
+  o.seed = seed;
+  return o;
+}
+
+std::vector<Case> feasible_cases() {
+  return {
+      {"siso_h2", opts(1, 1, 30, 3, false, true, false, true, 1234)},
+      {"siso_hinf", opts(1, 2, 30, 3, true, false, true, true, 1235)},
+      {"siso_mixed", opts(1, 3, 25, 4, true, true, true, true, 1236)},
+      {"siso_mixed_no_eq", opts(1, 2, 25, 3, false, true, true, false, 1237)},
+      {"mimo_h2", opts(3, 1, 15, 2, false, true, false, true, 1238)},
+      {"mimo_hinf", opts(3, 2, 12, 2, true, false, true, true, 1239)},
+      {"mimo_mixed", opts(3, 2, 15, 2, true, true, true, true, 1240)},
+      {"mimo_mixed_no_eq", opts(3, 1, 15, 3, false, true, true, false, 1241)},
+      {"mimo_mixed_lpv3", opts(3, 3, 10, 2, true, true, true, true, 1242)},
+      {"siso_mixed_order6", opts(1, 2, 40, 6, true, true, true, true, 1243)},
+  };
+}
+
+std::string temp_file(const std::string& name) {
+  return (std::filesystem::temp_directory_path() / ("fdtune_sdp_struct_" + name + ".dat-s")).string();
+}
+
+TEST(SdpStructured, SeededInstancesAgreeWithCsdpAndSatisfyEveryBlock) {
+  const bool have_csdp = test::csdp_available();
+  for (const Case& c : feasible_cases()) {
+    SCOPED_TRACE(c.name);
+    const SyntheticInstance inst = make_synthetic_instance(c.options);
+    const Result r = solve(inst.problem);
+    ASSERT_EQ(r.status, Status::Optimal) << to_string(r.status) << " " << r.message;
+    EXPECT_LE(r.iterations, 60);
+    double worst = 1;
+    for (double v : scaled_min_eigenvalues(inst.problem, r)) worst = std::min(worst, v);
+    EXPECT_GE(worst, -1e-8) << "worst scaled min eigenvalue";
+    if (c.options.integral_action) {
+      const Eigen::VectorXd res = inst.problem.A_eq * r.x - inst.problem.b_eq;
+      EXPECT_LE(res.norm(), 1e-10 * (1 + r.x.norm()));
+    }
+    const SdpaExport ex = to_sdpa(inst.problem);
+    if (!have_csdp) continue;
+    const std::string file = temp_file(c.name);
+    write_sdpa_file(file, ex.sdpa);
+    const test::CsdpResult cs = test::run_csdp(file);
+    ASSERT_EQ(cs.return_code, 0) << cs.output.substr(0, 2000);
+    const double csdp_obj = cs.objective + ex.sdpa.objective_offset;
+    EXPECT_LE(std::abs(r.objective - csdp_obj), 1e-6 * std::max(1.0, std::abs(csdp_obj)))
+        << "structured " << r.objective << " csdp " << csdp_obj;
+    std::filesystem::remove(file);
+  }
+  if (!have_csdp) GTEST_SKIP() << "csdp not installed (/usr/bin/csdp): structured checks ran, csdp comparison skipped";
+}
+
+TEST(SdpStructured, GenericModeOnExportedFileGivesTheSameOptimum) {
+  const SyntheticInstance inst = make_synthetic_instance(opts(3, 2, 8, 2, true, true, true, true, 99));
+  const Result r = solve(inst.problem);
+  ASSERT_EQ(r.status, Status::Optimal) << r.message;
+  const SdpaExport ex = to_sdpa(inst.problem);
+  const Result g = solve(ex.sdpa);
+  ASSERT_EQ(g.status, Status::Optimal) << g.message;
+  EXPECT_LE(std::abs(r.objective - g.objective), 1e-7 * std::max(1.0, std::abs(g.objective)))
+      << "structured " << r.objective << " generic " << g.objective;
+  for (double v : block_min_eigenvalues(ex.sdpa, g.x)) EXPECT_GE(v, -1e-8);
+}
+
+TEST(SdpStructured, InfeasibleHinfBoundReportedByBothWithMinGamma) {
+  SyntheticOptions o = opts(3, 2, 12, 2, true, true, true, true, 4321);
+  o.hinf_gain = 20.0;  // |W2 T| ≤ 1 near DC with T(1) = I cannot hold
+  const SyntheticInstance inst = make_synthetic_instance(o);
+  const Result r = solve(inst.problem);
+  ASSERT_EQ(r.status, Status::Infeasible) << to_string(r.status) << " " << r.message;
+  EXPECT_GT(r.min_gamma, 1.0) << r.message;
+  if (!test::csdp_available()) GTEST_SKIP() << "csdp not installed (/usr/bin/csdp)";
+  const SdpaExport ex = to_sdpa(inst.problem);
+  const std::string file = temp_file("infeasible");
+  write_sdpa_file(file, ex.sdpa);
+  const test::CsdpResult cs = test::run_csdp(file);
+  EXPECT_EQ(cs.return_code, 2) << cs.output.substr(0, 2000);  // csdp "dual infeasible" = LMIs infeasible
+  std::filesystem::remove(file);
+}
+
+TEST(SdpStructured, OneAndTwoThreadsGiveTheSameResult) {
+  const SyntheticInstance inst = make_synthetic_instance(opts(3, 3, 40, 3, true, true, true, true, 77));
+  Options o1, o2;
+  o2.threads = 2;
+  const Result a = solve(inst.problem, o1), b = solve(inst.problem, o2);
+  ASSERT_EQ(a.status, Status::Optimal) << a.message;
+  ASSERT_EQ(a.iterations, b.iterations);
+  EXPECT_TRUE(test::CompareMatrices(a.x, b.x, 1e-10, test::Tolerance::Absolute));
+  EXPECT_TRUE(test::CompareScalars(a.objective, b.objective, 1e-10));
+}
+
+TEST(SdpStructured, WarmStartFromPreviousSolutionNeedsFewerIterations) {
+  SyntheticOptions o = opts(3, 2, 30, 3, true, true, true, true, 55);
+  const SyntheticInstance inst = make_synthetic_instance(o);
+  const Result cold = solve(inst.problem);
+  ASSERT_EQ(cold.status, Status::Optimal) << cold.message;
+  // The next design iteration: a slightly different specification, started from this solution.
+  o.hinf_gain = 1.05;
+  const SyntheticInstance next = make_synthetic_instance(o);
+  const Result next_cold = solve(next.problem);
+  WarmStart w{cold.x, cold.local, cold.Z};
+  const Result next_warm = solve(next.problem, {}, &w);
+  ASSERT_EQ(next_cold.status, Status::Optimal) << next_cold.message;
+  ASSERT_EQ(next_warm.status, Status::Optimal) << next_warm.message;
+  EXPECT_LT(next_warm.iterations, next_cold.iterations);
+  EXPECT_LE(std::abs(next_warm.objective - next_cold.objective), 1e-6 * std::max(1.0, std::abs(next_cold.objective)));
+}
+
+TEST(SdpStructured, CancellationAndIterationLimitAreReported) {
+  const SyntheticInstance inst = make_synthetic_instance(opts(1, 1, 20, 3, false, true, true, true, 3));
+  std::atomic<bool> cancel{true};
+  Options o;
+  o.cancel = &cancel;
+  EXPECT_EQ(solve(inst.problem, o).status, Status::Cancelled);
+  Options lim;
+  lim.max_iterations = 2;
+  int calls = 0;
+  lim.progress = [&](const IterationInfo&) { ++calls; };
+  const Result r = solve(inst.problem, lim);
+  EXPECT_EQ(r.status, Status::IterationLimit);
+  EXPECT_EQ(calls, 2);
+}
+
+TEST(SdpStructured, BadInputThrowsNamingTheValue) {
+  SyntheticInstance inst = make_synthetic_instance(opts(1, 1, 5, 2, false, true, true, true, 3));
+  auto message = [](const FrequencyLmiProblem& p) {
+    try {
+      solve(p);
+    } catch (const std::invalid_argument& e) {
+      return std::string(e.what());
+    }
+    return std::string("no exception");
+  };
+  FrequencyLmiProblem p = inst.problem;
+  p.points[0].samples[2][1].F0(0, 1) = 1.0;
+  EXPECT_THAT(message(p), HasSubstr("points[0].samples[2][1].F0: is not Hermitian"));
+  p = inst.problem;
+  p.points[0].samples[1][0].K(1, 0) = std::numeric_limits<double>::quiet_NaN();
+  EXPECT_THAT(message(p), HasSubstr("points[0].samples[1][0].K: entry (1, 0) is not finite"));
+  p = inst.problem;
+  p.points[0].basis[0].conservativeResize(3, Eigen::NoChange);
+  EXPECT_THAT(message(p), HasSubstr("points[0].basis[0]: has 3 rows, expected 5"));
+  p = inst.problem;
+  p.b_eq = Eigen::VectorXd::Ones(p.b_eq.size() + 1);
+  EXPECT_THAT(message(p), HasSubstr("b_eq: has"));
+  p = inst.problem;
+  p.points[0].samples[0][0].weight = -1;
+  EXPECT_THAT(message(p), HasSubstr("weight: must be finite and >= 0, got -1"));
+}
+
+}  // namespace
+}  // namespace fdtune::sdp
