@@ -5,9 +5,11 @@ find_package(Simbody 3.7 REQUIRED)
 
 set(SIMBODY_SOURCES
   src/simbody_check.cpp
+  src/cylindrical_arm.cpp
 )
 add_library(models
   src/cylindrical_kinematics.cpp
+  src/cylindrical_arm_parameters.cpp
   ${SIMBODY_SOURCES}
 )
 add_library(fdtune::models ALIAS models)

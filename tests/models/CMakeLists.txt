@@ -5,3 +5,4 @@ endfunction()
 
 fdtune_model_test(test_kinematics kinematics_test.cpp)
 fdtune_model_test(test_simbody_check simbody_check_test.cpp)
+fdtune_model_test(test_cylindrical_arm cylindrical_arm_test.cpp)
