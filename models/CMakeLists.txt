@@ -10,6 +10,7 @@ set(SIMBODY_SOURCES
 add_library(models
   src/cylindrical_kinematics.cpp
   src/cylindrical_arm_parameters.cpp
+  src/motor_driver.cpp
   ${SIMBODY_SOURCES}
 )
 add_library(fdtune::models ALIAS models)
