@@ -99,9 +99,9 @@ TEST(SdpStructured, GenericModeOnExportedFileGivesTheSameOptimum) {
   for (double v : block_min_eigenvalues(ex.sdpa, g.x)) EXPECT_GE(v, -1e-8);
 }
 
-TEST(SdpStructured, InfeasibleHinfBoundReportedByBothWithMinGamma) {
+TEST(SdpStructured, InfeasibleSensitivityBoundReportedByBothWithMinGamma) {
   SyntheticOptions o = opts(3, 2, 12, 2, true, true, true, true, 4321);
-  o.hinf_gain = 20.0;  // |W2 T| ≤ 1 near DC with T(1) = I cannot hold
+  o.sensitivity_weight = 2.0;  // |S| ≤ 1/2 at every frequency: forbidden by Bode's sensitivity integral
   const SyntheticInstance inst = make_synthetic_instance(o);
   const Result r = solve(inst.problem);
   ASSERT_EQ(r.status, Status::Infeasible) << to_string(r.status) << " " << r.message;

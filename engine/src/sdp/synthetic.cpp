@@ -153,6 +153,11 @@ SyntheticInstance make_synthetic_instance(const SyntheticOptions& o) {
         const Eigen::MatrixXcd G12 = W2 * P;
         blocks.push_back(make_lmi_block(LmiKind::Hinf, G11, G12, G22, Phic));
       }
+      if (o.sensitivity_weight > 0) {
+        const Eigen::MatrixXcd G11 = o.sensitivity_weight * Eigen::MatrixXcd::Identity(ny, ny);
+        const Eigen::MatrixXcd G12 = -o.sensitivity_weight * P;
+        blocks.push_back(make_lmi_block(LmiKind::Hinf, G11, G12, G22, Phic));
+      }
       pt.samples.push_back(std::move(blocks));
     }
     prob.points.push_back(std::move(pt));

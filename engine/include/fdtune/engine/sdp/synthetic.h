@@ -22,7 +22,10 @@ struct SyntheticOptions {
   bool lpv = true;                ///< C affine in σ (eq. 26)
   bool h2 = true, hinf = true;    ///< which blocks to generate
   bool integral_action = true;    ///< Y(1) = 0 for every σ
-  double hinf_gain = 1.0;         ///< scales W2 (a large value makes the H∞ bound infeasible)
+  double hinf_gain = 1.0;         ///< scales W2 of the robustness bound |W2 T|∞ ≤ 1
+  /// If > 0, adds an H∞ block |w S|∞ ≤ 1 on the sensitivity S = (I + P K)^-1 with constant w;
+  /// w > 1 asks |S| < 1 at every frequency, which Bode's integral forbids (infeasible instance).
+  double sensitivity_weight = 0.0;
   double sample_time = 1e-3;      ///< s
   unsigned seed = 1234;           ///< plant coupling directions
 };
