@@ -11,6 +11,7 @@ add_library(models
   src/cylindrical_kinematics.cpp
   src/cylindrical_arm_parameters.cpp
   src/motor_driver.cpp
+  src/cylindrical_rig.cpp
   ${SIMBODY_SOURCES}
 )
 add_library(fdtune::models ALIAS models)

@@ -54,8 +54,12 @@ void MotorDriver::set_gains(const MotorDriverGains& g) {
   gains_ = g;
 }
 
-void MotorDriver::reset(double measured) {
-  integral_ = derivative_ = last_output_ = s1_ = s2_ = 0.0;
+void MotorDriver::reset(double measured, double integral) {
+  derivative_ = last_output_ = s1_ = s2_ = 0.0;
+  integral_ = integral;
+  // Notch at DC has gain 1: start its states at the steady state of a constant input `integral`.
+  s2_ = (b2_ - a2_) * integral;
+  s1_ = (b1_ - a1_) * integral + s2_;
   last_measured_ = measured;
   started_ = true;
 }

@@ -39,7 +39,8 @@ class MotorDriver {
   const MotorDriverConfig& config() const { return config_; }
 
   /// Clears the states; `measured` is the current motor angle (rad), so the first derivative is 0.
-  void reset(double measured);
+  /// `integral` (N·m) preloads the integrator, e.g. with the torque that holds a load at rest.
+  void reset(double measured, double integral = 0.0);
   /// One driver tick: reference and measured motor angle (rad) → motor torque (N·m), limited.
   double update(double reference, double measured);
 

@@ -1,0 +1,125 @@
+#include "fdtune/models/cylindrical_rig.h"
+
+#include "fdtune/engine/types.h"
+
+#include <cmath>
+
+namespace fdtune::models {
+namespace {
+
+CylindricalArmGeometry geometry_of(const CylindricalArmParameters& p) {
+  CylindricalArmGeometry g;
+  g.l1 = p.l1;
+  g.l2 = p.l2;
+  g.l3 = p.l3;
+  return g;
+}
+
+MotorDriverConfig driver_config(const CylindricalRigOptions& o, const ArmJointParameters& j) {
+  if (!(o.outer_sample_time > 0.0) || !std::isfinite(o.outer_sample_time))
+    throw_invalid("outer_sample_time", "must be finite and > 0 s, got " + format_number(o.outer_sample_time));
+  if (o.driver_ticks_per_sample < 2)
+    throw_invalid("driver_ticks_per_sample",
+                  "must be ≥ 2 (the driver runs faster than the outer loop), got " +
+                      std::to_string(o.driver_ticks_per_sample));
+  MotorDriverConfig c;
+  c.sample_time = o.outer_sample_time / o.driver_ticks_per_sample;
+  c.torque_limit = j.torque_limit;
+  return c;
+}
+
+}  // namespace
+
+std::array<MotorDriverGains, 3> default_driver_gains(const CylindricalArmParameters& p) {
+  // Link inertias about each joint axis at the mid-range pose r = (l2 + l3)/2, h = l1 (point-mass
+  // estimates; the motor loop is collocated, so the exact value only shapes the bandwidth).
+  const double reach = 0.5 * (p.l2 + p.l3);
+  const double m_fore = p.links[2].mass + p.tool_mass;
+  const double link_inertia[3] = {
+      p.links[0].inertia_axis + (p.links[1].mass + m_fore + p.joints[2].rotor_mass) * reach * reach,
+      p.links[1].inertia_axis + p.links[1].mass * p.links[1].com_distance * p.links[1].com_distance +
+          (m_fore + p.joints[2].rotor_mass) * reach * reach,
+      p.links[2].inertia_axis + p.links[2].mass * p.links[2].com_distance * p.links[2].com_distance +
+          p.tool_mass * p.l3 * p.l3};
+  std::array<MotorDriverGains, 3> gains{};
+  const double w = 300.0;  // rad/s
+  for (std::size_t i = 0; i < 3; ++i) {
+    const double r = p.joints[i].gear_ratio;
+    const double j = p.joints[i].rotor_inertia + link_inertia[i] / (r * r);
+    gains[i].kp = j * w * w;
+    gains[i].kd = 2.0 * 0.7 * j * w;
+    gains[i].ki = gains[i].kp * w / 10.0;
+    gains[i].derivative_filter = 1.0 / (10.0 * w);
+  }
+  return gains;
+}
+
+CylindricalRig::CylindricalRig(const CylindricalArmParameters& parameters, const CylindricalRigOptions& options)
+    : parameters_(parameters),
+      options_(options),
+      geometry_(geometry_of(parameters)),
+      simulation_(parameters, options.simulation),
+      drivers_{MotorDriver(driver_config(options, parameters.joints[0]), options.gains[0]),
+               MotorDriver(driver_config(options, parameters.joints[1]), options.gains[1]),
+               MotorDriver(driver_config(options, parameters.joints[2]), options.gains[2])} {
+  geometry_.validate();
+}
+
+void CylindricalRig::set_compensation(std::function<std::array<double, 3>(const std::array<double, 3>&)> phi) {
+  compensation_ = std::move(phi);
+}
+
+void CylindricalRig::reset(const Eigen::Vector3d& y0) {
+  const Eigen::Vector3d q_ref = inverse_kinematics(geometry_, y0);
+  // Find the rest state whose motor angles equal the references R·q_ref (+ φ), so that the
+  // drivers start with zero error and the integrators hold the gravity load.
+  std::array<double, 3> q{q_ref[0], q_ref[1], q_ref[2]};
+  std::array<double, 3> hold{};
+  ArmState rest;
+  for (int it = 0; it < 20; ++it) {
+    rest = simulation_.equilibrium(q, &hold);
+    std::array<double, 3> target{};
+    const std::array<double, 3> phi = compensation_ ? compensation_(rest.v) : std::array<double, 3>{};
+    double change = 0.0;
+    for (std::size_t i = 0; i < 3; ++i) {
+      target[i] = parameters_.joints[i].gear_ratio * q_ref[static_cast<Eigen::Index>(i)] + phi[i];
+      const double dq = (target[i] - rest.v[i]) / parameters_.joints[i].gear_ratio;
+      q[i] += dq;
+      change = std::max(change, std::abs(dq));
+    }
+    if (change < 1e-15) break;
+  }
+  rest = simulation_.equilibrium(q, &hold);
+  simulation_.reset(rest, 0.0);
+  simulation_.set_motor_torques(hold);
+  for (std::size_t i = 0; i < 3; ++i) {
+    const double v = options_.quantize ? quantize_angle(rest.v[i], parameters_.joints[i].motor_encoder_counts)
+                                       : rest.v[i];
+    drivers_[i].reset(v, hold[i]);
+  }
+}
+
+Eigen::Vector3d CylindricalRig::step(const Eigen::Vector3d& u) {
+  const Eigen::Vector3d q_ref = inverse_kinematics(geometry_, u);
+  const double dt = options_.outer_sample_time / options_.driver_ticks_per_sample;
+  for (int tick = 0; tick < options_.driver_ticks_per_sample; ++tick) {
+    const ArmState s = simulation_.state();
+    const std::array<double, 3> phi = compensation_ ? compensation_(s.v) : std::array<double, 3>{};
+    std::array<double, 3> torque{};
+    for (std::size_t i = 0; i < 3; ++i) {
+      const ArmJointParameters& j = parameters_.joints[i];
+      const double measured = options_.quantize ? quantize_angle(s.v[i], j.motor_encoder_counts) : s.v[i];
+      torque[i] = drivers_[i].update(j.gear_ratio * q_ref[static_cast<Eigen::Index>(i)] + phi[i], measured);
+    }
+    simulation_.set_motor_torques(torque);
+    simulation_.advance(dt);
+  }
+  const ArmState s = simulation_.state();
+  Eigen::Vector3d q;
+  for (std::size_t i = 0; i < 3; ++i)
+    q[static_cast<Eigen::Index>(i)] =
+        options_.quantize ? quantize_angle(s.q[i], parameters_.joints[i].joint_encoder_counts) : s.q[i];
+  return forward_kinematics(geometry_, q);
+}
+
+}  // namespace fdtune::models
