@@ -94,7 +94,13 @@ StableDecomposition stable_decomposition(const StateSpace& sys, double margin) {
   const bool discrete = sys.is_discrete();
   check_margin(margin, discrete);
   const auto is_stable = [&](cd l) { return discrete ? std::abs(l) < 1.0 - margin : l.real() < -margin; };
-  const linalg::OrderedSchur s = linalg::ordered_schur(sys.A, is_stable);
+  linalg::OrderedSchur s;
+  try {
+    s = linalg::ordered_schur(sys.A, is_stable);
+  } catch (const std::invalid_argument& e) {
+    throw_invalid("margin", std::string("a complex pole pair straddles the stability margin (") + e.what() +
+                                "); margin = " + format_number(margin));
+  }
   const Eigen::Index n = sys.states(), ns = s.selected, nu = n - ns;
 
   // [T11 T12; 0 T22] → diag(T11, T22) by [I X; 0 I] with T11 X − X T22 + T12 = 0.

@@ -327,6 +327,15 @@ TEST(StableDecomposition, RejectsBadMargin) {
   EXPECT_THAT(message_of([&] { stable_decomposition(d, 1.0); }),
               HasSubstr("margin: must be < 1 for a discrete system (|λ| ≥ 1 - margin is unstable), got 1"));
   EXPECT_THAT(message_of([&] { hankel_singular_values(c, INFINITY); }), HasSubstr("margin: must be finite"));
+  // Poles straddling the margin 1e-15 apart cannot be decoupled.
+  MatrixXd a = MatrixXd::Zero(2, 2);
+  a(0, 0) = 1.0 - 1e-8 - 1e-15;
+  a(1, 1) = 1.0 - 1e-8;
+  a(0, 1) = 1.0;
+  const StateSpace close(a, MatrixXd::Ones(2, 1), MatrixXd::Ones(1, 2), MatrixXd::Zero(1, 1), kTs);
+  const std::string msg = message_of([&] { stable_decomposition(close, 1e-8); });
+  EXPECT_THAT(msg, HasSubstr("margin: stable and unstable poles are too close to be separated"));
+  EXPECT_THAT(msg, HasSubstr("margin = 1e-08"));
 }
 
 // ---------------------------------------------------------------------------------------------
