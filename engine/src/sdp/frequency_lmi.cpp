@@ -53,6 +53,13 @@ class FrequencyBlock final : public Block<cd> {
       F0_.topLeftCorner(nz_, nz_) += Eigen::MatrixXcd::Identity(nz_, nz_);
     }
     KH_ = K_.adjoint();
+    for (const Eigen::MatrixXcd& G : G_) {
+      std::vector<Nonzero> list;
+      for (int c = 0; c < nz_; ++c)
+        for (int a = 0; a < nz_; ++a)
+          if (G(a, c) != cd(0)) list.push_back({a, c, G(a, c)});
+      nonzeros_.push_back(list);
+    }
   }
   int size() const override { return n_; }
   int num_local() const override { return nl_; }
@@ -132,20 +139,29 @@ class FrequencyBlock final : public Block<cd> {
       return;
     }
     // Cross terms with the top-left directions: Re tr(L_t V_s), V_s = S^-1 G_s Z + Z G_s S^-1.
+    // Only rows nz.. of V_s matter; with G_s = Σ g e_a e_c^T (its few nonzeros),
+    // V_s.bottomRows(q) K = Σ g (Sinv_21[:, a] (Z_1: K)[c, :] + Z_21[:, a] (Sinv_1: K)[c, :]).
     Eigen::MatrixXd cross(2 * rq, ne), ee(ne, ne);
-    const Eigen::MatrixXcd S11 = Sinv.topLeftCorner(nz_, nz_), Z11 = Z.topLeftCorner(nz_, nz_);
+    const Eigen::MatrixXcd ZK = Z.topRows(nz_) * K_, SK = Sinv.topRows(nz_) * K_;  // nz × r
+    Eigen::MatrixXcd Mv(q_, r_);
     for (int s = 0; s < ne; ++s) {
-      // Only rows nz.. of V_s matter: V_s.bottomRows(q) = Sinv_21 G Z_1: + Z_21 G Sinv_1:
-      const Eigen::MatrixXcd Vb = Sinv.bottomLeftCorner(q_, nz_) * G_[s] * Z.topRows(nz_) +
-                                  Z.bottomLeftCorner(q_, nz_) * G_[s] * Sinv.topRows(nz_);
-      const Eigen::MatrixXcd Mv = Vb * K_;  // q × r
+      Mv.setZero();
+      for (const Nonzero& nzv : nonzeros_[s]) {
+        Mv.noalias() += nzv.g * (Sinv.col(nzv.a).tail(q_) * ZK.row(nzv.c));
+        Mv.noalias() += nzv.g * (Z.col(nzv.a).tail(q_) * SK.row(nzv.c));
+      }
       for (int b = 0; b < q_; ++b)
         for (int i = 0; i < r_; ++i) {
           cross(i + r_ * b, s) = Mv(b, i).real();
           cross(rq + i + r_ * b, s) = -Mv(b, i).imag();
         }
-      const Eigen::MatrixXcd T = S11 * G_[s] * Z11;
-      for (int s2 = 0; s2 < ne; ++s2) ee(s2, s) = (G_[s2].array() * T.transpose().array()).sum().real();
+      // Re tr(G_s2 S11 G_s Z11) = Σ g2 g S11(c2, a) Z11(c, a2)
+      for (int s2 = 0; s2 < ne; ++s2) {
+        cd acc = 0;
+        for (const Nonzero& x : nonzeros_[s])
+          for (const Nonzero& y : nonzeros_[s2]) acc += y.g * x.g * Sinv(y.c, x.a) * Z(x.c, y.a);
+        ee(s2, s) = acc.real();
+      }
     }
     const Eigen::MatrixXd ees = 0.5 * (ee + ee.transpose());
     if (gamma_) {
@@ -171,7 +187,12 @@ class FrequencyBlock final : public Block<cd> {
   Eigen::MatrixXcd K_, KH_, F0_;
   bool gamma_;
   int gcoord_;
+  struct Nonzero {
+    int a, c;
+    cd g;
+  };
   std::vector<Eigen::MatrixXcd> G_;
+  std::vector<std::vector<Nonzero>> nonzeros_;
   Eigen::VectorXd cost_;
 };
 
