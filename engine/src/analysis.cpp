@@ -398,9 +398,9 @@ double h2_squared_sampled(const FrequencyResponse& g) {
     const double f1 = g.data[static_cast<std::size_t>(k + 1)].squaredNorm();
     integral += 0.5 * (f0 + f1) * (g.frequencies(k + 1) - g.frequencies(k));
   }
-  // Both signs of ω: 2 × the one-sided integral.
-  const double scale = g.sample_time > 0.0 ? 2.0 * kPi * g.sample_time : 2.0 * kPi;
-  return 2.0 * integral / scale;
+  // Both signs of ω: 2 × the one-sided integral; Ts/(2π) for sampled data (θ = ω·Ts).
+  const double scale = g.sample_time > 0.0 ? g.sample_time / (2.0 * kPi) : 1.0 / (2.0 * kPi);
+  return 2.0 * integral * scale;
 }
 
 Margins margins(const FrequencyResponse& loop) {

@@ -9,11 +9,15 @@ namespace {
 
 std::string indexed(const std::string& field, std::size_t i) { return field + "[" + std::to_string(i) + "]"; }
 
+bool is_finite(double v) { return std::isfinite(v); }
+// Checks both parts: std::abs of a finite complex number can overflow to inf.
+bool is_finite(cd v) { return std::isfinite(v.real()) && std::isfinite(v.imag()); }
+
 template <typename Matrix>
 void check_finite(const Matrix& m, const std::string& field) {
   for (Eigen::Index i = 0; i < m.rows(); ++i)
     for (Eigen::Index j = 0; j < m.cols(); ++j)
-      if (!std::isfinite(std::abs(m(i, j))))
+      if (!is_finite(m(i, j)))
         throw_invalid(field, "entry (" + std::to_string(i) + "," + std::to_string(j) + ") is not finite");
 }
 

@@ -5,6 +5,7 @@
 #include <Eigen/Eigenvalues>
 
 #include <cmath>
+#include <limits>
 #include <string>
 
 namespace fdtune {
@@ -136,18 +137,59 @@ cd frequency_point(double omega, double sample_time) {
 FrequencyEvaluator::FrequencyEvaluator(const StateSpace& sys) : sys_(sys) {
   sys_.validate();
   const Eigen::Index n = sys_.states();
-  if (n > 0) {
-    Eigen::HessenbergDecomposition<MatrixXd> hd(sys_.A);
-    hessenberg_ = hd.matrixH();
-    const MatrixXd q = hd.matrixQ();
-    qtb_ = q.transpose() * sys_.B;
-    cq_ = sys_.C * q;
-  }
+  if (n == 0) return;
+  Eigen::HessenbergDecomposition<MatrixXd> hd(sys_.A);
+  hessenberg_ = hd.matrixH();
+  const MatrixXd q = hd.matrixQ();
+  qtb_ = q.transpose() * sys_.B;
+  cq_ = sys_.C * q;
   work_.resize(n, n);
   rhs_.resize(n, sys_.inputs());
+
+  Eigen::EigenSolver<MatrixXd> es(sys_.A, true);
+  if (es.info() != Eigen::Success) return;
+  const MatrixXcd v = es.eigenvectors();
+  Eigen::JacobiSVD<MatrixXcd> svd(v);
+  const VectorXd sv = svd.singularValues();
+  const double kappa = sv[sv.size() - 1] > 0.0 ? sv[0] / sv[sv.size() - 1] : INFINITY;
+  if (!(kappa <= kModalConditionLimit)) return;
+  const Eigen::PartialPivLU<MatrixXcd> lu(v);
+  modal_ = true;
+  norm_a_ = sys_.A.norm();
+  modal_error_factor_ = std::numeric_limits<double>::epsilon() * (kappa + static_cast<double>(n));
+  eigenvalues_ = es.eigenvalues();
+  cv_ = sys_.C.cast<cd>() * v;
+  vib_ = lu.solve(sys_.B.cast<cd>());
 }
 
 void FrequencyEvaluator::evaluate(cd point, MatrixXcd& out) const {
+  if (!modal_) {
+    evaluate_hessenberg(point, out);
+    return;
+  }
+  out = sys_.D.cast<cd>();
+  const Eigen::Index n = eigenvalues_.size(), ny = out.rows(), nu = out.cols();
+  // Σ |terms| bounds the rounding error of the modal sum; where the terms cancel (e.g. far above
+  // the poles of a high-relative-degree system) the point is redone in Hessenberg form.
+  double magnitude = 0.0;
+  for (Eigen::Index i = 0; i < n; ++i) {
+    const cd d = 1.0 / (point - eigenvalues_[i]);
+    // Eigenvalue error ~ eps·κ·‖A‖ perturbs 1/(p - λ) relatively by ‖A‖·|d| (matters near resonances).
+    const double weight = 1.0 + norm_a_ * std::abs(d);
+    for (Eigen::Index c = 0; c < nu; ++c) {
+      const cd s = d * vib_(i, c);
+      for (Eigen::Index r = 0; r < ny; ++r) {
+        const cd term = cv_(r, i) * s;
+        out(r, c) += term;
+        magnitude += weight * (std::abs(term.real()) + std::abs(term.imag()));
+      }
+    }
+  }
+  const double result = out.cwiseAbs().sum();
+  if (!(modal_error_factor_ * magnitude <= kModalRelativeAccuracy * result)) evaluate_hessenberg(point, out);
+}
+
+void FrequencyEvaluator::evaluate_hessenberg(cd point, MatrixXcd& out) const {
   const Eigen::Index n = hessenberg_.rows();
   const Eigen::Index m = qtb_.cols();
   out = sys_.D.cast<cd>();

@@ -163,7 +163,7 @@ TEST(Analysis, H2SampledMatchesGramian) {
     EXPECT_TRUE(CompareScalars(h2c, exact_c, 1e-5)) << "trial " << trial;
     worst_c = std::max(worst_c, std::abs(h2c / exact_c - 1.0));
 
-    // Discrete: eq. (20) is 1/(2π Ts) ∫ over ω ∈ [-π/Ts, π/Ts], i.e. Ts⁻² Σ_k ||h[k]||²_F = Ts⁻² tr(C P Cᵀ + D Dᵀ).
+    // Discrete: Ts/(2π) ∫ over ω ∈ [-π/Ts, π/Ts] = Σ_k ||h[k]||²_F = tr(C P Cᵀ + D Dᵀ).
     const double ts = 1e-2;
     const StateSpace d = random_stable(rng, 3 + trial % 3, 2, 1 + trial % 2, ts);
     const double exact_d = (d.C * gramian(d) * d.C.transpose() + d.D * d.D.transpose()).trace();
@@ -171,8 +171,8 @@ TEST(Analysis, H2SampledMatchesGramian) {
     VectorXd w = log_grid(1e-8 * kPi / ts, kPi / ts, 80000);
     w(w.size() - 1) = kPi / ts;
     const double h2d = h2_squared_sampled(frequency_response(d, w));
-    EXPECT_TRUE(CompareScalars(h2d * ts * ts, exact_d, 1e-5)) << "trial " << trial;
-    worst_d = std::max(worst_d, std::abs(h2d * ts * ts / exact_d - 1.0));
+    EXPECT_TRUE(CompareScalars(h2d, exact_d, 1e-5)) << "trial " << trial;
+    worst_d = std::max(worst_d, std::abs(h2d / exact_d - 1.0));
   }
   std::printf("h2: worst relative error continuous %.3g, discrete %.3g (tol 1e-5)\n", worst_c, worst_d);
 }

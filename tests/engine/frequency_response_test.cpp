@@ -4,6 +4,7 @@
 #include <gtest/gtest.h>
 
 #include <cmath>
+#include <limits>
 #include <numbers>
 
 namespace fdtune {
@@ -38,6 +39,14 @@ std::string rejection(const FrequencyResponseSet& s) {
 }
 
 TEST(FrequencyResponseSet, ValidSetIsAccepted) { EXPECT_EQ(rejection(valid_set()), "accepted"); }
+
+TEST(FrequencyResponseSet, HugeFiniteEntriesAreAccepted) {
+  // |max + j·max| overflows to inf, but both parts are finite numbers.
+  auto s = valid_set();
+  const double big = std::numeric_limits<double>::max();
+  s.operating_points[0].response[0](0, 0) = cd(big, big);
+  EXPECT_EQ(rejection(s), "accepted");
+}
 
 TEST(FrequencyResponseSet, ConvertsHertzToRadPerSecond) {
   FrequencyResponseSet s = valid_set();

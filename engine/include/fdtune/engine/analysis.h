@@ -23,12 +23,11 @@ PeakGain hinf_peak(const FrequencyResponse& g);
 /// relative accuracy `tol`.
 PeakGain hinf_norm(const StateSpace& sys, double tol = 1e-10);
 
-/// Sampled H2 norm squared by the trapezoid rule, normalised as robotic-arm eq. (20):
-/// ||T||² ≈ 1/(2π·Ts) ∫_Ω tr(T* T) dω over both signs of ω (i.e. 2× the one-sided integral)
-/// for sampled data; for continuous data 1/(2π) ∫ over both signs.
-/// The integral runs over the grid only (no extrapolation to 0, π/Ts or ∞). With ω in rad/s over
-/// [-π/Ts, π/Ts], eq. (20) equals Ts⁻² · Σ_k ||h[k]||²_F, i.e. Ts⁻² times the usual discrete-time H2 norm
-/// squared (which is Ts/(2π) ∫ dω); the continuous value is the usual H2 norm squared.
+/// Sampled H2 norm squared by the trapezoid rule over the grid (no extrapolation beyond it):
+/// ||T||² ≈ Ts/(2π) ∫ tr(T* T) dω over ω ∈ [-π/Ts, π/Ts] (2× the one-sided integral) for sampled
+/// data, 1/(2π) ∫ for continuous data — the usual H2 norm squared (Σ_k ||h[k]||²_F, resp. ∫||h||²).
+/// The robotic-arm eq. (20) as extracted reads 1/(2π·Ts) ∫ dω, which is Ts⁻² times this with ω in
+/// rad/s (a constant factor: the same minimiser); fdtune uses the scaling that equals the time-domain norm.
 double h2_squared_sampled(const FrequencyResponse& g);
 
 /// Classical SISO margins. Infinite margins are +inf; absent crossovers are NaN.

@@ -61,19 +61,42 @@ FrequencyResponse frequency_response(const StateSpace& sys, const VectorXd& freq
 /// Frequency response at one complex point s (or z): C (sI - A)^{-1} B + D.
 MatrixXcd evaluate(const StateSpace& sys, cd point);
 
-/// Reusable evaluator: the Hessenberg reduction is done once in the constructor.
+/// Reusable evaluator of C (pI - A)^{-1} B + D at many points p.
+///
+/// When A is diagonalisable with a well-conditioned eigenvector matrix V (κ(V) ≤
+/// `kModalConditionLimit`), the modal form C V (pI - Λ)^{-1} V^{-1} B + D costs O(nx·ny·nu) per
+/// point. Its rounding error is estimated at every point by eps·(κ(V) + nx)·Σ|terms|·(1 + ‖A‖/|p - λ|)
+/// (the last factor covers eigenvalue errors near lightly damped poles); where that estimate
+/// exceeds `kModalRelativeAccuracy` of the result (the terms cancel), and always when V is
+/// ill-conditioned, the point is evaluated from the Hessenberg form of A (orthogonal reduction done
+/// once, one O(nx²·nu) Hessenberg solve per point).
+/// Not thread-safe (internal workspace): use one evaluator per thread.
 class FrequencyEvaluator {
  public:
+  static constexpr double kModalConditionLimit = 1e5;
+  static constexpr double kModalRelativeAccuracy = 1e-11;
+
   explicit FrequencyEvaluator(const StateSpace& sys);
   /// Response at complex point s (continuous) or z (discrete) into `out` (ny×nu, resized).
+  /// At a pole the result is not finite.
   void evaluate(cd point, MatrixXcd& out) const;
   const StateSpace& system() const { return sys_; }
+  /// True if the modal (diagonal) form is used.
+  bool modal() const { return modal_; }
 
  private:
+  void evaluate_hessenberg(cd point, MatrixXcd& out) const;
+
   StateSpace sys_;
-  MatrixXd hessenberg_;  ///< Q^T A Q
-  MatrixXd qtb_;         ///< Q^T B
-  MatrixXd cq_;          ///< C Q
+  bool modal_ = false;
+  double modal_error_factor_ = 0.0;  ///< eps·(κ(V) + nx)
+  double norm_a_ = 0.0;              ///< ‖A‖_F
+  VectorXcd eigenvalues_;  ///< Λ (modal form)
+  MatrixXcd cv_;           ///< C V
+  MatrixXcd vib_;          ///< V^{-1} B
+  MatrixXd hessenberg_;    ///< Qᵀ A Q
+  MatrixXd qtb_;           ///< Qᵀ B
+  MatrixXd cq_;            ///< C Q
   mutable MatrixXcd work_;
   mutable MatrixXcd rhs_;
 };

@@ -1,0 +1,90 @@
+// Frequency response of 15 state-space models (3x3, order 18, discrete, Ts = 1 ms) on 500
+// log-spaced frequencies: fdtune's Hessenberg evaluator against a dense LU solve per frequency
+// (the baseline), in the same run. Prints a Markdown table for BENCHMARKS.md.
+#include "fdtune/engine/lti.h"
+
+#include <algorithm>
+#include <chrono>
+#include <cmath>
+#include <cstdio>
+#include <numbers>
+#include <random>
+#include <vector>
+
+using namespace fdtune;
+
+namespace {
+
+StateSpace random_discrete(std::mt19937& rng, int n, int ny, int nu, double ts) {
+  std::normal_distribution<double> g;
+  MatrixXd a(n, n), b(n, nu), c(ny, n), d(ny, nu);
+  for (auto* m : {&a, &b, &c, &d})
+    for (Eigen::Index i = 0; i < m->rows(); ++i)
+      for (Eigen::Index j = 0; j < m->cols(); ++j) (*m)(i, j) = g(rng);
+  a *= 0.98 / a.eigenvalues().cwiseAbs().maxCoeff();
+  return StateSpace(a, b, c, d, ts);
+}
+
+template <typename F>
+double median_ms(F&& f, int repeats) {
+  std::vector<double> t;
+  for (int r = 0; r < repeats; ++r) {
+    const auto t0 = std::chrono::steady_clock::now();
+    f();
+    t.push_back(std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count());
+  }
+  std::sort(t.begin(), t.end());
+  return t[t.size() / 2];
+}
+
+}  // namespace
+
+int main() {
+  const int models = 15, order = 18, nf = 500, repeats = 21;
+  const double ts = 1e-3;
+  std::mt19937 rng(2024);
+  std::vector<StateSpace> sys;
+  for (int i = 0; i < models; ++i) sys.push_back(random_discrete(rng, order, 3, 3, ts));
+  VectorXd w(nf);
+  for (int k = 0; k < nf; ++k) w[k] = 1.0 * std::pow(std::numbers::pi / ts / 1.0, double(k) / (nf - 1));
+
+  double checksum = 0.0, worst = 0.0;
+  const double t_fdtune = median_ms(
+      [&] {
+        for (const auto& s : sys) {
+          const FrequencyResponse r = frequency_response(s, w);
+          checksum += std::abs(r.data.back()(0, 0));
+        }
+      },
+      repeats);
+  const double t_dense = median_ms(
+      [&] {
+        for (const auto& s : sys) {
+          const MatrixXcd a = s.A.cast<cd>(), b = s.B.cast<cd>(), c = s.C.cast<cd>(), d = s.D.cast<cd>();
+          for (int k = 0; k < nf; ++k) {
+            const cd z = frequency_point(w[k], ts);
+            const MatrixXcd m = z * MatrixXcd::Identity(order, order) - a;
+            const MatrixXcd g = c * m.partialPivLu().solve(b) + d;
+            checksum += std::abs(g(0, 0));
+          }
+        }
+      },
+      repeats);
+  // Agreement between the two methods (so the speed comparison is between equal answers).
+  for (const auto& s : sys) {
+    const FrequencyResponse r = frequency_response(s, w);
+    for (int k = 0; k < nf; k += 7) {
+      const cd z = frequency_point(w[k], ts);
+      const MatrixXcd m = z * MatrixXcd::Identity(order, order) - s.A.cast<cd>();
+      const MatrixXcd g = s.C.cast<cd>() * m.partialPivLu().solve(s.B.cast<cd>()) + s.D.cast<cd>();
+      worst = std::max(worst, (r.data[k] - g).norm() / g.norm());
+    }
+  }
+  std::printf("| method | 15 models x 500 frequencies (3x3, order 18) | per model-frequency |\n");
+  std::printf("|---|---|---|\n");
+  std::printf("| fdtune Hessenberg (`frequency_response`) | %.3f ms | %.3f us |\n", t_fdtune, 1e3 * t_fdtune / (models * nf));
+  std::printf("| baseline: dense LU per frequency | %.3f ms | %.3f us |\n", t_dense, 1e3 * t_dense / (models * nf));
+  std::printf("\nspeed-up %.1fx; goal <= 5 ms: %s; max relative difference between methods %.2e (checksum %.6g)\n",
+              t_dense / t_fdtune, t_fdtune <= 5.0 ? "met" : "NOT met", worst, checksum);
+  return 0;
+}
