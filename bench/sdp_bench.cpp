@@ -1,0 +1,165 @@
+// Benchmarks of the structured interior-point solver (issue 4). Prints Markdown tables for
+// BENCHMARKS.md. Usage: bench_sdp [paper] [side] [scaling] [sdpa]   (default: paper side scaling)
+#include "fdtune/engine/sdp/frequency_lmi.h"
+#include "fdtune/engine/sdp/sdpa_format.h"
+#include "fdtune/engine/sdp/synthetic.h"
+
+#include <sys/resource.h>
+
+#include <array>
+#include <chrono>
+#include <cstdio>
+#include <cstdlib>
+#include <filesystem>
+#include <set>
+#include <string>
+
+using namespace fdtune::sdp;
+
+namespace {
+
+double now() { return std::chrono::duration<double>(std::chrono::steady_clock::now().time_since_epoch()).count(); }
+
+double peak_rss_mb() {
+  rusage ru{};
+  getrusage(RUSAGE_SELF, &ru);
+  return ru.ru_maxrss / 1024.0;
+}
+
+SyntheticOptions paper_options(int points, int freqs) {
+  SyntheticOptions o;
+  o.outputs = 3;
+  o.points = points;
+  o.frequencies = freqs;
+  o.chain_order = 6;  // order 18
+  o.lpv = true;
+  o.h2 = o.hinf = true;
+  o.integral_action = true;
+  return o;
+}
+
+struct Run {
+  Result r;
+  double wall = 0;
+};
+
+Run timed_solve(const FrequencyLmiProblem& p, int threads) {
+  Options o;
+  o.threads = threads;
+  const double t = now();
+  Run run{solve(p, o), 0};
+  run.wall = now() - t;
+  return run;
+}
+
+/// Runs an external solver, returns wall time and the captured output.
+double run_external(const std::string& cmd, std::string& output) {
+  const double t = now();
+  FILE* pipe = popen((cmd + " 2>&1").c_str(), "r");
+  std::array<char, 4096> buf{};
+  output.clear();
+  while (pipe && fgets(buf.data(), buf.size(), pipe)) output += buf.data();
+  if (pipe) pclose(pipe);
+  return now() - t;
+}
+
+double parse_after(const std::string& text, const std::string& key) {
+  const size_t pos = text.find(key);
+  if (pos == std::string::npos) return std::nan("");
+  size_t p = pos + key.size();
+  while (p < text.size() && (text[p] == ' ' || text[p] == '=')) ++p;
+  return std::strtod(text.c_str() + p, nullptr);
+}
+
+void paper() {
+  const SyntheticInstance inst = make_synthetic_instance(paper_options(15, 500));
+  std::printf("### Paper-size convex step (15 points x 500 frequencies, 3x3, order 18, LPV, H2 + Hinf, Y(1)=0)\n\n");
+  std::printf("%d parameters (%d after the %d equalities), %zu samples, %zu LMI blocks (6x6 complex)\n\n",
+              num_params(inst.problem), num_params(inst.problem) - static_cast<int>(inst.problem.A_eq.rows()),
+              static_cast<int>(inst.problem.A_eq.rows()), size_t(15 * 500), size_t(2 * 15 * 500));
+  std::printf("| threads | status | iterations | wall time (s) | time / iteration (ms) | Newton assembly+solve / it (ms) | objective | peak RSS (MB) |\n");
+  std::printf("|---|---|---|---|---|---|---|---|\n");
+  for (int threads : {1, 2}) {
+    const Run run = timed_solve(inst.problem, threads);
+    std::printf("| %d | %s | %d | %.3f | %.1f | %.1f | %.10g | %.0f |\n", threads, to_string(run.r.status).c_str(),
+                run.r.iterations, run.wall, 1e3 * run.wall / std::max(1, run.r.iterations),
+                1e3 * run.r.newton_time_s / std::max(1, run.r.iterations), run.r.objective, peak_rss_mb());
+    std::fflush(stdout);
+  }
+  std::printf("\n");
+}
+
+void side_by_side() {
+  const SyntheticInstance inst = make_synthetic_instance(paper_options(3, 100));
+  const std::string file = (std::filesystem::temp_directory_path() / "fdtune_bench_3x100.dat-s").string();
+  const SdpaExport ex = to_sdpa(inst.problem);
+  write_sdpa_file(file, ex.sdpa, "fdtune bench: 3 points x 100 frequencies, order 18");
+  const Run st = timed_solve(inst.problem, 2);
+  const SdpaProblem sp = read_sdpa_file(file);
+  Options o;
+  o.threads = 2;
+  double t = now();
+  const Result gen = solve(sp, o);
+  const double gen_wall = now() - t;
+  std::string out;
+  const double csdp_wall = run_external("/usr/bin/csdp " + file, out);
+  const double csdp_obj = parse_after(out, "Dual objective value:") + ex.sdpa.objective_offset;
+  std::printf("### Side by side: 3 points x 100 frequencies (order 18), same SDPA file (%d variables, %zu blocks 12x12)\n\n",
+              sp.num_variables, sp.block_sizes.size());
+  std::printf("| solver | status | iterations | wall time (s) | ratio to structured | optimum | rel. diff to csdp |\n");
+  std::printf("|---|---|---|---|---|---|---|\n");
+  auto rel = [&](double v) { return std::abs(v - csdp_obj) / std::max(1.0, std::abs(csdp_obj)); };
+  std::printf("| fdtune structured (2 threads) | %s | %d | %.3f | 1 | %.10g | %.1e |\n", to_string(st.r.status).c_str(),
+              st.r.iterations, st.wall, st.r.objective, rel(st.r.objective));
+  std::printf("| fdtune sdp solve (generic, 2 threads) | %s | %d | %.3f | %.1f | %.10g | %.1e |\n",
+              to_string(gen.status).c_str(), gen.iterations, gen_wall, gen_wall / st.wall, gen.objective, rel(gen.objective));
+  std::printf("| csdp 6.2 | %s | - | %.3f | %.1f | %.10g | 0 |\n\n",
+              out.find("Success") != std::string::npos ? "success" : "see log", csdp_wall, csdp_wall / st.wall, csdp_obj);
+  std::filesystem::remove(file);
+}
+
+void scaling() {
+  std::printf("### Scaling (15 points, 3x3, order 18, LPV, H2 + Hinf; frequencies per point varied; 2 threads)\n\n");
+  std::printf("| blocks | iterations | wall time (s) | time / iteration (ms) | time / iteration / block (us) |\n");
+  std::printf("|---|---|---|---|---|\n");
+  for (int f : {50, 100, 200, 500, 1000}) {
+    const SyntheticInstance inst = make_synthetic_instance(paper_options(15, f));
+    const Run run = timed_solve(inst.problem, 2);
+    const int blocks = 2 * 15 * f;
+    const double per_it = run.wall / std::max(1, run.r.iterations);
+    std::printf("| %d | %d | %.3f | %.2f | %.3f |\n", blocks, run.r.iterations, run.wall, 1e3 * per_it,
+                1e6 * per_it / blocks);
+    std::fflush(stdout);
+  }
+  std::printf("\n");
+}
+
+void sdpa_paper() {
+  const SyntheticInstance inst = make_synthetic_instance(paper_options(15, 500));
+  const std::string file = (std::filesystem::temp_directory_path() / "fdtune_bench_lifted.dat-s").string();
+  write_sdpa_file(file, to_sdpa_lifted(inst.problem), "fdtune bench: lifted paper-size problem");
+  const Run st = timed_solve(inst.problem, 2);
+  std::string out;
+  const std::string result = file + ".out";
+  const double wall = run_external("/usr/bin/sdpa -ds " + file + " -o " + result + " -pt 0", out);
+  std::string text;
+  run_external("cat " + result, text);
+  const double obj = parse_after(text, "objValPrimal");
+  std::printf("### Paper size against sdpa (lifted export)\n\n| solver | wall time (s) | ratio | optimum |\n|---|---|---|---|\n");
+  std::printf("| fdtune structured (2 threads) | %.3f | 1 | %.10g |\n", st.wall, st.r.objective);
+  std::printf("| sdpa 7 (lifted file) | %.1f | %.0f | %.10g |\n\n", wall, wall / st.wall, obj);
+  std::filesystem::remove(file);
+  std::filesystem::remove(result);
+}
+
+}  // namespace
+
+int main(int argc, char** argv) {
+  std::set<std::string> what(argv + 1, argv + argc);
+  if (what.empty()) what = {"paper", "side", "scaling"};
+  if (what.count("paper")) paper();
+  if (what.count("side")) side_by_side();
+  if (what.count("scaling")) scaling();
+  if (what.count("sdpa")) sdpa_paper();
+  return 0;
+}
