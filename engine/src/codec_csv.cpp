@@ -157,14 +157,17 @@ std::string to_csv(const FrequencyResponseSet& set) {
     const auto& op = set.operating_points[p];
     const std::string name = quote(op.point.name, "operating_points[" + std::to_string(p) + "].name");
     for (std::size_t k = 0; k < set.frequencies.size(); ++k) {
-      out += name + "," + format_double(set.frequencies[k]);
+      out.append(name).append(",").append(format_double(set.frequencies[k]));
       for (Eigen::Index i = 0; i < set.ny(); ++i)
         for (Eigen::Index j = 0; j < set.nu(); ++j)
-          out += "," + format_double(op.response[k](i, j).real()) + "," + format_double(op.response[k](i, j).imag());
+          out.append(",").append(format_double(op.response[k](i, j).real())).append(",").append(
+              format_double(op.response[k](i, j).imag()));
       if (any_variance)
         for (Eigen::Index i = 0; i < set.ny(); ++i)
-          for (Eigen::Index j = 0; j < set.nu(); ++j)
-            out += "," + (op.variance.empty() ? std::string() : format_double(op.variance[k](i, j)));
+          for (Eigen::Index j = 0; j < set.nu(); ++j) {
+            out += ',';
+            if (!op.variance.empty()) out += format_double(op.variance[k](i, j));
+          }
       out += "\n";
     }
   }
