@@ -1,5 +1,6 @@
 // Benchmarks of the structured interior-point solver (issue 4). Prints Markdown tables for
-// BENCHMARKS.md. Usage: bench_sdp [paper] [side] [scaling] [sdpa]   (default: paper side scaling)
+// BENCHMARKS.md. Usage: bench_sdp [paper|paper1|paper2] [side] [scaling] [sdpa]
+// (default: paper side scaling; paper1/paper2 run the paper-size step with 1 or 2 threads only)
 #include "fdtune/engine/sdp/frequency_lmi.h"
 #include "fdtune/engine/sdp/sdpa_format.h"
 #include "fdtune/engine/sdp/synthetic.h"
@@ -13,6 +14,7 @@
 #include <filesystem>
 #include <set>
 #include <string>
+#include <vector>
 
 using namespace fdtune::sdp;
 
@@ -43,9 +45,10 @@ struct Run {
   double wall = 0;
 };
 
-Run timed_solve(const FrequencyLmiProblem& p, int threads) {
+Run timed_solve(const FrequencyLmiProblem& p, int threads, int max_iterations = 100) {
   Options o;
   o.threads = threads;
+  o.max_iterations = max_iterations;
   const double t = now();
   Run run{solve(p, o), 0};
   run.wall = now() - t;
@@ -71,7 +74,7 @@ double parse_after(const std::string& text, const std::string& key) {
   return std::strtod(text.c_str() + p, nullptr);
 }
 
-void paper() {
+void paper(const std::vector<int>& thread_counts) {
   const SyntheticInstance inst = make_synthetic_instance(paper_options(15, 500));
   std::printf("### Paper-size convex step (15 points x 500 frequencies, 3x3, order 18, LPV, H2 + Hinf, Y(1)=0)\n\n");
   std::printf("%d parameters (%d after the %d equalities), %zu samples, %zu LMI blocks (6x6 complex)\n\n",
@@ -79,7 +82,7 @@ void paper() {
               static_cast<int>(inst.problem.A_eq.rows()), size_t(15 * 500), size_t(2 * 15 * 500));
   std::printf("| threads | status | iterations | wall time (s) | time / iteration (ms) | Newton assembly+solve / it (ms) | objective | peak RSS (MB) |\n");
   std::printf("|---|---|---|---|---|---|---|---|\n");
-  for (int threads : {1, 2}) {
+  for (int threads : thread_counts) {
     const Run run = timed_solve(inst.problem, threads);
     std::printf("| %d | %s | %d | %.3f | %.1f | %.1f | %.10g | %.0f |\n", threads, to_string(run.r.status).c_str(),
                 run.r.iterations, run.wall, 1e3 * run.wall / std::max(1, run.r.iterations),
@@ -119,12 +122,13 @@ void side_by_side() {
 }
 
 void scaling() {
-  std::printf("### Scaling (15 points, 3x3, order 18, LPV, H2 + Hinf; frequencies per point varied; 2 threads)\n\n");
+  std::printf("### Scaling (15 points, 3x3, order 18, LPV, H2 + Hinf; frequencies per point varied; 2 threads;"
+              " first 5 iterations)\n\n");
   std::printf("| blocks | iterations | wall time (s) | time / iteration (ms) | time / iteration / block (us) |\n");
   std::printf("|---|---|---|---|---|\n");
   for (int f : {50, 100, 200, 500, 1000}) {
     const SyntheticInstance inst = make_synthetic_instance(paper_options(15, f));
-    const Run run = timed_solve(inst.problem, 2);
+    const Run run = timed_solve(inst.problem, 2, 5);
     const int blocks = 2 * 15 * f;
     const double per_it = run.wall / std::max(1, run.r.iterations);
     std::printf("| %d | %d | %.3f | %.2f | %.3f |\n", blocks, run.r.iterations, run.wall, 1e3 * per_it,
@@ -157,7 +161,9 @@ void sdpa_paper() {
 int main(int argc, char** argv) {
   std::set<std::string> what(argv + 1, argv + argc);
   if (what.empty()) what = {"paper", "side", "scaling"};
-  if (what.count("paper")) paper();
+  if (what.count("paper")) paper({1, 2});
+  if (what.count("paper1")) paper({1});
+  if (what.count("paper2")) paper({2});
   if (what.count("side")) side_by_side();
   if (what.count("scaling")) scaling();
   if (what.count("sdpa")) sdpa_paper();

@@ -11,7 +11,10 @@
 #include <gmock/gmock.h>
 #include <gtest/gtest.h>
 
+#include <cstdlib>
 #include <filesystem>
+#include <fstream>
+#include <iterator>
 #include <string>
 
 namespace fdtune::sdp {
@@ -112,6 +115,32 @@ TEST(SdpStructured, InfeasibleSensitivityBoundReportedByBothWithMinGamma) {
   write_sdpa_file(file, ex.sdpa);
   const test::CsdpResult cs = test::run_csdp(file);
   EXPECT_EQ(cs.return_code, 2) << cs.output.substr(0, 2000);  // csdp "dual infeasible" = LMIs infeasible
+  std::filesystem::remove(file);
+}
+
+TEST(SdpStructured, LiftedExportHasTheSameOptimumInCsdpAndSdpa) {
+  const SyntheticInstance inst = make_synthetic_instance(opts(1, 2, 15, 3, true, true, true, true, 1234));
+  const Result r = solve(inst.problem);
+  ASSERT_EQ(r.status, Status::Optimal) << r.message;
+  if (!test::csdp_available()) GTEST_SKIP() << "csdp not installed (/usr/bin/csdp)";
+  const std::string file = temp_file("lifted");
+  write_sdpa_file(file, to_sdpa_lifted(inst.problem));
+  const test::CsdpResult cs = test::run_csdp(file);
+  ASSERT_EQ(cs.return_code, 0) << cs.output.substr(0, 2000);
+  EXPECT_LE(std::abs(r.objective - cs.objective), 1e-6 * std::max(1.0, std::abs(cs.objective)))
+      << "structured " << r.objective << " csdp (lifted) " << cs.objective;
+  if (std::filesystem::exists("/usr/bin/sdpa")) {
+    const std::string out = file + ".out";
+    ASSERT_EQ(std::system(("/usr/bin/sdpa -ds '" + file + "' -o '" + out + "' > /dev/null 2>&1").c_str()), 0);
+    std::ifstream in(out);
+    const std::string text((std::istreambuf_iterator<char>(in)), std::istreambuf_iterator<char>());
+    const size_t pos = text.find("objValPrimal = ");
+    ASSERT_NE(pos, std::string::npos) << text.substr(0, 500);
+    const double obj = std::strtod(text.c_str() + pos + 15, nullptr);
+    EXPECT_LE(std::abs(r.objective - obj), 1e-6 * std::max(1.0, std::abs(obj)))
+        << "structured " << r.objective << " sdpa (lifted) " << obj;
+    std::filesystem::remove(out);
+  }
   std::filesystem::remove(file);
 }
 
