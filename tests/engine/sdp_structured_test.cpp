@@ -65,10 +65,15 @@ TEST(SdpStructured, SeededInstancesAgreeWithCsdpAndSatisfyEveryBlock) {
   const bool have_csdp = test::csdp_available();
   for (const Case& c : feasible_cases()) {
     SCOPED_TRACE(c.name);
-    const SyntheticInstance inst = make_synthetic_instance(c.options);
+    SyntheticInstance inst = make_synthetic_instance(c.options);
+    // H∞-only instances have no objective; solve their min-γ form so the optimum means something.
+    if (!c.options.h2) inst.problem.minimize_gamma = true;
     const Result r = solve(inst.problem);
     ASSERT_EQ(r.status, Status::Optimal) << to_string(r.status) << " " << r.message;
     EXPECT_LE(r.iterations, 60);
+    if (!c.options.h2) {
+      EXPECT_GT(r.objective, 0.0);
+    }
     double worst = 1;
     for (double v : scaled_min_eigenvalues(inst.problem, r)) worst = std::min(worst, v);
     EXPECT_GE(worst, -1e-8) << "worst scaled min eigenvalue";
