@@ -1,6 +1,7 @@
 # The fdtune CLI: a thin layer over the library functions the server calls. Lands at build/bin/fdtune.
 add_library(cli_commands
   commands.cpp
+  sdp_command.cpp
 )
 target_include_directories(cli_commands PUBLIC ${CMAKE_CURRENT_SOURCE_DIR})
 target_link_libraries(cli_commands PUBLIC fdtune::engine fdtune::models PRIVATE fdtune_warnings)

@@ -33,6 +33,8 @@ constexpr const char* kMainHelp =
     "                                    Convert between FRF formats (chosen by extension)\n"
     "  analyze --frf FRF --controller SS [--json] [--plant-unstable-poles N] [--plant-integrators N]\n"
     "                                    Stability, margins and sensitivity peaks per operating point\n"
+    "  sdp solve FILE.dat-s [--json] [--threads N]\n"
+    "                                    Solve an SDPA-format SDP with the interior-point core\n"
     "\n"
     "Run 'fdtune <command> --help' for details. Exit status: 0 ok, 2 usage or input error, 1 internal error.\n";
 
@@ -344,6 +346,9 @@ int analyze(const Parsed& p, std::ostream& out) {
 
 }  // namespace
 
+// cli/sdp_command.cpp
+int run_sdp_command(const std::vector<std::string>& args, std::ostream& out, std::ostream& err);
+
 int run_cli(const std::vector<std::string>& args, std::ostream& out, std::ostream& err) {
   std::string command;
   try {
@@ -383,6 +388,7 @@ int run_cli(const std::vector<std::string>& args, std::ostream& out, std::ostrea
       }
       throw UsageError("unknown subcommand \"" + args[1] + "\" (expected info or convert)");
     }
+    if (args[0] == "sdp") return run_sdp_command({args.begin() + 1, args.end()}, out, err);
     if (args[0] == "analyze") {
       command = "analyze";
       const Parsed p =

@@ -405,3 +405,23 @@ TEST_F(AnalyzeTest, InputErrors) {
 
 }  // namespace
 }  // namespace fdtune
+
+namespace fdtune {
+namespace {
+
+TEST_F(CliTest, SdpSolveIsDispatchedFromTheMainCommand) {
+  // min x s.t. [x 1; 1 x] ⪰ 0 (SDPA: x F1 - F0 ⪰ 0 with F1 = I, F0 = -[0 1; 1 0]): optimum x = 1.
+  write_file_atomic(file("tiny.dat-s"), "1\n1\n2\n1.0\n0 1 1 2 -1.0\n1 1 1 1 1.0\n1 1 2 2 1.0\n");
+  const Result r = RunCli({"sdp", "solve", file("tiny.dat-s"), "--json"});
+  ASSERT_EQ(r.code, 0) << r.err;
+  const json j = json::parse(r.out);
+  EXPECT_EQ(j.at("status"), "optimal");
+  EXPECT_TRUE(test::CompareScalars(j.at("objective").get<double>(), 1.0, 1e-7));
+  EXPECT_THAT(RunCli({"--help"}).out, ::testing::HasSubstr("sdp solve FILE.dat-s"));
+  const Result missing = RunCli({"sdp", "solve", file("absent.dat-s")});
+  EXPECT_EQ(missing.code, 2);
+  EXPECT_THAT(missing.err, ::testing::HasSubstr("fdtune: sdp: "));
+}
+
+}  // namespace
+}  // namespace fdtune
