@@ -191,7 +191,6 @@ void FrequencyEvaluator::evaluate(cd point, MatrixXcd& out) const {
 
 void FrequencyEvaluator::evaluate_hessenberg(cd point, MatrixXcd& out) const {
   const Eigen::Index n = hessenberg_.rows();
-  const Eigen::Index m = qtb_.cols();
   out = sys_.D.cast<cd>();
   if (n == 0) return;
   // (point·I - H) X = Qᵀ B by Gaussian elimination with partial pivoting restricted to the single
@@ -217,7 +216,6 @@ void FrequencyEvaluator::evaluate_hessenberg(cd point, MatrixXcd& out) const {
     rhs_.row(k) /= work_(k, k);
   }
   out.noalias() += cq_.cast<cd>() * rhs_;
-  (void)m;
 }
 
 FrequencyResponse frequency_response(const StateSpace& sys, const VectorXd& frequencies) {
