@@ -15,6 +15,8 @@ add_library(models
   ${SIMBODY_SOURCES}
 )
 add_library(fdtune::models ALIAS models)
-set_source_files_properties(${SIMBODY_SOURCES} PROPERTIES COMPILE_OPTIONS "-std=c++17")
+# -fvisibility-inlines-hidden: our copies of Simbody's inline functions must not interpose on the
+# library's own (an exported copy in the test executable crashed realizeTopology).
+set_source_files_properties(${SIMBODY_SOURCES} PROPERTIES COMPILE_OPTIONS "-std=c++17;-fvisibility-inlines-hidden")
 target_include_directories(models PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/include)
 target_link_libraries(models PUBLIC fdtune::engine PRIVATE SimTKsimbody fdtune_warnings)

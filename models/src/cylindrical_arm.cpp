@@ -10,6 +10,7 @@
 
 #include <Simbody.h>
 
+#include <algorithm>
 #include <cmath>
 #include <stdexcept>
 #include <string>
@@ -102,6 +103,61 @@ struct CylindricalArmSimulation::Impl {
   std::array<SimTK::Force::MobilityConstantForce, 3> motors;
   SimTK::State default_state;
   std::unique_ptr<SimTK::RungeKuttaMersonIntegrator> integrator;
+  // Fixed-step mode: the current state (no integrator object). The RK4 stages are evaluated on
+  // `fixed` itself through the mobilizers' one-coordinate accessors, which live in the Simbody
+  // library (State::updQ()/updU() are inline in the installed headers and, compiled here, crash
+  // on the library's State layout).
+  SimTK::State fixed;
+  using Coordinates = std::array<double, 12>;  // [q links; v rotors; q̇; v̇]
+
+  bool is_fixed() const { return options.fixed_step > 0.0; }
+
+  SimTK::MobilizedBody& mobilizer(std::size_t k) { return k < 3 ? bodies.links[k] : bodies.rotors[k - 3]; }
+
+  void put(const Coordinates& y, double t) {
+    fixed.setTime(t);
+    for (std::size_t k = 0; k < 6; ++k) {
+      mobilizer(k).setOneQ(fixed, 0, y[k]);
+      mobilizer(k).setOneU(fixed, 0, y[k + 6]);
+    }
+  }
+
+  Coordinates take() {
+    Coordinates y{};
+    for (std::size_t k = 0; k < 6; ++k) {
+      y[k] = mobilizer(k).getOneQ(fixed, 0);
+      y[k + 6] = mobilizer(k).getOneU(fixed, 0);
+    }
+    return y;
+  }
+
+  // dy/dt at (y, t) with the motor torques as set on `fixed`. Pin joints: q̇ = u.
+  Coordinates derivative(const Coordinates& y, double t) {
+    put(y, t);
+    system.realize(fixed, SimTK::Stage::Acceleration);
+    Coordinates d{};
+    for (std::size_t k = 0; k < 6; ++k) {
+      d[k] = y[k + 6];
+      d[k + 6] = mobilizer(k).getOneUDot(fixed, 0);
+    }
+    return d;
+  }
+
+  // One classical RK4 step of length h on `fixed`.
+  void rk4_step(double h) {
+    const double t = fixed.getTime();
+    const Coordinates y = take();
+    Coordinates stage{};
+    const Coordinates k1 = derivative(y, t);
+    for (std::size_t i = 0; i < 12; ++i) stage[i] = y[i] + 0.5 * h * k1[i];
+    const Coordinates k2 = derivative(stage, t + 0.5 * h);
+    for (std::size_t i = 0; i < 12; ++i) stage[i] = y[i] + 0.5 * h * k2[i];
+    const Coordinates k3 = derivative(stage, t + 0.5 * h);
+    for (std::size_t i = 0; i < 12; ++i) stage[i] = y[i] + h * k3[i];
+    const Coordinates k4 = derivative(stage, t + h);
+    for (std::size_t i = 0; i < 12; ++i) stage[i] = y[i] + h / 6.0 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i]);
+    put(stage, t + h);
+  }
 
   Impl(const CylindricalArmParameters& params, const Options& o) : p(params), options(o), matter(system), forces(system) {
     const SimTK::Transform shoulder(SimTK::Rotation(SimTK::Pi / 2, SimTK::XAxis), SimTK::Vec3(0, 0, p.l1));
@@ -142,13 +198,15 @@ struct CylindricalArmSimulation::Impl {
     return s;
   }
 
-  const SimTK::State& current() const { return integrator->getState(); }
+  const SimTK::State& current() const { return is_fixed() ? fixed : integrator->getState(); }
 };
 
 CylindricalArmSimulation::CylindricalArmSimulation(const CylindricalArmParameters& parameters, const Options& options) {
   parameters.validate();
   if (!(options.accuracy > 0.0 && options.accuracy < 1.0))
     throw std::invalid_argument("accuracy: must be in (0, 1), got " + std::to_string(options.accuracy));
+  if (!(options.fixed_step >= 0.0) || !std::isfinite(options.fixed_step))
+    throw std::invalid_argument("fixed_step: must be finite and ≥ 0 s, got " + std::to_string(options.fixed_step));
   impl_ = std::make_unique<Impl>(parameters, options);
   ArmState rest;
   reset(rest, 0.0);
@@ -157,6 +215,10 @@ CylindricalArmSimulation::CylindricalArmSimulation(const CylindricalArmParameter
 CylindricalArmSimulation::~CylindricalArmSimulation() = default;
 
 void CylindricalArmSimulation::reset(const ArmState& state, double time) {
+  if (impl_->is_fixed()) {
+    impl_->fixed = impl_->make_state(state, time);
+    return;
+  }
   impl_->integrator = std::make_unique<SimTK::RungeKuttaMersonIntegrator>(impl_->system);
   impl_->integrator->setAccuracy(impl_->options.accuracy);
   impl_->integrator->setAllowInterpolation(false);
@@ -167,6 +229,10 @@ void CylindricalArmSimulation::set_motor_torques(const std::array<double, 3>& to
   for (std::size_t i = 0; i < 3; ++i)
     if (!std::isfinite(torques[i]))
       throw std::invalid_argument("torques[" + std::to_string(i) + "]: is not finite");
+  if (impl_->is_fixed()) {
+    for (std::size_t i = 0; i < 3; ++i) impl_->motors[i].setForce(impl_->fixed, torques[i]);
+    return;
+  }
   SimTK::State& s = impl_->integrator->updAdvancedState();
   for (std::size_t i = 0; i < 3; ++i) impl_->motors[i].setForce(s, torques[i]);
   impl_->integrator->reinitialize(SimTK::Stage::Dynamics, false);
@@ -175,6 +241,13 @@ void CylindricalArmSimulation::set_motor_torques(const std::array<double, 3>& to
 void CylindricalArmSimulation::advance(double dt) {
   if (!(dt > 0.0) || !std::isfinite(dt)) throw std::invalid_argument("dt: must be finite and > 0, got " + std::to_string(dt));
   const double target = time() + dt;
+  if (impl_->is_fixed()) {
+    const double steps = std::ceil(dt / impl_->options.fixed_step * (1.0 - 1e-12));
+    const int n = std::max(1, static_cast<int>(steps));
+    for (int k = 0; k < n; ++k) impl_->rk4_step(dt / n);
+    impl_->fixed.setTime(target);
+    return;
+  }
   while (time() < target) {
     const SimTK::Integrator::SuccessfulStepStatus status = impl_->integrator->stepTo(target);
     if (status == SimTK::Integrator::EndOfSimulation)

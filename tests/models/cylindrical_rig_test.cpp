@@ -7,6 +7,8 @@
 
 #include <chrono>
 #include <cmath>
+#include <iostream>
+#include <random>
 #include <stdexcept>
 #include <string>
 
@@ -89,6 +91,43 @@ TEST(CylindricalRig, RejectsBadOptions) {
   } catch (const std::invalid_argument& e) {
     EXPECT_THAT(e.what(), HasSubstr("r = 0.9 m"));
   }
+}
+
+
+// The fixed-step RK4 integrator (no restart per driver tick) reproduces the error-controlled
+// reference under a broadband command: max |y_fixed − y_variable| over 2 s below 1e-8 m or rad
+// (the excitation moves y by ~1e-3).
+TEST(CylindricalRig, FixedStepIntegratorMatchesTheVariableStepReference) {
+  const CylindricalArmParameters p = load_cylindrical_arm(kModelPath);
+  CylindricalRigOptions reference = rig_options(p);
+  reference.quantize = false;
+  reference.simulation.accuracy = 1e-9;
+  CylindricalRigOptions fast = reference;
+  fast.simulation.fixed_step = 2.5e-4;
+  CylindricalRig a(p, reference), b(p, fast);
+  const Eigen::Vector3d y0(0.45, 0.0, 0.25);
+  a.reset(y0);
+  b.reset(y0);
+  std::mt19937 rng(7);
+  std::normal_distribution<double> noise(0.0, 1.0);
+  double worst = 0.0, motion = 0.0, wall_a = 0.0, wall_b = 0.0;
+  const Eigen::Vector3d scale(1e-3, 2e-3, 1e-3);
+  for (int k = 0; k < 2000; ++k) {
+    const Eigen::Vector3d u = y0 + scale.cwiseProduct(Eigen::Vector3d(noise(rng), noise(rng), noise(rng)));
+    auto t0 = std::chrono::steady_clock::now();
+    const Eigen::Vector3d ya = a.step(u);
+    auto t1 = std::chrono::steady_clock::now();
+    const Eigen::Vector3d yb = b.step(u);
+    auto t2 = std::chrono::steady_clock::now();
+    wall_a += std::chrono::duration<double>(t1 - t0).count();
+    wall_b += std::chrono::duration<double>(t2 - t1).count();
+    worst = std::max(worst, (ya - yb).cwiseAbs().maxCoeff());
+    motion = std::max(motion, (ya - y0).cwiseAbs().maxCoeff());
+  }
+  std::cout << "fixed-step vs variable-step: max |dy| " << worst << " (motion " << motion << "); real-time factor "
+            << a.time() / wall_a << " (variable) vs " << b.time() / wall_b << " (fixed)\n";
+  EXPECT_GT(motion, 1e-4);
+  EXPECT_LT(worst, 1e-8) << "fixed " << worst << " vs tolerance 1e-8";
 }
 
 }  // namespace

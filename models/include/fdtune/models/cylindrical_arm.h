@@ -91,6 +91,10 @@ class CylindricalArmSimulation {
     bool gravity = true;        ///< false: no gravity
     bool damping = true;        ///< false: gear damping and motor friction are zero
     double accuracy = 1e-8;     ///< relative accuracy of the error-controlled integrator
+    /// > 0: classical fixed-step RK4 with at most this step (s), no restart when the torques
+    /// change (fast; accuracy set by the step); 0: Simbody's error-controlled Runge-Kutta-Merson
+    /// at `accuracy`, reinitialised at every torque change.
+    double fixed_step = 0.0;
   };
 
   CylindricalArmSimulation(const CylindricalArmParameters& parameters, const Options& options);
