@@ -9,6 +9,7 @@
 #include <cstdio>
 #include <numbers>
 #include <random>
+#include <thread>
 #include <vector>
 
 using namespace fdtune;
@@ -25,8 +26,14 @@ StateSpace random_discrete(std::mt19937& rng, int n, int ny, int nu, double ts) 
   return StateSpace(a, b, c, d, ts);
 }
 
+struct Timing {
+  double min_ms, median_ms;
+};
+
+// Wall time over repeats: the minimum is the figure least disturbed by other processes on a
+// shared machine; the median is printed beside it.
 template <typename F>
-double median_ms(F&& f, int repeats) {
+Timing time_ms(F&& f, int repeats) {
   std::vector<double> t;
   for (int r = 0; r < repeats; ++r) {
     const auto t0 = std::chrono::steady_clock::now();
@@ -34,7 +41,17 @@ double median_ms(F&& f, int repeats) {
     t.push_back(std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count());
   }
   std::sort(t.begin(), t.end());
-  return t[t.size() / 2];
+  return {t.front(), t[t.size() / 2]};
+}
+
+double load_average() {
+  std::FILE* f = std::fopen("/proc/loadavg", "r");
+  double l = -1.0;
+  if (f != nullptr) {
+    if (std::fscanf(f, "%lf", &l) != 1) l = -1.0;
+    std::fclose(f);
+  }
+  return l;
 }
 
 }  // namespace
@@ -49,7 +66,7 @@ int main() {
   for (int k = 0; k < nf; ++k) w[k] = 1.0 * std::pow(std::numbers::pi / ts / 1.0, double(k) / (nf - 1));
 
   double checksum = 0.0, worst = 0.0;
-  const double t_fdtune = median_ms(
+  const Timing t_fdtune = time_ms(
       [&] {
         for (const auto& s : sys) {
           const FrequencyResponse r = frequency_response(s, w);
@@ -57,7 +74,21 @@ int main() {
         }
       },
       repeats);
-  const double t_dense = median_ms(
+  // The same calls with the models split over 2 threads (one evaluator per model).
+  const Timing t_fdtune2 = time_ms(
+      [&] {
+        double part[2] = {0.0, 0.0};
+        auto work = [&](int t) {
+          for (int i = t; i < models; i += 2)
+            part[t] += std::abs(frequency_response(sys[static_cast<std::size_t>(i)], w).data.back()(0, 0));
+        };
+        std::thread other(work, 1);
+        work(0);
+        other.join();
+        checksum += part[0] + part[1];
+      },
+      repeats);
+  const Timing t_dense = time_ms(
       [&] {
         for (const auto& s : sys) {
           const MatrixXcd a = s.A.cast<cd>(), b = s.B.cast<cd>(), c = s.C.cast<cd>(), d = s.D.cast<cd>();
@@ -80,11 +111,28 @@ int main() {
       worst = std::max(worst, (r.data[k] - g).norm() / g.norm());
     }
   }
-  std::printf("| method | 15 models x 500 frequencies (3x3, order 18) | per model-frequency |\n");
-  std::printf("|---|---|---|\n");
-  std::printf("| fdtune Hessenberg (`frequency_response`) | %.3f ms | %.3f us |\n", t_fdtune, 1e3 * t_fdtune / (models * nf));
-  std::printf("| baseline: dense LU per frequency | %.3f ms | %.3f us |\n", t_dense, 1e3 * t_dense / (models * nf));
-  std::printf("\nspeed-up %.1fx; goal <= 5 ms: %s; max relative difference between methods %.2e (checksum %.6g)\n",
-              t_dense / t_fdtune, t_fdtune <= 5.0 ? "met" : "NOT met", worst, checksum);
+  long long fallbacks = 0, modal_models = 0;
+  for (const auto& s : sys) {
+    FrequencyEvaluator eval(s);
+    MatrixXcd out;
+    for (int k = 0; k < nf; ++k) eval.evaluate(frequency_point(w[k], ts), out);
+    fallbacks += eval.fallbacks();
+    modal_models += eval.modal() ? 1 : 0;
+  }
+  const double per = 1e3 / (models * nf);
+  std::printf("| method | 15 models x 500 frequencies (3x3, order 18), min | median | per model-frequency (min) |\n");
+  std::printf("|---|---|---|---|\n");
+  std::printf("| fdtune `frequency_response`, 1 thread | %.3f ms | %.3f ms | %.3f us |\n", t_fdtune.min_ms,
+              t_fdtune.median_ms, per * t_fdtune.min_ms);
+  std::printf("| fdtune `frequency_response`, models over 2 threads | %.3f ms | %.3f ms | %.3f us |\n", t_fdtune2.min_ms,
+              t_fdtune2.median_ms, per * t_fdtune2.min_ms);
+  std::printf("| baseline: dense LU per frequency, 1 thread | %.3f ms | %.3f ms | %.3f us |\n", t_dense.min_ms,
+              t_dense.median_ms, per * t_dense.min_ms);
+  std::printf("\n%d repeats, load average %.2f; speed-up (1 thread, min) %.1fx; goal <= 5 ms (1 thread): %s; "
+              "max relative difference between methods %.2e (checksum %.6g)\n",
+              repeats, load_average(), t_dense.min_ms / t_fdtune.min_ms, t_fdtune.min_ms <= 5.0 ? "met" : "NOT met",
+              worst, checksum);
+  std::printf("modal form used for %lld of %d models; Hessenberg fallback at %lld of %d points\n", modal_models,
+              models, fallbacks, models * nf);
   return 0;
 }

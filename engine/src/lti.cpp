@@ -4,6 +4,7 @@
 
 #include <Eigen/Eigenvalues>
 
+#include <algorithm>
 #include <cmath>
 #include <limits>
 #include <string>
@@ -136,68 +137,136 @@ cd frequency_point(double omega, double sample_time) {
 
 FrequencyEvaluator::FrequencyEvaluator(const StateSpace& sys) : sys_(sys) {
   sys_.validate();
+  d_ = sys_.D.cast<cd>();
   const Eigen::Index n = sys_.states();
   if (n == 0) return;
+  Eigen::EigenSolver<MatrixXd> es(sys_.A, true);
+  if (es.info() == Eigen::Success) {
+    const MatrixXcd v = es.eigenvectors();  // unit columns
+    const Eigen::PartialPivLU<MatrixXcd> lu(v);
+    const MatrixXcd vinv = lu.inverse();
+    // ‖V‖_F·‖V⁻¹‖_F ≥ κ₂(V): a cheap upper bound keeps the error estimate an upper bound.
+    const double kappa = v.norm() * vinv.norm();
+    if (std::isfinite(kappa) && kappa <= kModalConditionLimit) {
+      const double eps = std::numeric_limits<double>::epsilon();
+      const double norm_a = sys_.A.norm();  // ≥ ‖A‖₂
+      modal_ = true;
+      modal_error_factor_ = eps * (kappa + static_cast<double>(n));
+      // κ_i = ‖y_i‖·‖x_i‖ / |y_iᴴ x_i| with x_i = V e_i (unit) and y_iᴴ = e_iᵀ V⁻¹ (y_iᴴ x_i = 1).
+      eigen_error_factor_.resize(n);
+      for (Eigen::Index i = 0; i < n; ++i) eigen_error_factor_[i] = eps * vinv.row(i).norm() * norm_a;
+      eigenvalues_ = es.eigenvalues();
+      const MatrixXcd cv = sys_.C.cast<cd>() * v, vib = vinv * sys_.B.cast<cd>();
+      const Eigen::Index ny = sys_.outputs(), nu = sys_.inputs();
+      residues_.resize(ny * nu, n);
+      for (Eigen::Index i = 0; i < n; ++i)
+        for (Eigen::Index c = 0; c < nu; ++c)
+          for (Eigen::Index r = 0; r < ny; ++r) residues_(c * ny + r, i) = cv(r, i) * vib(i, c);
+      residue_sum_ = residues_.cwiseAbs().colwise().sum().transpose();
+      return;  // the Hessenberg form is prepared on the first fallback
+    }
+  }
+  prepare_hessenberg();
+}
+
+void FrequencyEvaluator::prepare_hessenberg() const {
+  const Eigen::Index n = sys_.states();
   Eigen::HessenbergDecomposition<MatrixXd> hd(sys_.A);
-  hessenberg_ = hd.matrixH();
   const MatrixXd q = hd.matrixQ();
-  qtb_ = q.transpose() * sys_.B;
-  cq_ = sys_.C * q;
+  minus_h_ = (-MatrixXd(hd.matrixH())).cast<cd>();
+  qtb_ = (q.transpose() * sys_.B).cast<cd>();
+  cq_ = (sys_.C * q).cast<cd>();
   work_.resize(n, n);
   rhs_.resize(n, sys_.inputs());
-
-  Eigen::EigenSolver<MatrixXd> es(sys_.A, true);
-  if (es.info() != Eigen::Success) return;
-  const MatrixXcd v = es.eigenvectors();
-  Eigen::JacobiSVD<MatrixXcd> svd(v);
-  const VectorXd sv = svd.singularValues();
-  const double kappa = sv[sv.size() - 1] > 0.0 ? sv[0] / sv[sv.size() - 1] : INFINITY;
-  if (!(kappa <= kModalConditionLimit)) return;
-  const Eigen::PartialPivLU<MatrixXcd> lu(v);
-  modal_ = true;
-  norm_a_ = sys_.A.norm();
-  modal_error_factor_ = std::numeric_limits<double>::epsilon() * (kappa + static_cast<double>(n));
-  eigenvalues_ = es.eigenvalues();
-  cv_ = sys_.C.cast<cd>() * v;
-  vib_ = lu.solve(sys_.B.cast<cd>());
+  hessenberg_ready_ = true;
 }
+
+namespace {
+
+// Σ of the moduli of the entries (Eigen's cwiseAbs() on complex calls hypot, which is far slower).
+double sum_of_moduli(const MatrixXcd& m) {
+  double s = 0.0;
+  for (Eigen::Index i = 0; i < m.size(); ++i) s += std::sqrt(std::norm(m.data()[i]));
+  return s;
+}
+
+}  // namespace
 
 void FrequencyEvaluator::evaluate(cd point, MatrixXcd& out) const {
   if (!modal_) {
     evaluate_hessenberg(point, out);
     return;
   }
-  out = sys_.D.cast<cd>();
+  out = d_;
   const Eigen::Index n = eigenvalues_.size(), ny = out.rows(), nu = out.cols();
-  // Σ |terms| bounds the rounding error of the modal sum; where the terms cancel (e.g. far above
-  // the poles of a high-relative-degree system) the point is redone in Hessenberg form.
-  double magnitude = 0.0;
+  // Σ_i |term_i| (× the error factors) bounds the rounding error of the modal sum; where the
+  // terms cancel (e.g. far above the poles of a high-relative-degree system) the point is redone
+  // in Hessenberg form.
+  double error = 0.0;
   for (Eigen::Index i = 0; i < n; ++i) {
-    const cd d = 1.0 / (point - eigenvalues_[i]);
-    // Eigenvalue error ~ eps·κ·‖A‖ perturbs 1/(p - λ) relatively by ‖A‖·|d| (matters near resonances).
-    const double weight = 1.0 + norm_a_ * std::abs(d);
-    for (Eigen::Index c = 0; c < nu; ++c) {
-      const cd s = d * vib_(i, c);
-      for (Eigen::Index r = 0; r < ny; ++r) {
-        const cd term = cv_(r, i) * s;
-        out(r, c) += term;
-        magnitude += weight * (std::abs(term.real()) + std::abs(term.imag()));
+    const cd w = point - eigenvalues_[i];
+    const double w2 = std::norm(w);
+    const cd d = std::conj(w) / w2;  // 1/(p - λ_i)
+    const double ad = 1.0 / std::sqrt(w2);
+    // An eigenvalue error eps·κ_i·‖A‖ perturbs 1/(p - λ_i) relatively by that times |d|.
+    error += (modal_error_factor_ + eigen_error_factor_[i] * ad) * ad * residue_sum_[i];
+    for (Eigen::Index c = 0; c < nu; ++c)
+      for (Eigen::Index r = 0; r < ny; ++r) out(r, c) += residues_(c * ny + r, i) * d;
+  }
+  if (!(error <= kModalRelativeAccuracy * sum_of_moduli(out))) {
+    ++fallbacks_;
+    evaluate_hessenberg(point, out);
+  }
+}
+
+void FrequencyEvaluator::evaluate(const VectorXcd& points, std::vector<MatrixXcd>& out) const {
+  const Eigen::Index np = points.size(), ny = sys_.outputs(), nu = sys_.inputs();
+  out.resize(static_cast<std::size_t>(np));
+  if (!modal_) {
+    for (Eigen::Index k = 0; k < np; ++k) evaluate_hessenberg(points[k], out[static_cast<std::size_t>(k)]);
+    return;
+  }
+  // Chunks of points keep the workspace small (no large allocation per call).
+  constexpr Eigen::Index kChunk = 64;
+  const Eigen::Index n = eigenvalues_.size();
+  MatrixXcd d(n, std::min(kChunk, np));  // d(i, k) = 1/(p_k - λ_i)
+  MatrixXcd g(ny * nu, d.cols());
+  VectorXd error(d.cols());
+  for (Eigen::Index k0 = 0; k0 < np; k0 += kChunk) {
+    const Eigen::Index m = std::min(kChunk, np - k0);
+    for (Eigen::Index k = 0; k < m; ++k) {
+      double e = 0.0;
+      for (Eigen::Index i = 0; i < n; ++i) {
+        const cd w = points[k0 + k] - eigenvalues_[i];
+        const double w2 = std::norm(w);
+        const double ad = 1.0 / std::sqrt(w2);
+        d(i, k) = std::conj(w) / w2;
+        e += (modal_error_factor_ + eigen_error_factor_[i] * ad) * ad * residue_sum_[i];
+      }
+      error[k] = e;
+    }
+    g.leftCols(m).noalias() = residues_ * d.leftCols(m);  // (ny·nu) × m
+    for (Eigen::Index k = 0; k < m; ++k) {
+      MatrixXcd& o = out[static_cast<std::size_t>(k0 + k)];
+      o = d_ + g.col(k).reshaped(ny, nu);
+      if (!(error[k] <= kModalRelativeAccuracy * sum_of_moduli(o))) {
+        ++fallbacks_;
+        evaluate_hessenberg(points[k0 + k], o);
       }
     }
   }
-  const double result = out.cwiseAbs().sum();
-  if (!(modal_error_factor_ * magnitude <= kModalRelativeAccuracy * result)) evaluate_hessenberg(point, out);
 }
 
 void FrequencyEvaluator::evaluate_hessenberg(cd point, MatrixXcd& out) const {
-  const Eigen::Index n = hessenberg_.rows();
-  out = sys_.D.cast<cd>();
+  out = d_;
+  const Eigen::Index n = sys_.states();
   if (n == 0) return;
+  if (!hessenberg_ready_) prepare_hessenberg();
   // (point·I - H) X = Qᵀ B by Gaussian elimination with partial pivoting restricted to the single
   // subdiagonal: O(n²) per right-hand side, and the Hessenberg reduction is shared by every point.
-  work_ = (-hessenberg_).cast<cd>();
+  work_ = minus_h_;
   work_.diagonal().array() += point;
-  rhs_ = qtb_.cast<cd>();
+  rhs_ = qtb_;
   for (Eigen::Index k = 0; k + 1 < n; ++k) {
     if (std::abs(work_(k + 1, k)) > std::abs(work_(k, k))) {
       work_.row(k).tail(n - k).swap(work_.row(k + 1).tail(n - k));
@@ -215,7 +284,7 @@ void FrequencyEvaluator::evaluate_hessenberg(cd point, MatrixXcd& out) const {
     for (Eigen::Index j = k + 1; j < n; ++j) rhs_.row(k) -= work_(k, j) * rhs_.row(j);
     rhs_.row(k) /= work_(k, k);
   }
-  out.noalias() += cq_.cast<cd>() * rhs_;
+  out.noalias() += cq_ * rhs_;
 }
 
 FrequencyResponse frequency_response(const StateSpace& sys, const VectorXd& frequencies) {
@@ -224,9 +293,9 @@ FrequencyResponse frequency_response(const StateSpace& sys, const VectorXd& freq
   FrequencyResponse r;
   r.frequencies = frequencies;
   r.sample_time = sys.sample_time;
-  r.data.resize(static_cast<std::size_t>(frequencies.size()));
-  for (Eigen::Index k = 0; k < frequencies.size(); ++k)
-    eval.evaluate(frequency_point(frequencies[k], sys.sample_time), r.data[static_cast<std::size_t>(k)]);
+  VectorXcd points(frequencies.size());
+  for (Eigen::Index k = 0; k < frequencies.size(); ++k) points[k] = frequency_point(frequencies[k], sys.sample_time);
+  eval.evaluate(points, r.data);
   return r;
 }
 

@@ -123,10 +123,12 @@ TEST(Analysis, HinfNormVersusDenseGrid) {
     const double grid = dense_peak(sys);
     EXPECT_GE(p.value, grid * (1.0 - 1e-12)) << "trial " << trial;
     EXPECT_LE(p.value, grid * (1.0 + 1e-6)) << "trial " << trial;
-    // The reported frequency attains the value.
+    // The reported frequency attains the value, up to the point evaluator's accuracy (modal form:
+    // 1e-10 relative, lti.h); at a sharp resonance (trial 3 peaks at 5e3) the two evaluation paths
+    // differ by ~1e-12.
     const MatrixXcd g = evaluate(sys, frequency_point(p.frequency, ts));
     const double at = Eigen::JacobiSVD<MatrixXcd>(g).singularValues()(0);
-    EXPECT_TRUE(CompareScalars(at, p.value, 1e-12)) << "trial " << trial;
+    EXPECT_TRUE(CompareScalars(at, p.value, 1e-10)) << "trial " << trial;
     worst_above = std::max(worst_above, p.value / grid - 1.0);
   }
   std::printf("hinf_norm: worst (norm/grid peak - 1) = %.3g (tol 1e-6, never < -1e-12)\n", worst_above);

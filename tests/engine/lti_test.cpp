@@ -60,6 +60,48 @@ TEST(StateSpace, HessenbergResponseMatchesDenseSolve) {
   }
 }
 
+TEST(FrequencyEvaluator, BatchAndSinglePointAgreeWithDenseSolve) {
+  std::mt19937 rng(77);
+  for (int trial = 0; trial < 6; ++trial) {
+    const double ts = trial % 2 == 0 ? 1e-3 : 0.0;
+    const StateSpace s = random_system(rng, 18, 3, 3, ts);
+    const FrequencyEvaluator eval(s);
+    EXPECT_TRUE(eval.modal()) << "trial " << trial;
+    VectorXcd points(150);  // more than one internal chunk
+    for (Eigen::Index k = 0; k < points.size(); ++k)
+      points[k] = frequency_point(std::pow(10.0, -1.0 + 4.0 * double(k) / 149.0) * (ts > 0 ? 0.7 : 1.0), ts);
+    std::vector<MatrixXcd> batch;
+    eval.evaluate(points, batch);
+    ASSERT_EQ(batch.size(), 150u);
+    MatrixXcd single;
+    for (Eigen::Index k = 0; k < points.size(); ++k) {
+      eval.evaluate(points[k], single);
+      const MatrixXcd ref = dense_response(s, points[k]);
+      EXPECT_TRUE(CompareMatrices(batch[static_cast<std::size_t>(k)], ref, 1e-10)) << "trial " << trial << " k " << k;
+      EXPECT_TRUE(CompareMatrices(single, ref, 1e-10)) << "trial " << trial << " k " << k;
+    }
+  }
+}
+
+TEST(FrequencyEvaluator, FallsBackWhereModalTermsCancel) {
+  // 1/((s+1)(s+2)...(s+8)) in companion form: at s = j·1e4 the modal terms are ~1e-4 each while
+  // their sum is ~1e-32, so every such point must be redone in Hessenberg form.
+  VectorXd den = poly_from_roots(-VectorXd::LinSpaced(8, 1.0, 8.0).cast<cd>());
+  const TransferFunction tf(VectorXd::Constant(1, 1.0), den);
+  const StateSpace s = to_state_space(tf);
+  const FrequencyEvaluator eval(s);
+  VectorXcd points(3);
+  points << cd(0.0, 1e4), cd(0.0, 3e4), cd(0.0, 0.5);
+  std::vector<MatrixXcd> out;
+  eval.evaluate(points, out);
+  if (eval.modal()) EXPECT_GE(eval.fallbacks(), 2);
+  for (Eigen::Index k = 0; k < points.size(); ++k) {
+    const cd ref = tf.evaluate(points[k])(0, 0);
+    const cd got = out[static_cast<std::size_t>(k)](0, 0);
+    EXPECT_LE(std::abs(got - ref), 1e-9 * std::abs(ref)) << "k " << k << ": got " << got << ", reference " << ref;
+  }
+}
+
 TEST(StateSpace, ResponseIsInvariantUnderSimilarity) {
   std::mt19937 rng(7);
   const StateSpace s = random_system(rng, 8, 3, 3, 0.0);

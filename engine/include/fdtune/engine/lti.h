@@ -65,40 +65,50 @@ MatrixXcd evaluate(const StateSpace& sys, cd point);
 ///
 /// When A is diagonalisable with a well-conditioned eigenvector matrix V (κ(V) ≤
 /// `kModalConditionLimit`), the modal form C V (pI - Λ)^{-1} V^{-1} B + D costs O(nx·ny·nu) per
-/// point. Its rounding error is estimated at every point by eps·(κ(V) + nx)·Σ|terms|·(1 + ‖A‖/|p - λ|)
-/// (the last factor covers eigenvalue errors near lightly damped poles); where that estimate
-/// exceeds `kModalRelativeAccuracy` of the result (the terms cancel), and always when V is
-/// ill-conditioned, the point is evaluated from the Hessenberg form of A (orthogonal reduction done
-/// once, one O(nx²·nu) Hessenberg solve per point).
+/// point (κ(V) is bounded by ‖V‖_F‖V⁻¹‖_F). Its rounding error is bounded at every point by
+/// eps·Σ_i |term_i|·(κ(V) + nx + κ_i·‖A‖_F·|p - λ_i|⁻¹), κ_i the condition number of eigenvalue λ_i
+/// (the last part covers eigenvalue errors near lightly damped poles); where that bound exceeds
+/// `kModalRelativeAccuracy` of the result (the terms cancel), and always when V is ill-conditioned,
+/// the point is evaluated from the Hessenberg form of A (orthogonal reduction done once, one
+/// O(nx²·nu) Hessenberg solve per point; the reduction is done on the first such point).
 /// Not thread-safe (internal workspace): use one evaluator per thread.
 class FrequencyEvaluator {
  public:
   static constexpr double kModalConditionLimit = 1e5;
-  static constexpr double kModalRelativeAccuracy = 1e-11;
+  static constexpr double kModalRelativeAccuracy = 1e-10;
 
   explicit FrequencyEvaluator(const StateSpace& sys);
-  /// Response at complex point s (continuous) or z (discrete) into `out` (ny×nu, resized).
-  /// At a pole the result is not finite.
+  /// Response at complex point s (continuous) or z (discrete) into `out` (ny×nu; resized only if
+  /// its size differs). At a pole the result is not finite.
   void evaluate(cd point, MatrixXcd& out) const;
+  /// Responses at many points at once (out resized to points.size(); in the modal form one
+  /// matrix product over all points). Same values and accuracy as the single-point call.
+  void evaluate(const VectorXcd& points, std::vector<MatrixXcd>& out) const;
   const StateSpace& system() const { return sys_; }
   /// True if the modal (diagonal) form is used.
   bool modal() const { return modal_; }
+  /// Points evaluated so far in Hessenberg form although the modal form is available.
+  long long fallbacks() const { return fallbacks_; }
 
  private:
   void evaluate_hessenberg(cd point, MatrixXcd& out) const;
+  void prepare_hessenberg() const;
 
   StateSpace sys_;
   bool modal_ = false;
   double modal_error_factor_ = 0.0;  ///< eps·(κ(V) + nx)
-  double norm_a_ = 0.0;              ///< ‖A‖_F
+  VectorXd eigen_error_factor_;      ///< eps·κ_i·‖A‖_F per eigenvalue
   VectorXcd eigenvalues_;  ///< Λ (modal form)
-  MatrixXcd cv_;           ///< C V
-  MatrixXcd vib_;          ///< V^{-1} B
-  MatrixXd hessenberg_;    ///< Qᵀ A Q
-  MatrixXd qtb_;           ///< Qᵀ B
-  MatrixXd cq_;            ///< C Q
+  MatrixXcd residues_;     ///< (ny·nu) × nx: column i = vec(C V e_i e_iᵀ V⁻¹ B)
+  VectorXd residue_sum_;   ///< Σ over entries of |residues_| per column
+  MatrixXcd d_;            ///< D
+  mutable bool hessenberg_ready_ = false;
+  mutable MatrixXcd minus_h_;  ///< -Qᵀ A Q (upper Hessenberg)
+  mutable MatrixXcd qtb_;      ///< Qᵀ B
+  mutable MatrixXcd cq_;       ///< C Q
   mutable MatrixXcd work_;
   mutable MatrixXcd rhs_;
+  mutable long long fallbacks_ = 0;
 };
 
 /// Matrix of SISO rational functions num[i][j](s)/den[i][j](s); coefficients in descending powers
