@@ -20,6 +20,7 @@ add_library(engine
   src/sdp/synthetic.cpp
   src/excitation.cpp
   src/frf_estimation.cpp
+  src/kinematic_error.cpp
 )
 add_library(fdtune::engine ALIAS engine)
 target_include_directories(engine PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/include)
