@@ -12,6 +12,10 @@ add_library(models
   src/cylindrical_arm_parameters.cpp
   src/motor_driver.cpp
   src/cylindrical_rig.cpp
+  src/experiment.cpp
+  src/kinematic_compensation.cpp
+  src/hilbert_reference.cpp
+  src/control_loop.cpp
   ${SIMBODY_SOURCES}
 )
 add_library(fdtune::models ALIAS models)

@@ -69,8 +69,20 @@ void CylindricalRig::set_compensation(std::function<std::array<double, 3>(const 
   compensation_ = std::move(phi);
 }
 
-void CylindricalRig::reset(const Eigen::Vector3d& y0) {
-  const Eigen::Vector3d q_ref = inverse_kinematics(geometry_, y0);
+void CylindricalRig::reset(const Eigen::Vector3d& y0) { reset_joints(inverse_kinematics(geometry_, y0)); }
+
+Eigen::Vector3d CylindricalRig::measured_motor_angles() const {
+  const ArmState s = simulation_.state();
+  Eigen::Vector3d v;
+  for (std::size_t i = 0; i < 3; ++i)
+    v[static_cast<Eigen::Index>(i)] =
+        options_.quantize ? quantize_angle(s.v[i], parameters_.joints[i].motor_encoder_counts) : s.v[i];
+  return v;
+}
+
+void CylindricalRig::reset_joints(const Eigen::Vector3d& q_ref) {
+  for (Eigen::Index i = 0; i < 3; ++i)
+    if (!std::isfinite(q_ref[i])) throw_invalid("q0[" + std::to_string(i) + "]", "is not finite");
   // Find the rest state whose motor angles equal the references R·q_ref (+ φ), so that the
   // drivers start with zero error and the integrators hold the gravity load.
   std::array<double, 3> q{q_ref[0], q_ref[1], q_ref[2]};
@@ -90,6 +102,7 @@ void CylindricalRig::reset(const Eigen::Vector3d& y0) {
     if (change < 1e-15) break;
   }
   rest = simulation_.equilibrium(q, &hold);
+  saturated_ = false;
   simulation_.reset(rest, 0.0);
   simulation_.set_motor_torques(hold);
   for (std::size_t i = 0; i < 3; ++i) {
@@ -100,16 +113,22 @@ void CylindricalRig::reset(const Eigen::Vector3d& y0) {
 }
 
 Eigen::Vector3d CylindricalRig::step(const Eigen::Vector3d& u) {
-  const Eigen::Vector3d q_ref = inverse_kinematics(geometry_, u);
+  return forward_kinematics(geometry_, step_joints(inverse_kinematics(geometry_, u)));
+}
+
+Eigen::Vector3d CylindricalRig::step_joints(const Eigen::Vector3d& q_ref) {
   const double dt = options_.outer_sample_time / options_.driver_ticks_per_sample;
   for (int tick = 0; tick < options_.driver_ticks_per_sample; ++tick) {
     const ArmState s = simulation_.state();
-    const std::array<double, 3> phi = compensation_ ? compensation_(s.v) : std::array<double, 3>{};
+    std::array<double, 3> measured{};
+    for (std::size_t i = 0; i < 3; ++i)
+      measured[i] = options_.quantize ? quantize_angle(s.v[i], parameters_.joints[i].motor_encoder_counts) : s.v[i];
+    const std::array<double, 3> phi = compensation_ ? compensation_(measured) : std::array<double, 3>{};
     std::array<double, 3> torque{};
     for (std::size_t i = 0; i < 3; ++i) {
       const ArmJointParameters& j = parameters_.joints[i];
-      const double measured = options_.quantize ? quantize_angle(s.v[i], j.motor_encoder_counts) : s.v[i];
-      torque[i] = drivers_[i].update(j.gear_ratio * q_ref[static_cast<Eigen::Index>(i)] + phi[i], measured);
+      torque[i] = drivers_[i].update(j.gear_ratio * q_ref[static_cast<Eigen::Index>(i)] + phi[i], measured[i]);
+      if (std::abs(torque[i]) >= j.torque_limit) saturated_ = true;
     }
     simulation_.set_motor_torques(torque);
     simulation_.advance(dt);
@@ -119,7 +138,7 @@ Eigen::Vector3d CylindricalRig::step(const Eigen::Vector3d& u) {
   for (std::size_t i = 0; i < 3; ++i)
     q[static_cast<Eigen::Index>(i)] =
         options_.quantize ? quantize_angle(s.q[i], parameters_.joints[i].joint_encoder_counts) : s.q[i];
-  return forward_kinematics(geometry_, q);
+  return q;
 }
 
 }  // namespace fdtune::models

@@ -36,13 +36,26 @@ class CylindricalRig {
   /// Puts the arm at rest at tool position y0 = [r; θ; h] (gears loaded by gravity, drivers'
   /// integrators preloaded with the holding torques); time restarts at 0.
   void reset(const Eigen::Vector3d& y0);
+  /// Same at joint angles q0 (rad).
+  void reset_joints(const Eigen::Vector3d& q0);
   /// Applies u for one outer period and returns the measured y = FK(quantised q) at its end.
   Eigen::Vector3d step(const Eigen::Vector3d& u);
+  /// Joint-space step: the drivers follow R·q_ref (+ φ) for one outer period; returns the
+  /// measured (quantised) joint angles q (rad) at its end.
+  Eigen::Vector3d step_joints(const Eigen::Vector3d& q_ref);
+  /// Motor angles v as the motor encoders read them now (rad, quantised unless disabled).
+  Eigen::Vector3d measured_motor_angles() const;
 
-  /// Motor-reference offset φ(v) (rad, motor side) added to R·q_ref, e.g. R·ε̂(v); empty = none.
+  /// Motor-reference offset φ(v) (rad, motor side) added to R·q_ref, evaluated at the measured
+  /// motor angles; −ε̂(v) cancels a kinematic error ε (eq. 5: R·q = v + ε(v)). Empty = none.
   void set_compensation(std::function<std::array<double, 3>(const std::array<double, 3>& v)> phi);
 
   double time() const { return simulation_.time(); }
+  /// Outer-loop period (s).
+  double outer_sample_time() const { return options_.outer_sample_time; }
+  /// Whether any driver's torque reached its limit since the last reset().
+  bool saturated() const { return saturated_; }
+  const CylindricalArmParameters& parameters() const { return parameters_; }
   const CylindricalArmSimulation& simulation() const { return simulation_; }
   CylindricalArmSimulation& simulation() { return simulation_; }
   const CylindricalArmGeometry& geometry() const { return geometry_; }
@@ -55,6 +68,7 @@ class CylindricalRig {
   CylindricalArmSimulation simulation_;
   std::array<MotorDriver, 3> drivers_;
   std::function<std::array<double, 3>(const std::array<double, 3>&)> compensation_;
+  bool saturated_ = false;
 };
 
 }  // namespace fdtune::models
