@@ -35,6 +35,10 @@ constexpr const char* kMainHelp =
     "                                    Stability, margins and sensitivity peaks per operating point\n"
     "  sdp solve FILE.dat-s [--json] [--threads N]\n"
     "                                    Solve an SDPA-format SDP with the interior-point core\n"
+    "  measure --model MODEL --grid GRID|default --out FRF\n"
+    "                                    Multisine FRF campaign on the simulated cylindrical arm\n"
+    "  simulate --model MODEL --controller CTRL --reference hilbert --out RUN\n"
+    "                                    Hilbert-curve tracking run of the sampled 2DoF loop\n"
     "\n"
     "Run 'fdtune <command> --help' for details. Exit status: 0 ok, 2 usage or input error, 1 internal error.\n";
 
@@ -348,6 +352,8 @@ int analyze(const Parsed& p, std::ostream& out) {
 
 // cli/sdp_command.cpp
 int run_sdp_command(const std::vector<std::string>& args, std::ostream& out, std::ostream& err);
+// cli/rig_commands.cpp
+int run_rig_command(const std::string& command, const std::vector<std::string>& args, std::ostream& out, std::ostream& err);
 
 int run_cli(const std::vector<std::string>& args, std::ostream& out, std::ostream& err) {
   std::string command;
@@ -389,6 +395,7 @@ int run_cli(const std::vector<std::string>& args, std::ostream& out, std::ostrea
       throw UsageError("unknown subcommand \"" + args[1] + "\" (expected info or convert)");
     }
     if (args[0] == "sdp") return run_sdp_command({args.begin() + 1, args.end()}, out, err);
+    if (args[0] == "measure" || args[0] == "simulate") return run_rig_command(args[0], {args.begin() + 1, args.end()}, out, err);
     if (args[0] == "analyze") {
       command = "analyze";
       const Parsed p =
