@@ -268,9 +268,8 @@ int simulate(const Args& a, std::ostream& out, std::ostream& err) {
     std::string text = "time_s,r_ref_m,theta_ref_rad,h_ref_m,r_m,theta_rad,h_m,u_r_m,u_theta_rad,u_h_m,deviation_m\n";
     char line[512];
     for (Eigen::Index t = 0; t < run.y.rows(); ++t) {
-      const Eigen::Index rt = std::min(t + 1, ref.cylindrical.rows() - 1);
       std::snprintf(line, sizeof line, "%.17g,%.17g,%.17g,%.17g,%.17g,%.17g,%.17g,%.17g,%.17g,%.17g,%.17g\n", run.time(t),
-                    ref.cylindrical(rt, 0), ref.cylindrical(rt, 1), ref.cylindrical(rt, 2), run.y(t, 0), run.y(t, 1), run.y(t, 2),
+                    run.reference(t, 0), run.reference(t, 1), run.reference(t, 2), run.y(t, 0), run.y(t, 1), run.y(t, 2),
                     run.u(t, 0), run.u(t, 1), run.u(t, 2), run.deviation(t));
       text += line;
     }
@@ -285,7 +284,7 @@ int simulate(const Args& a, std::ostream& out, std::ostream& err) {
     j["deviation"] = {{"l2_m", run.l2}, {"rms_m", run.rms}, {"max_m", run.max}};
     j["saturated"] = run.saturated;
     j["time_s"] = std::vector<double>(run.time.data(), run.time.data() + run.time.size());
-    j["reference_rthetah"] = matrix_rows(ref.cylindrical.bottomRows(ref.cylindrical.rows() - 1));
+    j["reference_rthetah"] = matrix_rows(run.reference);
     j["y_rthetah"] = matrix_rows(run.y);
     j["u_rthetah"] = matrix_rows(run.u);
     j["deviation_m"] = std::vector<double>(run.deviation.data(), run.deviation.data() + run.deviation.size());

@@ -104,9 +104,9 @@ TrackingRun run_tracking(CylindricalRig& rig, TrackingController& controller, co
     run.u.conservativeResize(done, 3);
   }
   // y_t is measured at the end of sample t, i.e. at the time of reference row t + 1.
-  Eigen::MatrixXd target(done, 3);
-  for (Eigen::Index t = 0; t < done; ++t) target.row(t) = reference.row(std::min(t + 1, n - 1));
-  run.deviation = tracking_deviation(target, run.y);
+  run.reference.resize(done, 3);
+  for (Eigen::Index t = 0; t < done; ++t) run.reference.row(t) = reference.row(std::min(t + 1, n - 1));
+  run.deviation = tracking_deviation(run.reference, run.y);
   run.l2 = run.deviation.norm();
   run.rms = done > 0 ? run.l2 / std::sqrt(static_cast<double>(done)) : 0.0;
   run.max = done > 0 ? run.deviation.maxCoeff() : 0.0;

@@ -6,3 +6,5 @@ add_test(NAME cli_binary_help COMMAND $<TARGET_FILE:fdtune> --help)
 set_tests_properties(cli_binary_help PROPERTIES PASS_REGULAR_EXPRESSION "Usage: fdtune <command>")
 add_test(NAME cli_binary_usage_error
          COMMAND ${CMAKE_COMMAND} -DFDTUNE=$<TARGET_FILE:fdtune> -P ${CMAKE_CURRENT_SOURCE_DIR}/expect_usage_error.cmake)
+fdtune_test(test_rig_cli rig_cli_test.cpp)
+target_link_libraries(test_rig_cli PRIVATE cli_commands GTest::gmock)

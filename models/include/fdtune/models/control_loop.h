@@ -68,6 +68,7 @@ class ScheduledController final : public TrackingController {
 struct TrackingRun {
   Eigen::VectorXd time;       ///< s
   Eigen::MatrixXd y, u;       ///< T × 3
+  Eigen::MatrixXd reference;  ///< T × 3: the reference row y_t is compared with (row t + 1, the last repeated)
   Eigen::VectorXd deviation;  ///< δ, m
   double l2 = 0.0;            ///< √(Σ δ_t²), m (Table 1's norm up to the constant √Ts)
   double rms = 0.0, max = 0.0;///< m

@@ -1,0 +1,135 @@
+// fdtune measure / fdtune simulate in-process on the simulated cylindrical arm: the files they
+// write are what they claim, and bad input exits 2 naming the option or field.
+#include "commands.h"
+
+#include "fdtune/engine/codecs.h"
+#include "test_utilities.h"
+
+#include <gmock/gmock.h>
+#include <gtest/gtest.h>
+#include <nlohmann/json.hpp>
+
+#include <unistd.h>
+
+#include <cmath>
+#include <filesystem>
+#include <fstream>
+#include <sstream>
+
+namespace fdtune {
+namespace {
+
+namespace fs = std::filesystem;
+using ::testing::HasSubstr;
+using nlohmann::json;
+
+const std::string kModel = std::string(FDTUNE_SOURCE_DIR) + "/models/cylindrical_arm.json";
+
+struct Result {
+  int code = -1;
+  std::string out, err;
+};
+
+Result RunCli(const std::vector<std::string>& args) {
+  std::ostringstream out, err;
+  Result r;
+  r.code = run_cli(args, out, err);
+  r.out = out.str();
+  r.err = err.str();
+  return r;
+}
+
+class RigCliTest : public ::testing::Test {
+ protected:
+  void SetUp() override {
+    dir_ = fs::temp_directory_path() / ("fdtune_rigcli_" + std::to_string(::getpid()) + "_" +
+                                        ::testing::UnitTest::GetInstance()->current_test_info()->name());
+    fs::remove_all(dir_);
+    fs::create_directories(dir_);
+  }
+  void TearDown() override { fs::remove_all(dir_); }
+  std::string file(const std::string& name) const { return (dir_ / name).string(); }
+  void write(const std::string& name, const std::string& text) const { std::ofstream(file(name)) << text; }
+  fs::path dir_;
+};
+
+TEST_F(RigCliTest, MeasureWritesTheGridsFrfWithVariance) {
+  write("grid.json", R"({"schema": "fdtune.grid/1",
+    "points": [{"name": "near", "r_m": 0.25, "theta_rad": 0.0, "h_m": 0.30},
+               {"name": "far", "r_m": 0.45, "theta_rad": 0.2, "h_m": 0.30}],
+    "multisine": {"period_samples": 500, "max_bin": 40, "transient_periods": 1, "periods": 2,
+                  "realisations": 1, "peak": [1e-4, 2e-4, 1e-4], "seed": 3}})");
+  const Result r = RunCli({"measure", "--model", kModel, "--grid", file("grid.json"), "--out", file("frf.json"), "--no-compensation"});
+  ASSERT_EQ(r.code, 0) << r.err;
+  EXPECT_THAT(r.out, HasSubstr("wrote " + file("frf.json") + " (2 operating points, 40 frequencies"));
+  EXPECT_THAT(r.err, HasSubstr("measure: point 2/2"));
+  const FrequencyResponseSet set = read_frf_file(file("frf.json"));
+  ASSERT_EQ(set.operating_points.size(), 2u);
+  EXPECT_EQ(set.operating_points[1].point.name, "far");
+  EXPECT_DOUBLE_EQ(set.operating_points[1].point.scheduling.at("r"), 0.45);
+  EXPECT_DOUBLE_EQ(set.sample_time, 1e-3);
+  ASSERT_EQ(set.frequencies.size(), 40u);
+  EXPECT_FALSE(set.operating_points[0].variance.empty()) << "2 periods give a variance";
+  // DC gain ≈ I at the lowest bin (2π·2 rad/s = 12.6 rad/s, far below the first resonance near 100 rad/s).
+  const MatrixXcd& g = set.operating_points[0].response[0];
+  for (Eigen::Index i = 0; i < 3; ++i) EXPECT_NEAR(std::abs(g(i, i)), 1.0, 0.05) << "G(" << i << "," << i << ") = " << g(i, i);
+}
+
+TEST_F(RigCliTest, SimulateOpenLoopReportsTheDeviation) {
+  const Result r = RunCli({"simulate", "--model", kModel, "--controller", "open-loop", "--reference", "hilbert", "--out",
+                           file("run.json"), "--hilbert-order", "1", "--max-speed", "0.5", "--no-compensation", "--quiet"});
+  ASSERT_EQ(r.code, 0) << r.err;
+  EXPECT_THAT(r.out, HasSubstr("controller open-loop: delta L2 "));
+  std::ifstream in(file("run.json"));
+  const json j = json::parse(in);
+  EXPECT_EQ(j.at("schema"), "fdtune.run/1");
+  const auto& dev = j.at("deviation_m");
+  const auto& y = j.at("y_rthetah");
+  ASSERT_EQ(dev.size(), y.size());
+  ASSERT_EQ(dev.size(), j.at("reference_rthetah").size());
+  double sum = 0.0, max = 0.0;
+  for (std::size_t t = 0; t < dev.size(); ++t) {
+    // δ is the tool-space distance between y and the reference (eq. 41-42), recomputed here.
+    const double r1 = y[t][0], th1 = y[t][1], h1 = y[t][2];
+    const auto& ref = j.at("reference_rthetah")[t];
+    const double r0 = ref[0], th0 = ref[1], h0 = ref[2];
+    const double d = std::hypot(r1 * std::cos(th1) - r0 * std::cos(th0), r1 * std::sin(th1) - r0 * std::sin(th0), h1 - h0);
+    ASSERT_NEAR(dev[t].get<double>(), d, 1e-15) << "t " << t;
+    sum += d * d;
+    max = std::max(max, d);
+  }
+  EXPECT_NEAR(j.at("deviation").at("l2_m").get<double>(), std::sqrt(sum), 1e-12);
+  EXPECT_DOUBLE_EQ(j.at("deviation").at("max_m").get<double>(), max);
+  EXPECT_GT(max, 0.0);
+  EXPECT_LT(max, 0.01) << "open loop at 0.5 m/s stays within 10 mm of the curve";
+}
+
+TEST_F(RigCliTest, BadInputExitsTwoNamingTheProblem) {
+  auto expect = [](const Result& r, const std::string& part) {
+    EXPECT_EQ(r.code, 2) << r.out << r.err;
+    EXPECT_THAT(r.err, HasSubstr(part));
+    EXPECT_EQ(std::count(r.err.begin(), r.err.end(), '\n'), 1) << r.err;
+  };
+  expect(RunCli({"simulate", "--model", kModel, "--controller", "open-loop", "--reference", "circle", "--out", file("r.json")}),
+         "fdtune: simulate: --reference: expected \"hilbert\", got \"circle\"");
+  expect(RunCli({"simulate", "--model", kModel, "--controller", "open-loop", "--reference", "hilbert", "--out", file("r.txt")}),
+         "--out: expected a .json or .csv file");
+  expect(RunCli({"simulate", "--model", kModel, "--controller", "open-loop", "--reference", "hilbert", "--out", file("r.json"),
+                 "--hilbert-order", "9"}),
+         "--hilbert-order: expected an integer in 1..4");
+  expect(RunCli({"measure", "--model", kModel, "--out", file("f.json")}), "fdtune: measure: --grid: missing");
+  expect(RunCli({"measure", "--model", kModel, "--grid", "default", "--out", file("f.json"), "--bogus"}), "unknown option --bogus");
+  write("frf_as_model.json", R"({"schema": "fdtune.frf/1"})");
+  expect(RunCli({"measure", "--model", file("frf_as_model.json"), "--grid", "default", "--out", file("f.json")}),
+         "schema \"fdtune.frf/1\" is not supported");
+  write("grid.json", R"({"schema": "fdtune.grid/1", "multisine": {"peak": [1e-4, 2e-4]}})");
+  expect(RunCli({"measure", "--model", kModel, "--grid", file("grid.json"), "--out", file("f.json")}),
+         "multisine.peak: expected [r_m, theta_rad, h_m]");
+  write("grid2.json", R"({"schema": "fdtune.grid/1", "points": [{"r_m": 0.9, "h_m": 0.3}], "multisine": {"period_samples": 100, "max_bin": 20}})");
+  const Result far = RunCli({"measure", "--model", kModel, "--grid", file("grid2.json"), "--out", file("f.json"), "--no-compensation"});
+  expect(far, "out of reach");
+  EXPECT_FALSE(fs::exists(file("f.json"))) << "nothing is written on error";
+}
+
+}  // namespace
+}  // namespace fdtune
