@@ -6,12 +6,15 @@ find_package(Simbody 3.7 REQUIRED)
 set(SIMBODY_SOURCES
   src/simbody_check.cpp
   src/cylindrical_arm.cpp
+  src/elastic_arm.cpp
 )
 add_library(models
   src/cylindrical_kinematics.cpp
   src/cylindrical_arm_parameters.cpp
   src/motor_driver.cpp
   src/cylindrical_rig.cpp
+  src/elastic_arm_parameters.cpp
+  src/elastic_arm_plant.cpp
   ${SIMBODY_SOURCES}
 )
 add_library(fdtune::models ALIAS models)
