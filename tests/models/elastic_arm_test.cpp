@@ -579,6 +579,70 @@ TEST(ElasticArmPerturbation, SeededInstanceDiffersFromTheNominal) {
   EXPECT_GT(std::abs(fpert[0] / fn[0] - 1.0) + std::abs(fpert[1] / fn[1] - 1.0), 0.05);
 }
 
+// The plant's step() response to a small multisine around a rest point follows the linearised
+// sampled map used above (the "small-signal FRF" is the plant's): the relative deviation is
+// O(amplitude), i.e. halves when the amplitude halves.
+TEST(ElasticArmPlant, SmallSignalResponseFollowsTheLinearization) {
+  const ElasticArmParameters p = load_elastic_arm(kModelPath);
+  ElasticArmPlantOptions o;
+  o.quantize = false;
+  ElasticArmPlant plant(p, p, o);
+  ElasticArmSimulation sim(p, p, o.simulation);
+  const Vector2 q0{0.2, 0.6};
+  const ElasticArmRest rest = sim.rest(q0);
+  const DiscreteModel d = simulated_linearization(sim, rest, kTs);
+  std::mt19937 rng(7);
+  std::uniform_real_distribution<double> phase(0.0, 2 * kPi);
+  std::vector<std::array<double, 3>> tones;  // frequency (Hz), phase joint 1, phase joint 2
+  for (double f = 1.0; f <= 20.0; f += 1.0) tones.push_back({f, phase(rng), phase(rng)});
+  const auto deviation = [&](double amplitude) {
+    plant.reset(Eigen::Vector2d(q0[0], q0[1]));
+    const Eigen::VectorXd theta0 = Eigen::Vector2d(rest.state.theta[0], rest.state.theta[1]);
+    Eigen::VectorXd x = Eigen::VectorXd::Zero(8);
+    double err = 0.0, size = 0.0;
+    for (int k = 0; k < 500; ++k) {
+      Eigen::Vector2d du = Eigen::Vector2d::Zero();
+      for (const auto& t : tones)
+        for (int i = 0; i < 2; ++i) du[i] += amplitude * std::sin(2 * kPi * t[0] * k * kTs + t[1 + i]);
+      const Eigen::VectorXd y = plant.step(plant.hold_command() + du);
+      x = d.A * x + d.B * du;
+      const Eigen::VectorXd y_lin = x.segment(2, 2);
+      err = std::max(err, (y - theta0 - y_lin).cwiseAbs().maxCoeff());
+      size = std::max(size, y_lin.cwiseAbs().maxCoeff());
+    }
+    std::cout << "multisine amplitude " << amplitude << " rad/s² per tone: max |Δθ| " << size << " rad, max |plant − linear| "
+              << err << " rad, relative " << err / size << "\n";
+    return err / size;
+  };
+  const double e1 = deviation(0.5), e2 = deviation(0.25);
+  EXPECT_LT(e1, 1e-2);
+  EXPECT_GT(e1 / e2, 1.6);
+  EXPECT_LT(e1 / e2, 2.4);
+}
+
+// Saturation: |τ_i| never exceeds the torque limit.
+TEST(ElasticArmSimulation, ClipsTorquesAtTheLimits) {
+  const ElasticArmParameters p = load_elastic_arm(kModelPath);
+  for (InnerLoop mode : {InnerLoop::Continuous, InnerLoop::Sampled}) {
+    ElasticArmSimulation::Options o;
+    o.inner_loop = mode;
+    ElasticArmSimulation sim(p, p, o);
+    const ElasticArmRest rest = sim.rest({0.0, 0.0});
+    sim.reset(rest.state);
+    const Vector2 u{1e4, -1e5};
+    const Vector2 wanted = linearizing_torque(p, rest.state.theta, rest.state.theta_dot, u);
+    sim.set_command(u);
+    sim.advance(kTs);
+    const Vector2 tau = sim.motor_torques();
+    std::cout << "u = (1e4, −1e5) rad/s²: eq. 4 asks " << wanted[0] << ", " << wanted[1] << " N·m, applied " << tau[0] << ", "
+              << tau[1] << " N·m\n";
+    for (std::size_t i = 0; i < 2; ++i) {
+      EXPECT_GT(std::abs(wanted[i]), 10 * p.joints[i].torque_limit);
+      EXPECT_EQ(tau[i], std::copysign(p.joints[i].torque_limit, wanted[i]));
+    }
+  }
+}
+
 // The sampled plant: reset(q0) is at rest under gravity, the hold command keeps it there exactly
 // (within the encoder resolution), and measurements are encoder counts.
 TEST(ElasticArmPlant, RestsUnderGravityAndMeasuresEncoderCounts) {
