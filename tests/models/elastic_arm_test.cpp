@@ -685,6 +685,10 @@ TEST(ElasticArmPlant, RestsUnderGravityAndMeasuresEncoderCounts) {
   ElasticArmPlantOptions bad;
   bad.sample_time = -1;
   EXPECT_THAT(message_of([&] { ElasticArmPlant x(p, p, bad); }), HasSubstr("sample_time: must be finite and > 0"));
+  ElasticArmPlantOptions off;
+  off.simulation.inner_loop = InnerLoop::Off;
+  EXPECT_THAT(message_of([&] { ElasticArmPlant x(p, p, off); }), HasSubstr("simulation.inner_loop: must be Continuous or Sampled"));
+  EXPECT_THAT(message_of([&] { plant.reset(Eigen::Vector2d(0, INFINITY)); }), HasSubstr("q0[1]: is not finite"));
 }
 
 }  // namespace
