@@ -6,6 +6,7 @@ find_package(Simbody 3.7 REQUIRED)
 set(SIMBODY_SOURCES
   src/simbody_check.cpp
   src/cylindrical_arm.cpp
+  src/elastic_arm.cpp
 )
 add_library(models
   src/cylindrical_kinematics.cpp
@@ -16,6 +17,8 @@ add_library(models
   src/kinematic_compensation.cpp
   src/hilbert_reference.cpp
   src/control_loop.cpp
+  src/elastic_arm_parameters.cpp
+  src/elastic_arm_plant.cpp
   ${SIMBODY_SOURCES}
 )
 add_library(fdtune::models ALIAS models)
