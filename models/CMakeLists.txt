@@ -16,6 +16,7 @@ add_library(models
   src/kinematic_compensation.cpp
   src/hilbert_reference.cpp
   src/control_loop.cpp
+  src/compiled_arm.cpp
   ${SIMBODY_SOURCES}
 )
 add_library(fdtune::models ALIAS models)

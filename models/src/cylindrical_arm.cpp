@@ -8,6 +8,8 @@
 // body that carries the motor's stator (ground, turret, upper arm).
 #include "fdtune/models/cylindrical_arm.h"
 
+#include "compiled_arm.h"
+
 #include <Simbody.h>
 
 #include <algorithm>
@@ -90,6 +92,28 @@ double gear_delta(const ArmJointParameters& j, double q, double v) {
   return (v + kinematic_error(j, v)) / j.gear_ratio - q;
 }
 
+// Rest state at link angles q given the generalised gravity forces g on the links (either path).
+ArmState rest_state(const CylindricalArmParameters& p, const std::array<double, 3>& q, const std::array<double, 3>& g,
+                    std::array<double, 3>* holding_torques) {
+  ArmState a;
+  a.q = q;
+  for (std::size_t i = 0; i < 3; ++i) {
+    const ArmJointParameters& j = p.joints[i];
+    const double delta = -g[i] / j.stiffness;  // K·δ + g = 0
+    // Solve v + ε(v) = R (q + δ) by Newton (v ↦ v + ε(v) is increasing: Σ|a|·order < 1).
+    const double target = j.gear_ratio * (q[i] + delta);
+    double v = target;
+    for (int it = 0; it < 50; ++it) {
+      const double step = (v + kinematic_error(j, v) - target) / (1.0 + kinematic_error_slope(j, v));
+      v -= step;
+      if (std::abs(step) <= 1e-15 * std::max(1.0, std::abs(v))) break;
+    }
+    a.v[i] = v;
+    if (holding_torques) (*holding_torques)[i] = j.stiffness * delta * (1.0 + kinematic_error_slope(j, v)) / j.gear_ratio;
+  }
+  return a;
+}
+
 }  // namespace
 
 struct CylindricalArmSimulation::Impl {
@@ -108,6 +132,8 @@ struct CylindricalArmSimulation::Impl {
   // library (State::updQ()/updU() are inline in the installed headers and, compiled here, crash
   // on the library's State layout).
   SimTK::State fixed;
+  // Options::dynamics == Compiled: the whole simulation runs here and the Simbody system is empty.
+  std::unique_ptr<CompiledArm> compiled;
   using Coordinates = std::array<double, 12>;  // [q links; v rotors; q̇; v̇]
 
   bool is_fixed() const { return options.fixed_step > 0.0; }
@@ -160,6 +186,10 @@ struct CylindricalArmSimulation::Impl {
   }
 
   Impl(const CylindricalArmParameters& params, const Options& o) : p(params), options(o), matter(system), forces(system) {
+    if (options.dynamics == Dynamics::Compiled) {
+      compiled = std::make_unique<CompiledArm>(p, options.gravity, options.damping, options.fixed_step);
+      return;
+    }
     const SimTK::Transform shoulder(SimTK::Rotation(SimTK::Pi / 2, SimTK::XAxis), SimTK::Vec3(0, 0, p.l1));
     const SimTK::Transform elbow(SimTK::Vec3(0, -p.l2, 0));
     const SimTK::Body::Rigid turret_body(link_mass(p.links[0], SimTK::Vec3(0, 0, 0.5 * p.l1), 0.0, SimTK::Vec3(0)));
@@ -207,6 +237,10 @@ CylindricalArmSimulation::CylindricalArmSimulation(const CylindricalArmParameter
     throw std::invalid_argument("accuracy: must be in (0, 1), got " + std::to_string(options.accuracy));
   if (!(options.fixed_step >= 0.0) || !std::isfinite(options.fixed_step))
     throw std::invalid_argument("fixed_step: must be finite and ≥ 0 s, got " + std::to_string(options.fixed_step));
+  if (options.dynamics != Dynamics::Simbody && options.dynamics != Dynamics::Compiled)
+    throw std::invalid_argument("dynamics: unknown value " + std::to_string(static_cast<int>(options.dynamics)));
+  if (options.dynamics == Dynamics::Compiled && options.fixed_step == 0.0)
+    throw std::invalid_argument("fixed_step: the compiled dynamics integrate with fixed-step RK4, set fixed_step > 0 s");
   impl_ = std::make_unique<Impl>(parameters, options);
   ArmState rest;
   reset(rest, 0.0);
@@ -215,6 +249,10 @@ CylindricalArmSimulation::CylindricalArmSimulation(const CylindricalArmParameter
 CylindricalArmSimulation::~CylindricalArmSimulation() = default;
 
 void CylindricalArmSimulation::reset(const ArmState& state, double time) {
+  if (impl_->compiled) {
+    impl_->compiled->reset(state, time);
+    return;
+  }
   if (impl_->is_fixed()) {
     impl_->fixed = impl_->make_state(state, time);
     return;
@@ -229,6 +267,10 @@ void CylindricalArmSimulation::set_motor_torques(const std::array<double, 3>& to
   for (std::size_t i = 0; i < 3; ++i)
     if (!std::isfinite(torques[i]))
       throw std::invalid_argument("torques[" + std::to_string(i) + "]: is not finite");
+  if (impl_->compiled) {
+    impl_->compiled->set_motor_torques(torques);
+    return;
+  }
   if (impl_->is_fixed()) {
     for (std::size_t i = 0; i < 3; ++i) impl_->motors[i].setForce(impl_->fixed, torques[i]);
     return;
@@ -240,6 +282,10 @@ void CylindricalArmSimulation::set_motor_torques(const std::array<double, 3>& to
 
 void CylindricalArmSimulation::advance(double dt) {
   if (!(dt > 0.0) || !std::isfinite(dt)) throw std::invalid_argument("dt: must be finite and > 0, got " + std::to_string(dt));
+  if (impl_->compiled) {
+    impl_->compiled->advance(dt);
+    return;
+  }
   const double target = time() + dt;
   if (impl_->is_fixed()) {
     const double steps = std::ceil(dt / impl_->options.fixed_step * (1.0 - 1e-12));
@@ -256,9 +302,12 @@ void CylindricalArmSimulation::advance(double dt) {
   }
 }
 
-double CylindricalArmSimulation::time() const { return impl_->current().getTime(); }
+double CylindricalArmSimulation::time() const {
+  return impl_->compiled ? impl_->compiled->time() : impl_->current().getTime();
+}
 
 ArmState CylindricalArmSimulation::state() const {
+  if (impl_->compiled) return impl_->compiled->state();
   const SimTK::State& s = impl_->current();
   ArmState a;
   for (std::size_t i = 0; i < 3; ++i) {
@@ -271,17 +320,31 @@ ArmState CylindricalArmSimulation::state() const {
 }
 
 double CylindricalArmSimulation::energy() const {
+  if (impl_->compiled) return impl_->compiled->energy();
   const SimTK::State& s = impl_->current();
   impl_->system.realize(s, SimTK::Stage::Dynamics);
   return impl_->system.calcEnergy(s);
 }
 
 std::array<double, 3> CylindricalArmSimulation::tool_position() const {
+  if (impl_->compiled) return impl_->compiled->tool_position();
   const SimTK::State& s = impl_->current();
   impl_->system.realize(s, SimTK::Stage::Position);
   const SimTK::Vec3 tool = impl_->bodies.links[2].findStationLocationInGround(s, SimTK::Vec3(0, impl_->p.l3, 0));
   const SimTK::Vec3 radial = impl_->bodies.links[0].getBodyRotation(s).x();
   return {SimTK::dot(tool, radial), std::atan2(radial[1], radial[0]), tool[2]};
+}
+
+std::array<double, 6> CylindricalArmSimulation::accelerations() const {
+  if (impl_->compiled) return impl_->compiled->accelerations();
+  const SimTK::State& s = impl_->current();
+  impl_->system.realize(s, SimTK::Stage::Acceleration);
+  std::array<double, 6> a{};
+  for (std::size_t i = 0; i < 3; ++i) {
+    a[i] = impl_->bodies.links[i].getOneUDot(s, 0);
+    a[3 + i] = impl_->bodies.rotors[i].getOneUDot(s, 0);
+  }
+  return a;
 }
 
 std::array<double, 3> CylindricalArmSimulation::gear_deflection() const {
@@ -293,6 +356,7 @@ std::array<double, 3> CylindricalArmSimulation::gear_deflection() const {
 
 ArmState CylindricalArmSimulation::equilibrium(const std::array<double, 3>& q,
                                                std::array<double, 3>* holding_torques) const {
+  if (impl_->compiled) return rest_state(impl_->p, q, impl_->compiled->link_gravity_forces(q), holding_torques);
   ArmState a;
   a.q = q;
   for (std::size_t i = 0; i < 3; ++i) a.v[i] = impl_->p.joints[i].gear_ratio * q[i];
@@ -300,22 +364,9 @@ ArmState CylindricalArmSimulation::equilibrium(const std::array<double, 3>& q,
   impl_->system.realize(s, SimTK::Stage::Dynamics);
   SimTK::Vector generalized;
   impl_->matter.multiplyBySystemJacobianTranspose(s, impl_->gravity.getBodyForces(s), generalized);
-  for (std::size_t i = 0; i < 3; ++i) {
-    const ArmJointParameters& j = impl_->p.joints[i];
-    const double g = generalized[impl_->bodies.links[i].getFirstUIndex(s)];
-    const double delta = -g / j.stiffness;  // K·δ + g = 0
-    // Solve v + ε(v) = R (q + δ) by Newton (v ↦ v + ε(v) is increasing: Σ|a|·order < 1).
-    const double target = j.gear_ratio * (q[i] + delta);
-    double v = target;
-    for (int it = 0; it < 50; ++it) {
-      const double step = (v + kinematic_error(j, v) - target) / (1.0 + kinematic_error_slope(j, v));
-      v -= step;
-      if (std::abs(step) <= 1e-15 * std::max(1.0, std::abs(v))) break;
-    }
-    a.v[i] = v;
-    if (holding_torques) (*holding_torques)[i] = j.stiffness * delta * (1.0 + kinematic_error_slope(j, v)) / j.gear_ratio;
-  }
-  return a;
+  std::array<double, 3> g{};
+  for (std::size_t i = 0; i < 3; ++i) g[i] = generalized[impl_->bodies.links[i].getFirstUIndex(s)];
+  return rest_state(impl_->p, q, g, holding_torques);
 }
 
 const CylindricalArmParameters& CylindricalArmSimulation::parameters() const { return impl_->p; }

@@ -87,6 +87,14 @@ struct ArmState {
 /// Time integration of the arm with motor torques held constant between calls (zero-order hold).
 class CylindricalArmSimulation {
  public:
+  /// Which implementation evaluates the equations of motion.
+  enum class Dynamics {
+    Simbody,   ///< the Simbody multibody model (the reference)
+    Compiled,  ///< the same tree, mass properties and forces evaluated directly in Eigen (composite-
+               ///< rigid-body mass matrix + Newton-Euler bias, 6×6 Cholesky); needs fixed_step > 0;
+               ///< validated against Simbody in tests/models/cylindrical_arm_compiled_test.cpp
+  };
+
   struct Options {
     bool gravity = true;        ///< false: no gravity
     bool damping = true;        ///< false: gear damping and motor friction are zero
@@ -95,6 +103,7 @@ class CylindricalArmSimulation {
     /// change (fast; accuracy set by the step); 0: Simbody's error-controlled Runge-Kutta-Merson
     /// at `accuracy`, reinitialised at every torque change.
     double fixed_step = 0.0;
+    Dynamics dynamics = Dynamics::Simbody;
   };
 
   CylindricalArmSimulation(const CylindricalArmParameters& parameters, const Options& options);
@@ -115,6 +124,8 @@ class CylindricalArmSimulation {
   double energy() const;
   /// Tool point [r; θ; h] (m, rad, m) from the multibody geometry (independent of the FK code).
   std::array<double, 3> tool_position() const;
+  /// Generalised accelerations [q̈ (3); v̈ (3)] (rad/s²) at the current state and motor torques.
+  std::array<double, 6> accelerations() const;
   /// Gear deflections δ_i (rad, link side).
   std::array<double, 3> gear_deflection() const;
 
