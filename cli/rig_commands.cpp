@@ -116,6 +116,7 @@ models::CylindricalRigOptions rig_options(const models::CylindricalArmParameters
   models::CylindricalRigOptions o;
   o.gains = models::default_driver_gains(p);
   o.simulation.fixed_step = o.outer_sample_time / o.driver_ticks_per_sample;  // one RK4 step per driver tick
+  o.simulation.dynamics = models::CylindricalArmSimulation::Dynamics::Compiled;  // Simbody-validated, ~20x faster
   return o;
 }
 

@@ -48,9 +48,10 @@ std::array<double, 12> flat(const ArmState& s) {
 // Both paths at fixed-step RK4 with the same step (0.25 ms) from the rest state at three poses,
 // driven by the holding torques plus white (per-tick, so broadband up to 2 kHz) random motor
 // torques of 10% of the limit, over 2 s. The two paths evaluate the same ODE to rounding (see
-// AccelerationsMatchSimbodyAtRandomStates: ~1e-14), and RK4 with identical steps only
-// propagates those differences through the (stable, lightly damped) dynamics: over 8000 steps
-// they should stay far below 1e-9 of each group's range. Relative error per group (q, v, q̇, v̇)
+// AccelerationsMatchSimbodyAtRandomStates: ~1e-12 relative, set by the conditioning of the mass
+// matrix, rotor vs link inertias), and RK4 with identical steps only propagates those
+// differences through the (stable, lightly damped) dynamics: over 8000 steps they should stay
+// well below 1e-9 of each group's range (measured ~1.5e-12). Relative error per group (q, v, q̇, v̇)
 // = max |compiled − Simbody| over the run / max |Simbody| over the run.
 TEST(CylindricalArmCompiled, TrajectoriesMatchSimbodyUnderRandomTorques) {
   const CylindricalArmParameters p = load_cylindrical_arm(kModelPath);
