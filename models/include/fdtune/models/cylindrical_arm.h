@@ -10,7 +10,8 @@
 // and the torque on the rotor is −τ_i (1 + ε_i'(v_i))/R_i, derived from the potential ½K_iδ_i²
 // and the dissipation ½D_iδ̇_i², so the transmission conserves energy when D_i = 0.
 //
-// This header exposes no Simbody type; the simulation lives in a C++17 translation unit.
+// This header exposes no Simbody type; the Simbody model lives in a C++17 translation unit, the
+// compiled (Eigen) evaluation of the same equations in models/src/compiled_arm.cpp.
 
 #include <array>
 #include <memory>
@@ -101,7 +102,7 @@ class CylindricalArmSimulation {
     double accuracy = 1e-8;     ///< relative accuracy of the error-controlled integrator
     /// > 0: classical fixed-step RK4 with at most this step (s), no restart when the torques
     /// change (fast; accuracy set by the step); 0: Simbody's error-controlled Runge-Kutta-Merson
-    /// at `accuracy`, reinitialised at every torque change.
+    /// at `accuracy`, reinitialised at every torque change (Dynamics::Simbody only).
     double fixed_step = 0.0;
     Dynamics dynamics = Dynamics::Simbody;
   };
