@@ -19,6 +19,7 @@ add_library(models
   src/control_loop.cpp
   src/elastic_arm_parameters.cpp
   src/elastic_arm_plant.cpp
+  src/compiled_arm.cpp
   ${SIMBODY_SOURCES}
 )
 add_library(fdtune::models ALIAS models)

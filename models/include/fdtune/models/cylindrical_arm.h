@@ -10,7 +10,8 @@
 // and the torque on the rotor is −τ_i (1 + ε_i'(v_i))/R_i, derived from the potential ½K_iδ_i²
 // and the dissipation ½D_iδ̇_i², so the transmission conserves energy when D_i = 0.
 //
-// This header exposes no Simbody type; the simulation lives in a C++17 translation unit.
+// This header exposes no Simbody type; the Simbody model lives in a C++17 translation unit, the
+// compiled (Eigen) evaluation of the same equations in models/src/compiled_arm.cpp.
 
 #include <array>
 #include <memory>
@@ -87,14 +88,23 @@ struct ArmState {
 /// Time integration of the arm with motor torques held constant between calls (zero-order hold).
 class CylindricalArmSimulation {
  public:
+  /// Which implementation evaluates the equations of motion.
+  enum class Dynamics {
+    Simbody,   ///< the Simbody multibody model (the reference)
+    Compiled,  ///< the same tree, mass properties and forces evaluated directly in Eigen (composite-
+               ///< rigid-body mass matrix + Newton-Euler bias, 6×6 Cholesky); needs fixed_step > 0;
+               ///< validated against Simbody in tests/models/cylindrical_arm_compiled_test.cpp
+  };
+
   struct Options {
     bool gravity = true;        ///< false: no gravity
     bool damping = true;        ///< false: gear damping and motor friction are zero
     double accuracy = 1e-8;     ///< relative accuracy of the error-controlled integrator
     /// > 0: classical fixed-step RK4 with at most this step (s), no restart when the torques
     /// change (fast; accuracy set by the step); 0: Simbody's error-controlled Runge-Kutta-Merson
-    /// at `accuracy`, reinitialised at every torque change.
+    /// at `accuracy`, reinitialised at every torque change (Dynamics::Simbody only).
     double fixed_step = 0.0;
+    Dynamics dynamics = Dynamics::Simbody;
   };
 
   CylindricalArmSimulation(const CylindricalArmParameters& parameters, const Options& options);
@@ -115,6 +125,8 @@ class CylindricalArmSimulation {
   double energy() const;
   /// Tool point [r; θ; h] (m, rad, m) from the multibody geometry (independent of the FK code).
   std::array<double, 3> tool_position() const;
+  /// Generalised accelerations [q̈ (3); v̈ (3)] (rad/s²) at the current state and motor torques.
+  std::array<double, 6> accelerations() const;
   /// Gear deflections δ_i (rad, link side).
   std::array<double, 3> gear_deflection() const;
 
