@@ -24,6 +24,7 @@ CylindricalRigOptions fast_noise_free(const CylindricalArmParameters& p) {
   o.gains = default_driver_gains(p);
   o.quantize = false;                  // noise-free: the variance is the nonlinear distortion only
   o.simulation.fixed_step = 2.5e-4;    // one RK4 step per driver tick (checked in cylindrical_rig_test)
+  o.simulation.dynamics = CylindricalArmSimulation::Dynamics::Compiled;  // Simbody-validated (cylindrical_arm_compiled_test)
   return o;
 }
 

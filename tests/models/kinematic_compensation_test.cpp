@@ -20,6 +20,7 @@ CylindricalRigOptions rig_options(const CylindricalArmParameters& p) {
   o.gains = default_driver_gains(p);
   o.quantize = true;                  // real encoders: the calibration sees quantised angles
   o.simulation.fixed_step = 2.5e-4;
+  o.simulation.dynamics = CylindricalArmSimulation::Dynamics::Compiled;  // Simbody-validated (cylindrical_arm_compiled_test)
   return o;
 }
 
