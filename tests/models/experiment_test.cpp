@@ -1,4 +1,5 @@
 #include "fdtune/models/experiment.h"
+#include "fdtune/models/kinematic_compensation.h"
 
 #include "test_utilities.h"
 
@@ -39,10 +40,12 @@ CylindricalRigOptions fast_noise_free(const CylindricalArmParameters& p) {
 // amplitudes it distorts the h channel by a few per cent differently for a multisine and a
 // sinusoid), which would test the plant's nonlinearity rather than the estimator. The compensated
 // rig is what the campaign measures (fdtune measure calibrates first).
-TEST(Experiment, MultisineFrfAgreesWithSteppedSine) {
-  CylindricalArmParameters p = load_cylindrical_arm(kModelPath);
-  for (ArmJointParameters& j : p.joints) j.kinematic_error.clear();
+void CompareMultisineWithSteppedSine(const CylindricalArmParameters& p, bool compensate, const std::string& label) {
   CylindricalRigPlant plant(p, fast_noise_free(p));
+  if (compensate) {
+    KinematicCalibrationOptions cal;
+    plant.rig().set_compensation(kinematic_compensation(calibrate_kinematic_error(plant.rig(), cal)));
+  }
 
   MultisineExperimentOptions ms;
   ms.period_samples = 500;  // 0.5 s: bins every 12.57 rad/s
@@ -101,9 +104,21 @@ TEST(Experiment, MultisineFrfAgreesWithSteppedSine) {
     EXPECT_NEAR(std::abs(m.estimate.response[0](0, 0)), 1.0, 0.05);
   }
   const double wall = std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
-  std::cout << "multisine vs stepped sine: " << checked << " entries, worst |diff|/tol " << worst_ratio << " ("
+  std::cout << label << ": multisine vs stepped sine: " << checked << " entries, worst |diff|/tol " << worst_ratio << " ("
             << by_sigma << " entries with 3σ > 1% of the column); wall " << wall << " s\n";
   EXPECT_EQ(checked, 3 * 20 * 9);
+}
+
+TEST(Experiment, MultisineFrfAgreesWithSteppedSine) {
+  CylindricalArmParameters p = load_cylindrical_arm(kModelPath);
+  for (ArmJointParameters& j : p.joints) j.kinematic_error.clear();
+  CompareMultisineWithSteppedSine(p, false, "gears without kinematic error");
+}
+
+// The same on the arm as the campaign measures it: with the kinematic error, calibrated and
+// compensated first (its residual is ~1% of ε, so the excitation dependence nearly vanishes).
+TEST(Experiment, MultisineFrfAgreesWithSteppedSineOnTheCompensatedArm) {
+  CompareMultisineWithSteppedSine(load_cylindrical_arm(kModelPath), true, "compensated arm");
 }
 
 TEST(Experiment, DefaultGridIsThePapersFifteenPoints) {
