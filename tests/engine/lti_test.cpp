@@ -94,7 +94,9 @@ TEST(FrequencyEvaluator, FallsBackWhereModalTermsCancel) {
   points << cd(0.0, 1e4), cd(0.0, 3e4), cd(0.0, 0.5);
   std::vector<MatrixXcd> out;
   eval.evaluate(points, out);
-  if (eval.modal()) EXPECT_GE(eval.fallbacks(), 2);
+  if (eval.modal()) {
+    EXPECT_GE(eval.fallbacks(), 2);
+  }
   for (Eigen::Index k = 0; k < points.size(); ++k) {
     const cd ref = tf.evaluate(points[k])(0, 0);
     const cd got = out[static_cast<std::size_t>(k)](0, 0);
