@@ -175,3 +175,69 @@ TEST(Experiment, RejectsBadOptions) {
 
 }  // namespace
 }  // namespace fdtune::models
+
+namespace fdtune::models {
+namespace {
+
+// Issue 3: the measured dynamics show what the robotic-arm paper's Fig. 5 shows — DC gain ≈ I,
+// lightly damped resonances from about 100 rad/s up whose frequencies shift with r, strong r–h
+// coupling and weak coupling with θ. Measured with the campaign itself at 3 reaches (h = l1).
+TEST(Experiment, MeasuredFrfShowsThePapersFigure5Features) {
+  const CylindricalArmParameters p = load_cylindrical_arm(kModelPath);
+  CylindricalRigPlant plant(p, fast_noise_free(p));
+  MultisineExperimentOptions ms;
+  ms.period_samples = 1000;
+  ms.max_bin = 300;  // up to 1885 rad/s
+  ms.transient_periods = 3;
+  ms.periods = 1;
+  ms.realisations = 1;
+  ms.peak = Eigen::Vector3d(1e-4, 2e-4, 1e-4);
+  std::vector<CampaignPoint> grid;
+  for (double r : {0.20, 0.35, 0.55}) {
+    CampaignPoint c;
+    c.point.name = "r" + std::to_string(static_cast<int>(r * 1000));
+    c.point.scheduling = {{"r", r}};
+    c.u0 = Eigen::Vector3d(r, 0.0, p.l1);
+    grid.push_back(c);
+  }
+  const FrequencyResponseSet set = measure_campaign(plant, grid, ms, {"u_r", "u_theta", "u_h"}, {"r", "theta", "h"});
+  const VectorXd w = set.frequencies_rad_s();
+  std::vector<double> first_peak;
+  for (std::size_t k = 0; k < set.operating_points.size(); ++k) {
+    const auto& g = set.operating_points[k].response;
+    // DC gain ≈ I at the lowest bin (6.3 rad/s).
+    for (Eigen::Index i = 0; i < 3; ++i)
+      for (Eigen::Index j = 0; j < 3; ++j) {
+        const double expected = i == j ? 1.0 : 0.0;
+        EXPECT_NEAR(std::abs(g[0](i, j)), expected, 0.05) << grid[k].point.name << " G(" << i << "," << j << ") at " << w(0) << " rad/s";
+      }
+    // Peaks of |G_hh| above 100 rad/s: the first lightly damped one (local max ≥ 2× |G(0)|).
+    double peak_w = 0.0, peak = 0.0, rh = 0.0, hh = 0.0, theta_cross = 0.0, theta_diag = 0.0;
+    for (Eigen::Index f = 1; f + 1 < w.size(); ++f) {
+      const double m = std::abs(g[static_cast<std::size_t>(f)](2, 2));
+      if (peak_w == 0.0 && w(f) >= 80.0 && m >= 2.0 && m >= std::abs(g[static_cast<std::size_t>(f - 1)](2, 2)) &&
+          m >= std::abs(g[static_cast<std::size_t>(f + 1)](2, 2))) {
+        peak_w = w(f);
+        peak = m;
+      }
+    }
+    for (const MatrixXcd& m : g) {
+      rh = std::max(rh, std::max(std::abs(m(0, 2)), std::abs(m(2, 0))));
+      hh = std::max(hh, std::abs(m(2, 2)));
+      theta_diag = std::max(theta_diag, std::abs(m(1, 1)));
+      theta_cross = std::max({theta_cross, std::abs(m(1, 0)), std::abs(m(1, 2)), std::abs(m(0, 1)), std::abs(m(2, 1))});
+    }
+    std::cout << grid[k].point.name << ": first h resonance " << peak_w << " rad/s (|G_hh| " << peak << "), max |G_rh| / max |G_hh| "
+              << rh / hh << ", max θ coupling / max |G_θθ| " << theta_cross / theta_diag << "\n";
+    EXPECT_GT(peak_w, 0.0) << grid[k].point.name << ": no lightly damped resonance above 80 rad/s";
+    EXPECT_GT(rh / hh, 0.1) << grid[k].point.name << ": r–h coupling should be strong";
+    EXPECT_LT(theta_cross / theta_diag, 0.02) << grid[k].point.name << ": θ coupling should be weak";
+    first_peak.push_back(peak_w);
+  }
+  // The resonance moves with the reach r (more than 10% between r = 0.2 and 0.55 m).
+  EXPECT_GT(std::abs(first_peak.front() - first_peak.back()) / first_peak.front(), 0.1)
+      << "first h resonance at r = 0.2: " << first_peak.front() << " rad/s, at r = 0.55: " << first_peak.back();
+}
+
+}  // namespace
+}  // namespace fdtune::models
