@@ -20,6 +20,12 @@ add_library(engine
   src/sdp/synthetic.cpp
   src/excitation.cpp
   src/frf_estimation.cpp
+  src/synthesis/spec.cpp
+  src/synthesis/pid_tune.cpp
+  src/synthesis/parametrization.cpp
+  src/synthesis/design.cpp
+  src/synthesis/plant_family.cpp
+  src/synthesis/export.cpp
 )
 add_library(fdtune::engine ALIAS engine)
 target_include_directories(engine PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/include)

@@ -9,6 +9,7 @@ function(fdtune_test name)
 endfunction()
 
 add_subdirectory(engine)
+add_subdirectory(synthesis)
 add_subdirectory(models)
 add_subdirectory(server)
 add_subdirectory(cli)

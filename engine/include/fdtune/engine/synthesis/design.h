@@ -1,0 +1,168 @@
+#pragma once
+// Data-driven LPV 2DoF synthesis from FRFs (robotic-arm paper Section 5, eq. 11-39, Remarks 3-4;
+// preview horizon of the elastic-joint paper, Figs. 4 and 6). See docs/DESIGN_SPEC.md.
+//
+// Feedback: K(σ) = X(σ) Y(σ)⁻¹ with X = [A, B; C_X(σ), D1], Y = [A, B; C_Y(σ), D2] (eq. 26),
+// C(σ) = Σ_i σ^i C_i, fixed A, B (eq. 28). Each convex step solves eq. 18 via the blocks of
+// eq. 23/25/30 around Φ_c of the previous controller (Remark 4); the first K_c is the spec's initial
+// controller, least-squares fitted into the parametrisation. Feedforward: F(σ) = N D⁻¹ from eq. 36-39
+// with D_c = I; with preview N_a the feedback loop sees r(t) = r_ahead(t − N_a) and F sees r_ahead.
+
+#include "fdtune/engine/analysis.h"
+#include "fdtune/engine/frequency_response.h"
+#include "fdtune/engine/lti.h"
+#include "fdtune/engine/sdp/solver.h"
+#include "fdtune/engine/synthesis/spec.h"
+
+#include <nlohmann/json.hpp>
+
+#include <atomic>
+#include <functional>
+#include <limits>
+#include <optional>
+#include <string>
+#include <vector>
+
+namespace fdtune::synthesis {
+
+/// σ = (value − center)/half_range (robust controllers: degree 0, σ ignored).
+struct SchedulingMap {
+  std::string variable;
+  double center = 0, half_range = 1;
+  double sigma(double value) const { return (value - center) / half_range; }
+};
+
+/// An LPV right-factor pair in the form of eq. 26 and its quotient of eq. 29.
+/// Dimensions (n = Σ chain orders, nin = ny inputs of the quotient, nout outputs):
+/// A n×n, B n×nin, C_X[i] nout×n, C_Y[i] nin×n (i = 0..degree), D1 nout×nin, D2 nin×nin.
+struct LpvFactors {
+  MatrixXd A, B;
+  std::vector<MatrixXd> CX, CY;
+  MatrixXd D1, D2;
+  double sample_time = 0;
+  SchedulingMap scheduling;
+  int degree() const { return static_cast<int>(CX.size()) - 1; }
+  /// Quotient X Y⁻¹ at normalised σ (eq. 29), order n (not minimal).
+  StateSpace quotient(double sigma) const;
+  /// Same at a scheduling value (σ from `scheduling`).
+  StateSpace at_value(double value) const { return quotient(scheduling.sigma(value)); }
+};
+
+enum class DesignStatus {
+  Converged,      ///< relative decrease below tolerance, or objective rose (best kept)
+  IterationLimit, ///< max iterations reached (the last step still decreased the objective)
+  Infeasible,     ///< the first convex step is infeasible: see min_gamma
+  Cancelled,
+  SolverFailure,  ///< the first step ended with iteration_limit / numerical_trouble / ...
+};
+/// "converged", "iteration_limit", "infeasible", "cancelled", "solver_failure".
+std::string to_string(DesignStatus status);
+
+/// One convex step of the history.
+struct StepRecord {
+  std::string stage;                 ///< "feedback" or "feedforward"
+  int step = 0;                      ///< 1-based within the stage
+  sdp::Status solver_status = sdp::Status::NumericalTrouble;
+  double objective = 0;              ///< true sampled objective of the step's controller (mean over points)
+  double convex_bound = 0;           ///< the convex step's optimum (upper bound, same units)
+  double hinf_worst = 0;             ///< max over H∞ constraints and points of max_k σ̄(W T) on the design grid
+  double min_gamma = std::numeric_limits<double>::quiet_NaN();  ///< when infeasible
+  int solver_iterations = 0;
+  double time_s = 0;
+  bool accepted = false;             ///< the controller replaced the previous best
+};
+
+/// Singular values of one weighted-channel on one grid at one point.
+struct ChannelResponse {
+  std::string channel;
+  Norm norm = Norm::H2;
+  VectorXd frequencies;              ///< rad/s
+  MatrixXd singular_values;          ///< nf × min(rows, cols) of T (unweighted), descending
+  VectorXd bound;                    ///< 1/|W(e^{jω Ts})|: H∞ constraint bound on σ̄(T)
+  double peak_ratio = 0;             ///< max_k σ̄(W T) (H∞: must be ≤ 1)
+  double peak_frequency = 0;         ///< rad/s
+};
+
+struct PointReport {
+  std::string name;
+  double scheduling_value = 0, sigma = 0;
+  StateSpace controller;             ///< minimal realisation of K(σ_p)
+  std::optional<StateSpace> feedforward;  ///< minimal realisation of F(σ_p)
+  bool stable = false;               ///< generalized Nyquist on the check grid
+  int closed_loop_unstable = 0;
+  std::vector<Margins> margins;      ///< loop-at-a-time, per channel
+  double max_sensitivity = 0, max_complementary = 0;
+  std::vector<ChannelResponse> design_grid, check_grid;
+};
+
+/// Balanced truncation of K(σ_p) (integrators/unstable part kept apart), before vs after.
+struct ReductionReport {
+  std::string point;
+  int order_before = 0, order_after = 0;
+  double error_bound = 0;
+  double objective_before = 0, objective_after = 0;   ///< this point's H2 objective (check grid)
+  double hinf_before = 0, hinf_after = 0;             ///< worst H∞ ratio (check grid)
+  double min_phase_margin_before = 0, min_phase_margin_after = 0;  ///< deg
+  bool stable_after = false;
+};
+
+struct DesignResult {
+  static constexpr const char* kSchema = "fdtune.design/1";
+  DesignStatus status = DesignStatus::SolverFailure;
+  std::string message;
+  double min_gamma = std::numeric_limits<double>::quiet_NaN();  ///< smallest γ found when infeasible
+  LpvFactors feedback;               ///< K = X Y⁻¹ (empty matrices if no step succeeded)
+  std::optional<LpvFactors> feedforward;  ///< F = N D⁻¹
+  int preview_horizon = 0;
+  StateSpace initial_controller;     ///< K_c (PID or given)
+  double initial_objective = 0;      ///< objective of the fitted K_c
+  double first_step_solver_objective = std::numeric_limits<double>::quiet_NaN();  ///< raw optimum of step 1 (the exported SDPA problem's units)
+  double objective = 0;              ///< best feedback objective
+  double feedforward_objective = 0;
+  std::vector<StepRecord> history;
+  VectorXd design_frequencies, check_frequencies;  ///< rad/s
+  std::vector<PointReport> points;
+  std::vector<ReductionReport> reduction;
+  double worst_hinf_check = 0;       ///< max over points/constraints of σ̄(W T) on the check grid
+  std::string worst_hinf_where;      ///< "point/channel at ω rad/s"
+  double total_time_s = 0;
+  /// Warm-start data: last accepted feedback parameters and solver state.
+  VectorXd feedback_params;
+  sdp::Result feedback_solver;
+};
+
+/// Progress of a design: stage, step and the solver's per-iteration line.
+struct DesignProgress {
+  std::string stage;                 ///< "pid", "fit", "feedback", "feedforward", "analysis"
+  int step = 0, max_steps = 0;
+  const sdp::IterationInfo* solver = nullptr;  ///< null between solver iterations
+  double best_objective = 0;
+};
+
+struct DesignOptions {
+  std::function<void(const DesignProgress&)> progress;
+  const std::atomic<bool>* cancel = nullptr;
+  /// Overrides spec.max_iterations when > 0 (the CLI's --iterations).
+  int max_iterations = 0;
+  /// Start from a previous result of the same spec structure (same grid, orders, objectives
+  /// count): its feedback controller is K_c and its solver state the warm start.
+  const DesignResult* warm = nullptr;
+  /// If set, the first feedback convex step is exported here in SDPA form (to_sdpa) before solving.
+  std::string export_sdpa;
+  bool analyse = true;               ///< per-point reports (skip for timing loops)
+};
+
+/// Runs the whole design. Bad spec/data combinations (missing scheduling variable, dimension
+/// mismatches) throw std::invalid_argument naming the field; numerical outcomes are in the status.
+DesignResult design(const FrequencyResponseSet& frf, const DesignSpec& spec, const DesignOptions& options = {});
+
+/// The design indices chosen on the measured grid (Remark 3: log targets + resonance neighbourhoods).
+std::vector<int> design_grid_indices(const FrequencyResponseSet& frf, const GridSpec& grid);
+
+/// `fdtune.design/1` JSON (checked for non-finite numbers on dump).
+nlohmann::json to_json(const DesignResult& result);
+/// `fdtune.lpv/1` JSON of factors (schema, sample_time, scheduling map, A, B, C_X, C_Y, D1, D2).
+nlohmann::json to_json(const LpvFactors& factors);
+LpvFactors lpv_factors_from_json(const nlohmann::json& j);
+
+}  // namespace fdtune::synthesis

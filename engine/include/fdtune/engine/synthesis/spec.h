@@ -1,0 +1,98 @@
+#pragma once
+// The design specification (`fdtune.design_spec/1`, docs/DESIGN_SPEC.md): what the data-driven
+// LPV 2DoF synthesis of the robotic-arm paper (Section 5, eq. 11-39) is asked to do.
+
+#include "fdtune/engine/lti.h"
+
+#include <nlohmann/json.hpp>
+
+#include <string>
+#include <vector>
+
+namespace fdtune::synthesis {
+
+enum class Norm { H2, Hinf };
+/// "H2" / "Hinf".
+std::string to_string(Norm norm);
+
+/// One objective (H2: averaged over the operating points, eq. 11/31) or constraint (H∞ ≤ 1 at
+/// every point, eq. 16/34) on a closed-loop channel, shaped by a SISO weight W (times I).
+/// Feedback channels (K = X Y⁻¹, u = K e): "T_yd" = S = (I+PK)⁻¹ (alias "S"),
+/// "T_yv" = T = PK(I+PK)⁻¹ (alias "T"), "T_ud" = K S (alias "KS").
+/// Feedforward channels (F = N D⁻¹): "T_eyd" (eq. 32), "T_yyd" (eq. 35).
+struct Objective {
+  std::string channel;           ///< canonical name (aliases resolved)
+  Norm norm = Norm::H2;
+  nlohmann::json weight_spec;    ///< as given (weights.h forms)
+  TransferFunction weight;       ///< discrete, at the FRF's sample time
+};
+
+/// Frequency samples of the design (Remark 3). The check grid is always the measured grid.
+struct GridSpec {
+  bool log = false;              ///< false: the measured grid
+  int points = 0;                ///< log grid: number of log-spaced targets (nearest measured samples)
+  double min_rad_s = 0, max_rad_s = 0;  ///< log grid range (0: the measured range)
+  int peak_points = 0;           ///< log grid: measured samples kept on each side of every resonance peak
+};
+
+/// σ(p) = (v_p − center)/half_range for the scheduling value v = `variable`; C(σ) = Σ_i σ^i C_i.
+/// degree 0 is the robust (scheduling-free, C2 = 0) controller.
+struct SchedulingSpec {
+  std::string variable;          ///< key in OperatingPoint::scheduling (empty iff degree 0)
+  int degree = 1;
+  bool has_range = false;        ///< min/max given (else the span of the design points)
+  double min = 0, max = 0;
+};
+
+/// Fixed A, B of eq. 26-28: one bidiagonal chain per output (A_b = α_i on the diagonal, 2α_i
+/// above it), B_b = ones(n, 1), so B = blkdiag(B_b) has full column rank.
+struct ParametrizationSpec {
+  int order_per_output = 6;      ///< n (controller order = outputs × n)
+  std::vector<double> poles;     ///< α_1..α_n in (-1, 1); empty = spread evenly in [0.1, 0.9]
+};
+
+/// The initial stabilising controller K_c.
+struct InitialControllerSpec {
+  bool pid = true;               ///< per-axis PID tuned from the FRF diagonal (pidtune step)
+  double bandwidth_rad_s = 0;    ///< PID: target crossover
+  double phase_margin_deg = 60;  ///< PID: target phase margin
+  StateSpace state_space;        ///< given controller (ny inputs, nu outputs, FRF's sample time)
+};
+
+struct FeedforwardSpec {
+  bool enabled = false;
+  ParametrizationSpec parametrization{4, {}};
+  std::vector<Objective> objectives;  ///< over T_eyd / T_yyd
+  int preview_horizon = 0;       ///< N_a in samples: F sees the reference N_a samples ahead
+  int iterations = 1;            ///< convex steps (D_c ← last D; the first uses D_c = I)
+};
+
+struct DesignSpec {
+  static constexpr const char* kSchema = "fdtune.design_spec/1";
+  std::string frf;               ///< FRF file (resolved by the caller, relative to the spec file)
+  GridSpec grid;
+  SchedulingSpec scheduling;
+  ParametrizationSpec controller;
+  std::vector<Objective> objectives;     ///< feedback: over T_yd / T_yv / T_ud
+  bool integral_action = true;   ///< Y(1) = 0 for every σ (eq. 15/18b)
+  bool d2_identity = true;       ///< D2 = I (Y biproper, eq. 29 well defined)
+  InitialControllerSpec initial;
+  int max_iterations = 5;        ///< feedback convex steps (Remark 4)
+  double relative_tolerance = 1e-3;  ///< stop when the objective decreases by less (relative)
+  FeedforwardSpec feedforward;
+  int reduction_order = 0;       ///< > 0: balanced truncation of K(σ_p) to this order, compared
+  int plant_unstable_poles = 0;  ///< open-loop unstable plant poles (Nyquist count; FRFs cannot tell)
+  int solver_max_iterations = 100;
+  int threads = 1;
+};
+
+/// Parses and validates a spec; weights are built at `sample_time` (the FRF's, > 0). A file named
+/// in "initial_controller.file" is read relative to `base_dir` (empty: the working directory).
+/// Throws std::invalid_argument naming the field, e.g.
+/// "objectives[1].norm: expected \"H2\" or \"Hinf\", got \"H3\"".
+DesignSpec parse_design_spec(const nlohmann::json& j, double sample_time, const std::string& base_dir = "");
+
+/// The "frf" field of a spec document (so a caller can load the FRF before parsing the rest).
+std::string spec_frf_path(const nlohmann::json& j);
+
+}  // namespace fdtune::synthesis

@@ -1,0 +1,886 @@
+// Data-driven LPV 2DoF synthesis from FRFs (design.h).
+#include "fdtune/engine/synthesis/design.h"
+
+#include "parametrization.h"
+
+#include "fdtune/engine/codecs.h"
+#include "fdtune/engine/reduction.h"
+#include "fdtune/engine/sdp/frequency_lmi.h"
+#include "fdtune/engine/sdp/sdpa_format.h"
+#include "fdtune/engine/synthesis/pid_tune.h"
+#include "fdtune/engine/types.h"
+#include "fdtune/engine/weights.h"
+
+#include <algorithm>
+#include <chrono>
+#include <cmath>
+#include <set>
+
+namespace fdtune::synthesis {
+namespace {
+using detail::Parametrization;
+constexpr double kPi = 3.14159265358979323846;
+using Clock = std::chrono::steady_clock;
+double seconds_since(Clock::time_point t0) { return std::chrono::duration<double>(Clock::now() - t0).count(); }
+
+MatrixXd identity(Eigen::Index n) { return MatrixXd::Identity(n, n); }
+
+/// Trapezoid weights of (Ts/π) ∫_0^{π/Ts} · dω on a grid (two-sided discrete H2 norm squared).
+VectorXd h2_weights(const VectorXd& om, double ts) {
+  const Eigen::Index n = om.size();
+  VectorXd w = VectorXd::Zero(n);
+  for (Eigen::Index k = 0; k + 1 < n; ++k) {
+    const double h = 0.5 * (om(k + 1) - om(k));
+    w(k) += h;
+    w(k + 1) += h;
+  }
+  return w * (ts / kPi);
+}
+
+double sigma_max(const MatrixXcd& m) {
+  if (m.size() == 0) return 0;
+  return Eigen::JacobiSVD<MatrixXcd>(m).singularValues()(0);
+}
+
+/// Everything known about one design sample: plant, weights, the feedback reference Φc.
+struct Sample {
+  cd z;
+  MatrixXcd P;           ///< ny × nu
+  std::vector<cd> W;     ///< weight values per objective
+};
+
+struct PointData {
+  std::string name;
+  double value = 0, sigma = 0;
+  std::vector<Sample> samples;
+};
+
+/// Augmented-plant blocks (G11, G12) of a channel at a sample (G21 = I).
+/// Feedback (G22 = −P): T_yd [W I, −W P], T_yv [0, W P], T_ud [0, W I].
+/// Feedforward (G22 = 0, S = Y Φ⁻¹ of the final feedback, d = z^{−N_a}):
+///   T_eyd [W d S, −W S P], T_yyd [W d (I − S), W S P].
+void channel_blocks(const std::string& ch, cd W, const MatrixXcd& P, const MatrixXcd* S, cd delay, MatrixXcd& G11, MatrixXcd& G12) {
+  const Eigen::Index ny = P.rows(), nu = P.cols();
+  const MatrixXcd I = MatrixXcd::Identity(ny, ny);
+  if (ch == "T_yd") {
+    G11 = W * I;
+    G12 = -W * P;
+  } else if (ch == "T_yv") {
+    G11 = MatrixXcd::Zero(ny, ny);
+    G12 = W * P;
+  } else if (ch == "T_ud") {
+    G11 = MatrixXcd::Zero(nu, ny);
+    G12 = W * MatrixXcd::Identity(nu, nu);
+  } else if (ch == "T_eyd") {
+    G11 = W * delay * *S;
+    G12 = -W * (*S) * P;
+  } else {  // T_yyd
+    G11 = W * delay * (I - *S);
+    G12 = W * (*S) * P;
+  }
+}
+
+/// The closed-loop channel value T = G11 + G12 X Φ⁻¹ with Φ = Y − G22 X (Φ given).
+MatrixXcd channel_value(const MatrixXcd& G11, const MatrixXcd& G12, const MatrixXcd& X, const MatrixXcd& Phi) {
+  const MatrixXcd N = G11 * Phi + G12 * X;
+  return Phi.transpose().partialPivLu().solve(N.transpose()).transpose();  // N Φ⁻¹
+}
+
+struct StageData {
+  bool feedforward = false;
+  const std::vector<Objective>* objectives = nullptr;
+  int preview = 0;
+  const std::vector<std::vector<MatrixXcd>>* S = nullptr;  ///< feedforward: S per point and sample
+};
+
+struct Evaluation {
+  double objective = 0;   ///< mean over points of Σ_H2 Σ_k w_k ‖W T‖_F²
+  double hinf_worst = 0;  ///< max over H∞ objectives, points, samples of σ̄(W T)
+};
+
+Evaluation evaluate(const Parametrization& par, const VectorXd& x, const std::vector<PointData>& pts, const StageData& st,
+                    const VectorXd& quad) {
+  Evaluation ev;
+  const int nout = par.nout;
+  for (size_t p = 0; p < pts.size(); ++p) {
+    double jp = 0;
+    for (size_t k = 0; k < pts[p].samples.size(); ++k) {
+      const Sample& s = pts[p].samples[k];
+      const MatrixXcd U = par.factors(x, s.z, pts[p].sigma);
+      const MatrixXcd X = U.topRows(nout), Y = U.bottomRows(par.nin);
+      const MatrixXcd Phi = st.feedforward ? Y : MatrixXcd(Y + s.P * X);
+      const cd delay = std::pow(s.z, -st.preview);
+      for (size_t o = 0; o < st.objectives->size(); ++o) {
+        const Objective& ob = (*st.objectives)[o];
+        MatrixXcd G11, G12;
+        channel_blocks(ob.channel, s.W[o], s.P, st.feedforward ? &(*st.S)[p][k] : nullptr, delay, G11, G12);
+        const MatrixXcd T = channel_value(G11, G12, X, Phi);
+        if (ob.norm == Norm::H2) jp += quad(static_cast<Eigen::Index>(k)) * T.squaredNorm();
+        else ev.hinf_worst = std::max(ev.hinf_worst, sigma_max(T));
+      }
+    }
+    ev.objective += jp / static_cast<double>(pts.size());
+  }
+  return ev;
+}
+
+/// The convex step around Φc = Φ(x_c) (eq. 25/30), H2 weights scaled by `h2_scale`.
+sdp::FrequencyLmiProblem build_problem(const Parametrization& par, const VectorXd& xc, const std::vector<PointData>& pts,
+                                       const StageData& st, const VectorXd& quad, double h2_scale, bool integral) {
+  std::vector<cd> z;
+  std::vector<double> sig;
+  for (const Sample& s : pts.front().samples) z.push_back(s.z);
+  for (const PointData& pd : pts) sig.push_back(pd.sigma);
+  sdp::FrequencyLmiProblem prob = par.skeleton(z, sig);
+  const int nout = par.nout, nin = par.nin;
+  const double np = static_cast<double>(pts.size());
+  for (size_t p = 0; p < pts.size(); ++p) {
+    for (size_t k = 0; k < pts[p].samples.size(); ++k) {
+      const Sample& s = pts[p].samples[k];
+      const MatrixXcd U = par.factors(xc, s.z, pts[p].sigma);
+      const MatrixXcd G22 = st.feedforward ? MatrixXcd::Zero(nin, nout) : MatrixXcd(-s.P);
+      const MatrixXcd Phic = U.bottomRows(nin) - G22 * U.topRows(nout);
+      const cd delay = std::pow(s.z, -st.preview);
+      std::vector<sdp::LmiBlock> blocks;
+      for (size_t o = 0; o < st.objectives->size(); ++o) {
+        const Objective& ob = (*st.objectives)[o];
+        MatrixXcd G11, G12;
+        channel_blocks(ob.channel, s.W[o], s.P, st.feedforward ? &(*st.S)[p][k] : nullptr, delay, G11, G12);
+        if (ob.norm == Norm::H2)
+          blocks.push_back(sdp::make_lmi_block(sdp::LmiKind::H2, G11, G12, G22, Phic, quad(static_cast<Eigen::Index>(k)) * h2_scale / np));
+        else
+          blocks.push_back(sdp::make_lmi_block(sdp::LmiKind::Hinf, G11, G12, G22, Phic));
+      }
+      prob.points[p].samples.push_back(std::move(blocks));
+    }
+  }
+  par.equalities(integral, prob.A_eq, prob.b_eq);
+  return prob;
+}
+
+/// Least-squares fit of target factors U_c (per point, per sample) into the parametrisation,
+/// relative weighting per sample, subject to the equalities (KKT system).
+VectorXd fit_factors(const Parametrization& par, const std::vector<PointData>& pts, const std::vector<std::vector<MatrixXcd>>& Uc,
+                     const MatrixXd& A_eq, const VectorXd& b_eq) {
+  const int np = par.num_params;
+  MatrixXd H = MatrixXd::Zero(np, np);
+  VectorXd g = VectorXd::Zero(np);
+  for (size_t p = 0; p < pts.size(); ++p)
+    for (size_t k = 0; k < pts[p].samples.size(); ++k) {
+      const MatrixXcd& U = Uc[p][k];
+      const double wk = 1.0 / std::max(U.squaredNorm(), 1e-300);
+      for (int b = 0; b < par.nin; ++b) {
+        const VectorXcd a = par.coordinates(b, pts[p].samples[k].z, pts[p].sigma);
+        const MatrixXd Maa = (a.conjugate() * a.transpose()).real() * wk;  // (c, c') = Re(conj(a_c) a_c')
+        for (int i = 0; i < par.rows(); ++i) {
+          for (int c = 0; c < par.d(b); ++c) {
+            g(par.index(b, i, c)) += wk * (a(c) * std::conj(U(i, b))).real();
+            for (int c2 = 0; c2 < par.d(b); ++c2) H(par.index(b, i, c), par.index(b, i, c2)) += Maa(c, c2);
+          }
+        }
+      }
+    }
+  H += 1e-12 * std::max(1.0, H.diagonal().maxCoeff()) * identity(np);
+  const Eigen::Index ne = A_eq.rows();
+  MatrixXd K = MatrixXd::Zero(np + ne, np + ne);
+  K.topLeftCorner(np, np) = H;
+  K.topRightCorner(np, ne) = A_eq.transpose();
+  K.bottomLeftCorner(ne, np) = A_eq;
+  VectorXd rhs(np + ne);
+  rhs << g, b_eq;
+  const VectorXd sol = K.fullPivLu().solve(rhs);
+  return sol.head(np);
+}
+
+/// Scalar m_b(z) = Π_j (z − λ_j) z^{n−m} / Π_i (z − α_i) for the poles λ of column b of K_c
+/// (all poles if m ≤ n, else only those with |λ| ≥ 1 − 1e-9): Y_c = diag(m_b), X_c = K_c diag(m_b)
+/// lie in the parametrisation exactly when m ≤ n.
+std::vector<VectorXcd> column_poles(const StateSpace& Kc, const Parametrization& par) {
+  std::vector<VectorXcd> out;
+  for (int b = 0; b < par.nin; ++b) {
+    StateSpace col(Kc.A, Kc.B.col(b), Kc.C, Kc.D.col(b), Kc.sample_time);
+    const StateSpace m = col.states() > 0 ? minimal_realization(col) : col;
+    VectorXcd poles = m.states() > 0 ? m.poles() : VectorXcd();
+    if (poles.size() > par.chain(b)) {
+      std::vector<cd> keep;
+      for (Eigen::Index i = 0; i < poles.size(); ++i)
+        if (std::abs(poles(i)) >= 1 - 1e-9) keep.push_back(poles(i));
+      if (static_cast<int>(keep.size()) > par.chain(b)) keep.resize(par.chain(b));
+      poles = Eigen::Map<VectorXcd>(keep.data(), static_cast<Eigen::Index>(keep.size()));
+    }
+    out.push_back(poles);
+  }
+  return out;
+}
+
+cd m_value(const VectorXcd& poles, const MatrixXd& A, cd z) {
+  cd v = 1.0;
+  const Eigen::Index n = A.rows();
+  for (Eigen::Index i = 0; i < n; ++i) {
+    const cd num = i < poles.size() ? z - poles(i) : z;
+    v *= num / (z - A(i, i));
+  }
+  return v;
+}
+
+std::vector<MatrixXcd> evaluate_on(const StateSpace& sys, const std::vector<cd>& zs) {
+  std::vector<MatrixXcd> out;
+  FrequencyEvaluator ev(sys);
+  MatrixXcd m;
+  for (cd z : zs) {
+    ev.evaluate(z, m);
+    out.push_back(m);
+  }
+  return out;
+}
+
+MatrixXd singular_value_rows(const std::vector<MatrixXcd>& T) {
+  if (T.empty()) return MatrixXd();
+  const Eigen::Index m = std::min(T.front().rows(), T.front().cols());
+  MatrixXd sv(static_cast<Eigen::Index>(T.size()), m);
+  for (size_t k = 0; k < T.size(); ++k) sv.row(static_cast<Eigen::Index>(k)) = Eigen::JacobiSVD<MatrixXcd>(T[k]).singularValues().transpose();
+  return sv;
+}
+
+/// Closed-loop channel values on a grid from K, F state-space responses.
+struct LoopValues {
+  std::vector<MatrixXcd> S, K, F;
+};
+
+std::vector<MatrixXcd> channel_on_grid(const std::string& ch, const std::vector<MatrixXcd>& P, const LoopValues& lv,
+                                       const std::vector<cd>& zs, int preview) {
+  std::vector<MatrixXcd> out;
+  for (size_t k = 0; k < P.size(); ++k) {
+    const MatrixXcd& S = lv.S[k];
+    const MatrixXcd I = MatrixXcd::Identity(S.rows(), S.cols());
+    const cd d = std::pow(zs[k], -preview);
+    if (ch == "T_yd") out.push_back(S);
+    else if (ch == "T_yv") out.push_back(I - S);
+    else if (ch == "T_ud") out.push_back(lv.K[k] * S);
+    else if (ch == "T_eyd") out.push_back(S * (d * I - P[k] * lv.F[k]));
+    else out.push_back(S * P[k] * (lv.K[k] * d + lv.F[k]));
+  }
+  return out;
+}
+
+double channel_h2(const std::vector<MatrixXcd>& T, const VectorXcd& W, const VectorXd& quad) {
+  double j = 0;
+  for (size_t k = 0; k < T.size(); ++k) j += quad(static_cast<Eigen::Index>(k)) * std::norm(W(static_cast<Eigen::Index>(k))) * T[k].squaredNorm();
+  return j;
+}
+
+nlohmann::json number_or_null(double v) {
+  if (std::isnan(v)) return nullptr;
+  if (std::isinf(v)) return v > 0 ? "inf" : "-inf";
+  return v;
+}
+
+nlohmann::json matrix_json(const MatrixXd& m) {
+  nlohmann::json rows = nlohmann::json::array();
+  for (Eigen::Index i = 0; i < m.rows(); ++i) {
+    nlohmann::json r = nlohmann::json::array();
+    for (Eigen::Index j = 0; j < m.cols(); ++j) r.push_back(m(i, j));
+    rows.push_back(r);
+  }
+  return rows;
+}
+
+MatrixXd matrix_from_json(const nlohmann::json& j, const std::string& field) {
+  if (!j.is_array()) throw_invalid(field, "expected an array of rows");
+  const Eigen::Index r = static_cast<Eigen::Index>(j.size());
+  const Eigen::Index c = r == 0 ? 0 : static_cast<Eigen::Index>(j[0].size());
+  MatrixXd m(r, c);
+  for (Eigen::Index i = 0; i < r; ++i) {
+    if (!j[i].is_array() || static_cast<Eigen::Index>(j[i].size()) != c)
+      throw_invalid(field + "[" + std::to_string(i) + "]", "expected " + std::to_string(c) + " entries");
+    for (Eigen::Index k = 0; k < c; ++k) {
+      if (!j[i][k].is_number()) throw_invalid(field + "[" + std::to_string(i) + "][" + std::to_string(k) + "]", "expected a number");
+      m(i, k) = j[i][k].get<double>();
+    }
+  }
+  return m;
+}
+}  // namespace
+
+// ---------------------------------------------------------------------------------------------
+
+std::string to_string(DesignStatus s) {
+  switch (s) {
+    case DesignStatus::Converged: return "converged";
+    case DesignStatus::IterationLimit: return "iteration_limit";
+    case DesignStatus::Infeasible: return "infeasible";
+    case DesignStatus::Cancelled: return "cancelled";
+    case DesignStatus::SolverFailure: return "solver_failure";
+  }
+  return "unknown";
+}
+
+StateSpace LpvFactors::quotient(double sigma) const {
+  MatrixXd CXs = CX.front(), CYs = CY.front();
+  double s = 1;
+  for (size_t i = 1; i < CX.size(); ++i) {
+    s *= sigma;
+    CXs += s * CX[i];
+    CYs += s * CY[i];
+  }
+  const MatrixXd D2inv = D2.inverse();
+  return StateSpace(A - B * D2inv * CYs, B * D2inv, CXs - D1 * D2inv * CYs, D1 * D2inv, sample_time);  // eq. 29
+}
+
+std::vector<int> design_grid_indices(const FrequencyResponseSet& frf, const GridSpec& grid) {
+  const VectorXd om = frf.frequencies_rad_s();
+  const int nf = static_cast<int>(om.size());
+  if (!grid.log) {
+    std::vector<int> all(nf);
+    for (int k = 0; k < nf; ++k) all[k] = k;
+    return all;
+  }
+  std::set<int> idx;
+  const double lo = grid.min_rad_s > 0 ? grid.min_rad_s : om(0);
+  const double hi = grid.max_rad_s > 0 ? grid.max_rad_s : om(nf - 1);
+  for (int i = 0; i < grid.points; ++i) {
+    const double w = lo * std::pow(hi / lo, grid.points == 1 ? 0.0 : double(i) / (grid.points - 1));
+    int best = 0;
+    for (int k = 1; k < nf; ++k)
+      if (std::abs(std::log(om(k) / w)) < std::abs(std::log(om(best) / w))) best = k;
+    if (om(best) >= lo * (1 - 1e-12) && om(best) <= hi * (1 + 1e-12)) idx.insert(best);
+  }
+  if (grid.peak_points > 0) {
+    // Resonance peaks of max over points of σ̄(P): local maxima ≥ 1.5× the window minimum.
+    VectorXd g = VectorXd::Zero(nf);
+    for (const auto& op : frf.operating_points)
+      for (int k = 0; k < nf; ++k) g(k) = std::max(g(k), sigma_max(op.response[k]));
+    const int h = grid.peak_points;
+    for (int k = 1; k + 1 < nf; ++k) {
+      if (!(g(k) > g(k - 1) && g(k) >= g(k + 1))) continue;
+      const int a = std::max(0, k - h), b = std::min(nf - 1, k + h);
+      if (g(k) < 1.5 * g.segment(a, b - a + 1).minCoeff()) continue;
+      for (int i = a; i <= b; ++i)
+        if (om(i) >= lo * (1 - 1e-12) && om(i) <= hi * (1 + 1e-12)) idx.insert(i);
+    }
+  }
+  if (idx.size() < 2) throw_invalid("grid", "selects fewer than 2 measured frequencies in [" + format_number(lo) + ", " + format_number(hi) + "] rad/s");
+  return {idx.begin(), idx.end()};
+}
+
+DesignResult design(const FrequencyResponseSet& frf, const DesignSpec& spec, const DesignOptions& options) {
+  const auto t_start = Clock::now();
+  frf.validate();
+  const double ts = frf.sample_time;
+  if (!(ts > 0)) throw_invalid("frf.sample_time", "the design needs sampled data (> 0), got " + format_number(ts));
+  const int ny = static_cast<int>(frf.ny()), nu = static_cast<int>(frf.nu());
+  if (frf.operating_points.empty()) throw_invalid("frf.operating_points", "empty");
+  auto report = [&](const std::string& stage, int step, int max_steps, const sdp::IterationInfo* info, double best) {
+    if (options.progress) options.progress(DesignProgress{stage, step, max_steps, info, best});
+  };
+  auto cancelled = [&] { return options.cancel && options.cancel->load(); };
+
+  DesignResult res;
+  res.preview_horizon = spec.feedforward.enabled ? spec.feedforward.preview_horizon : 0;
+
+  // Scheduling map.
+  SchedulingMap map;
+  const int degree = spec.scheduling.degree;
+  std::vector<double> values;
+  for (size_t p = 0; p < frf.operating_points.size(); ++p) {
+    const auto& op = frf.operating_points[p];
+    if (degree > 0) {
+      auto it = op.point.scheduling.find(spec.scheduling.variable);
+      if (it == op.point.scheduling.end())
+        throw_invalid("scheduling.variable", "\"" + spec.scheduling.variable + "\" is not a scheduling value of operating point \"" +
+                                                 op.point.name + "\"");
+      values.push_back(it->second);
+    } else {
+      values.push_back(0);
+    }
+  }
+  if (degree > 0) {
+    map.variable = spec.scheduling.variable;
+    const double lo = spec.scheduling.has_range ? spec.scheduling.min : *std::min_element(values.begin(), values.end());
+    const double hi = spec.scheduling.has_range ? spec.scheduling.max : *std::max_element(values.begin(), values.end());
+    map.center = 0.5 * (lo + hi);
+    map.half_range = hi > lo ? 0.5 * (hi - lo) : 1.0;
+  }
+
+  // Grids.
+  const VectorXd om_all = frf.frequencies_rad_s();
+  const std::vector<int> didx = design_grid_indices(frf, spec.grid);
+  res.check_frequencies = om_all;
+  res.design_frequencies.resize(static_cast<Eigen::Index>(didx.size()));
+  for (size_t k = 0; k < didx.size(); ++k) res.design_frequencies(static_cast<Eigen::Index>(k)) = om_all(didx[k]);
+  const VectorXd& om = res.design_frequencies;
+  const VectorXd quad = h2_weights(om, ts);
+  std::vector<cd> zs;
+  for (Eigen::Index k = 0; k < om.size(); ++k) zs.push_back(std::exp(cd(0, om(k) * ts)));
+
+  auto weight_values = [&](const std::vector<Objective>& objs, const VectorXd& grid) {
+    std::vector<VectorXcd> w;
+    for (const Objective& o : objs) w.push_back(evaluate_weight(o.weight, grid));
+    return w;
+  };
+  std::vector<PointData> pts(frf.operating_points.size());
+  {
+    const std::vector<VectorXcd> wfb = weight_values(spec.objectives, om);
+    for (size_t p = 0; p < pts.size(); ++p) {
+      pts[p].name = frf.operating_points[p].point.name;
+      pts[p].value = values[p];
+      pts[p].sigma = degree > 0 ? map.sigma(values[p]) : 0.0;
+      for (size_t k = 0; k < didx.size(); ++k) {
+        Sample s;
+        s.z = zs[k];
+        s.P = frf.operating_points[p].response[static_cast<size_t>(didx[k])];
+        for (const VectorXcd& w : wfb) s.W.push_back(w(static_cast<Eigen::Index>(k)));
+        pts[p].samples.push_back(std::move(s));
+      }
+    }
+  }
+
+  // Initial controller.
+  const Parametrization par = Parametrization::build(nu, ny, degree, spec.controller, om, ts);
+  MatrixXd A_eq;
+  VectorXd b_eq;
+  par.equalities(spec.integral_action, A_eq, b_eq);
+  VectorXd x;
+  if (options.warm && options.warm->feedback_params.size() == par.num_params) {
+    x = options.warm->feedback_params;
+    res.initial_controller = options.warm->points.empty() ? StateSpace() : options.warm->points.front().controller;
+  } else {
+    report("pid", 0, 0, nullptr, 0);
+    StateSpace Kc;
+    if (spec.initial.pid) {
+      Kc = tune_pid(frf, spec.initial.bandwidth_rad_s, spec.initial.phase_margin_deg).controller;
+    } else {
+      Kc = spec.initial.state_space;
+      if (Kc.inputs() != ny || Kc.outputs() != nu)
+        throw_invalid("initial_controller", "is " + std::to_string(Kc.outputs()) + "x" + std::to_string(Kc.inputs()) + ", expected " +
+                                                std::to_string(nu) + "x" + std::to_string(ny) + " (inputs x outputs of the plant)");
+    }
+    res.initial_controller = Kc;
+    report("fit", 0, 0, nullptr, 0);
+    const std::vector<VectorXcd> poles = column_poles(Kc, par);
+    const std::vector<MatrixXcd> Kz = evaluate_on(Kc, zs);
+    std::vector<std::vector<MatrixXcd>> Uc(pts.size());
+    for (size_t p = 0; p < pts.size(); ++p)
+      for (size_t k = 0; k < zs.size(); ++k) {
+        MatrixXcd U(nu + ny, ny);
+        U.bottomRows(ny).setZero();
+        for (int b = 0; b < ny; ++b) {
+          const cd m = m_value(poles[b], par.A[b], zs[k]);
+          U.block(0, b, nu, 1) = Kz[k].col(b) * m;
+          U(nu + b, b) = m;
+        }
+        Uc[p].push_back(U);
+      }
+    x = fit_factors(par, pts, Uc, A_eq, b_eq);
+  }
+
+  // Feedback iterations (Remark 4).
+  StageData fb;
+  fb.objectives = &spec.objectives;
+  const Evaluation ev0 = evaluate(par, x, pts, fb, quad);
+  res.initial_objective = ev0.objective;
+  const double h2_scale = ev0.objective > 0 && std::isfinite(ev0.objective) ? 1.0 / ev0.objective : 1.0;
+  const int max_steps = options.max_iterations > 0 ? options.max_iterations : spec.max_iterations;
+  sdp::Options sopt;
+  sopt.max_iterations = spec.solver_max_iterations;
+  sopt.threads = spec.threads;
+  sopt.cancel = options.cancel;
+  double best = std::numeric_limits<double>::infinity();
+  VectorXd best_x;
+  sdp::Result best_r, last_r;
+  bool have_last = false;
+  if (options.warm && options.warm->feedback_solver.x.size() > 0) {
+    last_r = options.warm->feedback_solver;
+    have_last = true;
+  }
+  res.status = DesignStatus::IterationLimit;
+  for (int step = 1; step <= max_steps; ++step) {
+    if (cancelled()) {
+      res.status = DesignStatus::Cancelled;
+      break;
+    }
+    const auto t0 = Clock::now();
+    const VectorXd& xc = best_x.size() ? best_x : x;
+    const sdp::FrequencyLmiProblem prob = build_problem(par, xc, pts, fb, quad, h2_scale, spec.integral_action);
+    if (step == 1 && !options.export_sdpa.empty())
+      sdp::write_sdpa_file(options.export_sdpa, sdp::to_sdpa(prob).sdpa, "fdtune design: first feedback convex step");
+    sopt.progress = [&](const sdp::IterationInfo& info) { report("feedback", step, max_steps, &info, best); };
+    sdp::WarmStart warm;
+    warm.x = xc;
+    if (have_last && last_r.x.size() == xc.size()) {
+      warm.local = last_r.local;
+      warm.Z = last_r.Z;
+    }
+    const sdp::Result r = sdp::solve(prob, sopt, &warm);
+    if (step == 1) res.first_step_solver_objective = r.objective;
+    StepRecord rec;
+    rec.stage = "feedback";
+    rec.step = step;
+    rec.solver_status = r.status;
+    rec.solver_iterations = r.iterations;
+    rec.min_gamma = r.min_gamma;
+    rec.convex_bound = r.objective / h2_scale;
+    if (r.status == sdp::Status::Optimal) {
+      const Evaluation ev = evaluate(par, r.x, pts, fb, quad);
+      rec.objective = ev.objective;
+      rec.hinf_worst = ev.hinf_worst;
+      rec.time_s = seconds_since(t0);
+      const bool rose = ev.objective > best;
+      if (!rose) {
+        rec.accepted = true;
+        const double prev = best;
+        best = ev.objective;
+        best_x = r.x;
+        best_r = r;
+        last_r = r;
+        have_last = true;
+        res.history.push_back(rec);
+        if (std::isfinite(prev) && (prev - best) <= spec.relative_tolerance * std::abs(prev)) {
+          res.status = DesignStatus::Converged;
+          res.message = "relative decrease " + format_number((prev - best) / std::abs(prev)) + " below tolerance";
+          break;
+        }
+      } else {
+        res.history.push_back(rec);
+        res.status = DesignStatus::Converged;
+        res.message = "objective rose at step " + std::to_string(step) + " (" + format_number(ev.objective) + " > " + format_number(best) +
+                      "); kept the best";
+        break;
+      }
+    } else {
+      rec.time_s = seconds_since(t0);
+      res.history.push_back(rec);
+      if (best_x.size() == 0) {
+        res.status = r.status == sdp::Status::Infeasible ? DesignStatus::Infeasible
+                     : r.status == sdp::Status::Cancelled ? DesignStatus::Cancelled
+                                                          : DesignStatus::SolverFailure;
+        res.min_gamma = r.min_gamma;
+        res.message = "first feedback step: solver " + sdp::to_string(r.status) +
+                      (std::isnan(r.min_gamma) ? std::string() : ", smallest gamma " + format_number(r.min_gamma) +
+                                                                     " (the H-inf constraints hold with 1/gamma-scaled weights)") +
+                      (r.message.empty() ? std::string() : ": " + r.message);
+        res.total_time_s = seconds_since(t_start);
+        return res;
+      }
+      res.status = r.status == sdp::Status::Cancelled ? DesignStatus::Cancelled : DesignStatus::Converged;
+      res.message = "step " + std::to_string(step) + ": solver " + sdp::to_string(r.status) + "; kept the best";
+      break;
+    }
+  }
+  if (best_x.size() == 0) {  // cancelled before any step
+    res.total_time_s = seconds_since(t_start);
+    if (res.message.empty()) res.message = "cancelled before the first feedback step finished";
+    return res;
+  }
+  res.objective = best;
+  res.feedback_params = best_x;
+  res.feedback_solver = best_r;
+  res.feedback = par.to_factors(best_x, ts, map);
+
+  // Feedforward (eq. 31-39, preview N_a).
+  std::optional<Parametrization> ffpar;
+  VectorXd fx;
+  if (spec.feedforward.enabled && res.status != DesignStatus::Cancelled) {
+    std::vector<std::vector<MatrixXcd>> S(pts.size());
+    const std::vector<VectorXcd> wff = weight_values(spec.feedforward.objectives, om);
+    std::vector<PointData> fpts = pts;
+    for (size_t p = 0; p < pts.size(); ++p)
+      for (size_t k = 0; k < pts[p].samples.size(); ++k) {
+        const MatrixXcd U = par.factors(best_x, zs[k], pts[p].sigma);
+        const MatrixXcd Y = U.bottomRows(ny), Phi = Y + pts[p].samples[k].P * U.topRows(nu);
+        S[p].push_back(Phi.transpose().partialPivLu().solve(Y.transpose()).transpose());  // Y Φ⁻¹
+        fpts[p].samples[k].W.clear();
+        for (const VectorXcd& w : wff) fpts[p].samples[k].W.push_back(w(static_cast<Eigen::Index>(k)));
+      }
+    StageData ff;
+    ff.feedforward = true;
+    ff.objectives = &spec.feedforward.objectives;
+    ff.preview = spec.feedforward.preview_horizon;
+    ff.S = &S;
+    ffpar = Parametrization::build(nu, ny, degree, spec.feedforward.parametrization, om, ts);
+    MatrixXd fA;
+    VectorXd fb_eq;
+    ffpar->equalities(false, fA, fb_eq);
+    fx = ffpar->identity_denominator();
+    const Evaluation f0 = evaluate(*ffpar, fx, fpts, ff, quad);
+    const double fscale = f0.objective > 0 && std::isfinite(f0.objective) ? 1.0 / f0.objective : 1.0;
+    double fbest = f0.objective;
+    bool any = false;
+    for (int step = 1; step <= spec.feedforward.iterations; ++step) {
+      if (cancelled()) break;
+      const auto t0 = Clock::now();
+      const sdp::FrequencyLmiProblem prob = build_problem(*ffpar, fx, fpts, ff, quad, fscale, false);
+      sopt.progress = [&](const sdp::IterationInfo& info) { report("feedforward", step, spec.feedforward.iterations, &info, fbest); };
+      sdp::WarmStart warm;
+      warm.x = fx;
+      const sdp::Result r = sdp::solve(prob, sopt, &warm);
+      StepRecord rec;
+      rec.stage = "feedforward";
+      rec.step = step;
+      rec.solver_status = r.status;
+      rec.solver_iterations = r.iterations;
+      rec.min_gamma = r.min_gamma;
+      rec.convex_bound = r.objective / fscale;
+      if (r.status == sdp::Status::Optimal) {
+        const Evaluation ev = evaluate(*ffpar, r.x, fpts, ff, quad);
+        rec.objective = ev.objective;
+        rec.hinf_worst = ev.hinf_worst;
+        rec.accepted = !any || ev.objective <= fbest;
+        if (rec.accepted) {
+          fbest = ev.objective;
+          fx = r.x;
+          any = true;
+        }
+      }
+      rec.time_s = seconds_since(t0);
+      res.history.push_back(rec);
+      if (!rec.accepted) break;
+    }
+    if (any) {
+      res.feedforward = ffpar->to_factors(fx, ts, map);
+      res.feedforward_objective = fbest;
+    } else {
+      res.message += (res.message.empty() ? "" : "; ") + std::string("feedforward step failed: no feedforward");
+    }
+  }
+
+  // Analysis on the design and the check (measured) grid.
+  if (options.analyse) {
+    report("analysis", 0, 0, nullptr, best);
+    std::vector<cd> zc;
+    for (Eigen::Index k = 0; k < om_all.size(); ++k) zc.push_back(std::exp(cd(0, om_all(k) * ts)));
+    const VectorXd quad_check = h2_weights(om_all, ts);
+    std::vector<const Objective*> all_obj;
+    for (const Objective& o : spec.objectives) all_obj.push_back(&o);
+    if (res.feedforward)
+      for (const Objective& o : spec.feedforward.objectives) all_obj.push_back(&o);
+    std::vector<VectorXcd> wcheck;
+    for (const Objective* o : all_obj) wcheck.push_back(evaluate_weight(o->weight, om_all));
+    auto loop_values = [&](const StateSpace& K, const std::optional<StateSpace>& F, const std::vector<MatrixXcd>& P) {
+      LoopValues lv;
+      lv.K = evaluate_on(K, zc);
+      if (F) lv.F = evaluate_on(*F, zc);
+      for (size_t k = 0; k < zc.size(); ++k)
+        lv.S.push_back((MatrixXcd::Identity(ny, ny) + P[k] * lv.K[k]).inverse());
+      return lv;
+    };
+    auto point_metrics = [&](const StateSpace& K, const std::optional<StateSpace>& F, const std::vector<MatrixXcd>& P, double& h2,
+                             double& hinf, std::string* where, std::vector<ChannelResponse>* check, std::vector<ChannelResponse>* design) {
+      const LoopValues lv = loop_values(K, F, P);
+      h2 = 0;
+      hinf = 0;
+      for (size_t o = 0; o < all_obj.size(); ++o) {
+        const bool is_fb = o < spec.objectives.size();
+        const std::vector<MatrixXcd> T = channel_on_grid(all_obj[o]->channel, P, lv, zc, res.preview_horizon);
+        if (all_obj[o]->norm == Norm::H2 && is_fb) h2 += channel_h2(T, wcheck[o], quad_check);
+        ChannelResponse cr;
+        cr.channel = all_obj[o]->channel;
+        cr.norm = all_obj[o]->norm;
+        cr.frequencies = om_all;
+        cr.singular_values = singular_value_rows(T);
+        cr.bound = wcheck[o].cwiseAbs().cwiseInverse();
+        for (size_t k = 0; k < T.size(); ++k) {
+          const double v = cr.singular_values(static_cast<Eigen::Index>(k), 0) * std::abs(wcheck[o](static_cast<Eigen::Index>(k)));
+          if (v > cr.peak_ratio) {
+            cr.peak_ratio = v;
+            cr.peak_frequency = om_all(static_cast<Eigen::Index>(k));
+          }
+        }
+        if (cr.norm == Norm::Hinf && cr.peak_ratio > hinf) {
+          hinf = cr.peak_ratio;
+          if (where) *where = cr.channel + " at " + format_number(cr.peak_frequency) + " rad/s";
+        }
+        if (design) {
+          ChannelResponse dr = cr;
+          dr.frequencies = om;
+          dr.singular_values.resize(static_cast<Eigen::Index>(didx.size()), cr.singular_values.cols());
+          dr.bound.resize(static_cast<Eigen::Index>(didx.size()));
+          dr.peak_ratio = 0;
+          for (size_t k = 0; k < didx.size(); ++k) {
+            dr.singular_values.row(static_cast<Eigen::Index>(k)) = cr.singular_values.row(didx[k]);
+            dr.bound(static_cast<Eigen::Index>(k)) = cr.bound(didx[k]);
+            const double v = dr.singular_values(static_cast<Eigen::Index>(k), 0) / dr.bound(static_cast<Eigen::Index>(k));
+            if (v > dr.peak_ratio) {
+              dr.peak_ratio = v;
+              dr.peak_frequency = om(static_cast<Eigen::Index>(k));
+            }
+          }
+          design->push_back(std::move(dr));
+        }
+        if (check) check->push_back(std::move(cr));
+      }
+      return lv;
+    };
+    auto min_pm = [](const std::vector<Margins>& ms) {
+      double v = std::numeric_limits<double>::infinity();
+      for (const Margins& m : ms) v = std::min(v, m.phase_margin_deg);
+      return v;
+    };
+    for (size_t p = 0; p < pts.size(); ++p) {
+      PointReport pr;
+      pr.name = pts[p].name;
+      pr.scheduling_value = pts[p].value;
+      pr.sigma = pts[p].sigma;
+      pr.controller = minimal_realization(res.feedback.quotient(pts[p].sigma));
+      if (res.feedforward) pr.feedforward = minimal_realization(res.feedforward->quotient(pts[p].sigma));
+      const std::vector<MatrixXcd>& P = frf.operating_points[p].response;
+      double h2 = 0, hinf = 0;
+      std::string where;
+      point_metrics(pr.controller, pr.feedforward, P, h2, hinf, &where, &pr.check_grid, &pr.design_grid);
+      if (hinf > res.worst_hinf_check) {
+        res.worst_hinf_check = hinf;
+        res.worst_hinf_where = pr.name + "/" + where;
+      }
+      const FrequencyResponse Pf = frf.response(p);
+      const FrequencyResponse Kf = frequency_response(pr.controller, om_all);
+      FrequencyResponse L = Pf;
+      for (size_t k = 0; k < L.data.size(); ++k) L.data[k] = Pf.data[k] * Kf.data[k];
+      const PoleCount pc = count_poles(pr.controller);
+      const NyquistResult nq = nyquist_stability(L, spec.plant_unstable_poles + pc.unstable, pc.integrators);
+      pr.stable = nq.stable;
+      pr.closed_loop_unstable = nq.closed_loop_unstable;
+      pr.margins = loop_at_a_time_margins(Pf, Kf);
+      const SensitivityPeaks sp = sensitivity_peaks(Pf, Kf);
+      pr.max_sensitivity = std::pow(10.0, sp.max_sensitivity_db / 20);
+      pr.max_complementary = std::pow(10.0, sp.max_complementary_db / 20);
+      if (spec.reduction_order > 0) {
+        ReductionReport rr;
+        rr.point = pr.name;
+        rr.order_before = static_cast<int>(pr.controller.states());
+        rr.objective_before = h2;
+        rr.hinf_before = hinf;
+        rr.min_phase_margin_before = min_pm(pr.margins);
+        const PoleCount pk = count_poles(pr.controller);
+        const Eigen::Index order = std::clamp<Eigen::Index>(spec.reduction_order, pk.unstable + pk.integrators, pr.controller.states());
+        try {
+          const BalancedTruncationResult bt = balanced_truncation(pr.controller, order);
+          rr.order_after = static_cast<int>(bt.reduced.states());
+          rr.error_bound = bt.error_bound;
+          double h2r = 0, hinfr = 0;
+          point_metrics(bt.reduced, pr.feedforward, P, h2r, hinfr, nullptr, nullptr, nullptr);
+          rr.objective_after = h2r;
+          rr.hinf_after = hinfr;
+          const FrequencyResponse Kr = frequency_response(bt.reduced, om_all);
+          rr.min_phase_margin_after = min_pm(loop_at_a_time_margins(Pf, Kr));
+          FrequencyResponse Lr = Pf;
+          for (size_t k = 0; k < Lr.data.size(); ++k) Lr.data[k] = Pf.data[k] * Kr.data[k];
+          const PoleCount pr2 = count_poles(bt.reduced);
+          rr.stable_after = nyquist_stability(Lr, spec.plant_unstable_poles + pr2.unstable, pr2.integrators).stable;
+        } catch (const std::invalid_argument& e) {
+          rr.order_after = rr.order_before;
+          res.message += (res.message.empty() ? "" : "; ") + std::string("reduction at ") + pr.name + ": " + e.what();
+        }
+        res.reduction.push_back(rr);
+      }
+      res.points.push_back(std::move(pr));
+    }
+  }
+  res.total_time_s = seconds_since(t_start);
+  return res;
+}
+
+// ---------------------------------------------------------------------------------------------
+
+nlohmann::json to_json(const LpvFactors& f) {
+  nlohmann::json j;
+  j["schema"] = "fdtune.lpv/1";
+  j["sample_time"] = f.sample_time;
+  j["scheduling"] = {{"variable", f.scheduling.variable}, {"center", f.scheduling.center}, {"half_range", f.scheduling.half_range}};
+  j["degree"] = f.degree();
+  j["A"] = matrix_json(f.A);
+  j["B"] = matrix_json(f.B);
+  j["C_X"] = nlohmann::json::array();
+  j["C_Y"] = nlohmann::json::array();
+  for (const MatrixXd& m : f.CX) j["C_X"].push_back(matrix_json(m));
+  for (const MatrixXd& m : f.CY) j["C_Y"].push_back(matrix_json(m));
+  j["D1"] = matrix_json(f.D1);
+  j["D2"] = matrix_json(f.D2);
+  return j;
+}
+
+LpvFactors lpv_factors_from_json(const nlohmann::json& j) {
+  if (!j.is_object()) throw_invalid("lpv", "expected an object");
+  if (j.value("schema", std::string()) != "fdtune.lpv/1") throw_invalid("schema", "expected \"fdtune.lpv/1\"");
+  LpvFactors f;
+  f.sample_time = j.at("sample_time").get<double>();
+  f.scheduling.variable = j.at("scheduling").at("variable").get<std::string>();
+  f.scheduling.center = j.at("scheduling").at("center").get<double>();
+  f.scheduling.half_range = j.at("scheduling").at("half_range").get<double>();
+  f.A = matrix_from_json(j.at("A"), "A");
+  f.B = matrix_from_json(j.at("B"), "B");
+  for (size_t i = 0; i < j.at("C_X").size(); ++i) f.CX.push_back(matrix_from_json(j["C_X"][i], "C_X[" + std::to_string(i) + "]"));
+  for (size_t i = 0; i < j.at("C_Y").size(); ++i) f.CY.push_back(matrix_from_json(j["C_Y"][i], "C_Y[" + std::to_string(i) + "]"));
+  f.D1 = matrix_from_json(j.at("D1"), "D1");
+  f.D2 = matrix_from_json(j.at("D2"), "D2");
+  if (f.CX.empty() || f.CX.size() != f.CY.size()) throw_invalid("C_X", "C_X and C_Y need the same, nonzero number of terms");
+  return f;
+}
+
+nlohmann::json to_json(const DesignResult& r) {
+  using nlohmann::json;
+  json j;
+  j["schema"] = DesignResult::kSchema;
+  j["status"] = to_string(r.status);
+  j["message"] = r.message;
+  j["min_gamma"] = number_or_null(r.min_gamma);
+  j["preview_horizon"] = r.preview_horizon;
+  j["initial_objective"] = r.initial_objective;
+  j["objective"] = r.objective;
+  j["feedforward_objective"] = r.feedforward_objective;
+  j["total_time_s"] = r.total_time_s;
+  j["worst_hinf_check"] = r.worst_hinf_check;
+  j["worst_hinf_where"] = r.worst_hinf_where;
+  if (r.initial_controller.D.size() > 0) j["initial_controller"] = fdtune::to_json(r.initial_controller);
+  j["feedback"] = r.feedback.A.size() || r.feedback.D1.size() ? to_json(r.feedback) : json(nullptr);
+  j["feedforward"] = r.feedforward ? to_json(*r.feedforward) : json(nullptr);
+  j["history"] = json::array();
+  for (const StepRecord& s : r.history)
+    j["history"].push_back({{"stage", s.stage}, {"step", s.step}, {"solver_status", sdp::to_string(s.solver_status)},
+                            {"objective", s.objective}, {"convex_bound", number_or_null(s.convex_bound)}, {"hinf_worst", s.hinf_worst},
+                            {"min_gamma", number_or_null(s.min_gamma)}, {"solver_iterations", s.solver_iterations},
+                            {"time_s", s.time_s}, {"accepted", s.accepted}});
+  auto vec = [](const VectorXd& v) { return json(std::vector<double>(v.data(), v.data() + v.size())); };
+  j["design_frequencies_rad_s"] = vec(r.design_frequencies);
+  j["check_frequencies_rad_s"] = vec(r.check_frequencies);
+  auto channels = [&](const std::vector<ChannelResponse>& cs) {
+    json a = json::array();
+    for (const ChannelResponse& c : cs)
+      a.push_back({{"channel", c.channel}, {"norm", to_string(c.norm)}, {"singular_values", matrix_json(c.singular_values)},
+                   {"bound", vec(c.bound)}, {"peak_ratio", c.peak_ratio}, {"peak_rad_s", c.peak_frequency}});
+    return a;
+  };
+  j["operating_points"] = json::array();
+  for (const PointReport& p : r.points) {
+    json pj;
+    pj["name"] = p.name;
+    pj["scheduling_value"] = p.scheduling_value;
+    pj["sigma"] = p.sigma;
+    pj["controller"] = fdtune::to_json(p.controller);
+    pj["feedforward"] = p.feedforward ? fdtune::to_json(*p.feedforward) : json(nullptr);
+    pj["stable"] = p.stable;
+    pj["closed_loop_unstable"] = p.closed_loop_unstable;
+    pj["max_sensitivity"] = p.max_sensitivity;
+    pj["max_complementary"] = p.max_complementary;
+    pj["margins"] = json::array();
+    for (size_t c = 0; c < p.margins.size(); ++c) {
+      const Margins& m = p.margins[c];
+      pj["margins"].push_back({{"channel", c + 1}, {"gain_margin_db", number_or_null(m.gain_margin_db)},
+                               {"phase_margin_deg", number_or_null(m.phase_margin_deg)},
+                               {"crossover_rad_s", number_or_null(m.crossover_rad_s)},
+                               {"delay_margin_samples", number_or_null(m.delay_margin_samples)}});
+    }
+    pj["design_grid"] = channels(p.design_grid);
+    pj["check_grid"] = channels(p.check_grid);
+    j["operating_points"].push_back(pj);
+  }
+  j["reduction"] = json::array();
+  for (const ReductionReport& rr : r.reduction)
+    j["reduction"].push_back({{"point", rr.point}, {"order_before", rr.order_before}, {"order_after", rr.order_after},
+                              {"error_bound", number_or_null(rr.error_bound)}, {"objective_before", rr.objective_before},
+                              {"objective_after", rr.objective_after}, {"hinf_before", rr.hinf_before}, {"hinf_after", rr.hinf_after},
+                              {"min_phase_margin_before", number_or_null(rr.min_phase_margin_before)},
+                              {"min_phase_margin_after", number_or_null(rr.min_phase_margin_after)}, {"stable_after", rr.stable_after}});
+  return j;
+}
+
+}  // namespace fdtune::synthesis

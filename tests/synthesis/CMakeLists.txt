@@ -1,0 +1,1 @@
+fdtune_test(test_synthesis design_test.cpp)
