@@ -126,7 +126,7 @@ Evaluation evaluate(const Parametrization& par, const VectorXd& x, const std::ve
 
 /// The convex step around Φc = Φ(x_c) (eq. 25/30), H2 weights scaled by `h2_scale`.
 sdp::FrequencyLmiProblem build_problem(const Parametrization& par, const VectorXd& xc, const std::vector<PointData>& pts,
-                                       const StageData& st, const VectorXd& quad, double h2_scale, bool integral) {
+                                       const StageData& st, const VectorXd& quad, double h2_scale, bool integral, double hinf_margin) {
   std::vector<cd> z;
   std::vector<double> sig;
   for (const Sample& s : pts.front().samples) z.push_back(s.z);
@@ -141,21 +141,55 @@ sdp::FrequencyLmiProblem build_problem(const Parametrization& par, const VectorX
       const MatrixXcd G22 = st.feedforward ? MatrixXcd::Zero(nin, nout) : MatrixXcd(-s.P);
       const MatrixXcd Phic = U.bottomRows(nin) - G22 * U.topRows(nout);
       const cd delay = std::pow(s.z, -st.preview);
+      // Congruence scaling D = diag(a I_nz, s I_ny) of every block (D F D ⪰ 0 ⇔ F ⪰ 0): s = 1/σ̄(Φc)
+      // brings Q to order one at every frequency (Φc → 0 towards z = 1 with integral action), and
+      // for H2 blocks a = √w turns the local variable into Γ' = w Γ with unit objective weight
+      // (w tr Γ = tr Γ'). Without it the quadrature weights and |Φc| span many decades and the
+      // interior-point iterations stall at a dual residual near 1e-5.
+      const double phic_norm = sigma_max(Phic);
+      const double sc = phic_norm > 0 && std::isfinite(phic_norm) ? 1.0 / phic_norm : 1.0;
       std::vector<sdp::LmiBlock> blocks;
       for (size_t o = 0; o < st.objectives->size(); ++o) {
         const Objective& ob = (*st.objectives)[o];
         MatrixXcd G11, G12;
         channel_blocks(ob.channel, s.W[o], s.P, st.feedforward ? &(*st.S)[p][k] : nullptr, delay, G11, G12);
-        if (ob.norm == Norm::H2)
-          blocks.push_back(sdp::make_lmi_block(sdp::LmiKind::H2, G11, G12, G22, Phic, quad(static_cast<Eigen::Index>(k)) * h2_scale / np));
-        else
-          blocks.push_back(sdp::make_lmi_block(sdp::LmiKind::Hinf, G11, G12, G22, Phic));
+        const bool h2 = ob.norm == Norm::H2;
+        if (!h2) {  // design margin against inter-sample peaks: σ̄(W T) ≤ 1/(1 + margin) on the samples
+          G11 *= 1.0 + hinf_margin;
+          G12 *= 1.0 + hinf_margin;
+        }
+        const double w = h2 ? quad(static_cast<Eigen::Index>(k)) * h2_scale / np : 0.0;
+        sdp::LmiBlock blk = sdp::make_lmi_block(h2 ? sdp::LmiKind::H2 : sdp::LmiKind::Hinf, G11, G12, G22, Phic, w);
+        const double a = h2 && w > 0 ? std::sqrt(w) : 1.0;
+        if (h2 && w > 0) blk.weight = 1.0;
+        VectorXd dsc(blk.nz + nin);
+        dsc.head(blk.nz).setConstant(a);
+        dsc.tail(nin).setConstant(sc);
+        blk.K = sc * (dsc.asDiagonal() * blk.K);
+        blk.F0 = dsc.asDiagonal() * blk.F0 * dsc.asDiagonal();
+        blocks.push_back(std::move(blk));
       }
       prob.points[p].samples.push_back(std::move(blocks));
     }
   }
   par.equalities(integral, prob.A_eq, prob.b_eq);
   return prob;
+}
+
+/// Whether a convex step's result can be used as the next controller: Optimal, or an interior-point
+/// run that stalled (numerical_trouble / iteration_limit) with a relative gap ≤ 1e-5 at a point
+/// whose LMIs hold (scaled λ_min ≥ −1e-9 in every block, checked here, not taken from the solver).
+/// The stall happens on badly scaled frequency grids where the dual residual cannot get below
+/// ~1e-6; the primal point is what the design uses, its true objective is re-evaluated.
+bool step_usable(const sdp::FrequencyLmiProblem& prob, const sdp::Result& r, StepRecord& rec) {
+  if (r.status == sdp::Status::Optimal) return true;
+  if (r.status != sdp::Status::NumericalTrouble && r.status != sdp::Status::IterationLimit) return false;
+  if (r.x.size() != sdp::num_params(prob) || !r.x.allFinite() || !(r.gap <= 1e-5)) return false;
+  const std::vector<double> eig = sdp::scaled_min_eigenvalues(prob, r);
+  const double worst = eig.empty() ? 0.0 : *std::min_element(eig.begin(), eig.end());
+  if (!(worst >= -1e-9)) return false;
+  rec.near_optimal = true;
+  return true;
 }
 
 /// Least-squares fit of target factors U_c (per point, per sample) into the parametrisation,
@@ -346,17 +380,24 @@ std::vector<int> design_grid_indices(const FrequencyResponseSet& frf, const Grid
     if (om(best) >= lo * (1 - 1e-12) && om(best) <= hi * (1 + 1e-12)) idx.insert(best);
   }
   if (grid.peak_points > 0) {
-    // Resonance peaks of max over points of σ̄(P): local maxima ≥ 1.5× the window minimum.
-    VectorXd g = VectorXd::Zero(nf);
-    for (const auto& op : frf.operating_points)
-      for (int k = 0; k < nf; ++k) g(k) = std::max(g(k), sigma_max(op.response[k]));
+    // Resonance peaks of g = σ̄(P_p) of every operating point (a peak of one point can hide under
+    // the response of another): local maxima at least √2 above the minimum of g within a factor
+    // 1.25 in frequency on one side (prominence, independent of the sampling density); each keeps
+    // the measured samples within ±peak_points of it.
     const int h = grid.peak_points;
-    for (int k = 1; k + 1 < nf; ++k) {
-      if (!(g(k) > g(k - 1) && g(k) >= g(k + 1))) continue;
-      const int a = std::max(0, k - h), b = std::min(nf - 1, k + h);
-      if (g(k) < 1.5 * g.segment(a, b - a + 1).minCoeff()) continue;
-      for (int i = a; i <= b; ++i)
-        if (om(i) >= lo * (1 - 1e-12) && om(i) <= hi * (1 + 1e-12)) idx.insert(i);
+    for (const auto& op : frf.operating_points) {
+      VectorXd g(nf);
+      for (int k = 0; k < nf; ++k) g(k) = sigma_max(op.response[k]);
+      for (int k = 1; k + 1 < nf; ++k) {
+        if (!(g(k) > g(k - 1) && g(k) >= g(k + 1))) continue;
+        double lmin = g(k), rmin = g(k);
+        for (int i = k - 1; i >= 0 && om(i) >= om(k) / 1.25; --i) lmin = std::min(lmin, g(i));
+        for (int i = k + 1; i < nf && om(i) <= om(k) * 1.25; ++i) rmin = std::min(rmin, g(i));
+        if (g(k) < std::sqrt(2.0) * std::min(lmin, rmin)) continue;
+        const int a = std::max(0, k - h), b = std::min(nf - 1, k + h);
+        for (int i = a; i <= b; ++i)
+          if (om(i) >= lo * (1 - 1e-12) && om(i) <= hi * (1 + 1e-12)) idx.insert(i);
+      }
     }
   }
   if (idx.size() < 2) throw_invalid("grid", "selects fewer than 2 measured frequencies in [" + format_number(lo) + ", " + format_number(hi) + "] rad/s");
@@ -501,7 +542,7 @@ DesignResult design(const FrequencyResponseSet& frf, const DesignSpec& spec, con
     }
     const auto t0 = Clock::now();
     const VectorXd& xc = best_x.size() ? best_x : x;
-    const sdp::FrequencyLmiProblem prob = build_problem(par, xc, pts, fb, quad, h2_scale, spec.integral_action);
+    const sdp::FrequencyLmiProblem prob = build_problem(par, xc, pts, fb, quad, h2_scale, spec.integral_action, spec.grid.hinf_margin);
     if (step == 1 && !options.export_sdpa.empty())
       sdp::write_sdpa_file(options.export_sdpa, sdp::to_sdpa(prob).sdpa, "fdtune design: first feedback convex step");
     sopt.progress = [&](const sdp::IterationInfo& info) { report("feedback", step, max_steps, &info, best); };
@@ -520,7 +561,7 @@ DesignResult design(const FrequencyResponseSet& frf, const DesignSpec& spec, con
     rec.solver_iterations = r.iterations;
     rec.min_gamma = r.min_gamma;
     rec.convex_bound = r.objective / h2_scale;
-    if (r.status == sdp::Status::Optimal) {
+    if (step_usable(prob, r, rec)) {
       const Evaluation ev = evaluate(par, r.x, pts, fb, quad);
       rec.objective = ev.objective;
       rec.hinf_worst = ev.hinf_worst;
@@ -609,7 +650,7 @@ DesignResult design(const FrequencyResponseSet& frf, const DesignSpec& spec, con
     for (int step = 1; step <= spec.feedforward.iterations; ++step) {
       if (cancelled()) break;
       const auto t0 = Clock::now();
-      const sdp::FrequencyLmiProblem prob = build_problem(*ffpar, fx, fpts, ff, quad, fscale, false);
+      const sdp::FrequencyLmiProblem prob = build_problem(*ffpar, fx, fpts, ff, quad, fscale, false, spec.grid.hinf_margin);
       sopt.progress = [&](const sdp::IterationInfo& info) { report("feedforward", step, spec.feedforward.iterations, &info, fbest); };
       sdp::WarmStart warm;
       warm.x = fx;
@@ -621,7 +662,7 @@ DesignResult design(const FrequencyResponseSet& frf, const DesignSpec& spec, con
       rec.solver_iterations = r.iterations;
       rec.min_gamma = r.min_gamma;
       rec.convex_bound = r.objective / fscale;
-      if (r.status == sdp::Status::Optimal) {
+      if (step_usable(prob, r, rec)) {
         const Evaluation ev = evaluate(*ffpar, r.x, fpts, ff, quad);
         rec.objective = ev.objective;
         rec.hinf_worst = ev.hinf_worst;
@@ -838,7 +879,7 @@ nlohmann::json to_json(const DesignResult& r) {
     j["history"].push_back({{"stage", s.stage}, {"step", s.step}, {"solver_status", sdp::to_string(s.solver_status)},
                             {"objective", s.objective}, {"convex_bound", number_or_null(s.convex_bound)}, {"hinf_worst", s.hinf_worst},
                             {"min_gamma", number_or_null(s.min_gamma)}, {"solver_iterations", s.solver_iterations},
-                            {"time_s", s.time_s}, {"accepted", s.accepted}});
+                            {"time_s", s.time_s}, {"accepted", s.accepted}, {"near_optimal", s.near_optimal}});
   auto vec = [](const VectorXd& v) { return json(std::vector<double>(v.data(), v.data() + v.size())); };
   j["design_frequencies_rad_s"] = vec(r.design_frequencies);
   j["check_frequencies_rad_s"] = vec(r.check_frequencies);

@@ -52,7 +52,9 @@ FrequencyResponseSet plant_family_frf(const PlantFamilyOptions& o, const std::ve
   FrequencyResponseSet set;
   set.sample_time = o.sample_time;
   set.frequency_unit = FrequencyUnit::RadPerSecond;
-  const double wmin = 2 * kPi * 0.5, wmax = 0.9 * kPi / o.sample_time;
+  // Up to the Nyquist frequency: the winding of det(I + P K) (and the Nyquist check) needs the
+  // whole half circle; a controller pole can otherwise slip out near z = -1 unseen.
+  const double wmin = 2 * kPi * 0.5, wmax = kPi / o.sample_time;
   VectorXd om(frequencies);
   for (int k = 0; k < frequencies; ++k) {
     om(k) = wmin * std::pow(wmax / wmin, double(k) / (frequencies - 1));

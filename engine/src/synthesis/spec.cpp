@@ -164,7 +164,10 @@ DesignSpec parse_design_spec(const json& j, double ts, const std::string& base_d
 
   if (const json* g = member(j, "grid")) {
     if (!g->is_object()) throw_invalid("grid", "expected an object, got " + type_name(*g));
-    check_keys(*g, "grid", {"type", "points", "min_rad_s", "max_rad_s", "peak_points"});
+    check_keys(*g, "grid", {"type", "points", "min_rad_s", "max_rad_s", "peak_points", "hinf_margin"});
+    s.grid.hinf_margin = get_number(*g, "hinf_margin", "grid.hinf_margin", 0);
+    if (!(s.grid.hinf_margin >= 0 && s.grid.hinf_margin < 1))
+      throw_invalid("grid.hinf_margin", "must be in [0, 1), got " + format_number(s.grid.hinf_margin));
     const std::string type = get_string(*g, "type", "grid.type", "measured");
     if (type == "log") {
       s.grid.log = true;

@@ -70,6 +70,9 @@ struct StepRecord {
   int solver_iterations = 0;
   double time_s = 0;
   bool accepted = false;             ///< the controller replaced the previous best
+  /// The solver stalled (solver_status numerical_trouble / iteration_limit) with relative gap ≤ 1e-5
+  /// at a point whose LMIs were verified to hold; its controller was used.
+  bool near_optimal = false;
 };
 
 /// Singular values of one weighted-channel on one grid at one point.

@@ -23,7 +23,7 @@ struct PlantFamilyOptions {
 StateSpace plant_at(const PlantFamilyOptions& options, double sigma);
 /// Scheduling value ↔ σ of the family.
 inline double family_value(double sigma) { return 0.35 + 0.2 * sigma; }
-/// FRF set at the given σ values on a log grid of `frequencies` points in [2π·0.5, 0.9π/Ts] rad/s.
+/// FRF set at the given σ values on a log grid of `frequencies` points in [2π·0.5, π/Ts] rad/s.
 FrequencyResponseSet plant_family_frf(const PlantFamilyOptions& options, const std::vector<double>& sigmas, int frequencies);
 
 }  // namespace fdtune::synthesis

@@ -32,7 +32,12 @@ struct GridSpec {
   bool log = false;              ///< false: the measured grid
   int points = 0;                ///< log grid: number of log-spaced targets (nearest measured samples)
   double min_rad_s = 0, max_rad_s = 0;  ///< log grid range (0: the measured range)
-  int peak_points = 0;           ///< log grid: measured samples kept on each side of every resonance peak
+  /// Log grid: measured samples kept on each side of every resonance peak of σ̄(P_p) of every point (a local
+  /// maximum ≥ √2 × the minimum within a factor 1.25 in frequency on one side).
+  int peak_points = 0;
+  /// H∞ design margin m ≥ 0: the convex steps enforce σ̄(W T) ≤ 1/(1 + m) on the design samples, so
+  /// that the peaks between samples (checked on a denser grid) stay below 1. Default 0.
+  double hinf_margin = 0;
 };
 
 /// σ(p) = (v_p − center)/half_range for the scheduling value v = `variable`; C(σ) = Σ_i σ^i C_i.
