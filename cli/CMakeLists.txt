@@ -2,6 +2,7 @@
 add_library(cli_commands
   commands.cpp
   sdp_command.cpp
+  design_command.cpp
 )
 target_include_directories(cli_commands PUBLIC ${CMAKE_CURRENT_SOURCE_DIR})
 target_link_libraries(cli_commands PUBLIC fdtune::engine fdtune::models PRIVATE fdtune_warnings)

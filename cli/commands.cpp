@@ -35,6 +35,8 @@ constexpr const char* kMainHelp =
     "                                    Stability, margins and sensitivity peaks per operating point\n"
     "  sdp solve FILE.dat-s [--json] [--threads N]\n"
     "                                    Solve an SDPA-format SDP with the interior-point core\n"
+    "  design --spec SPEC --out DESIGN [--iterations N] [--export-sdpa FILE] [--header FILE]\n"
+    "                                    LPV 2DoF controller synthesis from FRFs (docs/DESIGN_SPEC.md)\n"
     "\n"
     "Run 'fdtune <command> --help' for details. Exit status: 0 ok, 2 usage or input error, 1 internal error.\n";
 
@@ -348,6 +350,8 @@ int analyze(const Parsed& p, std::ostream& out) {
 
 // cli/sdp_command.cpp
 int run_sdp_command(const std::vector<std::string>& args, std::ostream& out, std::ostream& err);
+// cli/design_command.cpp
+int run_design_command(const std::vector<std::string>& args, std::ostream& out, std::ostream& err);
 
 int run_cli(const std::vector<std::string>& args, std::ostream& out, std::ostream& err) {
   std::string command;
@@ -389,6 +393,7 @@ int run_cli(const std::vector<std::string>& args, std::ostream& out, std::ostrea
       throw UsageError("unknown subcommand \"" + args[1] + "\" (expected info or convert)");
     }
     if (args[0] == "sdp") return run_sdp_command({args.begin() + 1, args.end()}, out, err);
+    if (args[0] == "design") return run_design_command({args.begin() + 1, args.end()}, out, err);
     if (args[0] == "analyze") {
       command = "analyze";
       const Parsed p =

@@ -425,3 +425,54 @@ TEST_F(CliTest, SdpSolveIsDispatchedFromTheMainCommand) {
 
 }  // namespace
 }  // namespace fdtune
+
+namespace fdtune {
+namespace {
+
+// The committed example spec (docs/DESIGN_SPEC.md) parses and designs through the CLI: result
+// written atomically with its schema, every operating point stable by the Nyquist check, the
+// header written, progress lines on stderr.
+TEST_F(CliTest, DesignRunsTheExampleSpec) {
+  const std::string spec = std::string(FDTUNE_SOURCE_DIR) + "/models/examples/demo_design_spec.json";
+  const Result r = RunCli({"design", "--spec", spec, "--out", file("design.json"), "--iterations", "1", "--header", file("ctrl.h")});
+  ASSERT_EQ(r.code, 0) << r.err;
+  EXPECT_THAT(r.err, HasSubstr("fdtune design: feedback step 1/1, solver iteration "));
+  const json j = json::parse(read_file(file("design.json")));
+  EXPECT_EQ(j.at("schema"), "fdtune.design/1");
+  const std::string status = j.at("status");
+  EXPECT_TRUE(status == "iteration_limit" || status == "converged") << status << ": " << j.at("message");
+  EXPECT_EQ(j.at("history").at(0).at("stage"), "feedback");
+  EXPECT_EQ(j.at("feedback").at("schema"), "fdtune.lpv/1");
+  ASSERT_EQ(j.at("operating_points").size(), 3u);
+  for (const json& p : j.at("operating_points")) EXPECT_TRUE(p.at("stable").get<bool>()) << p.at("name");
+  EXPECT_LT(j.at("objective").get<double>(), j.at("initial_objective").get<double>());
+  EXPECT_THAT(read_file(file("ctrl.h")), HasSubstr("fdtune_ctrl_step("));
+  EXPECT_THAT(r.out, HasSubstr("status: "));
+  EXPECT_THAT(RunCli({"--help"}).out, HasSubstr("design --spec SPEC --out DESIGN"));
+  EXPECT_THAT(RunCli({"design", "--help"}).out, StartsWith("Usage: fdtune design --spec SPEC"));
+}
+
+TEST_F(CliTest, DesignUsageAndSpecErrorsExitTwoNamingTheField) {
+  ExpectUsageError(RunCli({"design", "--out", file("d.json")}), "fdtune: design: missing --spec SPEC");
+  ExpectUsageError(RunCli({"design", "--spec", file("s.json")}), "fdtune: design: missing --out DESIGN");
+  ExpectUsageError(RunCli({"design", "--spec", file("s.json"), "--out", file("d.json"), "--iterations", "0"}),
+                   "fdtune: design: --iterations: expected a positive integer, got '0'");
+  ExpectUsageError(RunCli({"design", "--bogus"}), "fdtune: design: unknown option --bogus");
+  json spec = json::parse(read_file(std::string(FDTUNE_SOURCE_DIR) + "/models/examples/demo_design_spec.json"));
+  spec["frf"] = std::string(FDTUNE_SOURCE_DIR) + "/models/examples/demo_frf.json";
+  spec["objectives"][0]["norm"] = "H3";
+  write_file_atomic(file("s.json"), spec.dump());
+  const Result bad = RunCli({"design", "--spec", file("s.json"), "--out", file("d.json")});
+  EXPECT_EQ(bad.code, 2);
+  EXPECT_THAT(bad.err, StartsWith("fdtune: design: objectives[0].norm: expected \"H2\" or \"Hinf\", got \"H3\""));
+  EXPECT_FALSE(fs::exists(file("d.json")));
+  spec["objectives"][0]["norm"] = "H2";
+  spec["scheduling"]["variable"] = "q";
+  write_file_atomic(file("s.json"), spec.dump());
+  const Result missing_var = RunCli({"design", "--spec", file("s.json"), "--out", file("d.json")});
+  EXPECT_EQ(missing_var.code, 2);
+  EXPECT_THAT(missing_var.err, StartsWith("fdtune: design: scheduling.variable: "));
+}
+
+}  // namespace
+}  // namespace fdtune

@@ -315,9 +315,9 @@ TEST(Design, FeedforwardLowersTrackingErrorAndPreviewHelps) {
     if (s.stage == "feedforward") first_ff5 = s.objective;
   std::printf("feedforward objective: Na=0 %.8g, Na=5 %.8g\n", first_ff0, first_ff5);
   EXPECT_GT(first_ff0, 0);
-  // A preview horizon can only help: F(z) z^{-5}... is not in the set, but the tracking target is
-  // delayed, so compare against the plain 2DoF bound loosely: the preview optimum is not worse than 2×.
-  EXPECT_LE(first_ff5, 2 * first_ff0);
+  // The tracking error against the delayed reference is what preview buys: with 5 samples ahead
+  // the feedforward can cancel part of the loop's lag, so its objective must come out lower.
+  EXPECT_LT(first_ff5, first_ff0) << "Na=5 " << first_ff5 << " Na=0 " << first_ff0;
 }
 
 TEST(Design, FirstConvexStepAgreesWithCsdp) {
