@@ -1,0 +1,164 @@
+// Benchmarks of the LPV 2DoF design (issue 5). Prints Markdown tables for BENCHMARKS.md.
+// Usage: bench_design [paper [ITERATIONS [FREQUENCIES]]] [warm]   (default: paper 2 500, then warm)
+//   paper: a whole design (feedback iterations + one feedforward step) on the parametric plant
+//          family at the paper's size: 15 operating points, 3x3, order 18 (6 per output), LPV
+//          degree 1, H2 on T_yd + H-inf on T_yv, feedforward H2 on T_eyd + H-inf on T_yyd.
+//   warm:  3 operating points x 200 frequencies, order 6 (2 per output): design, change one
+//          weight (T_yv bound gain 2 -> 2.2), re-solve one feedback step from the warm start.
+#include "fdtune/engine/synthesis/design.h"
+#include "fdtune/engine/synthesis/plant_family.h"
+#include "fdtune/engine/synthesis/spec.h"
+
+#include <nlohmann/json.hpp>
+
+#include <chrono>
+#include <cstdio>
+#include <algorithm>
+#include <cctype>
+#include <cstdlib>
+#include <string>
+#include <vector>
+
+using namespace fdtune;
+using namespace fdtune::synthesis;
+using nlohmann::json;
+
+namespace {
+
+double now() { return std::chrono::duration<double>(std::chrono::steady_clock::now().time_since_epoch()).count(); }
+
+std::string load_average() {
+  double l[3] = {0, 0, 0};
+  if (getloadavg(l, 3) != 3) return "n/a";
+  char buf[64];
+  std::snprintf(buf, sizeof buf, "%.2f %.2f %.2f", l[0], l[1], l[2]);
+  return buf;
+}
+
+json spec_json(int order, int iterations, bool feedforward, double tv_gain) {
+  json j = {{"schema", "fdtune.design_spec/1"},
+            {"frf", "bench"},
+            {"grid", {{"type", "measured"}}},
+            {"scheduling", {{"variable", "r"}, {"degree", 1}}},
+            {"controller", {{"order_per_output", order}}},
+            {"objectives",
+             {{{"channel", "T_yd"}, {"norm", "H2"}, {"weight", {{"type", "integrator"}}}},
+              {{"channel", "T_yv"},
+               {"norm", "Hinf"},
+               {"weight",
+                {{"type", "product"},
+                 {"factors",
+                  {{{"type", "lowpass1"}, {"cutoff_rad_s", 125.66}, {"gain", tv_gain}, {"inverse", true}},
+                   {{"type", "lowpass1"}, {"cutoff_rad_s", 1256.6}}}}}}}}},
+            {"initial_controller", {{"type", "pid"}, {"bandwidth_rad_s", 30.0}, {"phase_margin_deg", 60.0}}},
+            {"iterations", {{"max", iterations}, {"relative_tolerance", 0.0}}},
+            {"solver", {{"threads", 2}}}};
+  if (feedforward)
+    j["feedforward"] = {{"controller", {{"order_per_output", order}}},
+                        {"objectives",
+                         {{{"channel", "T_eyd"}, {"norm", "H2"}, {"weight", {{"type", "double_integrator"}}}},
+                          {{"channel", "T_yyd"}, {"norm", "Hinf"}, {"weight", {{"type", "constant"}, {"gain", 0.5}}}}}}};
+  return j;
+}
+
+std::vector<double> sigmas(int n) {
+  std::vector<double> s;
+  for (int i = 0; i < n; ++i) s.push_back(n == 1 ? 0.0 : -1.0 + 2.0 * i / (n - 1));
+  return s;
+}
+
+void print_steps(const DesignResult& r) {
+  std::printf("| stage | step | solver status | solver iterations | objective | wall time (s) |\n|---|---|---|---|---|---|\n");
+  for (const StepRecord& s : r.history)
+    std::printf("| %s | %d | %s%s | %d | %.8g | %.3f |\n", s.stage.c_str(), s.step, sdp::to_string(s.solver_status).c_str(),
+                s.near_optimal ? " (near optimal)" : "", s.solver_iterations, s.objective, s.time_s);
+}
+
+void paper(int iterations, int frequencies) {
+  PlantFamilyOptions fam;
+  fam.damping = 0.05;
+  const FrequencyResponseSet frf = plant_family_frf(fam, sigmas(15), frequencies);
+  const DesignSpec spec = parse_design_spec(spec_json(6, iterations, true, 2.0), frf.sample_time);
+  DesignOptions opt;
+  opt.analyse = true;
+  opt.progress = [](const DesignProgress& p) {
+    if (p.solver && p.solver->iteration % 10 == 0)
+      std::fprintf(stderr, "  %s step %d it %d (%.1f s)\n", p.stage.c_str(), p.step, p.solver->iteration, p.solver->elapsed_s);
+  };
+  const std::string load_before = load_average();
+  const double t0 = now();
+  const DesignResult r = design(frf, spec, opt);
+  const double total = now() - t0;
+  std::printf("### Whole design at the paper's size: 15 points x %d frequencies, 3x3, order 18, %d feedback step(s) + 1 feedforward step\n\n",
+              frequencies, iterations);
+  print_steps(r);
+  double steps = 0;
+  for (const StepRecord& s : r.history) steps += s.time_s;
+  std::printf("\nstatus %s; total wall time %.1f s (convex steps %.1f s, PID/fit/analysis %.1f s); goal <= 5 s: %s; load average before %s, after %s\n\n",
+              to_string(r.status).c_str(), total, steps, total - steps, total <= 5 ? "met" : "NOT met", load_before.c_str(),
+              load_average().c_str());
+}
+
+void warm() {
+  PlantFamilyOptions fam;
+  fam.damping = 0.05;
+  const FrequencyResponseSet frf = plant_family_frf(fam, sigmas(3), 200);
+  const DesignSpec base = parse_design_spec(spec_json(2, 3, false, 2.0), frf.sample_time);
+  DesignOptions opt;
+  opt.analyse = false;
+  double t0 = now();
+  const DesignResult first = design(frf, base, opt);
+  const double cold = now() - t0;
+  const DesignSpec changed = parse_design_spec(spec_json(2, 1, false, 2.2), frf.sample_time);
+  // Cold single step on the changed spec (from the PID) for comparison.
+  t0 = now();
+  const DesignResult cold1 = design(frf, changed, opt);
+  const double cold_one = now() - t0;
+  DesignOptions wopt;
+  wopt.analyse = false;
+  wopt.warm = &first;
+  wopt.max_iterations = 1;
+  const std::string load_before = load_average();
+  const int reps = 5;
+  double best = 1e30, sum = 0;
+  DesignResult w;
+  for (int i = 0; i < reps; ++i) {
+    t0 = now();
+    w = design(frf, changed, wopt);
+    const double t = now() - t0;
+    best = std::min(best, t);
+    sum += t;
+  }
+  std::printf("### Small design re-solved after one weight change: 3 points x 200 frequencies, order 6\n\n");
+  std::printf("| run | status | solver iterations | objective | wall time (ms) | goal (ms) |\n|---|---|---|---|---|---|\n");
+  std::printf("| first design, 3 feedback steps, cold | %s | %d | %.8g | %.0f | - |\n", to_string(first.status).c_str(),
+              first.history.empty() ? 0 : first.history.back().solver_iterations, first.objective, 1e3 * cold);
+  std::printf("| changed weight, 1 step, cold (PID start) | %s | %d | %.8g | %.0f | - |\n", to_string(cold1.status).c_str(),
+              cold1.history.empty() ? 0 : cold1.history.back().solver_iterations, cold1.objective, 1e3 * cold_one);
+  std::printf("| changed weight, 1 step, warm start (best of %d, mean %.0f ms) | %s | %d | %.8g | %.0f | 200 (%s) |\n", reps,
+              1e3 * sum / reps, to_string(w.status).c_str(), w.history.empty() ? 0 : w.history.back().solver_iterations, w.objective,
+              1e3 * best, best <= 0.2 ? "met" : "NOT met");
+  std::printf("\nload average before the warm runs %s, after %s\n\n", load_before.c_str(), load_average().c_str());
+}
+
+}  // namespace
+
+int main(int argc, char** argv) {
+  std::vector<std::string> a(argv + 1, argv + argc);
+  if (a.empty()) a = {"paper", "warm"};
+  for (size_t i = 0; i < a.size(); ++i) {
+    if (a[i] == "paper") {
+      int it = 2, nf = 500;
+      if (i + 1 < a.size() && std::isdigit(static_cast<unsigned char>(a[i + 1][0]))) it = std::atoi(a[++i].c_str());
+      if (i + 1 < a.size() && std::isdigit(static_cast<unsigned char>(a[i + 1][0]))) nf = std::atoi(a[++i].c_str());
+      paper(it, nf);
+    } else if (a[i] == "warm") {
+      warm();
+    } else {
+      std::fprintf(stderr, "usage: bench_design [paper [ITERATIONS [FREQUENCIES]]] [warm]\n");
+      return 2;
+    }
+    std::fflush(stdout);
+  }
+  return 0;
+}
