@@ -68,10 +68,10 @@ std::vector<double> sigmas(int n) {
 }
 
 void print_steps(const DesignResult& r) {
-  std::printf("| stage | step | solver status | solver iterations | objective | wall time (s) |\n|---|---|---|---|---|---|\n");
+  std::printf("| stage | step | solver status | solver iterations | final gap | objective | wall time (s) |\n|---|---|---|---|---|---|---|\n");
   for (const StepRecord& s : r.history)
-    std::printf("| %s | %d | %s%s | %d | %.8g | %.3f |\n", s.stage.c_str(), s.step, sdp::to_string(s.solver_status).c_str(),
-                s.near_optimal ? " (near optimal)" : "", s.solver_iterations, s.objective, s.time_s);
+    std::printf("| %s | %d | %s%s | %d | %.1e | %.8g | %.3f |\n", s.stage.c_str(), s.step, sdp::to_string(s.solver_status).c_str(),
+                s.near_optimal ? " (near optimal)" : "", s.solver_iterations, s.solver_gap, s.objective, s.time_s);
 }
 
 void paper(int iterations, int frequencies) {
@@ -82,8 +82,11 @@ void paper(int iterations, int frequencies) {
   DesignOptions opt;
   opt.analyse = true;
   opt.progress = [](const DesignProgress& p) {
-    if (p.solver && p.solver->iteration % 10 == 0)
-      std::fprintf(stderr, "  %s step %d it %d (%.1f s)\n", p.stage.c_str(), p.step, p.solver->iteration, p.solver->elapsed_s);
+    static const bool verbose = std::getenv("BENCH_VERBOSE") != nullptr;
+    if (p.solver && (verbose || p.solver->iteration % 10 == 0))
+      std::fprintf(stderr, "  %s step %d it %d (%.1f s) p %.8g d %.8g gap %.2e pres %.2e dres %.2e steps %.3f %.3f\n", p.stage.c_str(), p.step,
+                   p.solver->iteration, p.solver->elapsed_s, p.solver->primal_objective, p.solver->dual_objective, p.solver->gap,
+                   p.solver->primal_residual, p.solver->dual_residual, p.solver->step_primal, p.solver->step_dual);
   };
   const std::string load_before = load_average();
   const double t0 = now();
@@ -94,8 +97,8 @@ void paper(int iterations, int frequencies) {
   print_steps(r);
   double steps = 0;
   for (const StepRecord& s : r.history) steps += s.time_s;
-  std::printf("\nstatus %s; total wall time %.1f s (convex steps %.1f s, PID/fit/analysis %.1f s); goal <= 5 s: %s; load average before %s, after %s\n\n",
-              to_string(r.status).c_str(), total, steps, total - steps, total <= 5 ? "met" : "NOT met", load_before.c_str(),
+  std::printf("\nstatus %s (%s); total wall time %.1f s (convex steps %.1f s, PID/fit/analysis %.1f s); goal <= 5 s: %s; load average before %s, after %s\n\n",
+              to_string(r.status).c_str(), r.message.c_str(), total, steps, total - steps, total <= 5 ? "met" : "NOT met", load_before.c_str(),
               load_average().c_str());
 }
 

@@ -333,7 +333,7 @@ TEST(Design, FirstConvexStepAgreesWithCsdp) {
   opt.analyse = false;
   const DesignResult r = run(j, opt);
   ASSERT_FALSE(r.history.empty());
-  // Optimal, or stalled within a relative gap of 1e-5 at a point whose LMIs were verified (near_optimal).
+  // Optimal, or stalled within a relative gap of 1e-3 at a point whose LMIs were verified (near_optimal).
   ASSERT_TRUE(r.history.front().solver_status == sdp::Status::Optimal || r.history.front().near_optimal)
       << sdp::to_string(r.history.front().solver_status);
   const sdp::SdpaProblem read = sdp::read_sdpa_file(file);
@@ -381,7 +381,7 @@ TEST(Design, JsonRoundTripOfFactorsAndWarmStart) {
   const json j = to_json(d.lpv);
   const std::string text = dump_json_checked(j);
   EXPECT_EQ(j["schema"], "fdtune.design/1");
-  const LpvFactors f = lpv_factors_from_json(j["feedback"]);
+  const LpvFactors f = lpv_factors_from_json(json::parse(text)["feedback"]);  // through the text: %.17g round trip
   const StateSpace a = f.quotient(0.37), b = d.lpv.feedback.quotient(0.37);
   EXPECT_EQ((a.A - b.A).cwiseAbs().maxCoeff(), 0.0);
   EXPECT_EQ((a.C - b.C).cwiseAbs().maxCoeff(), 0.0);

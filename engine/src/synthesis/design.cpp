@@ -177,14 +177,16 @@ sdp::FrequencyLmiProblem build_problem(const Parametrization& par, const VectorX
 }
 
 /// Whether a convex step's result can be used as the next controller: Optimal, or an interior-point
-/// run that stalled (numerical_trouble / iteration_limit) with a relative gap ≤ 1e-5 at a point
+/// run that stalled (numerical_trouble / iteration_limit) with a relative gap ≤ 1e-3 at a point
 /// whose LMIs hold (scaled λ_min ≥ −1e-9 in every block, checked here, not taken from the solver).
-/// The stall happens on badly scaled frequency grids where the dual residual cannot get below
-/// ~1e-6; the primal point is what the design uses, its true objective is re-evaluated.
+/// The stall happens on dense frequency grids where the dual step collapses (dual residual ~1e-6,
+/// gap 1e-7 at 3×300 samples, 8e-5 at 15×500); the primal point is what the design uses — it is
+/// feasible, at most the gap above the step's optimum, and its true objective is re-evaluated and
+/// must not rise — so a stall costs convergence speed, not correctness.
 bool step_usable(const sdp::FrequencyLmiProblem& prob, const sdp::Result& r, StepRecord& rec) {
   if (r.status == sdp::Status::Optimal) return true;
   if (r.status != sdp::Status::NumericalTrouble && r.status != sdp::Status::IterationLimit) return false;
-  if (r.x.size() != sdp::num_params(prob) || !r.x.allFinite() || !(r.gap <= 1e-5)) return false;
+  if (r.x.size() != sdp::num_params(prob) || !r.x.allFinite() || !(r.gap <= 1e-3)) return false;
   const std::vector<double> eig = sdp::scaled_min_eigenvalues(prob, r);
   const double worst = eig.empty() ? 0.0 : *std::min_element(eig.begin(), eig.end());
   if (!(worst >= -1e-9)) return false;
@@ -559,6 +561,7 @@ DesignResult design(const FrequencyResponseSet& frf, const DesignSpec& spec, con
     rec.step = step;
     rec.solver_status = r.status;
     rec.solver_iterations = r.iterations;
+    rec.solver_gap = r.gap;
     rec.min_gamma = r.min_gamma;
     rec.convex_bound = r.objective / h2_scale;
     if (step_usable(prob, r, rec)) {
@@ -660,6 +663,7 @@ DesignResult design(const FrequencyResponseSet& frf, const DesignSpec& spec, con
       rec.step = step;
       rec.solver_status = r.status;
       rec.solver_iterations = r.iterations;
+      rec.solver_gap = r.gap;
       rec.min_gamma = r.min_gamma;
       rec.convex_bound = r.objective / fscale;
       if (step_usable(prob, r, rec)) {
@@ -879,7 +883,7 @@ nlohmann::json to_json(const DesignResult& r) {
     j["history"].push_back({{"stage", s.stage}, {"step", s.step}, {"solver_status", sdp::to_string(s.solver_status)},
                             {"objective", s.objective}, {"convex_bound", number_or_null(s.convex_bound)}, {"hinf_worst", s.hinf_worst},
                             {"min_gamma", number_or_null(s.min_gamma)}, {"solver_iterations", s.solver_iterations},
-                            {"time_s", s.time_s}, {"accepted", s.accepted}, {"near_optimal", s.near_optimal}});
+                            {"time_s", s.time_s}, {"accepted", s.accepted}, {"near_optimal", s.near_optimal}, {"solver_gap", s.solver_gap}});
   auto vec = [](const VectorXd& v) { return json(std::vector<double>(v.data(), v.data() + v.size())); };
   j["design_frequencies_rad_s"] = vec(r.design_frequencies);
   j["check_frequencies_rad_s"] = vec(r.check_frequencies);

@@ -70,9 +70,10 @@ struct StepRecord {
   int solver_iterations = 0;
   double time_s = 0;
   bool accepted = false;             ///< the controller replaced the previous best
-  /// The solver stalled (solver_status numerical_trouble / iteration_limit) with relative gap ≤ 1e-5
+  /// The solver stalled (solver_status numerical_trouble / iteration_limit) with relative gap ≤ 1e-3
   /// at a point whose LMIs were verified to hold; its controller was used.
   bool near_optimal = false;
+  double solver_gap = 0;             ///< the solver's final relative duality gap
 };
 
 /// Singular values of one weighted-channel on one grid at one point.
