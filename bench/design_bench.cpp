@@ -1,5 +1,5 @@
 // Benchmarks of the LPV 2DoF design (issue 5). Prints Markdown tables for BENCHMARKS.md.
-// Usage: bench_design [paper [ITERATIONS [FREQUENCIES]]] [warm]   (default: paper 2 500, then warm)
+// Usage: bench_design [paper [ITERATIONS [FREQUENCIES]]] [warm]   (default: paper 5 500, then warm)
 //   paper: a whole design (feedback iterations + one feedforward step) on the parametric plant
 //          family at the paper's size: 15 operating points, 3x3, order 18 (6 per output), LPV
 //          degree 1, H2 on T_yd + H-inf on T_yv, feedforward H2 on T_eyd + H-inf on T_yyd.
@@ -151,7 +151,7 @@ int main(int argc, char** argv) {
   if (a.empty()) a = {"paper", "warm"};
   for (size_t i = 0; i < a.size(); ++i) {
     if (a[i] == "paper") {
-      int it = 2, nf = 500;
+      int it = 5, nf = 500;
       if (i + 1 < a.size() && std::isdigit(static_cast<unsigned char>(a[i + 1][0]))) it = std::atoi(a[++i].c_str());
       if (i + 1 < a.size() && std::isdigit(static_cast<unsigned char>(a[i + 1][0]))) nf = std::atoi(a[++i].c_str());
       paper(it, nf);
