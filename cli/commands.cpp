@@ -39,6 +39,8 @@ constexpr const char* kMainHelp =
     "                                    Multisine FRF campaign on the simulated cylindrical arm\n"
     "  simulate --model MODEL --controller CTRL --reference hilbert --out RUN\n"
     "                                    Hilbert-curve tracking run of the sampled 2DoF loop\n"
+    "  design --spec SPEC --out DESIGN [--iterations N] [--export-sdpa FILE] [--header FILE]\n"
+    "                                    LPV 2DoF controller synthesis from FRFs (docs/DESIGN_SPEC.md)\n"
     "\n"
     "Run 'fdtune <command> --help' for details. Exit status: 0 ok, 2 usage or input error, 1 internal error.\n";
 
@@ -354,6 +356,8 @@ int analyze(const Parsed& p, std::ostream& out) {
 int run_sdp_command(const std::vector<std::string>& args, std::ostream& out, std::ostream& err);
 // cli/rig_commands.cpp
 int run_rig_command(const std::string& command, const std::vector<std::string>& args, std::ostream& out, std::ostream& err);
+// cli/design_command.cpp
+int run_design_command(const std::vector<std::string>& args, std::ostream& out, std::ostream& err);
 
 int run_cli(const std::vector<std::string>& args, std::ostream& out, std::ostream& err) {
   std::string command;
@@ -396,6 +400,7 @@ int run_cli(const std::vector<std::string>& args, std::ostream& out, std::ostrea
     }
     if (args[0] == "sdp") return run_sdp_command({args.begin() + 1, args.end()}, out, err);
     if (args[0] == "measure" || args[0] == "simulate") return run_rig_command(args[0], {args.begin() + 1, args.end()}, out, err);
+    if (args[0] == "design") return run_design_command({args.begin() + 1, args.end()}, out, err);
     if (args[0] == "analyze") {
       command = "analyze";
       const Parsed p =
