@@ -163,32 +163,27 @@ double hinf_on_dense_grid(const DesignResult& r, const json& j, const std::strin
   return worst;
 }
 
-struct Designs {
-  DesignResult robust, lpv, lpv_ff, lpv_preview;
-  json robust_spec, lpv_spec, ff_spec, preview_spec;
-};
+// The four iterated designs, each computed on first use (ctest runs every TEST in its own process,
+// so a test only pays for the designs it needs). The PID start has its own test (PidTune).
+enum class Kind { Robust, Lpv, LpvFf, LpvPreview };
 
-const Designs& designs() {
-  static const Designs d = [] {
-    Designs out;
-    // The PID start has its own test (PidTune); here the iterated designs that start from it.
-    out.robust_spec = base_spec(0);
-    out.robust = run(out.robust_spec);
-    out.lpv_spec = base_spec(1);
-    out.lpv = run(out.lpv_spec);
-    json ff = base_spec(1);
-    ff["feedforward"] = {{"controller", {{"order_per_output", 4}}},
-                         {"objectives",
-                          {{{"channel", "T_eyd"}, {"norm", "H2"}, {"weight", {{"type", "double_integrator"}}}},
-                           {{"channel", "T_yyd"}, {"norm", "Hinf"}, {"weight", {{"type", "constant"}, {"gain", 0.5}}}}}}};
-    out.ff_spec = ff;
-    out.lpv_ff = run(ff);
-    ff["feedforward"]["preview_horizon"] = 5;
-    out.preview_spec = ff;
-    out.lpv_preview = run(ff);
-    return out;
-  }();
-  return d;
+json spec_of(Kind k) {
+  if (k == Kind::Robust) return base_spec(0);
+  json j = base_spec(1);
+  if (k == Kind::Lpv) return j;
+  j["feedforward"] = {{"controller", {{"order_per_output", 4}}},
+                      {"objectives",
+                       {{{"channel", "T_eyd"}, {"norm", "H2"}, {"weight", {{"type", "double_integrator"}}}},
+                        {{"channel", "T_yyd"}, {"norm", "Hinf"}, {"weight", {{"type", "constant"}, {"gain", 0.5}}}}}}};
+  if (k == Kind::LpvPreview) j["feedforward"]["preview_horizon"] = 5;
+  return j;
+}
+
+const DesignResult& design_of(Kind k) {
+  static std::map<Kind, DesignResult> cache;
+  auto it = cache.find(k);
+  if (it == cache.end()) it = cache.emplace(k, run(spec_of(k))).first;
+  return it->second;
 }
 
 TEST(DesignSpec, RejectsBadFieldsNamingThem) {
@@ -261,20 +256,18 @@ TEST(PidTune, MeetsPhaseMarginAndStabilisesEveryPoint) {
 }
 
 TEST(Design, EveryControllerStabilisesAndMeetsHinfOnDenseGrid) {
-  const Designs& d = designs();
-  const std::vector<std::tuple<std::string, const DesignResult*, const json*>> all{
-      {"robust", &d.robust, &d.robust_spec},
-      {"lpv", &d.lpv, &d.lpv_spec},
-      {"lpv+ff", &d.lpv_ff, &d.ff_spec},
-      {"lpv+ff+preview5", &d.lpv_preview, &d.preview_spec}};
+  const std::vector<std::pair<std::string, Kind>> all{
+      {"robust", Kind::Robust}, {"lpv", Kind::Lpv}, {"lpv+ff", Kind::LpvFf}, {"lpv+ff+preview5", Kind::LpvPreview}};
   double worst = 0, worst_report = 0;
-  for (const auto& [label, r, spec] : all) {
+  for (const auto& [label, kind] : all) {
+    const DesignResult* r = &design_of(kind);
+    const json spec = spec_of(kind);
     print_history(*r, label);
     ASSERT_TRUE(r->status == DesignStatus::Converged || r->status == DesignStatus::IterationLimit) << label << ": " << r->message;
     EXPECT_GE(r->history.size(), 1u);
     expect_stabilises(*r, label);
     expect_monotone(*r, "feedback");
-    const double w = hinf_on_dense_grid(*r, *spec, label);
+    const double w = hinf_on_dense_grid(*r, spec, label);
     EXPECT_LE(w, 1.01) << label << ": worst H-inf ratio on the 4x denser check grid " << w << " > 1.01";
     worst = std::max(worst, w);
     ASSERT_EQ(r->points.size(), 3u);
@@ -297,21 +290,23 @@ TEST(Design, EveryControllerStabilisesAndMeetsHinfOnDenseGrid) {
 }
 
 TEST(Design, LpvObjectiveAtMostRobust) {
-  const Designs& d = designs();
-  std::printf("objective: LPV %.8g, robust %.8g (initial %.8g)\n", d.lpv.objective, d.robust.objective, d.lpv.initial_objective);
-  EXPECT_LE(d.lpv.objective, d.robust.objective * (1 + 1e-9)) << "LPV " << d.lpv.objective << " robust " << d.robust.objective;
+  const DesignResult& lpv = design_of(Kind::Lpv);
+  const DesignResult& robust = design_of(Kind::Robust);
+  std::printf("objective: LPV %.8g, robust %.8g (initial %.8g)\n", lpv.objective, robust.objective, lpv.initial_objective);
+  EXPECT_LE(lpv.objective, robust.objective * (1 + 1e-9)) << "LPV " << lpv.objective << " robust " << robust.objective;
   // First steps from the same K_c: the LPV feasible set contains the robust one.
-  EXPECT_LE(d.lpv.history.front().convex_bound, d.robust.history.front().convex_bound * (1 + 1e-7));
+  EXPECT_LE(lpv.history.front().convex_bound, robust.history.front().convex_bound * (1 + 1e-7));
 }
 
 TEST(Design, FeedforwardLowersTrackingErrorAndPreviewHelps) {
-  const Designs& d = designs();
-  ASSERT_TRUE(d.lpv_ff.feedforward.has_value());
-  ASSERT_TRUE(d.lpv_preview.feedforward.has_value());
+  const DesignResult& lpv_ff = design_of(Kind::LpvFf);
+  const DesignResult& lpv_preview = design_of(Kind::LpvPreview);
+  ASSERT_TRUE(lpv_ff.feedforward.has_value());
+  ASSERT_TRUE(lpv_preview.feedforward.has_value());
   double first_ff0 = 0, first_ff5 = 0;
-  for (const StepRecord& s : d.lpv_ff.history)
+  for (const StepRecord& s : lpv_ff.history)
     if (s.stage == "feedforward") first_ff0 = s.objective;
-  for (const StepRecord& s : d.lpv_preview.history)
+  for (const StepRecord& s : lpv_preview.history)
     if (s.stage == "feedforward") first_ff5 = s.objective;
   std::printf("feedforward objective: Na=0 %.8g, Na=5 %.8g\n", first_ff0, first_ff5);
   EXPECT_GT(first_ff0, 0);
@@ -377,26 +372,26 @@ TEST(Design, ReductionReportsBeforeAndAfter) {
 }
 
 TEST(Design, JsonRoundTripOfFactorsAndWarmStart) {
-  const Designs& d = designs();
-  const json j = to_json(d.lpv);
+  const DesignResult& lpv = design_of(Kind::Lpv);
+  const json j = to_json(lpv);
   const std::string text = dump_json_checked(j);
   EXPECT_EQ(j["schema"], "fdtune.design/1");
   const LpvFactors f = lpv_factors_from_json(json::parse(text)["feedback"]);  // through the text: %.17g round trip
-  const StateSpace a = f.quotient(0.37), b = d.lpv.feedback.quotient(0.37);
+  const StateSpace a = f.quotient(0.37), b = lpv.feedback.quotient(0.37);
   EXPECT_EQ((a.A - b.A).cwiseAbs().maxCoeff(), 0.0);
   EXPECT_EQ((a.C - b.C).cwiseAbs().maxCoeff(), 0.0);
   // Warm start from the result: the design resumes at the previous optimum.
   DesignOptions opt;
-  opt.warm = &d.lpv;
+  opt.warm = &lpv;
   opt.analyse = false;
   opt.max_iterations = 1;
   const DesignResult w = run(base_spec(1), opt);
   ASSERT_FALSE(w.history.empty());
-  EXPECT_LE(w.objective, d.lpv.objective * (1 + 1e-6)) << "warm " << w.objective << " previous " << d.lpv.objective;
+  EXPECT_LE(w.objective, lpv.objective * (1 + 1e-6)) << "warm " << w.objective << " previous " << lpv.objective;
 }
 
 TEST(Export, CHeaderMatchesEngineSimulation) {
-  const DesignResult& r = designs().lpv_preview;
+  const DesignResult& r = design_of(Kind::LpvPreview);
   ASSERT_TRUE(r.feedforward.has_value());
   const auto dir = std::filesystem::temp_directory_path() / "fdtune_header_test";
   std::filesystem::create_directories(dir);
