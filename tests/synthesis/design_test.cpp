@@ -308,8 +308,25 @@ TEST(Design, FeedforwardLowersTrackingErrorAndPreviewHelps) {
     if (s.stage == "feedforward") first_ff0 = s.objective;
   for (const StepRecord& s : lpv_preview.history)
     if (s.stage == "feedforward") first_ff5 = s.objective;
-  std::printf("feedforward objective: Na=0 %.8g, Na=5 %.8g\n", first_ff0, first_ff5);
+  // Independent reference: the same H2 objective of T_eyd without feedforward (F = 0, so the
+  // tracking error is S r) on the design grid, from the exact plant and the designed K(σ_p):
+  // mean over points of Σ_k w_k |W(z_k)|² ‖S(z_k)‖²_F, trapezoid weights w_k of (Ts/π)∫dω.
+  const VectorXd& om = lpv_ff.design_frequencies;
+  const double ts = family_frf().sample_time;
+  const VectorXcd W = evaluate_weight(make_weight(json{{"type", "double_integrator"}, {"sample_time", ts}}), om);
+  double no_ff = 0;
+  for (double s : kDesignSigma) {
+    const FrequencyResponse P = frequency_response(plant_at(kFamily, s), om);
+    const FrequencyResponse K = frequency_response(lpv_ff.feedback.at_value(family_value(s)), om);
+    for (Eigen::Index k = 0; k < om.size(); ++k) {
+      const double wk = 0.5 * ((k + 1 < om.size() ? om(k + 1) : om(k)) - (k > 0 ? om(k - 1) : om(k))) * ts / 3.14159265358979323846;
+      const MatrixXcd S = (MatrixXcd::Identity(3, 3) + P.data[k] * K.data[k]).inverse();
+      no_ff += wk * std::norm(W(k)) * S.squaredNorm() / static_cast<double>(kDesignSigma.size());
+    }
+  }
+  std::printf("feedforward objective: F = 0 %.8g, Na=0 %.8g, Na=5 %.8g\n", no_ff, first_ff0, first_ff5);
   EXPECT_GT(first_ff0, 0);
+  EXPECT_LT(first_ff0, no_ff) << "feedforward " << first_ff0 << " without " << no_ff;
   // The tracking error against the delayed reference is what preview buys: with 5 samples ahead
   // the feedforward can cancel part of the loop's lag, so its objective must come out lower.
   EXPECT_LT(first_ff5, first_ff0) << "Na=5 " << first_ff5 << " Na=0 " << first_ff0;
