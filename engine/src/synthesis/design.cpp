@@ -15,6 +15,7 @@
 #include <chrono>
 #include <cmath>
 #include <set>
+#include <sstream>
 
 namespace fdtune::synthesis {
 namespace {
@@ -545,8 +546,11 @@ DesignResult design(const FrequencyResponseSet& frf, const DesignSpec& spec, con
     const auto t0 = Clock::now();
     const VectorXd& xc = best_x.size() ? best_x : x;
     const sdp::FrequencyLmiProblem prob = build_problem(par, xc, pts, fb, quad, h2_scale, spec.integral_action, spec.grid.hinf_margin);
-    if (step == 1 && !options.export_sdpa.empty())
-      sdp::write_sdpa_file(options.export_sdpa, sdp::to_sdpa(prob).sdpa, "fdtune design: first feedback convex step");
+    if (step == 1 && !options.export_sdpa.empty()) {  // atomically (sdp::write_sdpa_file is not)
+      std::ostringstream text;
+      sdp::write_sdpa(text, sdp::to_sdpa(prob).sdpa, "fdtune design: first feedback convex step");
+      write_file_atomic(options.export_sdpa, text.str());
+    }
     sopt.progress = [&](const sdp::IterationInfo& info) { report("feedback", step, max_steps, &info, best); };
     sdp::WarmStart warm;
     warm.x = xc;
