@@ -615,11 +615,23 @@ NyquistResult nyquist_stability(const FrequencyResponse& loop, int open_loop_uns
   const MatrixXcd eye = MatrixXcd::Identity(n, n);
   NyquistResult r;
   r.min_distance = kInf;
-  std::vector<cd> f(static_cast<std::size_t>(loop.size()));
+  std::vector<cd> f;
+  f.reserve(static_cast<std::size_t>(loop.size()) + 200);
+  if (integrators == n && loop.size() > 0) {
+    // One integrator per channel: below ω_1 the loop behaves as L(ω_1)·ω_1/ω (the rest of the loop
+    // flat there, the integrators' phase already in L(ω_1)). Extend the grid down to ω_1·1e-20 so
+    // that the ω → 0⁺ end sees |L| ≫ 1 even when the measured grid starts near or above the
+    // integrators' crossover.
+    const MatrixXcd& l1 = loop.data.front();
+    for (int m = 200; m >= 1; --m) {
+      const MatrixXcd mm = eye + std::pow(10.0, m / 10.0) * l1;
+      f.push_back(n == 1 ? mm(0, 0) : mm.partialPivLu().determinant());
+    }
+  }
   for (Eigen::Index k = 0; k < loop.size(); ++k) {
     const MatrixXcd m = eye + loop.data[static_cast<std::size_t>(k)];
     const cd d = n == 1 ? m(0, 0) : m.partialPivLu().determinant();
-    f[static_cast<std::size_t>(k)] = d;
+    f.push_back(d);
     r.min_distance = std::min(r.min_distance, std::abs(d));
   }
   if (!(r.min_distance > 0.0)) {

@@ -240,5 +240,46 @@ TEST(Nyquist, IntegratorArcAndClassicalCases) {
   EXPECT_EQ(r.closed_loop_unstable, 2);
 }
 
+// A measured grid starts where it starts (here 6 rad/s), often above the crossover of a slow
+// integral action: the verdict must still match the closed-loop eigenvalues. 3×3 plant with DC gain
+// near I and a lightly damped, coupled resonance; K = k_i/s per axis (one integrator per channel),
+// from gains far below to beyond the stability limit.
+TEST(Nyquist, IntegralActionWithTheGridStartingAboveItsCrossover) {
+  std::mt19937 rng(7);
+  std::uniform_real_distribution<double> u(-0.3, 0.3);
+  // P(s) = (I + 0.3 M) ω0²/(s² + 2ζω0 s + ω0²) per entry (coupling M seeded), ω0 = 120, ζ = 0.03.
+  const double w0 = 120, z = 0.03;
+  MatrixXd m(3, 3);
+  for (int i = 0; i < 3; ++i)
+    for (int j = 0; j < 3; ++j) m(i, j) = (i == j ? 1.0 : 0.0) + u(rng);
+  MatrixXd a = MatrixXd::Zero(6, 6), b = MatrixXd::Zero(6, 3), c = MatrixXd::Zero(3, 6);
+  for (int i = 0; i < 3; ++i) {
+    a(2 * i, 2 * i + 1) = 1;
+    a(2 * i + 1, 2 * i) = -w0 * w0;
+    a(2 * i + 1, 2 * i + 1) = -2 * z * w0;
+    b(2 * i + 1, i) = w0 * w0;
+  }
+  for (int i = 0; i < 3; ++i)
+    for (int j = 0; j < 3; ++j) c(i, 2 * j) = m(i, j);
+  const StateSpace plant(a, b, c, MatrixXd::Zero(3, 3));
+  VectorXd w(3000);
+  for (int i = 0; i < w.size(); ++i) w(i) = 6.0 * std::pow(10.0, 3.0 * i / (w.size() - 1.0));
+  int checked = 0, unstable = 0;
+  for (double ki : {0.01, 0.5, 3.0, 20.0, 200.0, 2000.0}) {
+    const StateSpace k(MatrixXd::Zero(3, 3), MatrixXd::Identity(3, 3), ki * MatrixXd::Identity(3, 3), MatrixXd::Zero(3, 3));
+    const EigenStabilityResult e = closed_loop_stability(plant, k);
+    const FrequencyResponse p = frequency_response(plant, w), kf = frequency_response(k, w);
+    FrequencyResponse l = p;
+    for (std::size_t f = 0; f < l.data.size(); ++f) l.data[f] = p.data[f] * kf.data[f];
+    const NyquistResult r = nyquist_stability(l, 0, 3);
+    EXPECT_EQ(r.stable, e.stable) << "ki " << ki << ": Nyquist " << r.closed_loop_unstable << " unstable, eigenvalues "
+                                  << (e.stable ? "stable" : "unstable") << " (|L(6 rad/s)| ~ " << ki / 6.0 << ")";
+    ++checked;
+    unstable += e.stable ? 0 : 1;
+  }
+  EXPECT_GE(unstable, 1) << "the gain range must reach instability";
+  EXPECT_LE(unstable, checked - 2);
+}
+
 }  // namespace
 }  // namespace fdtune

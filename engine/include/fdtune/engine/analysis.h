@@ -77,7 +77,8 @@ struct NyquistResult {
   double max_phase_step_deg = 0.0;///< largest phase step between grid points (grid resolution check)
 };
 /// Assumptions on the grid: it starts below the loop dynamics (det(I+L) ≈ c/(jω)^q there, c real,
-/// q = `integrators`), ends where det(I+L) has settled on the real axis (continuous: |L| small or L ≈ D;
+/// q = `integrators`; with one integrator per channel, q = n, the grid is extended below ω_1 as
+/// L(ω_1)·ω_1/ω, so it only has to start below the plant's dynamics, not below the crossover), ends where det(I+L) has settled on the real axis (continuous: |L| small or L ≈ D;
 /// sampled: the grid reaches π/Ts), and resolves the phase (check `max_phase_step_deg`, e.g. < 10-20°).
 /// The indentation around the q poles at s = 0 (z = 1) contributes -qπ to the phase of det(I+L).
 /// If det(I+L) vanishes at a grid point the result is `stable = false`, `closed_loop_unstable = -1`.
