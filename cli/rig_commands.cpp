@@ -1,6 +1,8 @@
 // fdtune measure / fdtune simulate: the experiment pipeline and the tracking benchmark on the
 // built-in simulated cylindrical arm (models/). See docs/CLI.md.
 #include "fdtune/engine/codecs.h"
+#include "fdtune/engine/synthesis/design.h"
+#include "fdtune/engine/synthesis/pid_tune.h"
 #include "fdtune/models/control_loop.h"
 #include "fdtune/models/experiment.h"
 #include "fdtune/models/hilbert_reference.h"
@@ -39,11 +41,15 @@ constexpr const char* kMeasureHelp =
 constexpr const char* kSimulateHelp =
     "Usage: fdtune simulate --model MODEL --controller CTRL --reference hilbert --out RUN\n"
     "                       [--hilbert-order N] [--max-speed M_PER_S] [--no-compensation] [--quiet]\n"
+    "                       [--frf FRF --bandwidth RAD_S [--phase-margin DEG]]   (CTRL = pid)\n"
     "\n"
     "Runs the sampled 2DoF loop (robotic-arm paper, Section 6) on the simulated arm along the Hilbert\n"
     "curve (Fig. 9) and reports the deviation delta (eq. 41): its L2 norm, RMS and maximum.\n"
-    "CTRL: 'open-loop' (K = 0, F = I) or a fdtune.ss/1 file with a discrete K (3 inputs e, 3 outputs\n"
-    "u, sample time 1 ms; F = I). RUN (.json or .csv) receives time, reference, y, u and delta per\n"
+    "CTRL: 'open-loop' (K = 0, F = I); 'pid' (per-axis PID tuned from the FRF diagonal for the given\n"
+    "crossover and phase margin, default 60 deg, with F = I: the paper's PID row); a fdtune.design/1\n"
+    "file from 'fdtune design' (K(sigma), F(sigma) evaluated at the measured scheduling value every\n"
+    "sample, with the design's preview horizon); or a fdtune.ss/1 file with a discrete K (3 inputs e,\n"
+    "3 outputs u, sample time 1 ms; F = I). RUN (.json or .csv) receives time, reference, y, u and delta per\n"
     "sample. --hilbert-order (default 2) and --max-speed (default 0.1 m/s) shape the reference.\n";
 
 struct UsageError : std::runtime_error {
@@ -181,7 +187,8 @@ void parse_grid(const json& doc, const std::string& source, std::vector<models::
 models::MultisineExperimentOptions default_multisine() {
   models::MultisineExperimentOptions ms;
   ms.period_samples = 1000;                     // 1 s: bins every 2π rad/s
-  ms.max_bin = 400;                             // up to 2513 rad/s (Nyquist 3142 rad/s)
+  ms.max_bin = 0;                               // bins 1..N/2 − 1: up to 3135 rad/s, next to Nyquist (3142 rad/s), so
+                                                // that a Nyquist count on the measured FRF sees the whole contour
   ms.transient_periods = 1;
   ms.periods = 2;
   ms.realisations = 2;
@@ -233,6 +240,33 @@ json matrix_rows(const Eigen::MatrixXd& m) {
   return rows;
 }
 
+/// Index of a scheduling variable in y = [r; θ; h].
+Eigen::Index scheduling_index(const std::string& variable, const std::string& source) {
+  if (variable == "r") return 0;
+  if (variable == "theta") return 1;
+  if (variable == "h") return 2;
+  throw std::invalid_argument(source + ": feedback.scheduling.variable: expected \"r\", \"theta\" or \"h\" (a measured output), got \"" +
+                              variable + "\"");
+}
+
+/// K(σ), F(σ) of a fdtune.design/1 document, scheduled on the measured output named by the design.
+std::unique_ptr<models::TrackingController> design_controller(const json& doc, const std::string& source) {
+  if (!doc.contains("feedback") || doc.at("feedback").is_null())
+    throw std::invalid_argument(source + ": feedback: the design has no controller (status \"" + doc.value("status", std::string("?")) + "\")");
+  const synthesis::LpvFactors k = synthesis::lpv_factors_from_json(doc.at("feedback"));
+  std::optional<synthesis::LpvFactors> f;
+  if (doc.contains("feedforward") && !doc.at("feedforward").is_null()) f = synthesis::lpv_factors_from_json(doc.at("feedforward"));
+  const int preview = doc.value("preview_horizon", 0);
+  const bool scheduled = k.degree() > 0 || (f && f->degree() > 0);
+  const Eigen::Index index = scheduled ? scheduling_index(k.scheduling.variable, source) : 0;
+  models::ScheduledController::Schedule kk = [k, index, scheduled](const Eigen::Vector3d& y) {
+    return scheduled ? k.at_value(y[index]) : k.quotient(0.0);
+  };
+  std::optional<models::ScheduledController::Schedule> ff;
+  if (f) ff = [f = *f, index, scheduled](const Eigen::Vector3d& y) { return scheduled ? f.at_value(y[index]) : f.quotient(0.0); };
+  return std::make_unique<models::ScheduledController>(kk, ff, k.sample_time, preview);
+}
+
 int simulate(const Args& a, std::ostream& out, std::ostream& err) {
   const std::string& model = required(a, "--model");
   const std::string& ctrl = required(a, "--controller");
@@ -251,11 +285,30 @@ int simulate(const Args& a, std::ostream& out, std::ostream& err) {
   const models::CylindricalArmParameters p = load_model(model);
   const models::HilbertReference ref = models::hilbert_reference(ho);
   std::unique_ptr<models::TrackingController> controller;
+  const bool pid = ctrl == "pid";
+  if (!pid && (a.values.count("--frf") || a.values.count("--bandwidth") || a.values.count("--phase-margin")))
+    throw UsageError("--frf, --bandwidth and --phase-margin apply to --controller pid only");
   if (ctrl == "open-loop") {
     controller = std::make_unique<models::OpenLoopController>();
+  } else if (pid) {
+    const FrequencyResponseSet frf = read_frf_file(required(a, "--frf"));
+    const double bw = parse_number(required(a, "--bandwidth"), "--bandwidth");
+    const double pm = a.values.count("--phase-margin") ? parse_number(a.values.at("--phase-margin"), "--phase-margin") : 60.0;
+    const synthesis::PidTuneResult tuned = synthesis::tune_pid(frf, bw, pm);
+    if (!quiet)
+      err << "pid: kp " << tuned.axes[0].kp << ", ki " << tuned.axes[0].ki << ", kd " << tuned.axes[0].kd << " (axis 1); kp scaled by "
+          << tuned.kp_scale << ", gain by " << tuned.gain_scale << "; Nyquist on the FRF: " << (tuned.stable ? "stable" : "NOT stable")
+          << " at every point\n";
+    controller = std::make_unique<models::ScheduledController>(models::ScheduledController::fixed(tuned.controller, std::nullopt));
   } else {
-    const StateSpace k = read_state_space_file(ctrl);
-    controller = std::make_unique<models::ScheduledController>(models::ScheduledController::fixed(k, std::nullopt));
+    const json doc = parse_json(read_file(ctrl), ctrl);
+    const std::string schema = doc.is_object() ? doc.value("schema", std::string()) : std::string();
+    if (schema == synthesis::DesignResult::kSchema) {
+      controller = design_controller(doc, ctrl);
+    } else {
+      const StateSpace k = read_state_space_file(ctrl);
+      controller = std::make_unique<models::ScheduledController>(models::ScheduledController::fixed(k, std::nullopt));
+    }
   }
   models::CylindricalRig rig(p, rig_options(p));
   if (!a.flags.count("--no-compensation")) calibrate(rig, err, quiet);
@@ -311,7 +364,8 @@ int run_rig_command(const std::string& command, const std::vector<std::string>& 
       }
       return measure(a, out, err);
     }
-    const Args a = parse(args, {"--model", "--controller", "--reference", "--out", "--hilbert-order", "--max-speed"},
+    const Args a = parse(args, {"--model", "--controller", "--reference", "--out", "--hilbert-order", "--max-speed", "--frf",
+                                "--bandwidth", "--phase-margin"},
                          {"--no-compensation", "--quiet"});
     if (a.help) {
       out << kSimulateHelp;

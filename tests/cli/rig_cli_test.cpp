@@ -21,6 +21,7 @@ namespace {
 
 namespace fs = std::filesystem;
 using ::testing::HasSubstr;
+using ::testing::Not;
 using nlohmann::json;
 
 const std::string kModel = std::string(FDTUNE_SOURCE_DIR) + "/models/cylindrical_arm.json";
@@ -129,6 +130,47 @@ TEST_F(RigCliTest, BadInputExitsTwoNamingTheProblem) {
   const Result far = RunCli({"measure", "--model", kModel, "--grid", file("grid2.json"), "--out", file("f.json"), "--no-compensation"});
   expect(far, "out of reach");
   EXPECT_FALSE(fs::exists(file("f.json"))) << "nothing is written on error";
+}
+
+// --controller pid tunes a per-axis PID on a measured FRF (detuned until the Nyquist test passes at
+// every point), and a fdtune.design/1 file runs K(σ), F(σ) scheduled on the measured r.
+TEST_F(RigCliTest, SimulateWithPidAndWithADesign) {
+  write("grid.json", R"({"schema": "fdtune.grid/1",
+    "points": [{"name": "near", "r_m": 0.25, "h_m": 0.30}, {"name": "far", "r_m": 0.50, "h_m": 0.30}],
+    "multisine": {"period_samples": 250, "transient_periods": 3, "periods": 1, "realisations": 1, "seed": 5}})");
+  ASSERT_EQ(RunCli({"measure", "--model", kModel, "--grid", file("grid.json"), "--out", file("frf.json"), "--no-compensation", "--quiet"}).code, 0);
+  const Result pid = RunCli({"simulate", "--model", kModel, "--controller", "pid", "--frf", file("frf.json"), "--bandwidth", "3",
+                             "--reference", "hilbert", "--out", file("pid.json"), "--hilbert-order", "1", "--max-speed", "0.5",
+                             "--no-compensation"});
+  ASSERT_EQ(pid.code, 0) << pid.err;
+  EXPECT_THAT(pid.err, HasSubstr("Nyquist on the FRF: stable at every point"));
+  EXPECT_THAT(pid.out, Not(HasSubstr("saturated")));
+
+  // A hand-made LPV design: K(σ) = X Y⁻¹ with one state per output (A = 0.5 I, B = I), X = C_X(σ) x
+  // + 0 v with C_X(σ) = (0.01 + 0.01 σ) I, Y = −0.5 x + v (D2 = I); no feedforward (F = I).
+  json lpv = {{"schema", "fdtune.lpv/1"}, {"sample_time", 0.001}, {"degree", 1},
+              {"scheduling", {{"variable", "r"}, {"center", 0.35}, {"half_range", 0.2}}},
+              {"A", {{0.5, 0, 0}, {0, 0.5, 0}, {0, 0, 0.5}}}, {"B", {{1, 0, 0}, {0, 1, 0}, {0, 0, 1}}},
+              {"C_X", {{{0.01, 0, 0}, {0, 0.01, 0}, {0, 0, 0.01}}, {{0.01, 0, 0}, {0, 0.01, 0}, {0, 0, 0.01}}}},
+              {"C_Y", {{{-0.5, 0, 0}, {0, -0.5, 0}, {0, 0, -0.5}}, {{0, 0, 0}, {0, 0, 0}, {0, 0, 0}}}},
+              {"D1", {{0, 0, 0}, {0, 0, 0}, {0, 0, 0}}}, {"D2", {{1, 0, 0}, {0, 1, 0}, {0, 0, 1}}}};
+  json design = {{"schema", "fdtune.design/1"}, {"status", "converged"}, {"feedback", lpv}, {"feedforward", nullptr}, {"preview_horizon", 0}};
+  write("design.json", design.dump());
+  const Result d = RunCli({"simulate", "--model", kModel, "--controller", file("design.json"), "--reference", "hilbert", "--out",
+                           file("d.json"), "--hilbert-order", "1", "--max-speed", "0.5", "--no-compensation", "--quiet"});
+  ASSERT_EQ(d.code, 0) << d.err;
+  EXPECT_THAT(d.out, HasSubstr("delta L2"));
+  design["feedback"] = nullptr;
+  design["status"] = "infeasible";
+  write("bad.json", design.dump());
+  const Result bad = RunCli({"simulate", "--model", kModel, "--controller", file("bad.json"), "--reference", "hilbert", "--out",
+                             file("b.json"), "--no-compensation", "--quiet"});
+  EXPECT_EQ(bad.code, 2);
+  EXPECT_THAT(bad.err, HasSubstr("feedback: the design has no controller (status \"infeasible\")"));
+  const Result misuse = RunCli({"simulate", "--model", kModel, "--controller", "open-loop", "--bandwidth", "3", "--reference", "hilbert",
+                                "--out", file("m.json")});
+  EXPECT_EQ(misuse.code, 2);
+  EXPECT_THAT(misuse.err, HasSubstr("apply to --controller pid only"));
 }
 
 }  // namespace

@@ -1,6 +1,7 @@
 // Per-axis PID tuning from the FRF diagonal.
 #include "fdtune/engine/synthesis/pid_tune.h"
 
+#include "fdtune/engine/analysis.h"
 #include "fdtune/engine/types.h"
 
 #include <cmath>
@@ -30,7 +31,7 @@ cd nominal_diagonal(const FrequencyResponseSet& frf, int i, double w) {
 }
 }  // namespace
 
-PidTuneResult tune_pid(const FrequencyResponseSet& frf, double wc, double pm_deg) {
+PidTuneResult tune_pid_unchecked(const FrequencyResponseSet& frf, double wc, double pm_deg) {
   frf.validate();
   const double ts = frf.sample_time;
   if (!(ts > 0)) throw_invalid("frf.sample_time", "PID tuning needs sampled data, got " + format_number(ts));
@@ -92,6 +93,57 @@ PidTuneResult tune_pid(const FrequencyResponseSet& frf, double wc, double pm_deg
     K.D(i, i) = kp + ki * ts + kd * c;
   }
   return out;
+}
+
+/// The diagonal PID with every kp scaled by `kp_scale` and the whole axis by `gain_scale`.
+StateSpace scaled_pid(const PidTuneResult& base, double kp_scale, double gain_scale, double ts) {
+  StateSpace k = base.controller;
+  for (std::size_t i = 0; i < base.axes.size(); ++i) {
+    const Eigen::Index r = static_cast<Eigen::Index>(i);
+    const PidGains& g = base.axes[i];
+    k.C.row(r) *= gain_scale;
+    k.D(r, r) = gain_scale * (kp_scale * g.kp + g.ki * ts + (k.D(r, r) - g.kp - g.ki * ts));
+  }
+  return k;
+}
+
+bool stabilises_every_point(const FrequencyResponseSet& frf, const StateSpace& k) {
+  const FrequencyResponse kf = frequency_response(k, frf.frequencies_rad_s());
+  const PoleCount pc = count_poles(k);
+  for (std::size_t p = 0; p < frf.operating_points.size(); ++p) {
+    FrequencyResponse l = frf.response(p);
+    for (std::size_t f = 0; f < l.data.size(); ++f) l.data[f] = l.data[f] * kf.data[f];
+    if (!nyquist_stability(l, pc.unstable, pc.integrators).stable) return false;
+  }
+  return true;
+}
+
+PidTuneResult tune_pid(const FrequencyResponseSet& frf, double wc, double pm_deg) {
+  PidTuneResult base = tune_pid_unchecked(frf, wc, pm_deg);
+  const double ts = frf.sample_time;
+  // Lightly damped resonances can make the tuned loop unstable although each axis meets its
+  // margin at ω_c: first remove the proportional part (toward a pure integrator, which rolls off),
+  // then lower the whole gain, until the generalized Nyquist test passes at every point.
+  double kp_scale = 1.0, gain_scale = 1.0;
+  for (int attempt = 0; attempt < 24; ++attempt) {
+    const StateSpace k = scaled_pid(base, kp_scale, gain_scale, ts);
+    if (stabilises_every_point(frf, k)) {
+      base.controller = k;
+      base.kp_scale = kp_scale;
+      base.gain_scale = gain_scale;
+      base.stable = true;
+      for (PidGains& g : base.axes) {
+        g.kp *= kp_scale * gain_scale;
+        g.ki *= gain_scale;
+        g.kd *= gain_scale;
+      }
+      return base;
+    }
+    if (kp_scale > 1.0 / 64) kp_scale *= 0.5;
+    else gain_scale *= 0.5;
+  }
+  base.stable = false;  // kept as tuned; the caller sees the verdict
+  return base;
 }
 
 }  // namespace fdtune::synthesis
