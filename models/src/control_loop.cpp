@@ -79,8 +79,9 @@ TrackingRun run_tracking(CylindricalRig& rig, TrackingController& controller, co
   rig.reset(reference.row(0).transpose());
   controller.reset();
   const double t0 = rig.time();
-  // y before the first sample: the rest pose as the encoders read it (one hold step would move it).
-  Eigen::Vector3d y = reference.row(0).transpose();
+  // y before the first sample: the rest pose as the encoders read it.
+  Eigen::Vector3d y = rig.measured_output();
+  run.y0 = y;
   Eigen::Index done = n;
   for (Eigen::Index t = 0; t < n; ++t) {
     if (cancel && cancel->load(std::memory_order_relaxed)) {

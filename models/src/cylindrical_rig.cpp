@@ -71,6 +71,15 @@ void CylindricalRig::set_compensation(std::function<std::array<double, 3>(const 
 
 void CylindricalRig::reset(const Eigen::Vector3d& y0) { reset_joints(inverse_kinematics(geometry_, y0)); }
 
+Eigen::Vector3d CylindricalRig::measured_output() const {
+  const ArmState s = simulation_.state();
+  Eigen::Vector3d q;
+  for (std::size_t i = 0; i < 3; ++i)
+    q[static_cast<Eigen::Index>(i)] =
+        options_.quantize ? quantize_angle(s.q[i], parameters_.joints[i].joint_encoder_counts) : s.q[i];
+  return forward_kinematics(geometry_, q);
+}
+
 Eigen::Vector3d CylindricalRig::measured_motor_angles() const {
   const ArmState s = simulation_.state();
   Eigen::Vector3d v;

@@ -34,10 +34,12 @@ ExperimentRecord run(SampledPlant& plant, const Eigen::VectorXd& u0, Eigen::Inde
   r.output.resize(signal.size(), plant.outputs());
   plant.reset(u0);
   Eigen::VectorXd u = u0;
+  Eigen::VectorXd y = plant.output();  // read at the start of period n, before u_n acts
   for (Eigen::Index n = 0; n < signal.size(); ++n) {
     u[input] = u0[input] + signal[n];
     r.input.row(n) = u.transpose();
-    r.output.row(n) = plant.step(u).transpose();
+    r.output.row(n) = y.transpose();
+    y = plant.step(u);
   }
   return r;
 }
@@ -62,6 +64,8 @@ Eigen::VectorXd CylindricalRigPlant::step(const Eigen::VectorXd& u) {
 }
 
 bool CylindricalRigPlant::saturated() const { return rig_.saturated(); }
+
+Eigen::VectorXd CylindricalRigPlant::output() const { return rig_.measured_output(); }
 
 MultisineMeasurement measure_multisine(SampledPlant& plant, const Eigen::VectorXd& u0,
                                        const MultisineExperimentOptions& o) {

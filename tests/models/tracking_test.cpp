@@ -122,7 +122,7 @@ TEST(ControlLoop, AppliesTheScheduledTwoDofLawWithPreview) {
   Eigen::Vector3d xk = Eigen::Vector3d::Zero(), xf = Eigen::Vector3d::Zero();
   double worst = 0.0;
   for (Eigen::Index t = 0; t < reference.rows(); ++t) {
-    const Eigen::Vector3d y = t == 0 ? Eigen::Vector3d(reference.row(0).transpose()) : Eigen::Vector3d(run.y.row(t - 1).transpose());
+    const Eigen::Vector3d y = t == 0 ? run.y0 : Eigen::Vector3d(run.y.row(t - 1).transpose());
     const Eigen::Vector3d e = reference.row(t).transpose() - y;
     const Eigen::Vector3d ahead = reference.row(std::min<Eigen::Index>(t + na, reference.rows() - 1)).transpose();
     const double kp = 0.01 + 0.05 * y[0];

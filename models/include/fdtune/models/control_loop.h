@@ -67,6 +67,7 @@ class ScheduledController final : public TrackingController {
 /// One tracking run: per outer sample t the measured y_t, the command u_t and δ_t (eq. 41).
 struct TrackingRun {
   Eigen::VectorXd time;       ///< s
+  Eigen::Vector3d y0 = Eigen::Vector3d::Zero();  ///< y read after the reset, before sample 0
   Eigen::MatrixXd y, u;       ///< T × 3
   Eigen::MatrixXd reference;  ///< T × 3: the reference row y_t is compared with (row t + 1, the last repeated)
   Eigen::VectorXd deviation;  ///< δ, m

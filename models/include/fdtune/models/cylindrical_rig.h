@@ -43,6 +43,8 @@ class CylindricalRig {
   /// Joint-space step: the drivers follow R·q_ref (+ φ) for one outer period; returns the
   /// measured (quantised) joint angles q (rad) at its end.
   Eigen::Vector3d step_joints(const Eigen::Vector3d& q_ref);
+  /// y = FK(q) from the joint encoders now (quantised unless disabled).
+  Eigen::Vector3d measured_output() const;
   /// Motor angles v as the motor encoders read them now (rad, quantised unless disabled).
   Eigen::Vector3d measured_motor_angles() const;
 

@@ -20,6 +20,10 @@
 namespace fdtune::models {
 
 /// A plant sampled at a fixed period: u (nu) held for one period, y (ny) measured at its end.
+/// Experiments pair u_n with the y read at the START of period n (the end of period n − 1), as the
+/// sampled control loop does (robotic-arm paper, Section 6: y is read, then u computed and applied),
+/// so the FRF includes the loop's one-sample measurement delay and a design on it sees the plant the
+/// controller will run on.
 class SampledPlant {
  public:
   virtual ~SampledPlant() = default;
@@ -31,6 +35,8 @@ class SampledPlant {
   virtual void reset(const Eigen::VectorXd& u0) = 0;
   /// Applies u (nu) for one period and returns y (ny).
   virtual Eigen::VectorXd step(const Eigen::VectorXd& u) = 0;
+  /// y (ny) as measured now (after reset(): at rest).
+  virtual Eigen::VectorXd output() const = 0;
   /// Whether any actuator hit its limit since the last reset() (the experiment is then invalid).
   virtual bool saturated() const = 0;
 };
@@ -44,6 +50,7 @@ class CylindricalRigPlant final : public SampledPlant {
   double sample_time() const override;
   void reset(const Eigen::VectorXd& u0) override;
   Eigen::VectorXd step(const Eigen::VectorXd& u) override;
+  Eigen::VectorXd output() const override;
   bool saturated() const override;
   CylindricalRig& rig() { return rig_; }
 
