@@ -71,22 +71,24 @@ void CylindricalRig::set_compensation(std::function<std::array<double, 3>(const 
 
 void CylindricalRig::reset(const Eigen::Vector3d& y0) { reset_joints(inverse_kinematics(geometry_, y0)); }
 
-Eigen::Vector3d CylindricalRig::measured_output() const {
-  const ArmState s = simulation_.state();
-  Eigen::Vector3d q;
-  for (std::size_t i = 0; i < 3; ++i)
-    q[static_cast<Eigen::Index>(i)] =
-        options_.quantize ? quantize_angle(s.q[i], parameters_.joints[i].joint_encoder_counts) : s.q[i];
-  return forward_kinematics(geometry_, q);
+std::array<double, 3> CylindricalRig::read_encoders(const std::array<double, 3>& angles, bool motor) const {
+  std::array<double, 3> out = angles;
+  if (options_.quantize)
+    for (std::size_t i = 0; i < 3; ++i)
+      out[i] = quantize_angle(angles[i], motor ? parameters_.joints[i].motor_encoder_counts : parameters_.joints[i].joint_encoder_counts);
+  return out;
 }
 
+Eigen::Vector3d CylindricalRig::measured_joint_angles() const {
+  const std::array<double, 3> q = read_encoders(simulation_.state().q, false);
+  return Eigen::Vector3d(q[0], q[1], q[2]);
+}
+
+Eigen::Vector3d CylindricalRig::measured_output() const { return forward_kinematics(geometry_, measured_joint_angles()); }
+
 Eigen::Vector3d CylindricalRig::measured_motor_angles() const {
-  const ArmState s = simulation_.state();
-  Eigen::Vector3d v;
-  for (std::size_t i = 0; i < 3; ++i)
-    v[static_cast<Eigen::Index>(i)] =
-        options_.quantize ? quantize_angle(s.v[i], parameters_.joints[i].motor_encoder_counts) : s.v[i];
-  return v;
+  const std::array<double, 3> v = read_encoders(simulation_.state().v, true);
+  return Eigen::Vector3d(v[0], v[1], v[2]);
 }
 
 void CylindricalRig::reset_joints(const Eigen::Vector3d& q_ref) {
@@ -114,10 +116,9 @@ void CylindricalRig::reset_joints(const Eigen::Vector3d& q_ref) {
   saturated_ = false;
   simulation_.reset(rest, 0.0);
   simulation_.set_motor_torques(hold);
+  const std::array<double, 3> v = read_encoders(rest.v, true);
   for (std::size_t i = 0; i < 3; ++i) {
-    const double v = options_.quantize ? quantize_angle(rest.v[i], parameters_.joints[i].motor_encoder_counts)
-                                       : rest.v[i];
-    drivers_[i].reset(v, hold[i]);
+    drivers_[i].reset(v[i], hold[i]);
   }
 }
 
@@ -128,10 +129,7 @@ Eigen::Vector3d CylindricalRig::step(const Eigen::Vector3d& u) {
 Eigen::Vector3d CylindricalRig::step_joints(const Eigen::Vector3d& q_ref) {
   const double dt = options_.outer_sample_time / options_.driver_ticks_per_sample;
   for (int tick = 0; tick < options_.driver_ticks_per_sample; ++tick) {
-    const ArmState s = simulation_.state();
-    std::array<double, 3> measured{};
-    for (std::size_t i = 0; i < 3; ++i)
-      measured[i] = options_.quantize ? quantize_angle(s.v[i], parameters_.joints[i].motor_encoder_counts) : s.v[i];
+    const std::array<double, 3> measured = read_encoders(simulation_.state().v, true);
     const std::array<double, 3> phi = compensation_ ? compensation_(measured) : std::array<double, 3>{};
     std::array<double, 3> torque{};
     for (std::size_t i = 0; i < 3; ++i) {
@@ -142,12 +140,7 @@ Eigen::Vector3d CylindricalRig::step_joints(const Eigen::Vector3d& q_ref) {
     simulation_.set_motor_torques(torque);
     simulation_.advance(dt);
   }
-  const ArmState s = simulation_.state();
-  Eigen::Vector3d q;
-  for (std::size_t i = 0; i < 3; ++i)
-    q[static_cast<Eigen::Index>(i)] =
-        options_.quantize ? quantize_angle(s.q[i], parameters_.joints[i].joint_encoder_counts) : s.q[i];
-  return q;
+  return measured_joint_angles();
 }
 
 }  // namespace fdtune::models

@@ -45,6 +45,8 @@ class CylindricalRig {
   Eigen::Vector3d step_joints(const Eigen::Vector3d& q_ref);
   /// y = FK(q) from the joint encoders now (quantised unless disabled).
   Eigen::Vector3d measured_output() const;
+  /// Joint angles q as the joint encoders read them now (rad, quantised unless disabled).
+  Eigen::Vector3d measured_joint_angles() const;
   /// Motor angles v as the motor encoders read them now (rad, quantised unless disabled).
   Eigen::Vector3d measured_motor_angles() const;
 
@@ -71,6 +73,9 @@ class CylindricalRig {
   std::array<MotorDriver, 3> drivers_;
   std::function<std::array<double, 3>(const std::array<double, 3>&)> compensation_;
   bool saturated_ = false;
+
+  /// Angles as the motor (motor = true) or joint encoders read them.
+  std::array<double, 3> read_encoders(const std::array<double, 3>& angles, bool motor) const;
 };
 
 }  // namespace fdtune::models
