@@ -220,6 +220,8 @@ FrequencyResponseSet frf_set_from_json(const json& j) {
   return set;
 }
 
+json matrix_to_json(const MatrixXd& m) { return write_matrix(m); }
+
 json to_json(const StateSpace& sys) {
   sys.validate();
   json j;

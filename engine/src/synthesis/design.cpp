@@ -306,20 +306,23 @@ double channel_h2(const std::vector<MatrixXcd>& T, const VectorXcd& W, const Vec
   return j;
 }
 
+/// The solver's part of a history record (objective in the stage's units: the raw optimum / scale).
+StepRecord solver_record(const std::string& stage, int step, const sdp::Result& r, double scale) {
+  StepRecord rec;
+  rec.stage = stage;
+  rec.step = step;
+  rec.solver_status = r.status;
+  rec.solver_iterations = r.iterations;
+  rec.solver_gap = r.gap;
+  rec.min_gamma = r.min_gamma;
+  rec.convex_bound = r.objective / scale;
+  return rec;
+}
+
 nlohmann::json number_or_null(double v) {
   if (std::isnan(v)) return nullptr;
   if (std::isinf(v)) return v > 0 ? "inf" : "-inf";
   return v;
-}
-
-nlohmann::json matrix_json(const MatrixXd& m) {
-  nlohmann::json rows = nlohmann::json::array();
-  for (Eigen::Index i = 0; i < m.rows(); ++i) {
-    nlohmann::json r = nlohmann::json::array();
-    for (Eigen::Index j = 0; j < m.cols(); ++j) r.push_back(m(i, j));
-    rows.push_back(r);
-  }
-  return rows;
 }
 
 MatrixXd matrix_from_json(const nlohmann::json& j, const std::string& field) {
@@ -560,14 +563,7 @@ DesignResult design(const FrequencyResponseSet& frf, const DesignSpec& spec, con
     }
     const sdp::Result r = sdp::solve(prob, sopt, &warm);
     if (step == 1) res.first_step_solver_objective = r.objective;
-    StepRecord rec;
-    rec.stage = "feedback";
-    rec.step = step;
-    rec.solver_status = r.status;
-    rec.solver_iterations = r.iterations;
-    rec.solver_gap = r.gap;
-    rec.min_gamma = r.min_gamma;
-    rec.convex_bound = r.objective / h2_scale;
+    StepRecord rec = solver_record("feedback", step, r, h2_scale);
     if (step_usable(prob, r, rec)) {
       const Evaluation ev = evaluate(par, r.x, pts, fb, quad);
       rec.objective = ev.objective;
@@ -662,14 +658,7 @@ DesignResult design(const FrequencyResponseSet& frf, const DesignSpec& spec, con
       sdp::WarmStart warm;
       warm.x = fx;
       const sdp::Result r = sdp::solve(prob, sopt, &warm);
-      StepRecord rec;
-      rec.stage = "feedforward";
-      rec.step = step;
-      rec.solver_status = r.status;
-      rec.solver_iterations = r.iterations;
-      rec.solver_gap = r.gap;
-      rec.min_gamma = r.min_gamma;
-      rec.convex_bound = r.objective / fscale;
+      StepRecord rec = solver_record("feedforward", step, r, fscale);
       if (step_usable(prob, r, rec)) {
         const Evaluation ev = evaluate(*ffpar, r.x, fpts, ff, quad);
         rec.objective = ev.objective;
@@ -836,14 +825,14 @@ nlohmann::json to_json(const LpvFactors& f) {
   j["sample_time"] = f.sample_time;
   j["scheduling"] = {{"variable", f.scheduling.variable}, {"center", f.scheduling.center}, {"half_range", f.scheduling.half_range}};
   j["degree"] = f.degree();
-  j["A"] = matrix_json(f.A);
-  j["B"] = matrix_json(f.B);
+  j["A"] = matrix_to_json(f.A);
+  j["B"] = matrix_to_json(f.B);
   j["C_X"] = nlohmann::json::array();
   j["C_Y"] = nlohmann::json::array();
-  for (const MatrixXd& m : f.CX) j["C_X"].push_back(matrix_json(m));
-  for (const MatrixXd& m : f.CY) j["C_Y"].push_back(matrix_json(m));
-  j["D1"] = matrix_json(f.D1);
-  j["D2"] = matrix_json(f.D2);
+  for (const MatrixXd& m : f.CX) j["C_X"].push_back(matrix_to_json(m));
+  for (const MatrixXd& m : f.CY) j["C_Y"].push_back(matrix_to_json(m));
+  j["D1"] = matrix_to_json(f.D1);
+  j["D2"] = matrix_to_json(f.D2);
   return j;
 }
 
@@ -894,7 +883,7 @@ nlohmann::json to_json(const DesignResult& r) {
   auto channels = [&](const std::vector<ChannelResponse>& cs) {
     json a = json::array();
     for (const ChannelResponse& c : cs)
-      a.push_back({{"channel", c.channel}, {"norm", to_string(c.norm)}, {"singular_values", matrix_json(c.singular_values)},
+      a.push_back({{"channel", c.channel}, {"norm", to_string(c.norm)}, {"singular_values", matrix_to_json(c.singular_values)},
                    {"bound", vec(c.bound)}, {"peak_ratio", c.peak_ratio}, {"peak_rad_s", c.peak_frequency}});
     return a;
   };

@@ -16,6 +16,8 @@ FrequencyResponseSet frf_set_from_json(const nlohmann::json& j);
 /// fdtune.ss/1 JSON.
 nlohmann::json to_json(const StateSpace& sys);
 StateSpace state_space_from_json(const nlohmann::json& j);
+/// A matrix as a JSON array of rows (the layout of the `fdtune.ss/1` matrices).
+nlohmann::json matrix_to_json(const MatrixXd& m);
 
 /// CSV layout documented in docs/FORMATS.md.
 std::string to_csv(const FrequencyResponseSet& set);
