@@ -1,6 +1,7 @@
 # The fdtune CLI: a thin layer over the library functions the server calls. Lands at build/bin/fdtune.
 add_library(cli_commands
   commands.cpp
+  options.cpp
   sdp_command.cpp
   rig_commands.cpp
   design_command.cpp

@@ -1,5 +1,6 @@
 // fdtune CLI commands: frf info, frf convert, analyze. See docs/CLI.md.
 #include "commands.h"
+#include "options.h"
 
 #include "fdtune/engine/analysis.h"
 #include "fdtune/engine/codecs.h"
@@ -19,10 +20,6 @@ namespace {
 
 using nlohmann::json;
 
-/// A usage or input error: reported as "fdtune: <command>: <message>", exit status 2.
-struct UsageError : std::runtime_error {
-  using std::runtime_error::runtime_error;
-};
 
 constexpr const char* kMainHelp =
     "Usage: fdtune <command> [options]\n"
@@ -95,56 +92,6 @@ std::string scheduling_text(const OperatingPoint& point) {
   std::string s;
   for (const auto& [key, value] : point.scheduling) s += (s.empty() ? "" : ", ") + key + "=" + fmt(value);
   return s;
-}
-
-/// Options of one command: flags without values, options with values, positionals.
-struct Parsed {
-  std::map<std::string, std::string> values;
-  std::map<std::string, bool> flags;
-  std::vector<std::string> positional;
-  bool help = false;
-};
-
-Parsed parse_options(const std::vector<std::string>& args, std::size_t begin, const std::vector<std::string>& with_value,
-                     const std::vector<std::string>& flags) {
-  Parsed p;
-  const auto is = [](const std::vector<std::string>& list, const std::string& name) {
-    for (const auto& x : list)
-      if (x == name) return true;
-    return false;
-  };
-  for (std::size_t i = begin; i < args.size(); ++i) {
-    const std::string& a = args[i];
-    if (a == "--help" || a == "-h") {
-      p.help = true;
-      continue;
-    }
-    if (a.size() > 2 && a.compare(0, 2, "--") == 0) {
-      std::string name = a, value;
-      bool inline_value = false;
-      if (const auto eq = a.find('='); eq != std::string::npos) {
-        name = a.substr(0, eq);
-        value = a.substr(eq + 1);
-        inline_value = true;
-      }
-      if (is(flags, name)) {
-        if (inline_value) throw UsageError(name + ": takes no value");
-        p.flags[name] = true;
-      } else if (is(with_value, name)) {
-        if (!inline_value) {
-          if (i + 1 >= args.size()) throw UsageError(name + ": missing value");
-          value = args[++i];
-        }
-        if (p.values.count(name)) throw UsageError(name + ": given twice");
-        p.values[name] = value;
-      } else {
-        throw UsageError("unknown option " + name);
-      }
-    } else {
-      p.positional.push_back(a);
-    }
-  }
-  return p;
 }
 
 int parse_count(const std::string& text, const std::string& option) {
@@ -399,7 +346,10 @@ int run_cli(const std::vector<std::string>& args, std::ostream& out, std::ostrea
       throw UsageError("unknown subcommand \"" + args[1] + "\" (expected info or convert)");
     }
     if (args[0] == "sdp") return run_sdp_command({args.begin() + 1, args.end()}, out, err);
-    if (args[0] == "measure" || args[0] == "simulate") return run_rig_command(args[0], {args.begin() + 1, args.end()}, out, err);
+    if (args[0] == "measure" || args[0] == "simulate") {
+      command = args[0];
+      return run_rig_command(args[0], {args.begin() + 1, args.end()}, out, err);
+    }
     if (args[0] == "design") return run_design_command({args.begin() + 1, args.end()}, out, err);
     if (args[0] == "analyze") {
       command = "analyze";

@@ -1,5 +1,7 @@
 // fdtune measure / fdtune simulate: the experiment pipeline and the tracking benchmark on the
 // built-in simulated cylindrical arm (models/). See docs/CLI.md.
+#include "options.h"
+
 #include "fdtune/engine/codecs.h"
 #include "fdtune/engine/synthesis/design.h"
 #include "fdtune/engine/synthesis/pid_tune.h"
@@ -52,43 +54,13 @@ constexpr const char* kSimulateHelp =
     "3 outputs u, sample time 1 ms; F = I). RUN (.json or .csv) receives time, reference, y, u and delta per\n"
     "sample. --hilbert-order (default 2) and --max-speed (default 0.1 m/s) shape the reference.\n";
 
-struct UsageError : std::runtime_error {
-  using std::runtime_error::runtime_error;
-};
-
-struct Args {
-  std::map<std::string, std::string> values;
-  std::map<std::string, bool> flags;
-  bool help = false;
-};
-
-Args parse(const std::vector<std::string>& args, const std::vector<std::string>& with_value, const std::vector<std::string>& flags) {
-  Args a;
-  for (std::size_t i = 0; i < args.size(); ++i) {
-    const std::string& s = args[i];
-    if (s == "--help" || s == "-h") {
-      a.help = true;
-      continue;
-    }
-    bool known = false;
-    for (const auto& f : flags)
-      if (s == f) {
-        a.flags[s] = true;
-        known = true;
-      }
-    for (const auto& v : with_value)
-      if (s == v) {
-        if (i + 1 >= args.size()) throw UsageError(s + ": missing value");
-        if (a.values.count(s)) throw UsageError(s + ": given twice");
-        a.values[s] = args[++i];
-        known = true;
-      }
-    if (!known) throw UsageError(s.rfind("--", 0) == 0 ? "unknown option " + s : "unexpected argument \"" + s + "\"");
-  }
-  return a;
+Parsed parse(const std::vector<std::string>& args, const std::vector<std::string>& with_value, const std::vector<std::string>& flags) {
+  Parsed p = parse_options(args, 0, with_value, flags);
+  if (!p.positional.empty()) throw UsageError("unexpected argument \"" + p.positional.front() + "\"");
+  return p;
 }
 
-const std::string& required(const Args& a, const std::string& name) {
+const std::string& required(const Parsed& a, const std::string& name) {
   const auto it = a.values.find(name);
   if (it == a.values.end()) throw UsageError(name + ": missing");
   return it->second;
@@ -111,11 +83,16 @@ bool ends_with(const std::string& s, const std::string& suffix) {
 }
 
 models::CylindricalArmParameters load_model(const std::string& path) {
-  const json doc = parse_json(read_file(path), path);
+  const std::string text = read_file(path);
+  const json doc = parse_json(text, path);
   const std::string schema = doc.is_object() ? doc.value("schema", std::string()) : std::string();
   if (schema != "fdtune.cylindrical_arm/1")
     throw std::invalid_argument("--model: " + path + ": schema \"" + schema + "\" is not supported (expected \"fdtune.cylindrical_arm/1\")");
-  return models::load_cylindrical_arm(path);
+  try {
+    return models::parse_cylindrical_arm(text);
+  } catch (const std::invalid_argument& e) {
+    throw std::invalid_argument(path + ": " + e.what());  // as load_cylindrical_arm reports it
+  }
 }
 
 models::CylindricalRigOptions rig_options(const models::CylindricalArmParameters& p) {
@@ -207,7 +184,7 @@ void calibrate(models::CylindricalRig& rig, std::ostream& err, bool quiet) {
           << " of " << fit[i].filtered_rms << "\n";
 }
 
-int measure(const Args& a, std::ostream& out, std::ostream& err) {
+int measure(const Parsed& a, std::ostream& out, std::ostream& err) {
   const std::string& model = required(a, "--model");
   const std::string& grid = required(a, "--grid");
   const std::string& out_path = required(a, "--out");
@@ -228,16 +205,6 @@ int measure(const Args& a, std::ostream& out, std::ostream& err) {
   out << "wrote " << out_path << " (" << set.operating_points.size() << " operating points, " << set.frequencies.size()
       << " frequencies, " << wall << " s)\n";
   return 0;
-}
-
-json matrix_rows(const Eigen::MatrixXd& m) {
-  json rows = json::array();
-  for (Eigen::Index i = 0; i < m.rows(); ++i) {
-    json r = json::array();
-    for (Eigen::Index j = 0; j < m.cols(); ++j) r.push_back(m(i, j));
-    rows.push_back(std::move(r));
-  }
-  return rows;
 }
 
 /// Index of a scheduling variable in y = [r; θ; h].
@@ -267,7 +234,7 @@ std::unique_ptr<models::TrackingController> design_controller(const json& doc, c
   return std::make_unique<models::ScheduledController>(kk, ff, k.sample_time, preview);
 }
 
-int simulate(const Args& a, std::ostream& out, std::ostream& err) {
+int simulate(const Parsed& a, std::ostream& out, std::ostream& err) {
   const std::string& model = required(a, "--model");
   const std::string& ctrl = required(a, "--controller");
   const std::string& reference = required(a, "--reference");
@@ -338,9 +305,9 @@ int simulate(const Args& a, std::ostream& out, std::ostream& err) {
     j["deviation"] = {{"l2_m", run.l2}, {"rms_m", run.rms}, {"max_m", run.max}};
     j["saturated"] = run.saturated;
     j["time_s"] = std::vector<double>(run.time.data(), run.time.data() + run.time.size());
-    j["reference_rthetah"] = matrix_rows(run.reference);
-    j["y_rthetah"] = matrix_rows(run.y);
-    j["u_rthetah"] = matrix_rows(run.u);
+    j["reference_rthetah"] = matrix_to_json(run.reference);
+    j["y_rthetah"] = matrix_to_json(run.y);
+    j["u_rthetah"] = matrix_to_json(run.u);
     j["deviation_m"] = std::vector<double>(run.deviation.data(), run.deviation.data() + run.deviation.size());
     write_file_atomic(out_path, dump_json_checked(j) + "\n");
   }
@@ -352,36 +319,25 @@ int simulate(const Args& a, std::ostream& out, std::ostream& err) {
 
 }  // namespace
 
-/// `fdtune measure ...` / `fdtune simulate ...` (args after the command name). 0 on success,
-/// 2 on usage or input errors ("fdtune: <command>: <problem>" on err).
+/// `fdtune measure ...` / `fdtune simulate ...` (args after the command name); 0 on success. Usage
+/// and input errors propagate (UsageError, std::invalid_argument) to run_cli, which reports them.
 int run_rig_command(const std::string& command, const std::vector<std::string>& args, std::ostream& out, std::ostream& err) {
-  try {
-    if (command == "measure") {
-      const Args a = parse(args, {"--model", "--grid", "--out"}, {"--no-compensation", "--quiet"});
-      if (a.help) {
-        out << kMeasureHelp;
-        return 0;
-      }
-      return measure(a, out, err);
-    }
-    const Args a = parse(args, {"--model", "--controller", "--reference", "--out", "--hilbert-order", "--max-speed", "--frf",
-                                "--bandwidth", "--phase-margin"},
-                         {"--no-compensation", "--quiet"});
+  if (command == "measure") {
+    const Parsed a = parse(args, {"--model", "--grid", "--out"}, {"--no-compensation", "--quiet"});
     if (a.help) {
-      out << kSimulateHelp;
+      out << kMeasureHelp;
       return 0;
     }
-    return simulate(a, out, err);
-  } catch (const UsageError& e) {
-    err << "fdtune: " << command << ": " << e.what() << "\n";
-    return 2;
-  } catch (const std::invalid_argument& e) {
-    err << "fdtune: " << command << ": " << e.what() << "\n";
-    return 2;
-  } catch (const std::runtime_error& e) {
-    err << "fdtune: " << command << ": " << e.what() << "\n";
-    return 2;
+    return measure(a, out, err);
   }
+  const Parsed a = parse(args, {"--model", "--controller", "--reference", "--out", "--hilbert-order", "--max-speed", "--frf",
+                                "--bandwidth", "--phase-margin"},
+                         {"--no-compensation", "--quiet"});
+  if (a.help) {
+    out << kSimulateHelp;
+    return 0;
+  }
+  return simulate(a, out, err);
 }
 
 }  // namespace fdtune

@@ -1,6 +1,6 @@
 // fdtune CLI in-process: every command, every usage error (status 2 + one-line message), and
 // analyze on a plant/controller pair whose margins are known analytically.
-#include "commands.h"
+#include "run_cli.h"
 
 #include "fdtune/engine/codecs.h"
 #include "test_utilities.h"
@@ -24,19 +24,6 @@ using ::testing::HasSubstr;
 using ::testing::StartsWith;
 using nlohmann::json;
 
-struct Result {
-  int code = -1;
-  std::string out, err;
-};
-
-Result RunCli(const std::vector<std::string>& args) {
-  std::ostringstream out, err;
-  Result r;
-  r.code = run_cli(args, out, err);
-  r.out = out.str();
-  r.err = err.str();
-  return r;
-}
 
 class CliTest : public ::testing::Test {
  protected:

@@ -1,6 +1,6 @@
 // fdtune measure / fdtune simulate in-process on the simulated cylindrical arm: the files they
 // write are what they claim, and bad input exits 2 naming the option or field.
-#include "commands.h"
+#include "run_cli.h"
 
 #include "fdtune/engine/codecs.h"
 #include "test_utilities.h"
@@ -26,19 +26,6 @@ using nlohmann::json;
 
 const std::string kModel = std::string(FDTUNE_SOURCE_DIR) + "/models/cylindrical_arm.json";
 
-struct Result {
-  int code = -1;
-  std::string out, err;
-};
-
-Result RunCli(const std::vector<std::string>& args) {
-  std::ostringstream out, err;
-  Result r;
-  r.code = run_cli(args, out, err);
-  r.out = out.str();
-  r.err = err.str();
-  return r;
-}
 
 class RigCliTest : public ::testing::Test {
  protected:

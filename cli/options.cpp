@@ -1,0 +1,48 @@
+#include "options.h"
+
+namespace fdtune {
+
+Parsed parse_options(const std::vector<std::string>& args, std::size_t begin, const std::vector<std::string>& with_value,
+                     const std::vector<std::string>& flags) {
+  Parsed p;
+  const auto is = [](const std::vector<std::string>& list, const std::string& name) {
+    for (const auto& x : list)
+      if (x == name) return true;
+    return false;
+  };
+  for (std::size_t i = begin; i < args.size(); ++i) {
+    const std::string& a = args[i];
+    if (a == "--help" || a == "-h") {
+      p.help = true;
+      continue;
+    }
+    if (a.size() > 2 && a.compare(0, 2, "--") == 0) {
+      std::string name = a, value;
+      bool inline_value = false;
+      if (const auto eq = a.find('='); eq != std::string::npos) {
+        name = a.substr(0, eq);
+        value = a.substr(eq + 1);
+        inline_value = true;
+      }
+      if (is(flags, name)) {
+        if (inline_value) throw UsageError(name + ": takes no value");
+        p.flags[name] = true;
+      } else if (is(with_value, name)) {
+        if (!inline_value) {
+          if (i + 1 >= args.size()) throw UsageError(name + ": missing value");
+          value = args[++i];
+        }
+        if (p.values.count(name)) throw UsageError(name + ": given twice");
+        p.values[name] = value;
+      } else {
+        throw UsageError("unknown option " + name);
+      }
+    } else {
+      p.positional.push_back(a);
+    }
+  }
+  return p;
+}
+
+
+}  // namespace fdtune
