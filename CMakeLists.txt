@@ -22,6 +22,15 @@ set(CMAKE_ARCHIVE_OUTPUT_DIRECTORY ${PROJECT_BINARY_DIR}/lib)
 option(FDTUNE_BUILD_TESTS "Build the GoogleTest suites" ON)
 option(FDTUNE_BUILD_BENCH "Build the benchmark programs (use Release)" ON)
 
+# Compile for this machine's instruction set (AVX2/AVX-512 for Eigen's small fixed-size complex
+# kernels in the SDP solver: about 2.8x on 6x6 products here). Off by default because binaries
+# must run where they are copied to (the Docker image); scripts/bench.sh turns it on.
+option(FDTUNE_NATIVE "Compile with -march=native (benchmark builds)" OFF)
+if(FDTUNE_NATIVE)
+  # GCC 12's own AVX-512 intrinsic headers trip -Wmaybe-uninitialized inside Eigen (`__Y = __Y`).
+  add_compile_options(-march=native -Wno-maybe-uninitialized)
+endif()
+
 # Warning flags live on an interface target that every fdtune target links, not globally.
 add_library(fdtune_warnings INTERFACE)
 target_compile_options(fdtune_warnings INTERFACE -Wall -Wextra)

@@ -6,6 +6,7 @@
 #include "fdtune/engine/sdp/synthetic.h"
 
 #include <sys/resource.h>
+#include <xmmintrin.h>
 
 #include <array>
 #include <chrono>
@@ -167,5 +168,21 @@ int main(int argc, char** argv) {
   if (what.count("side")) side_by_side();
   if (what.count("scaling")) scaling();
   if (what.count("sdpa")) sdpa_paper();
+  if (what.count("profile")) {
+    if (std::getenv("FTZ")) _mm_setcsr(_mm_getcsr() | 0x8040);  // flush denormals (experiment)  // a short paper-size run to profile: 1 thread, 8 iterations
+    const SyntheticInstance inst = make_synthetic_instance(paper_options(15, 500));
+    const int threads = std::getenv("THREADS") ? std::atoi(std::getenv("THREADS")) : 1;
+    Options o;
+    o.threads = threads;
+    o.max_iterations = std::getenv("ITERS") ? std::atoi(std::getenv("ITERS")) : 12;
+    std::vector<double> at;
+    o.progress = [&](const IterationInfo& info) { at.push_back(info.elapsed_s); };
+    const double t = now();
+    const Result r = solve(inst.problem, o);
+    std::printf("profile (%d threads): %d iterations, %.3f s, Newton %.3f s; first iteration done at %.3f s,"
+                " then %.1f ms per iteration\n", threads, r.iterations, now() - t, r.newton_time_s,
+                at.empty() ? 0.0 : at.front(),
+                at.size() > 1 ? 1e3 * (at.back() - at.front()) / double(at.size() - 1) : 0.0);
+  }
   return 0;
 }

@@ -70,85 +70,149 @@ class FrequencyBlock final : public Block<cd> {
     F += F0_;
   }
   void apply(const Eigen::VectorXd& du, const Eigen::VectorXd& dl, Eigen::MatrixXcd& dF) const override {
-    Eigen::MatrixXcd U(r_, q_);
-    const int rq = r_ * q_;
-    for (int b = 0; b < q_; ++b)
-      for (int i = 0; i < r_; ++i) U(i, b) = cd(du(i + r_ * b), du(rq + i + r_ * b));
-    const Eigen::MatrixXcd L = K_ * U;  // n × q
-    dF = Eigen::MatrixXcd::Zero(n_, n_);
-    dF.rightCols(q_) = L;
-    dF.bottomRows(q_) += L.adjoint();
-    for (int s = 0; s < extras(); ++s) dF.topLeftCorner(nz_, nz_) += extra_value(s, du, dl) * G_[s];
+    with_dims([&](auto n, auto r, auto q) { apply_t<decltype(n)::value, decltype(r)::value, decltype(q)::value>(du, dl, dF); });
   }
   void adjoint(const Eigen::MatrixXcd& W, Eigen::VectorXd& gu, Eigen::VectorXd& gl) const override {
-    const Eigen::MatrixXcd Wh = (W + W.adjoint()) * 0.5;
-    const Eigen::MatrixXcd Mq = Wh.bottomRows(q_) * K_;  // q × r
-    const int rq = r_ * q_;
-    for (int b = 0; b < q_; ++b)
-      for (int i = 0; i < r_; ++i) {
-        gu(i + r_ * b) += 2 * Mq(b, i).real();
-        gu(rq + i + r_ * b) -= 2 * Mq(b, i).imag();
-      }
-    gl.resize(nl_);
-    const Eigen::MatrixXcd W11 = Wh.topLeftCorner(nz_, nz_);
-    for (int s = 0; s < extras(); ++s) {
-      const double v = (G_[s].array() * W11.transpose().array()).sum().real();
-      if (gamma_) {
-        gu(gcoord_) += v;
-      } else {
-        gl(s) = v;
-      }
-    }
+    with_dims([&](auto n, auto r, auto q) { adjoint_t<decltype(n)::value, decltype(r)::value, decltype(q)::value>(W, gu, gl); });
   }
   void schur(const Eigen::MatrixXcd& Sinv, const Eigen::MatrixXcd& Z, Eigen::MatrixXd& Huu, Eigen::MatrixXd& Hul,
              Eigen::MatrixXd& Hll) const override {
-    const Eigen::MatrixXcd P1 = Sinv.bottomRows(q_) * K_;  // q × r
-    const Eigen::MatrixXcd P2 = Z.bottomRows(q_) * K_;
-    const Eigen::MatrixXcd R1 = Sinv.bottomRightCorner(q_, q_);
-    const Eigen::MatrixXcd R3 = Z.bottomRightCorner(q_, q_);
-    const Eigen::MatrixXcd R2 = KH_ * Z * K_;     // r × r
-    const Eigen::MatrixXcd R4 = KH_ * Sinv * K_;
+    with_dims([&](auto n, auto r, auto q) { schur_t<decltype(n)::value, decltype(r)::value, decltype(q)::value>(Sinv, Z, Huu, Hul, Hll); });
+  }
+
+ private:
+  template <int A, int B>
+  using CM = Eigen::Matrix<cd, A, B>;
+  /// Calls fn with the block's (n, r, q) as compile-time constants for the common shapes
+  /// (3×3 plant: 6, 6, 3; SISO: 2, 2, 1; SISO with 2 or 3 performance outputs), else Dynamic.
+  template <typename Fn>
+  void with_dims(Fn&& fn) const {
+    using std::integral_constant;
+    constexpr int D = Eigen::Dynamic;
+    if (n_ == 6 && r_ == 6 && q_ == 3) return fn(integral_constant<int, 6>{}, integral_constant<int, 6>{}, integral_constant<int, 3>{});
+    if (n_ == 2 && r_ == 2 && q_ == 1) return fn(integral_constant<int, 2>{}, integral_constant<int, 2>{}, integral_constant<int, 1>{});
+    if (n_ == 3 && r_ == 2 && q_ == 1) return fn(integral_constant<int, 3>{}, integral_constant<int, 2>{}, integral_constant<int, 1>{});
+    if (n_ == 4 && r_ == 2 && q_ == 1) return fn(integral_constant<int, 4>{}, integral_constant<int, 2>{}, integral_constant<int, 1>{});
+    fn(integral_constant<int, D>{}, integral_constant<int, D>{}, integral_constant<int, D>{});
+  }
+  // Fixed-size copies: Eigen's products of fixed-size Maps run ~8x slower than of owned ones.
+  template <int N, int R>
+  auto Kmap() const {
+    if constexpr (N == Eigen::Dynamic) {
+      return Eigen::Map<const CM<N, R>>(K_.data(), n_, r_);
+    } else {
+      return CM<N, R>(Eigen::Map<const CM<N, R>>(K_.data(), n_, r_));
+    }
+  }
+  template <int N>
+  static auto sq(const Eigen::MatrixXcd& a) {
+    if constexpr (N == Eigen::Dynamic) {
+      return Eigen::Map<const CM<N, N>>(a.data(), a.rows(), a.cols());
+    } else {
+      return CM<N, N>(Eigen::Map<const CM<N, N>>(a.data(), a.rows(), a.cols()));
+    }
+  }
+
+  template <int N, int R, int Q>
+  void apply_t(const Eigen::VectorXd& du, const Eigen::VectorXd& dl, Eigen::MatrixXcd& dF) const {
+    CM<R, Q> U(r_, q_);
+    const int rq = r_ * q_;
+    for (int b = 0; b < q_; ++b)
+      for (int i = 0; i < r_; ++i) U(i, b) = cd(du(i + r_ * b), du(rq + i + r_ * b));
+    const CM<N, Q> L = Kmap<N, R>() * U;  // n × q
+    CM<N, N> F = CM<N, N>::Zero(n_, n_);
+    F.template rightCols<Q>(q_) = L;
+    F.template bottomRows<Q>(q_) += L.adjoint();
+    for (int s = 0; s < extras(); ++s) {
+      const double v = extra_value(s, du, dl);
+      for (const Nonzero& e : nonzeros_[s]) F(e.a, e.c) += v * e.g;
+    }
+    dF.resize(n_, n_);
+    Eigen::Map<CM<N, N>>(dF.data(), n_, n_) = F;
+  }
+  template <int N, int R, int Q>
+  void adjoint_t(const Eigen::MatrixXcd& Wd, Eigen::VectorXd& gu, Eigen::VectorXd& gl) const {
+    // Re tr(E W) only sees the Hermitian part of W: bottom rows and the top-left block of it.
+    const auto W = sq<N>(Wd);
+    CM<Q, N> Wq = W.template bottomRows<Q>(q_);
+    Wq += W.template rightCols<Q>(q_).adjoint();
+    const CM<Q, R> Mq = Wq * Kmap<N, R>();  // q × r, twice the Hermitian part's
     const int rq = r_ * q_;
     for (int b = 0; b < q_; ++b)
       for (int i = 0; i < r_; ++i) {
-        const int t = i + r_ * b;
-        for (int bb = 0; bb < q_; ++bb)
-          for (int ii = 0; ii < r_; ++ii) {
-            const int s = ii + r_ * bb;
-            if (s > t) continue;  // lower triangle, mirrored below
-            const cd A = P1(b, ii) * P2(bb, i) + P1(bb, i) * P2(b, ii);
-            const cd C = R1(b, bb) * R2(ii, i) + R3(b, bb) * R4(ii, i);
-            const cd AC = A + C, CA = C - A;
-            Huu(t, s) += AC.real();
-            Huu(rq + t, rq + s) += CA.real();
-            Huu(rq + t, s) += -AC.imag();  // (Im_t, Re_s)
-            if (s != t) {
-              Huu(rq + s, t) += CA.imag();  // (Im_s, Re_t) = (Re_t, Im_s)
-              Huu(s, t) += AC.real();
-              Huu(rq + s, rq + t) += CA.real();
-            }
-          }
+        gu(i + r_ * b) += Mq(b, i).real();
+        gu(rq + i + r_ * b) -= Mq(b, i).imag();
       }
-    // Mirror the Im/Re cross block: Huu(Re_a, Im_b) = Huu(Im_b, Re_a).
-    for (int a = 0; a < rq; ++a)
-      for (int c = 0; c < rq; ++c) Huu(a, rq + c) = Huu(rq + c, a);
+    gl.resize(nl_);
+    for (int s = 0; s < extras(); ++s) {
+      cd acc = 0;  // Σ G(a,c) Wh(c,a), Wh = (W + W^H)/2
+      for (const Nonzero& e : nonzeros_[s]) acc += e.g * 0.5 * (W(e.c, e.a) + std::conj(W(e.a, e.c)));
+      if (gamma_) {
+        gu(gcoord_) += acc.real();
+      } else {
+        gl(s) = acc.real();
+      }
+    }
+  }
+  template <int N, int R, int Q>
+  void schur_t(const Eigen::MatrixXcd& Sinvd, const Eigen::MatrixXcd& Zd, Eigen::MatrixXd& Huu, Eigen::MatrixXd& Hul,
+               Eigen::MatrixXd& Hll) const {
+    constexpr int NZ = (N == Eigen::Dynamic || Q == Eigen::Dynamic) ? Eigen::Dynamic : N - Q;
+    const auto Sinv = sq<N>(Sinvd);
+    const auto Z = sq<N>(Zd);
+    const auto K = Kmap<N, R>();
+    const CM<Q, R> P1 = Sinv.template bottomRows<Q>(q_) * K;  // q × r
+    const CM<Q, R> P2 = Z.template bottomRows<Q>(q_) * K;
+    const CM<Q, Q> R1 = Sinv.template bottomRightCorner<Q, Q>(q_, q_);
+    const CM<Q, Q> R3 = Z.template bottomRightCorner<Q, Q>(q_, q_);
+    CM<N, R> T = Z * K;
+    const CM<R, R> R2 = K.adjoint() * T;  // r × r
+    T.noalias() = Sinv * K;
+    const CM<R, R> R4 = K.adjoint() * T;
+    // Complex coordinate t = (i, b) ↦ i + r b. With A(t,s) = P1(b,ii) P2(bb,i) + P1(bb,i) P2(b,ii)
+    // (symmetric) and C(t,s) = R1(b,bb) R2(ii,i) + R3(b,bb) R4(ii,i) (Hermitian), the real
+    // Hessian of (Re U, Im U) is [Re(A+C), -Im(A+C)^T; -Im(A+C), Re(C-A)] (blocks written per
+    // column pair (b, bb) as outer products and scaled matrices).
+    const int rq = r_ * q_;
+    const CM<R, R> R2t = R2.transpose(), R4t = R4.transpose();
+    for (int bb = 0; bb < q_; ++bb)
+      for (int b = bb; b < q_; ++b) {
+        const CM<R, R> Ab = P2.row(bb).transpose() * P1.row(b) + P1.row(bb).transpose() * P2.row(b);  // (i, ii)
+        const CM<R, R> Cb = R1(b, bb) * R2t + R3(b, bb) * R4t;
+        const CM<R, R> AC = Cb + Ab, CA = Cb - Ab;
+        auto put = [&](int bt, int bs, const auto& ac, const auto& ca) {
+          Huu.block(r_ * bt, r_ * bs, r_, r_) += ac.real();
+          Huu.block(rq + r_ * bt, rq + r_ * bs, r_, r_) += ca.real();
+          Huu.block(rq + r_ * bt, r_ * bs, r_, r_) -= ac.imag();
+        };
+        put(b, bb, AC, CA);
+        if (b != bb) {  // A(s,t) = A(t,s), C(s,t) = conj C(t,s)
+          const CM<R, R> At = Ab.transpose(), Ch = Cb.adjoint();
+          put(bb, b, Ch + At, Ch - At);
+        }
+      }
+    // Huu(Re_t, Im_s) = Huu(Im_s, Re_t).
+    Huu.block(0, rq, rq, rq) = Huu.block(rq, 0, rq, rq).transpose().eval();
     const int ne = extras();
     if (ne == 0) {
-      Hul.resize(rq * 2, 0);
+      Hul.resize(Huu.rows(), 0);
       Hll.resize(0, 0);
       return;
     }
     // Cross terms with the top-left directions: Re tr(L_t V_s), V_s = S^-1 G_s Z + Z G_s S^-1.
     // Only rows nz.. of V_s matter; with G_s = Σ g e_a e_c^T (its few nonzeros),
     // V_s.bottomRows(q) K = Σ g (Sinv_21[:, a] (Z_1: K)[c, :] + Z_21[:, a] (Sinv_1: K)[c, :]).
-    Eigen::MatrixXd cross(2 * rq, ne), ee(ne, ne);
-    const Eigen::MatrixXcd ZK = Z.topRows(nz_) * K_, SK = Sinv.topRows(nz_) * K_;  // nz × r
-    Eigen::MatrixXcd Mv(q_, r_);
+    thread_local Eigen::MatrixXd cross, ee;
+    cross.resize(2 * rq, ne);
+    ee.resize(ne, ne);
+    const CM<NZ, R> ZK = Z.template topRows<NZ>(nz_) * K;  // nz × r
+    const CM<NZ, R> SK = Sinv.template topRows<NZ>(nz_) * K;
+    CM<Q, R> Mv(q_, r_);
     for (int s = 0; s < ne; ++s) {
       Mv.setZero();
       for (const Nonzero& nzv : nonzeros_[s]) {
-        Mv.noalias() += nzv.g * (Sinv.col(nzv.a).tail(q_) * ZK.row(nzv.c));
-        Mv.noalias() += nzv.g * (Z.col(nzv.a).tail(q_) * SK.row(nzv.c));
+        Mv.noalias() += nzv.g * (Sinv.template block<Q, 1>(nz_, nzv.a, q_, 1) * ZK.row(nzv.c));
+        Mv.noalias() += nzv.g * (Z.template block<Q, 1>(nz_, nzv.a, q_, 1) * SK.row(nzv.c));
       }
       for (int b = 0; b < q_; ++b)
         for (int i = 0; i < r_; ++i) {
@@ -163,21 +227,21 @@ class FrequencyBlock final : public Block<cd> {
         ee(s2, s) = acc.real();
       }
     }
-    const Eigen::MatrixXd ees = 0.5 * (ee + ee.transpose());
     if (gamma_) {
       Huu.block(0, gcoord_, 2 * rq, 1) += cross;
       Huu.block(gcoord_, 0, 1, 2 * rq) += cross.transpose();
-      Huu(gcoord_, gcoord_) += ees(0, 0);
+      Huu(gcoord_, gcoord_) += ee(0, 0);
       Hul.resize(Huu.rows(), 0);
       Hll.resize(0, 0);
     } else {
-      Hul = Eigen::MatrixXd::Zero(Huu.rows(), ne);
+      Hul.setZero(Huu.rows(), ne);
       Hul.topRows(2 * rq) = cross;
-      Hll = ees;
+      Hll.resize(ne, ne);
+      for (int c = 0; c < ne; ++c)
+        for (int a = 0; a < ne; ++a) Hll(a, c) = 0.5 * (ee(a, c) + ee(c, a));
     }
   }
 
- private:
   int extras() const { return static_cast<int>(G_.size()); }
   double extra_value(int s, const Eigen::VectorXd& u, const Eigen::VectorXd& l) const {
     return gamma_ ? u(gcoord_) : l(s);
@@ -220,10 +284,7 @@ class FrequencyMap final : public CoordinateMap {
       a_.push_back(std::move(A));
     }
     ngroups_ = g;
-    for (size_t pi = 0; pi < p.points.size(); ++pi)
-      for (int b = 0; b < q_; ++b)
-        for (int b2 = b; b2 < q_; ++b2) units_.push_back({static_cast<int>(pi), b, b2});
-    unit_out_.resize(units_.size());
+    build_units();
   }
   int num_shared() const override { return ntheta_; }
   int num_groups() const override { return ngroups_; }
@@ -306,45 +367,46 @@ class FrequencyMap final : public CoordinateMap {
         return;
       }
       const Unit& un = units_[unit];
-      const auto& pt = p_.points[un.point];
-      const int K = static_cast<int>(pt.samples.size());
-      const Eigen::MatrixXcd& B1 = pt.basis[un.b];
-      const Eigen::MatrixXcd& B2 = pt.basis[un.b2];
-      const int e1 = static_cast<int>(B1.cols()), e2 = static_cast<int>(B2.cols());
-      Eigen::MatrixXd Hm(4 * K, r_ * r_), Gm(4 * K, e1 * e2);
-      for (int k = 0; k < K; ++k) {
-        const Eigen::MatrixXd& Hk = Hu[first_[un.point] + k];
-        for (int s = 0; s < 2; ++s)
-          for (int s2 = 0; s2 < 2; ++s2) {
-            const int row = 4 * k + 2 * s + s2;
-            for (int i2 = 0; i2 < r_; ++i2)
-              for (int i = 0; i < r_; ++i)
-                Hm(row, i + r_ * i2) = Hk(s * rq + i + r_ * un.b, s2 * rq + i2 + r_ * un.b2);
-            for (int c2 = 0; c2 < e2; ++c2) {
-              const double v2 = s2 == 0 ? B2(k, c2).real() : B2(k, c2).imag();
-              for (int c = 0; c < e1; ++c) {
-                const double v1 = s == 0 ? B1(k, c).real() : B1(k, c).imag();
-                Gm(row, c + e1 * c2) = v1 * v2;
+      const int nm = static_cast<int>(un.coef.cols());
+      const int rows = static_cast<int>(un.Gm.rows());
+      for (int mn = 0; mn < nm; ++mn) un.Hm[mn].setZero(r_ * r_, rows);  // transposed: contiguous writes
+      for (size_t gp = 0; gp < un.points.size(); ++gp) {
+        const int pi = un.points[gp];
+        const int K = static_cast<int>(p_.points[pi].samples.size());
+        for (int k = 0; k < K; ++k) {
+          const Eigen::MatrixXd& Hk = Hu[first_[pi] + k];
+          for (int s = 0; s < 2; ++s)
+            for (int s2 = 0; s2 < 2; ++s2) {
+              const int row = 4 * k + 2 * s + s2;
+              for (int mn = 0; mn < nm; ++mn) {
+                const double w = un.coef(gp, mn);
+                double* out = un.Hm[mn].col(row).data();
+                for (int i2 = 0; i2 < r_; ++i2) {
+                  const double* in = &Hk(s * rq + r_ * un.b, s2 * rq + i2 + r_ * un.b2);
+                  for (int i = 0; i < r_; ++i) out[i + r_ * i2] += w * in[i];
+                }
               }
             }
-          }
+        }
       }
-      unit_out_[unit].noalias() = Hm.transpose() * Gm;  // (i,i') × (c,c')
+      for (int mn = 0; mn < nm; ++mn) un.C[mn].noalias() = un.Hm[mn] * un.Gm;  // (i,i') × (c,c')
     });
     H = Eigen::MatrixXd::Zero(ntheta_, ntheta_);
+    Eigen::MatrixXd D, T;
     for (int unit = 0; unit < nunits; ++unit) {
       const Unit& un = units_[unit];
-      const auto& pt = p_.points[un.point];
-      const Eigen::MatrixXd& L1 = pt.lift[un.b];
-      const Eigen::MatrixXd& L2 = pt.lift[un.b2];
-      const int e1 = static_cast<int>(L1.cols()), e2 = static_cast<int>(L2.cols());
-      const int d1 = static_cast<int>(L1.rows()), d2 = static_cast<int>(L2.rows());
-      const Eigen::MatrixXd& C = unit_out_[unit];
+      const int e1 = static_cast<int>(un.Lam1[0].cols()), e2 = static_cast<int>(un.Lam2[0].cols());
+      const int d1 = static_cast<int>(un.Lam1[0].rows()), d2 = static_cast<int>(un.Lam2[0].rows());
+      const int n2 = static_cast<int>(un.Lam2.size());
       for (int i2 = 0; i2 < r_; ++i2)
         for (int i = 0; i < r_; ++i) {
-          const Eigen::MatrixXd Cv = C.row(i + r_ * i2);
-          const Eigen::Map<const Eigen::MatrixXd> Cm(Cv.data(), e1, e2);
-          const Eigen::MatrixXd D = L1 * Cm * L2.transpose();  // d1 × d2
+          D.setZero(d1, d2);
+          for (int mn = 0; mn < static_cast<int>(un.C.size()); ++mn) {
+            const Eigen::Map<const Eigen::MatrixXd, 0, Eigen::InnerStride<>> Cm(
+                un.C[mn].data() + i + r_ * i2, e1, e2, Eigen::InnerStride<>(un.C[mn].rows()));
+            T.noalias() = un.Lam1[mn / n2] * Cm;
+            D.noalias() += T * un.Lam2[mn % n2].transpose();  // d1 × d2
+          }
           for (int c2 = 0; c2 < d2; ++c2)
             for (int c = 0; c < d1; ++c) {
               const int ta = off_[un.b] + i + r_ * c, tb = off_[un.b2] + i2 + r_ * c2;
@@ -362,16 +424,95 @@ class FrequencyMap final : public CoordinateMap {
   }
 
  private:
+  /// Hessian work unit: a column pair (b ≤ b2) over points that share their basis values.
+  /// Their lifts are expanded as lift_{p,b} = Σ_m w_pm Λ_m (rank of the lifts, 2 for affine
+  /// LPV), so Σ_p lift_p C_p lift_p'^T needs one GEMM per moment pair (m, n) instead of one per
+  /// point: C_mn = (Σ_p w_pm w'_pn Hm_p)^T Gm, Gm = the basis products (constant).
   struct Unit {
-    int point, b, b2;
+    int b = 0, b2 = 0;
+    std::vector<int> points;
+    Eigen::MatrixXd Gm;                     ///< 4K × e1 e2: s(β_kb[c]) s'(β_kb2[c'])
+    std::vector<Eigen::MatrixXd> Lam1, Lam2;  ///< d × e lift basis of column b, b2
+    Eigen::MatrixXd coef;                   ///< points × (|Lam1|·|Lam2|): w_pm w'_pn
+    mutable std::vector<Eigen::MatrixXd> Hm, C;  ///< Hm: r² × 4K moment sums (transposed)
   };
+  /// Lift basis of column b over the points: vec(lift_{p,b}) = Σ_m vec(Λ_m) w(p, m).
+  void lift_basis(const std::vector<int>& pts, int b, std::vector<Eigen::MatrixXd>& Lam, Eigen::MatrixXd& w) const {
+    const Eigen::MatrixXd& L0 = p_.points[pts[0]].lift[b];
+    Eigen::MatrixXd V(L0.size(), static_cast<Eigen::Index>(pts.size()));
+    for (size_t j = 0; j < pts.size(); ++j) V.col(j) = p_.points[pts[j]].lift[b].reshaped();
+    Eigen::JacobiSVD<Eigen::MatrixXd> svd(V, Eigen::ComputeThinU | Eigen::ComputeThinV);
+    const Eigen::VectorXd& sv = svd.singularValues();
+    int rank = 0;
+    while (rank < sv.size() && sv(rank) > 1e-13 * std::max(1.0, sv(0))) ++rank;
+    rank = std::max(rank, 1);
+    Lam.clear();
+    for (int m = 0; m < rank; ++m)
+      Lam.push_back((svd.matrixU().col(m) * sv(m)).reshaped(L0.rows(), L0.cols()));
+    w = svd.matrixV().leftCols(rank);
+  }
+  void build_units() {
+    // Points with the same number of samples and identical basis values share units.
+    std::vector<std::vector<int>> classes;
+    for (int pi = 0; pi < static_cast<int>(p_.points.size()); ++pi) {
+      bool placed = false;
+      for (auto& cl : classes) {
+        const auto& a = p_.points[cl[0]];
+        const auto& c = p_.points[pi];
+        bool same = a.samples.size() == c.samples.size();
+        for (int b = 0; same && b < q_; ++b)
+          same = a.basis[b].rows() == c.basis[b].rows() && a.basis[b].cols() == c.basis[b].cols() &&
+                 a.basis[b] == c.basis[b] && a.lift[b].rows() == c.lift[b].rows() &&
+                 a.lift[b].cols() == c.lift[b].cols();
+        if (same) {
+          cl.push_back(pi);
+          placed = true;
+          break;
+        }
+      }
+      if (!placed) classes.push_back({pi});
+    }
+    for (const auto& cl : classes)
+      for (int b = 0; b < q_; ++b)
+        for (int b2 = b; b2 < q_; ++b2) {
+          Unit un;
+          un.b = b;
+          un.b2 = b2;
+          un.points = cl;
+          Eigen::MatrixXd w1, w2;
+          lift_basis(cl, b, un.Lam1, w1);
+          lift_basis(cl, b2, un.Lam2, w2);
+          const int n1 = static_cast<int>(un.Lam1.size()), n2 = static_cast<int>(un.Lam2.size());
+          un.coef.resize(static_cast<Eigen::Index>(cl.size()), n1 * n2);
+          for (int m = 0; m < n1; ++m)
+            for (int n = 0; n < n2; ++n) un.coef.col(m * n2 + n) = w1.col(m).cwiseProduct(w2.col(n));
+          const auto& pt = p_.points[cl[0]];
+          const Eigen::MatrixXcd& B1 = pt.basis[b];
+          const Eigen::MatrixXcd& B2 = pt.basis[b2];
+          const int K = static_cast<int>(pt.samples.size());
+          const int e1 = static_cast<int>(B1.cols()), e2 = static_cast<int>(B2.cols());
+          un.Gm.resize(4 * K, e1 * e2);
+          for (int k = 0; k < K; ++k)
+            for (int s = 0; s < 2; ++s)
+              for (int s2 = 0; s2 < 2; ++s2)
+                for (int c2 = 0; c2 < e2; ++c2) {
+                  const double v2 = s2 == 0 ? B2(k, c2).real() : B2(k, c2).imag();
+                  for (int c = 0; c < e1; ++c) {
+                    const double v1 = s == 0 ? B1(k, c).real() : B1(k, c).imag();
+                    un.Gm(4 * k + 2 * s + s2, c + e1 * c2) = v1 * v2;
+                  }
+                }
+          un.Hm.resize(n1 * n2);
+          un.C.resize(n1 * n2);
+          units_.push_back(std::move(un));
+        }
+  }
   const FrequencyLmiProblem& p_;
   int r_ = 0, q_ = 0, ntheta_ = 0, gdim_ = 0, ngroups_ = 0;
   bool gamma_ = false;
   std::vector<int> off_, first_;
   std::vector<std::vector<Eigen::MatrixXcd>> a_;
   std::vector<Unit> units_;
-  mutable std::vector<Eigen::MatrixXd> unit_out_;
 };
 
 /// z ↦ θ = θ_p + N z, then the inner map.

@@ -59,22 +59,132 @@ double real_trace_product(const Eigen::MatrixXcd& a, const Eigen::MatrixXcd& b) 
   return (a.array() * b.transpose().array()).sum().real();
 }
 
+/// a ← (a + a^H) / 2 in place (square a).
 template <typename Scalar>
 void hermitian_part(Mat<Scalar>& a) {
-  const Mat<Scalar> h = (a + a.adjoint()) * 0.5;
-  a = h;
+  const Eigen::Index n = a.rows();
+  for (Eigen::Index c = 0; c < n; ++c) {
+    a(c, c) = Eigen::numext::real(a(c, c));
+    for (Eigen::Index r = c + 1; r < n; ++r) {
+      const Scalar v = (a(r, c) + Eigen::numext::conj(a(c, r))) * 0.5;
+      a(r, c) = v;
+      a(c, r) = Eigen::numext::conj(v);
+    }
+  }
 }
 
-/// Largest α ≤ ∞ with L L^H + α D ⪰ 0, from the smallest eigenvalue of L^-1 D L^-H.
-template <typename Scalar>
-double max_step(const Mat<Scalar>& L, const Mat<Scalar>& D, Mat<Scalar>& tmp) {
-  tmp = L.template triangularView<Eigen::Lower>().solve(D);
-  tmp = L.template triangularView<Eigen::Lower>().solve(tmp.adjoint().eval());
-  hermitian_part(tmp);
-  Eigen::SelfAdjointEigenSolver<Mat<Scalar>> eig(tmp, Eigen::EigenvaluesOnly);
-  const double lmin = eig.eigenvalues().minCoeff();
-  if (!std::isfinite(lmin)) return 0.0;
-  return lmin < 0 ? -1.0 / lmin : std::numeric_limits<double>::infinity();
+/// The per-block matrix work of an iteration with the block size N known at compile time
+/// (N = Eigen::Dynamic for other sizes): fixed-size products and factorisations on the stack,
+/// several times faster than dynamic-size Eigen at 2×2 … 6×6. The workspace matrices are
+/// mapped in place (they are sized once, before the iterations).
+template <typename Scalar, int N>
+struct BlockOps {
+  using F = Eigen::Matrix<Scalar, N, N>;
+  using CMap = Eigen::Map<const F>;
+  using MMap = Eigen::Map<F>;
+  /// A fixed-size copy (Eigen's products of fixed-size Maps run ~8x slower than of owned
+  /// fixed-size matrices); a Map for Dynamic.
+  static auto in(const Mat<Scalar>& a) {
+    if constexpr (N == Eigen::Dynamic) {
+      return CMap(a.data(), a.rows(), a.cols());
+    } else {
+      return F(CMap(a.data(), a.rows(), a.cols()));
+    }
+  }
+  static MMap out(Mat<Scalar>& a) { return MMap(a.data(), a.rows(), a.cols()); }
+
+  /// A = L L^H from A's lower triangle (A Hermitian); false unless positive definite (or if
+  /// A holds NaN). Real diagonal, so no complex division and no norms (Eigen's LLT spends
+  /// most of a 6×6 factorisation in hypot for its l1-norm).
+  template <typename AT>
+  static bool cholesky(const AT& A, F& L) {
+    const Eigen::Index n = A.rows();
+    L.setZero(n, n);
+    for (Eigen::Index j = 0; j < n; ++j) {
+      double d = Eigen::numext::real(A(j, j));
+      for (Eigen::Index k = 0; k < j; ++k) d -= Eigen::numext::abs2(L(j, k));
+      if (!(d > 0)) return false;
+      const double ljj = std::sqrt(d), inv = 1.0 / ljj;
+      L(j, j) = ljj;
+      for (Eigen::Index i = j + 1; i < n; ++i) {
+        Scalar v = A(i, j);
+        for (Eigen::Index k = 0; k < j; ++k) v -= L(i, k) * Eigen::numext::conj(L(j, k));
+        L(i, j) = v * inv;
+      }
+    }
+    return true;
+  }
+  /// L^-1 of a lower-triangular L with a real positive diagonal.
+  static F lower_inverse(const F& L) {
+    const Eigen::Index n = L.rows();
+    F X = F::Zero(n, n);
+    for (Eigen::Index j = 0; j < n; ++j) {
+      X(j, j) = 1.0 / Eigen::numext::real(L(j, j));
+      for (Eigen::Index i = j + 1; i < n; ++i) {
+        Scalar v(0);
+        for (Eigen::Index k = j; k < i; ++k) v += L(i, k) * X(k, j);
+        X(i, j) = -v / Eigen::numext::real(L(i, i));
+      }
+    }
+    return X;
+  }
+  /// Inverse Cholesky factors LS = chol(S)^-1, LZ = chol(Z)^-1 and S^-1 = LS^H LS; false if S or
+  /// Z is not positive definite.
+  template <typename PB>
+  static bool factor(PB& b) {
+    F Ls, Lz;
+    if (!cholesky(in(b.S), Ls) || !cholesky(in(b.Z), Lz)) return false;
+    const F Xs = lower_inverse(Ls);
+    out(b.LS) = Xs;
+    out(b.LZ) = lower_inverse(Lz);
+    out(b.Sinv).noalias() = Xs.adjoint() * Xs;
+    hermitian_part(b.Sinv);
+    return true;
+  }
+  /// dst = target S^-1 - Z - S^-1 A Z [- S^-1 dSa dZa] with A = Rp (for W) or dS (for dZ).
+  template <typename PB>
+  static void target_minus(PB& b, const Mat<Scalar>& A, double target, bool predictor, Mat<Scalar>& dst) {
+    const auto Sinv = in(b.Sinv);
+    const auto Z = in(b.Z);
+    F d = Sinv * target - Z;
+    F t = Sinv * in(A);
+    d.noalias() -= t * Z;
+    if (!predictor) {
+      t.noalias() = Sinv * in(b.dSa);
+      d.noalias() -= t * in(b.dZa);
+    }
+    out(dst) = d;
+  }
+  /// Whether A + alpha D is positive definite (Cholesky test).
+  static bool definite_at(const Mat<Scalar>& A, const Mat<Scalar>& D, double alpha) {
+    const F t = in(A) + alpha * in(D);
+    F L;
+    return cholesky(t, L);
+  }
+  /// Largest α ≤ ∞ with L L^H + α D ⪰ 0 from the smallest eigenvalue of X D X^H, X = L^-1 given.
+  static double max_step(const Mat<Scalar>& Linv, const Mat<Scalar>& D) {
+    const auto X = in(Linv);
+    const F t = X * in(D);
+    F h;
+    h.noalias() = t * X.adjoint();
+    const F hh = (h + h.adjoint()) * 0.5;
+    const Eigen::SelfAdjointEigenSolver<F> eig(hh, Eigen::EigenvaluesOnly);
+    const double lmin = eig.eigenvalues().minCoeff();
+    if (!std::isfinite(lmin)) return 0.0;
+    return lmin < 0 ? -1.0 / lmin : std::numeric_limits<double>::infinity();
+  }
+};
+
+/// Calls fn(BlockOps<Scalar, N>{}) with N = n for the common small sizes, else Dynamic.
+template <typename Scalar, typename Fn>
+void with_block_ops(Eigen::Index n, Fn&& fn) {
+  switch (n) {
+    case 2: fn(BlockOps<Scalar, 2>{}); return;
+    case 3: fn(BlockOps<Scalar, 3>{}); return;
+    case 4: fn(BlockOps<Scalar, 4>{}); return;
+    case 6: fn(BlockOps<Scalar, 6>{}); return;
+    default: fn(BlockOps<Scalar, Eigen::Dynamic>{}); return;
+  }
 }
 
 constexpr int kChunk = 16;  // groups per work unit (fixed: determinism does not depend on threads)
@@ -124,6 +234,8 @@ Result run_ipm(const CoreProblem<Scalar>& prob, const Options& opt, const WarmSt
     auto& b = ws.blocks[j];
     const int n = blk.size();
     total_n += n;
+    for (Mat<Scalar>* a : {&b.S, &b.Z, &b.Sinv, &b.LS, &b.LZ, &b.F0, &b.Rp, &b.dS, &b.dZ, &b.dSa, &b.dZa, &b.W, &b.tmp})
+      a->setZero(n, n);  // sized once: the iterations map them as fixed-size blocks
     b.l = Eigen::VectorXd::Zero(blk.num_local());
     if (warm && j < static_cast<int>(warm->local.size()) && warm->local[j].size() == blk.num_local())
       b.l = warm->local[j];
@@ -236,15 +348,12 @@ Result run_ipm(const CoreProblem<Scalar>& prob, const Options& opt, const WarmSt
         blk.value(ws.u[g], b.l, b.Rp);
         b.Rp -= b.S;
         hermitian_part(b.Rp);
-        Eigen::LLT<Mat<Scalar>> ls(b.S), lz(b.Z);
-        if (ls.info() != Eigen::Success || lz.info() != Eigen::Success) {
+        bool ok = false;
+        with_block_ops<Scalar>(b.S.rows(), [&](auto ops) { ok = decltype(ops)::factor(b); });
+        if (!ok) {
           chol_ok[j] = 0;
           continue;
         }
-        b.LS = ls.matrixL();
-        b.LZ = lz.matrixL();
-        b.Sinv = ls.solve(Mat<Scalar>::Identity(blk.size(), blk.size()));
-        hermitian_part(b.Sinv);
         blk.adjoint(b.Z, ws.gu[g], b.gl);
         b.rdl = blk.local_cost() - b.gl;
       }
@@ -326,8 +435,9 @@ Result run_ipm(const CoreProblem<Scalar>& prob, const Options& opt, const WarmSt
             hll_ok[j] = 0;
             continue;
           }
-          b.HllInvHlu = b.Hll_llt.solve(b.Hul.transpose());
-          ws.Hg[g].noalias() -= b.Hul * b.HllInvHlu;
+          b.HllInvHlu = b.Hul.transpose();
+          b.Hll_llt.solveInPlace(b.HllInvHlu);
+          mul_sub(ws.Hg[g], b.Hul, b.HllInvHlu);
         }
       }
     });
@@ -364,18 +474,15 @@ Result run_ipm(const CoreProblem<Scalar>& prob, const Options& opt, const WarmSt
           auto& b = ws.blocks[j];
           const Block<Scalar>& blk = *prob.blocks[j];
           // W = T - S^-1 Rp Z with T = target S^-1 - Z [- S^-1 dSa dZa]
-          b.W = b.Sinv * target - b.Z;
-          b.tmp.noalias() = b.Sinv * b.Rp;
-          b.W.noalias() -= b.tmp * b.Z;
-          if (!predictor) {
-            b.tmp.noalias() = b.Sinv * b.dSa;
-            b.W.noalias() -= b.tmp * b.dZa;
-          }
+          with_block_ops<Scalar>(b.S.rows(), [&](auto ops) {
+            decltype(ops)::target_minus(b, b.Rp, target, predictor, b.W);
+          });
           blk.adjoint(b.W, ws.rg[g], b.gl);
           b.rl = b.gl - b.rdl;
           if (b.rl.size() > 0) {
-            b.yl = b.Hll_llt.solve(b.rl);
-            ws.rg[g].noalias() -= b.Hul * b.yl;
+            b.yl = b.rl;
+            b.Hll_llt.solveInPlace(b.yl);
+            mul_sub(ws.rg[g], b.Hul, b.yl);
           }
         }
       });
@@ -388,59 +495,67 @@ Result run_ipm(const CoreProblem<Scalar>& prob, const Options& opt, const WarmSt
           auto& b = ws.blocks[j];
           const Block<Scalar>& blk = *prob.blocks[j];
           if (b.rl.size() > 0) {
-            b.dl = b.yl - b.HllInvHlu * ws.du[g];
+            b.dl = b.yl;
+            mul_sub(b.dl, b.HllInvHlu, ws.du[g]);
           } else {
             b.dl.resize(0);
           }
           blk.apply(ws.du[g], b.dl, b.dS);
           b.dS += b.Rp;
           // dZ = T - herm(S^-1 dS Z), T as above
-          b.dZ = b.Sinv * target - b.Z;
-          if (!predictor) {
-            b.tmp.noalias() = b.Sinv * b.dSa;
-            b.dZ.noalias() -= b.tmp * b.dZa;
-          }
-          b.tmp.noalias() = b.Sinv * b.dS;
-          b.dZ.noalias() -= b.tmp * b.Z;
+          with_block_ops<Scalar>(b.S.rows(), [&](auto ops) {
+            decltype(ops)::target_minus(b, b.dS, target, predictor, b.dZ);
+          });
           hermitian_part(b.dZ);
         }
       });
     };
-    auto step_lengths = [&](double& alpha_p, double& alpha_d) {
-      std::vector<double> sp(nb), sd(nb);
-      for_groups([&](int g) {
-        for (int j : prob.group_blocks[g]) {
-          auto& b = ws.blocks[j];
-          sp[j] = max_step<Scalar>(b.LS, b.dS, b.tmp);
-          sd[j] = max_step<Scalar>(b.LZ, b.dZ, b.tmp);
-        }
+    // min(cap, largest step to the boundary) over the blocks. A block whose S + cap_now dS
+    // passes a Cholesky test cannot lower the minimum below cap_now, so only blocks that fail it
+    // get the exact eigenvalue computation. cap_now starts at `cap` in every work unit (fixed
+    // units), so the minimum is the exact value of the limiting block whatever the thread count.
+    auto step_lengths = [&](double cap, double& alpha_p, double& alpha_d) {
+      std::vector<double> sp(units, cap), sd(units, cap);
+      parallel_for(units, threads, [&](int unit, int) {
+        if (!poll()) return;
+        const int end = std::min(ng, (unit + 1) * kChunk);
+        double ap_u = cap, ad_u = cap;
+        for (int g = unit * kChunk; g < end; ++g)
+          for (int j : prob.group_blocks[g]) {
+            auto& b = ws.blocks[j];
+            with_block_ops<Scalar>(b.S.rows(), [&](auto ops) {
+              using Ops = decltype(ops);
+              if (!Ops::definite_at(b.S, b.dS, ap_u)) ap_u = std::min(ap_u, Ops::max_step(b.LS, b.dS));
+              if (!Ops::definite_at(b.Z, b.dZ, ad_u)) ad_u = std::min(ad_u, Ops::max_step(b.LZ, b.dZ));
+            });
+          }
+        sp[unit] = ap_u;
+        sd[unit] = ad_u;
       });
-      alpha_p = alpha_d = std::numeric_limits<double>::infinity();
-      for (int j = 0; j < nb; ++j) {
-        alpha_p = std::min(alpha_p, sp[j]);
-        alpha_d = std::min(alpha_d, sd[j]);
+      alpha_p = alpha_d = cap;
+      for (int u = 0; u < units; ++u) {
+        alpha_p = std::min(alpha_p, sp[u]);
+        alpha_d = std::min(alpha_d, sd[u]);
       }
     };
 
     direction(true, 0.0);
     double app, adp;
-    step_lengths(app, adp);
-    app = std::min(1.0, app);
-    adp = std::min(1.0, adp);
+    step_lengths(1.0, app, adp);
     double sz_aff = 0;
     for (int j = 0; j < nb; ++j) {
       auto& b = ws.blocks[j];
       b.dSa = b.dS;
       b.dZa = b.dZ;
-      const Mat<Scalar> sa = b.S + app * b.dS;
-      const Mat<Scalar> za = b.Z + adp * b.dZ;
-      sz_aff += real_trace_product(sa, za);
+      // tr((S + a dS)(Z + d dZ)) expanded, without temporaries
+      sz_aff += real_trace_product(b.S, b.Z) + adp * real_trace_product(b.S, b.dZ) +
+                app * real_trace_product(b.dS, b.Z) + app * adp * real_trace_product(b.dS, b.dZ);
     }
     const double mu_aff = std::max(0.0, sz_aff / total_n);
     double sigma = std::pow(std::min(1.0, mu_aff / mu), 3);
     sigma = std::clamp(sigma, 0.0, 1.0);
     direction(false, sigma * mu);
-    step_lengths(ap, ad);
+    step_lengths(1.0 / opt.step_fraction, ap, ad);
     if (cancelled) {
       res.status = Status::Cancelled;
       break;
