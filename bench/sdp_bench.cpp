@@ -38,6 +38,7 @@ SyntheticOptions paper_options(int points, int freqs) {
   o.lpv = true;
   o.h2 = o.hinf = true;
   o.integral_action = true;
+  o.scale_blocks = true;  // as the design builds its steps
   return o;
 }
 
@@ -176,7 +177,13 @@ int main(int argc, char** argv) {
     o.threads = threads;
     o.max_iterations = std::getenv("ITERS") ? std::atoi(std::getenv("ITERS")) : 12;
     std::vector<double> at;
-    o.progress = [&](const IterationInfo& info) { at.push_back(info.elapsed_s); };
+    o.progress = [&](const IterationInfo& info) {
+      at.push_back(info.elapsed_s);
+      if (std::getenv("VERBOSE"))
+        std::printf("it %3d  p %.10g  d %.10g  pres %.1e  dres %.1e  gap %.1e  mu %.1e  ap %.3f  ad %.3f\n",
+                    info.iteration, info.primal_objective, info.dual_objective, info.primal_residual,
+                    info.dual_residual, info.gap, info.mu, info.step_primal, info.step_dual);
+    };
     const double t = now();
     const Result r = solve(inst.problem, o);
     std::printf("profile (%d threads): %d iterations, %.3f s, Newton %.3f s; first iteration done at %.3f s,"

@@ -187,6 +187,7 @@ void with_block_ops(Eigen::Index n, Fn&& fn) {
   }
 }
 
+constexpr int kStallWindow = 5;  // iterations without progress before a run counts as stalled
 constexpr int kChunk = 16;  // groups per work unit (fixed: determinism does not depend on threads)
 
 }  // namespace
@@ -327,6 +328,9 @@ Result run_ipm(const CoreProblem<Scalar>& prob, const Options& opt, const WarmSt
   ws.rd.resize(m);
   int it = 0;
   int bad_steps = 0;
+  double best_vals[5];
+  std::fill(std::begin(best_vals), std::end(best_vals), std::numeric_limits<double>::infinity());
+  int last_progress = 0;
   double ap = 0, ad = 0;
   for (;; ++it) {
     if (!poll()) {
@@ -419,6 +423,29 @@ Result run_ipm(const CoreProblem<Scalar>& prob, const Options& opt, const WarmSt
     if (it >= opt.max_iterations) {
       res.status = Status::IterationLimit;
       break;
+    }
+    // Stall: in kStallWindow iterations none of the gap, the residuals still above their
+    // tolerance and μ improved by 10 % on its best value (e.g. a dual step collapsed to ~1e-16
+    // while the primal takes full but empty steps). Stop instead of running to the limit.
+    {
+      // (and the infeasibility certificate ratio: an infeasible run converges in that alone)
+      const double cert = dobj_raw > 0 ? std::sqrt(az_sq) / dobj_raw : std::numeric_limits<double>::infinity();
+      const double vals[5] = {gap, pres, dres, mu, cert};
+      const double tols[5] = {opt.gap_tolerance, opt.feasibility_tolerance, opt.feasibility_tolerance, 0.0,
+                              opt.infeasibility_tolerance};
+      bool progress = it == 0;
+      for (int q = 0; q < 5; ++q) {
+        if (vals[q] > tols[q] && vals[q] < 0.9 * best_vals[q]) progress = true;
+        best_vals[q] = std::min(best_vals[q], vals[q]);
+      }
+      if (progress) {
+        last_progress = it;
+      } else if (it - last_progress >= kStallWindow) {
+        res.status = Status::NumericalTrouble;
+        res.message = "no progress in " + std::to_string(kStallWindow) + " iterations (last steps " +
+                      std::to_string(ap) + ", " + std::to_string(ad) + ")";
+        break;
+      }
     }
 
     // ---- Newton matrix ----------------------------------------------------------------------

@@ -1,6 +1,8 @@
 // Synthetic frequency-sampled synthesis instances (tests and benchmarks).
 #include "fdtune/engine/sdp/synthetic.h"
 
+#include <Eigen/SVD>
+
 #include "fdtune/engine/types.h"
 
 #include <cmath>
@@ -157,6 +159,20 @@ SyntheticInstance make_synthetic_instance(const SyntheticOptions& o) {
         const Eigen::MatrixXcd G11 = o.sensitivity_weight * Eigen::MatrixXcd::Identity(ny, ny);
         const Eigen::MatrixXcd G12 = -o.sensitivity_weight * P;
         blocks.push_back(make_lmi_block(LmiKind::Hinf, G11, G12, G22, Phic));
+      }
+      if (o.scale_blocks) {
+        const double phic_norm = Eigen::JacobiSVD<Eigen::MatrixXcd>(Phic).singularValues()(0);
+        const double sc = phic_norm > 0 && std::isfinite(phic_norm) ? 1.0 / phic_norm : 1.0;
+        for (LmiBlock& blk : blocks) {
+          const bool h2 = blk.kind == LmiKind::H2 && blk.weight > 0;
+          const double a = h2 ? std::sqrt(blk.weight) : 1.0;
+          if (h2) blk.weight = 1.0;
+          Eigen::VectorXd dsc(blk.nz + ny);
+          dsc.head(blk.nz).setConstant(a);
+          dsc.tail(ny).setConstant(sc);
+          blk.K = sc * (dsc.asDiagonal() * blk.K);
+          blk.F0 = dsc.asDiagonal() * blk.F0 * dsc.asDiagonal();
+        }
       }
       pt.samples.push_back(std::move(blocks));
     }

@@ -26,6 +26,9 @@ struct SyntheticOptions {
   /// If > 0, adds an H∞ block |w S|∞ ≤ 1 on the sensitivity S = (I + P K)^-1 with constant w;
   /// w > 1 asks |S| < 1 at every frequency, which Bode's integral forbids (infeasible instance).
   double sensitivity_weight = 0.0;
+  /// Congruence-scale every block as the design does (D F D, D = diag(√w I, I/σ̄(Φc)); the H2
+  /// objective weight moves into Γ): the same optimum, far better conditioned iterations.
+  bool scale_blocks = false;
   double sample_time = 1e-3;      ///< s
   unsigned seed = 1234;           ///< plant coupling directions
 };
