@@ -219,6 +219,15 @@ TEST(DesignSpec, RejectsBadFieldsNamingThem) {
   j["objectives"][1]["weight"]["factors"][0]["cutoff_rad_s"] = -3;
   EXPECT_NE(msg(j).find("objectives[1].weight.factors[0].cutoff_rad_s"), std::string::npos) << msg(j);
   j = base_spec(1);
+  j["solver"]["gap_tolerance"] = 0;
+  EXPECT_EQ(msg(j).rfind("solver.gap_tolerance:", 0), 0u) << msg(j);
+  j = base_spec(1);
+  j["solver"]["feasibility_tolerance"] = "tight";
+  EXPECT_EQ(msg(j).rfind("solver.feasibility_tolerance:", 0), 0u) << msg(j);
+  j = base_spec(1);
+  j["solver"]["gap_tolerance"] = 1e-9;
+  EXPECT_DOUBLE_EQ(parse_design_spec(j, ts).solver_gap_tolerance, 1e-9);
+  j = base_spec(1);
   j["typo"] = 1;
   EXPECT_EQ(msg(j).rfind("typo:", 0), 0u) << msg(j);
   j = base_spec(1);

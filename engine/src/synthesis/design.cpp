@@ -531,6 +531,8 @@ DesignResult design(const FrequencyResponseSet& frf, const DesignSpec& spec, con
   sdp::Options sopt;
   sopt.max_iterations = spec.solver_max_iterations;
   sopt.threads = spec.threads;
+  sopt.gap_tolerance = spec.solver_gap_tolerance;
+  sopt.feasibility_tolerance = spec.solver_feasibility_tolerance;
   sopt.cancel = options.cancel;
   double best = std::numeric_limits<double>::infinity();
   VectorXd best_x;

@@ -89,6 +89,10 @@ struct DesignSpec {
   int plant_unstable_poles = 0;  ///< open-loop unstable plant poles (Nyquist count; FRFs cannot tell)
   int solver_max_iterations = 100;
   int threads = 1;
+  /// Relative gap and residual tolerances of each convex step. 1e-7 is ample for a design
+  /// (its steps change the objective by percent) and stops before the last, stalling digits.
+  double solver_gap_tolerance = 1e-7;
+  double solver_feasibility_tolerance = 1e-7;
 };
 
 /// Parses and validates a spec; weights are built at `sample_time` (the FRF's, > 0). A file named
