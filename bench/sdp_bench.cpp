@@ -9,6 +9,7 @@
 #include <xmmintrin.h>
 
 #include <array>
+#include <cctype>
 #include <chrono>
 #include <cstdio>
 #include <cstdlib>
@@ -125,16 +126,20 @@ void side_by_side() {
 
 void scaling() {
   std::printf("### Scaling (15 points, 3x3, order 18, LPV, H2 + Hinf; frequencies per point varied; 2 threads;"
-              " first 5 iterations)\n\n");
-  std::printf("| blocks | iterations | wall time (s) | time / iteration (ms) | time / iteration / block (us) |\n");
-  std::printf("|---|---|---|---|---|\n");
+              " steady-state iterations 2-8, set-up and first iteration apart)\n\n");
+  std::printf("| blocks | set-up + first iteration (s) | time / iteration (ms) | time / iteration / block (us) |\n");
+  std::printf("|---|---|---|---|\n");
   for (int f : {50, 100, 200, 500, 1000}) {
     const SyntheticInstance inst = make_synthetic_instance(paper_options(15, f));
-    const Run run = timed_solve(inst.problem, 2, 5);
+    Options o;
+    o.threads = 2;
+    o.max_iterations = 8;
+    std::vector<double> at;
+    o.progress = [&](const IterationInfo& info) { at.push_back(info.elapsed_s); };
+    solve(inst.problem, o);
     const int blocks = 2 * 15 * f;
-    const double per_it = run.wall / std::max(1, run.r.iterations);
-    std::printf("| %d | %d | %.3f | %.2f | %.3f |\n", blocks, run.r.iterations, run.wall, 1e3 * per_it,
-                1e6 * per_it / blocks);
+    const double per_it = at.size() > 1 ? (at.back() - at.front()) / double(at.size() - 1) : 0.0;
+    std::printf("| %d | %.3f | %.2f | %.3f |\n", blocks, at.empty() ? 0.0 : at.front(), 1e3 * per_it, 1e6 * per_it / blocks);
     std::fflush(stdout);
   }
   std::printf("\n");
@@ -143,17 +148,30 @@ void scaling() {
 void sdpa_paper() {
   const SyntheticInstance inst = make_synthetic_instance(paper_options(15, 500));
   const std::string file = (std::filesystem::temp_directory_path() / "fdtune_bench_lifted.dat-s").string();
-  write_sdpa_file(file, to_sdpa_lifted(inst.problem), "fdtune bench: lifted paper-size problem");
+  const SdpaProblem lifted = to_sdpa_lifted(inst.problem);
+  write_sdpa_file(file, lifted, "fdtune bench: lifted paper-size problem");
   const Run st = timed_solve(inst.problem, 2);
   std::string out;
   const std::string result = file + ".out";
   const double wall = run_external("/usr/bin/sdpa -ds " + file + " -o " + result + " -pt 0", out);
   std::string text;
   run_external("cat " + result, text);
-  const double obj = parse_after(text, "objValPrimal");
-  std::printf("### Paper size against sdpa (lifted export)\n\n| solver | wall time (s) | ratio | optimum |\n|---|---|---|---|\n");
-  std::printf("| fdtune structured (2 threads) | %.3f | 1 | %.10g |\n", st.wall, st.r.objective);
-  std::printf("| sdpa 7 (lifted file) | %.1f | %.0f | %.10g |\n\n", wall, wall / st.wall, obj);
+  // sdpa minimises c^T x like the exported file; its "objValPrimal" is that value.
+  const double obj = parse_after(text, "objValPrimal") + lifted.objective_offset;
+  const double dobj = parse_after(text, "objValDual") + lifted.objective_offset;
+  std::string phase = "?";
+  if (const size_t pos = text.find("phase.value"); pos != std::string::npos) {
+    size_t a = text.find('=', pos);
+    a = a == std::string::npos ? pos : a + 1;
+    while (a < text.size() && text[a] == ' ') ++a;
+    size_t e = a;
+    while (e < text.size() && !std::isspace(static_cast<unsigned char>(text[e]))) ++e;
+    phase = text.substr(a, e - a);
+  }
+  std::printf("### Paper size against sdpa (lifted export)\n\n| solver | status | wall time (s) | ratio | primal objective | dual objective |\n|---|---|---|---|---|---|\n");
+  std::printf("| fdtune structured (2 threads) | %s | %.3f | 1 | %.10g | %.10g |\n", to_string(st.r.status).c_str(), st.wall,
+              st.r.objective, st.r.dual_objective);
+  std::printf("| sdpa 7 (lifted file) | %s | %.1f | %.0f | %.10g | %.10g |\n\n", phase.c_str(), wall, wall / st.wall, obj, dobj);
   std::filesystem::remove(file);
   std::filesystem::remove(result);
 }
