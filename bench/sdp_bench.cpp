@@ -1,12 +1,12 @@
 // Benchmarks of the structured interior-point solver (issue 4). Prints Markdown tables for
-// BENCHMARKS.md. Usage: bench_sdp [paper|paper1|paper2] [side] [scaling] [sdpa]
-// (default: paper side scaling; paper1/paper2 run the paper-size step with 1 or 2 threads only)
+// BENCHMARKS.md. Usage: bench_sdp [paper|paper1|paper2] [side] [scaling] [sdpa] [profile]
+// (default: paper side scaling; paper1/paper2 run the paper-size step with 1 or 2 threads only;
+// profile: a short paper-size run for perf, per-iteration time printed)
 #include "fdtune/engine/sdp/frequency_lmi.h"
 #include "fdtune/engine/sdp/sdpa_format.h"
 #include "fdtune/engine/sdp/synthetic.h"
 
 #include <sys/resource.h>
-#include <xmmintrin.h>
 
 #include <array>
 #include <cctype>
@@ -188,7 +188,7 @@ int main(int argc, char** argv) {
   if (what.count("scaling")) scaling();
   if (what.count("sdpa")) sdpa_paper();
   if (what.count("profile")) {
-    if (std::getenv("FTZ")) _mm_setcsr(_mm_getcsr() | 0x8040);  // flush denormals (experiment)  // a short paper-size run to profile: 1 thread, 8 iterations
+    // A short paper-size run to profile (perf): THREADS (default 1), ITERS (default 12), VERBOSE.
     const SyntheticInstance inst = make_synthetic_instance(paper_options(15, 500));
     const int threads = std::getenv("THREADS") ? std::atoi(std::getenv("THREADS")) : 1;
     Options o;

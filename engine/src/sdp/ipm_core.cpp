@@ -235,7 +235,7 @@ Result run_ipm(const CoreProblem<Scalar>& prob, const Options& opt, const WarmSt
     auto& b = ws.blocks[j];
     const int n = blk.size();
     total_n += n;
-    for (Mat<Scalar>* a : {&b.S, &b.Z, &b.Sinv, &b.LS, &b.LZ, &b.F0, &b.Rp, &b.dS, &b.dZ, &b.dSa, &b.dZa, &b.W, &b.tmp})
+    for (Mat<Scalar>* a : {&b.S, &b.Z, &b.Sinv, &b.LS, &b.LZ, &b.F0, &b.Rp, &b.dS, &b.dZ, &b.dSa, &b.dZa, &b.W})
       a->setZero(n, n);  // sized once: the iterations map them as fixed-size blocks
     b.l = Eigen::VectorXd::Zero(blk.num_local());
     if (warm && j < static_cast<int>(warm->local.size()) && warm->local[j].size() == blk.num_local())

@@ -15,20 +15,10 @@ namespace fdtune::sdp::detail {
 template <typename Scalar>
 using Mat = Eigen::Matrix<Scalar, Eigen::Dynamic, Eigen::Dynamic>;
 
-/// dst = a b, dst += a b, dst -= a b without aliasing. Small operands (the per-block work:
-/// every dimension ≤ 40) use Eigen's coefficient-based product, which skips the GEMM kernel's
-/// packing and blocking (several times faster at 6×6); larger ones use GEMM.
+/// dst -= a b without aliasing. Small operands (the per-block work: every dimension ≤ 40) use
+/// Eigen's coefficient-based product, which skips the GEMM kernel's packing and blocking; larger
+/// ones use GEMM.
 inline bool small_product(Eigen::Index m, Eigen::Index k, Eigen::Index n) { return m <= 40 && k <= 40 && n <= 40; }
-template <typename D, typename A, typename B>
-void mul_set(D&& dst, const A& a, const B& b) {
-  if (small_product(a.rows(), a.cols(), b.cols())) dst.noalias() = a.lazyProduct(b);
-  else dst.noalias() = a * b;
-}
-template <typename D, typename A, typename B>
-void mul_add(D&& dst, const A& a, const B& b) {
-  if (small_product(a.rows(), a.cols(), b.cols())) dst.noalias() += a.lazyProduct(b);
-  else dst.noalias() += a * b;
-}
 template <typename D, typename A, typename B>
 void mul_sub(D&& dst, const A& a, const B& b) {
   if (small_product(a.rows(), a.cols(), b.cols())) dst.noalias() -= a.lazyProduct(b);
@@ -89,7 +79,7 @@ struct CoreProblem {
 template <typename Scalar>
 struct Workspace {
   struct PerBlock {
-    Mat<Scalar> S, Z, Sinv, LS, LZ, F0, Rp, dS, dZ, dSa, dZa, W, tmp;  // LS, LZ: inverse Cholesky factors
+    Mat<Scalar> S, Z, Sinv, LS, LZ, F0, Rp, dS, dZ, dSa, dZa, W;  // LS, LZ: inverse Cholesky factors
     Eigen::VectorXd l, dl, rdl, gl, rl, yl;
     Eigen::MatrixXd Hul, Hll, HllInvHlu;
     Eigen::LLT<Eigen::MatrixXd> Hll_llt;
