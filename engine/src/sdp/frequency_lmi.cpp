@@ -25,40 +25,23 @@ class FrequencyBlock final : public Block<cd> {
  public:
   FrequencyBlock(const LmiBlock& b, int r, int q, bool gamma, int gamma_coord)
       : nz_(b.nz), q_(q), r_(r), n_(b.nz + q), K_(b.K), F0_(b.F0), gamma_(gamma), gcoord_(gamma_coord) {
+    // Extra directions of the top-left block as their few nonzeros: the Hermitian basis of Γ
+    // (diagonal, real and imaginary off-diagonal pairs), or γ I.
     if (b.kind == LmiKind::H2) {
       nl_ = nz_ * nz_;
       cost_ = Eigen::VectorXd::Zero(nl_);
       cost_.head(nz_).setConstant(b.weight);
-      for (int a = 0; a < nz_; ++a) {
-        Eigen::MatrixXcd G = Eigen::MatrixXcd::Zero(nz_, nz_);
-        G(a, a) = 1;
-        G_.push_back(G);
-      }
+      for (int a = 0; a < nz_; ++a) nonzeros_.push_back({{a, a, cd(1)}});
       for (int a = 0; a < nz_; ++a)
-        for (int c = a + 1; c < nz_; ++c) {
-          Eigen::MatrixXcd G = Eigen::MatrixXcd::Zero(nz_, nz_);
-          G(a, c) = G(c, a) = 1;
-          G_.push_back(G);
-        }
+        for (int c = a + 1; c < nz_; ++c) nonzeros_.push_back({{c, a, cd(1)}, {a, c, cd(1)}});
       for (int a = 0; a < nz_; ++a)
-        for (int c = a + 1; c < nz_; ++c) {
-          Eigen::MatrixXcd G = Eigen::MatrixXcd::Zero(nz_, nz_);
-          G(a, c) = cd(0, 1);
-          G(c, a) = cd(0, -1);
-          G_.push_back(G);
-        }
+        for (int c = a + 1; c < nz_; ++c) nonzeros_.push_back({{c, a, cd(0, -1)}, {a, c, cd(0, 1)}});
     } else if (gamma_) {
-      G_.push_back(Eigen::MatrixXcd::Identity(nz_, nz_));
+      std::vector<Nonzero> diag;
+      for (int a = 0; a < nz_; ++a) diag.push_back({a, a, cd(1)});
+      nonzeros_.push_back(diag);
     } else {
       F0_.topLeftCorner(nz_, nz_) += Eigen::MatrixXcd::Identity(nz_, nz_);
-    }
-    KH_ = K_.adjoint();
-    for (const Eigen::MatrixXcd& G : G_) {
-      std::vector<Nonzero> list;
-      for (int c = 0; c < nz_; ++c)
-        for (int a = 0; a < nz_; ++a)
-          if (G(a, c) != cd(0)) list.push_back({a, c, G(a, c)});
-      nonzeros_.push_back(list);
     }
   }
   int size() const override { return n_; }
@@ -242,21 +225,20 @@ class FrequencyBlock final : public Block<cd> {
     }
   }
 
-  int extras() const { return static_cast<int>(G_.size()); }
+  int extras() const { return static_cast<int>(nonzeros_.size()); }
   double extra_value(int s, const Eigen::VectorXd& u, const Eigen::VectorXd& l) const {
     return gamma_ ? u(gcoord_) : l(s);
   }
   int nz_, q_, r_, n_;
   int nl_ = 0;
-  Eigen::MatrixXcd K_, KH_, F0_;
+  Eigen::MatrixXcd K_, F0_;
   bool gamma_;
   int gcoord_;
   struct Nonzero {
     int a, c;
     cd g;
   };
-  std::vector<Eigen::MatrixXcd> G_;
-  std::vector<std::vector<Nonzero>> nonzeros_;
+  std::vector<std::vector<Nonzero>> nonzeros_;  ///< per extra direction: entries (row a, col c, value g)
   Eigen::VectorXd cost_;
 };
 
@@ -472,16 +454,20 @@ class FrequencyMap final : public CoordinateMap {
       }
       if (!placed) classes.push_back({pi});
     }
-    for (const auto& cl : classes)
+    for (const auto& cl : classes) {
+      std::vector<std::vector<Eigen::MatrixXd>> lam(q_);
+      std::vector<Eigen::MatrixXd> wts(q_);
+      for (int b = 0; b < q_; ++b) lift_basis(cl, b, lam[b], wts[b]);
       for (int b = 0; b < q_; ++b)
         for (int b2 = b; b2 < q_; ++b2) {
           Unit un;
           un.b = b;
           un.b2 = b2;
           un.points = cl;
-          Eigen::MatrixXd w1, w2;
-          lift_basis(cl, b, un.Lam1, w1);
-          lift_basis(cl, b2, un.Lam2, w2);
+          un.Lam1 = lam[b];
+          un.Lam2 = lam[b2];
+          const Eigen::MatrixXd& w1 = wts[b];
+          const Eigen::MatrixXd& w2 = wts[b2];
           const int n1 = static_cast<int>(un.Lam1.size()), n2 = static_cast<int>(un.Lam2.size());
           un.coef.resize(static_cast<Eigen::Index>(cl.size()), n1 * n2);
           for (int m = 0; m < n1; ++m)
@@ -506,6 +492,7 @@ class FrequencyMap final : public CoordinateMap {
           un.C.resize(n1 * n2);
           units_.push_back(std::move(un));
         }
+    }
   }
   const FrequencyLmiProblem& p_;
   int r_ = 0, q_ = 0, ntheta_ = 0, gdim_ = 0, ngroups_ = 0;

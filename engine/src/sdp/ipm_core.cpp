@@ -75,8 +75,9 @@ void hermitian_part(Mat<Scalar>& a) {
 
 /// The per-block matrix work of an iteration with the block size N known at compile time
 /// (N = Eigen::Dynamic for other sizes): fixed-size products and factorisations on the stack,
-/// several times faster than dynamic-size Eigen at 2×2 … 6×6. The workspace matrices are
-/// mapped in place (they are sized once, before the iterations).
+/// several times faster than dynamic-size Eigen at 2×2 … 6×6. Inputs are copied out of the
+/// workspace matrices and results written back through Maps (they are sized once, before the
+/// iterations).
 template <typename Scalar, int N>
 struct BlockOps {
   using F = Eigen::Matrix<Scalar, N, N>;
@@ -128,15 +129,15 @@ struct BlockOps {
     }
     return X;
   }
-  /// Inverse Cholesky factors LS = chol(S)^-1, LZ = chol(Z)^-1 and S^-1 = LS^H LS; false if S or
-  /// Z is not positive definite.
+  /// Inverse Cholesky factors LSinv = chol(S)^-1, LZinv = chol(Z)^-1 and S^-1 = LSinv^H LSinv;
+  /// false if S or Z is not positive definite.
   template <typename PB>
   static bool factor(PB& b) {
     F Ls, Lz;
     if (!cholesky(in(b.S), Ls) || !cholesky(in(b.Z), Lz)) return false;
     const F Xs = lower_inverse(Ls);
-    out(b.LS) = Xs;
-    out(b.LZ) = lower_inverse(Lz);
+    out(b.LSinv) = Xs;
+    out(b.LZinv) = lower_inverse(Lz);
     out(b.Sinv).noalias() = Xs.adjoint() * Xs;
     hermitian_part(b.Sinv);
     return true;
@@ -208,11 +209,16 @@ Result run_ipm(const CoreProblem<Scalar>& prob, const Options& opt, const WarmSt
     if (opt.cancel && opt.cancel->load(std::memory_order_relaxed)) cancelled.store(true);
     return !cancelled.load(std::memory_order_relaxed);
   };
-  auto for_groups = [&](const std::function<void(int)>& per_group) {
+  // Work units: fixed chunks of kChunk groups (the decomposition does not depend on threads).
+  auto for_units = [&](const std::function<void(int unit, int begin, int end)>& per_unit) {
     parallel_for(units, threads, [&](int unit, int) {
       if (!poll()) return;
-      const int end = std::min(ng, (unit + 1) * kChunk);
-      for (int g = unit * kChunk; g < end; ++g) per_group(g);
+      per_unit(unit, unit * kChunk, std::min(ng, (unit + 1) * kChunk));
+    });
+  };
+  auto for_groups = [&](const std::function<void(int)>& per_group) {
+    for_units([&](int, int begin, int end) {
+      for (int g = begin; g < end; ++g) per_group(g);
     });
   };
 
@@ -235,7 +241,7 @@ Result run_ipm(const CoreProblem<Scalar>& prob, const Options& opt, const WarmSt
     auto& b = ws.blocks[j];
     const int n = blk.size();
     total_n += n;
-    for (Mat<Scalar>* a : {&b.S, &b.Z, &b.Sinv, &b.LS, &b.LZ, &b.F0, &b.Rp, &b.dS, &b.dZ, &b.dSa, &b.dZa, &b.W})
+    for (Mat<Scalar>* a : {&b.S, &b.Z, &b.Sinv, &b.LSinv, &b.LZinv, &b.F0, &b.Rp, &b.dS, &b.dZ, &b.dSa, &b.dZa, &b.W})
       a->setZero(n, n);  // sized once: the iterations map them as fixed-size blocks
     b.l = Eigen::VectorXd::Zero(blk.num_local());
     if (warm && j < static_cast<int>(warm->local.size()) && warm->local[j].size() == blk.num_local())
@@ -543,17 +549,15 @@ Result run_ipm(const CoreProblem<Scalar>& prob, const Options& opt, const WarmSt
     // units), so the minimum is the exact value of the limiting block whatever the thread count.
     auto step_lengths = [&](double cap, double& alpha_p, double& alpha_d) {
       std::vector<double> sp(units, cap), sd(units, cap);
-      parallel_for(units, threads, [&](int unit, int) {
-        if (!poll()) return;
-        const int end = std::min(ng, (unit + 1) * kChunk);
+      for_units([&](int unit, int begin, int end) {
         double ap_u = cap, ad_u = cap;
-        for (int g = unit * kChunk; g < end; ++g)
+        for (int g = begin; g < end; ++g)
           for (int j : prob.group_blocks[g]) {
             auto& b = ws.blocks[j];
             with_block_ops<Scalar>(b.S.rows(), [&](auto ops) {
               using Ops = decltype(ops);
-              if (!Ops::definite_at(b.S, b.dS, ap_u)) ap_u = std::min(ap_u, Ops::max_step(b.LS, b.dS));
-              if (!Ops::definite_at(b.Z, b.dZ, ad_u)) ad_u = std::min(ad_u, Ops::max_step(b.LZ, b.dZ));
+              if (!Ops::definite_at(b.S, b.dS, ap_u)) ap_u = std::min(ap_u, Ops::max_step(b.LSinv, b.dS));
+              if (!Ops::definite_at(b.Z, b.dZ, ad_u)) ad_u = std::min(ad_u, Ops::max_step(b.LZinv, b.dZ));
             });
           }
         sp[unit] = ap_u;

@@ -79,7 +79,7 @@ struct CoreProblem {
 template <typename Scalar>
 struct Workspace {
   struct PerBlock {
-    Mat<Scalar> S, Z, Sinv, LS, LZ, F0, Rp, dS, dZ, dSa, dZa, W;  // LS, LZ: inverse Cholesky factors
+    Mat<Scalar> S, Z, Sinv, LSinv, LZinv, F0, Rp, dS, dZ, dSa, dZa, W;  // LSinv = chol(S)^-1, LZinv = chol(Z)^-1
     Eigen::VectorXd l, dl, rdl, gl, rl, yl;
     Eigen::MatrixXd Hul, Hll, HllInvHlu;
     Eigen::LLT<Eigen::MatrixXd> Hll_llt;
