@@ -11,6 +11,8 @@
 #include <gmock/gmock.h>
 #include <gtest/gtest.h>
 
+#include <algorithm>
+#include <cstdio>
 #include <cstdlib>
 #include <filesystem>
 #include <fstream>
@@ -158,6 +160,34 @@ TEST(SdpStructured, OneAndTwoThreadsGiveTheSameResult) {
   ASSERT_EQ(a.iterations, b.iterations);
   EXPECT_TRUE(test::CompareMatrices(a.x, b.x, 1e-10, test::Tolerance::Absolute));
   EXPECT_TRUE(test::CompareScalars(a.objective, b.objective, 1e-10));
+}
+
+TEST(SdpStructured, CongruenceScaledBlocksHaveTheSameOptimumAndFeasibleSet) {
+  SyntheticOptions o = opts(3, 3, 40, 3, true, true, true, true, 91);
+  const SyntheticInstance plain = make_synthetic_instance(o);
+  o.scale_blocks = true;
+  const SyntheticInstance scaled = make_synthetic_instance(o);
+  const Result a = solve(plain.problem), b = solve(scaled.problem);
+  ASSERT_EQ(a.status, Status::Optimal) << a.message;
+  ASSERT_EQ(b.status, Status::Optimal) << b.message;
+  std::printf("unscaled %.10g (%d iterations), scaled %.10g (%d iterations)\n", a.objective, a.iterations, b.objective,
+              b.iterations);
+  EXPECT_LE(std::abs(a.objective - b.objective), 1e-6 * std::max(1.0, std::abs(a.objective)))
+      << "unscaled " << a.objective << " scaled " << b.objective;
+  // The scaled solution satisfies the unscaled LMIs: the same x, and Γ = Γ'/w in each H2 block.
+  Result back = b;
+  size_t j = 0;
+  for (const auto& pt : plain.problem.points)
+    for (const auto& sample : pt.samples)
+      for (const LmiBlock& blk : sample) {
+        if (blk.kind == LmiKind::H2 && blk.weight > 0) back.local[j] = b.local[j] / blk.weight;
+        ++j;
+      }
+  ASSERT_EQ(j, back.local.size());
+  const std::vector<double> eig = scaled_min_eigenvalues(plain.problem, back);
+  const double worst = *std::min_element(eig.begin(), eig.end());
+  std::printf("worst scaled min eigenvalue of the unscaled blocks at the scaled solution: %.3g\n", worst);
+  EXPECT_GE(worst, -1e-8);
 }
 
 TEST(SdpStructured, WarmStartFromPreviousSolutionNeedsFewerIterations) {

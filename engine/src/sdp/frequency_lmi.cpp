@@ -600,6 +600,18 @@ void check_finite(const Eigen::MatrixXcd& M, const std::string& field) {
 
 }  // namespace
 
+void scale_lmi_block(LmiBlock& blk, double phi_c_norm) {
+  const double sc = phi_c_norm > 0 && std::isfinite(phi_c_norm) ? 1.0 / phi_c_norm : 1.0;
+  const bool h2 = blk.kind == LmiKind::H2 && blk.weight > 0;
+  const double a = h2 ? std::sqrt(blk.weight) : 1.0;
+  if (h2) blk.weight = 1.0;
+  Eigen::VectorXd dsc(blk.F0.rows());
+  dsc.head(blk.nz).setConstant(a);
+  dsc.tail(blk.F0.rows() - blk.nz).setConstant(sc);
+  blk.K = sc * (dsc.asDiagonal() * blk.K);
+  blk.F0 = dsc.asDiagonal() * blk.F0 * dsc.asDiagonal();
+}
+
 LmiBlock make_lmi_block(LmiKind kind, const Eigen::MatrixXcd& G11, const Eigen::MatrixXcd& G12,
                         const Eigen::MatrixXcd& G22, const Eigen::MatrixXcd& Phi_c, double weight) {
   const Eigen::Index nz = G11.rows(), ny = G11.cols(), nu = G12.cols();

@@ -162,17 +162,7 @@ SyntheticInstance make_synthetic_instance(const SyntheticOptions& o) {
       }
       if (o.scale_blocks) {
         const double phic_norm = Eigen::JacobiSVD<Eigen::MatrixXcd>(Phic).singularValues()(0);
-        const double sc = phic_norm > 0 && std::isfinite(phic_norm) ? 1.0 / phic_norm : 1.0;
-        for (LmiBlock& blk : blocks) {
-          const bool h2 = blk.kind == LmiKind::H2 && blk.weight > 0;
-          const double a = h2 ? std::sqrt(blk.weight) : 1.0;
-          if (h2) blk.weight = 1.0;
-          Eigen::VectorXd dsc(blk.nz + ny);
-          dsc.head(blk.nz).setConstant(a);
-          dsc.tail(ny).setConstant(sc);
-          blk.K = sc * (dsc.asDiagonal() * blk.K);
-          blk.F0 = dsc.asDiagonal() * blk.F0 * dsc.asDiagonal();
-        }
+        for (LmiBlock& blk : blocks) scale_lmi_block(blk, phic_norm);
       }
       pt.samples.push_back(std::move(blocks));
     }

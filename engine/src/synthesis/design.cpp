@@ -142,13 +142,10 @@ sdp::FrequencyLmiProblem build_problem(const Parametrization& par, const VectorX
       const MatrixXcd G22 = st.feedforward ? MatrixXcd::Zero(nin, nout) : MatrixXcd(-s.P);
       const MatrixXcd Phic = U.bottomRows(nin) - G22 * U.topRows(nout);
       const cd delay = std::pow(s.z, -st.preview);
-      // Congruence scaling D = diag(a I_nz, s I_ny) of every block (D F D ⪰ 0 ⇔ F ⪰ 0): s = 1/σ̄(Φc)
-      // brings Q to order one at every frequency (Φc → 0 towards z = 1 with integral action), and
-      // for H2 blocks a = √w turns the local variable into Γ' = w Γ with unit objective weight
-      // (w tr Γ = tr Γ'). Without it the quadrature weights and |Φc| span many decades and the
-      // interior-point iterations stall at a dual residual near 1e-5.
+      // Every block is congruence-scaled (sdp::scale_lmi_block): Φc → 0 towards z = 1 with integral
+      // action and the quadrature weights span decades; unscaled, the iterations stall at a dual
+      // residual near 1e-5.
       const double phic_norm = sigma_max(Phic);
-      const double sc = phic_norm > 0 && std::isfinite(phic_norm) ? 1.0 / phic_norm : 1.0;
       std::vector<sdp::LmiBlock> blocks;
       for (size_t o = 0; o < st.objectives->size(); ++o) {
         const Objective& ob = (*st.objectives)[o];
@@ -161,13 +158,7 @@ sdp::FrequencyLmiProblem build_problem(const Parametrization& par, const VectorX
         }
         const double w = h2 ? quad(static_cast<Eigen::Index>(k)) * h2_scale / np : 0.0;
         sdp::LmiBlock blk = sdp::make_lmi_block(h2 ? sdp::LmiKind::H2 : sdp::LmiKind::Hinf, G11, G12, G22, Phic, w);
-        const double a = h2 && w > 0 ? std::sqrt(w) : 1.0;
-        if (h2 && w > 0) blk.weight = 1.0;
-        VectorXd dsc(blk.nz + nin);
-        dsc.head(blk.nz).setConstant(a);
-        dsc.tail(nin).setConstant(sc);
-        blk.K = sc * (dsc.asDiagonal() * blk.K);
-        blk.F0 = dsc.asDiagonal() * blk.F0 * dsc.asDiagonal();
+        sdp::scale_lmi_block(blk, phic_norm);
         blocks.push_back(std::move(blk));
       }
       prob.points[p].samples.push_back(std::move(blocks));

@@ -37,6 +37,12 @@ struct LmiBlock {
 LmiBlock make_lmi_block(LmiKind kind, const Eigen::MatrixXcd& G11, const Eigen::MatrixXcd& G12,
                         const Eigen::MatrixXcd& G22, const Eigen::MatrixXcd& Phi_c, double weight = 0.0);
 
+/// Congruence scaling D F D ⪰ 0 ⇔ F ⪰ 0 with D = diag(a I_nz, s I_ny), s = 1/phi_c_norm (σ̄(Φc);
+/// 1 if not positive and finite) and, for an H2 block with weight w > 0, a = √w and the weight set
+/// to 1 (w tr Γ = tr Γ' with Γ' = wΓ). Same feasible set and optimum; Q comes to order one at
+/// every frequency, which the interior-point iterations need on dense grids.
+void scale_lmi_block(LmiBlock& block, double phi_c_norm);
+
 struct FrequencyLmiProblem {
   int nu = 0, ny = 0;              ///< X is nu × ny, Y is ny × ny
   std::vector<int> column_params;  ///< d_b for each of the ny columns
