@@ -27,8 +27,9 @@ option(FDTUNE_BUILD_BENCH "Build the benchmark programs (use Release)" ON)
 # must run where they are copied to (the Docker image); scripts/bench.sh turns it on.
 option(FDTUNE_NATIVE "Compile with -march=native (benchmark builds)" OFF)
 if(FDTUNE_NATIVE)
-  # GCC 12's own AVX-512 intrinsic headers trip -Wmaybe-uninitialized inside Eigen (`__Y = __Y`).
-  add_compile_options(-march=native -Wno-maybe-uninitialized)
+  # GCC 12's own AVX-512 intrinsic headers trip -W(maybe-)uninitialized inside Eigen (`__Y = __Y`
+  # in _mm512_undefined_pd).
+  add_compile_options(-march=native -Wno-maybe-uninitialized -Wno-uninitialized)
 endif()
 
 # Warning flags live on an interface target that every fdtune target links, not globally.

@@ -162,6 +162,26 @@ TEST(SdpStructured, OneAndTwoThreadsGiveTheSameResult) {
   EXPECT_TRUE(test::CompareScalars(a.objective, b.objective, 1e-10));
 }
 
+TEST(SdpStructured, BatchedKernelsAgreeWithTheBlockByBlockPath) {
+  // The SIMD batches (one lane per sample) and the per-block reference path compute the same
+  // formulas in another order: same iterations, optimum to rounding. 3×3 and SISO shapes, the
+  // min-γ form, and a sample count that leaves a partial batch.
+  for (const SyntheticOptions& o : {opts(3, 2, 21, 2, true, true, true, true, 91), opts(1, 3, 29, 4, true, true, true, true, 92)})
+    for (bool gamma : {false, true}) {
+      SyntheticInstance inst = make_synthetic_instance(o);
+      inst.problem.minimize_gamma = gamma;
+      Options batched, reference;
+      reference.batched = false;
+      const Result a = solve(inst.problem, batched), b = solve(inst.problem, reference);
+      SCOPED_TRACE("outputs " + std::to_string(o.outputs) + (gamma ? ", min-gamma" : ""));
+      ASSERT_EQ(a.status, Status::Optimal) << a.message;
+      ASSERT_EQ(b.status, Status::Optimal) << b.message;
+      EXPECT_EQ(a.iterations, b.iterations);
+      EXPECT_TRUE(test::CompareScalars(a.objective, b.objective, 1e-9, 1e-9));
+      EXPECT_TRUE(test::CompareMatrices(a.x, b.x, 1e-6 * (1 + b.x.norm()), test::Tolerance::Absolute));
+    }
+}
+
 TEST(SdpStructured, CongruenceScaledBlocksHaveTheSameOptimumAndFeasibleSet) {
   SyntheticOptions o = opts(3, 3, 40, 3, true, true, true, true, 91);
   const SyntheticInstance plain = make_synthetic_instance(o);

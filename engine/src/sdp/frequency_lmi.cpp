@@ -2,14 +2,17 @@
 #include "fdtune/engine/sdp/frequency_lmi.h"
 
 #include "fdtune/engine/types.h"
+#include "frequency_batch.h"
 #include "ipm_core.h"
 
 #include <Eigen/Eigenvalues>
 #include <Eigen/QR>
 
+#include <algorithm>
 #include <cmath>
 #include <memory>
 #include <string>
+#include <vector>
 
 namespace fdtune::sdp {
 namespace {
@@ -17,6 +20,8 @@ namespace {
 using cd = std::complex<double>;
 using detail::Block;
 using detail::CoordinateMap;
+namespace batch = detail::batch;
+namespace lanes = detail::lanes;
 
 // ---------------------------------------------------------------------------------------------
 /// F = F0 + T11 + [0 | K U] + [0 | K U]^H. Group coordinates u = [vec Re U; vec Im U] (+ γ).
@@ -46,6 +51,11 @@ class FrequencyBlock final : public Block<cd> {
   }
   int size() const override { return n_; }
   int num_local() const override { return nl_; }
+  int rows() const { return r_; }
+  int cols() const { return q_; }
+  bool gamma() const { return gamma_; }
+  const cd* K_data() const { return K_.data(); }
+  const batch::Extras& extras_list() const { return nonzeros_; }
   const Eigen::VectorXd& local_cost() const override { return cost_; }
 
   void value(const Eigen::VectorXd& u, const Eigen::VectorXd& l, Eigen::MatrixXcd& F) const override {
@@ -234,12 +244,125 @@ class FrequencyBlock final : public Block<cd> {
   Eigen::MatrixXcd K_, F0_;
   bool gamma_;
   int gcoord_;
-  struct Nonzero {
-    int a, c;
-    cd g;
-  };
-  std::vector<std::vector<Nonzero>> nonzeros_;  ///< per extra direction: entries (row a, col c, value g)
+  using Nonzero = batch::Nonzero;
+  batch::Extras nonzeros_;  ///< per extra direction: entries (row a, col c, value g)
   Eigen::VectorXd cost_;
+};
+
+// ---------------------------------------------------------------------------------------------
+/// Batched kernels over kBatch consecutive samples whose blocks have the same structure (the
+/// samples of one operating point): one SIMD lane per sample.
+class FrequencyKernels final : public detail::BatchKernels<cd> {
+ public:
+  FrequencyKernels(const std::vector<std::unique_ptr<FrequencyBlock>>& blocks,
+                   const std::vector<std::vector<int>>& group_blocks)
+      : blocks_(blocks), groups_(group_blocks) {
+    const int ng = static_cast<int>(groups_.size());
+    for (int g0 = 0; g0 < ng; g0 += kBatch) shape_.push_back(classify(g0, std::min(kBatch, ng - g0)));
+  }
+  bool schur(detail::Workspace<cd>& ws, std::vector<Eigen::MatrixXd>& Hg, int g0, int count,
+             std::vector<char>& ok) const override {
+    if (g0 % kBatch != 0) return false;
+    switch (shape_[g0 / kBatch]) {
+      case 663: schur_t<6, 6, 3>(ws, Hg, g0, count, ok); return true;
+      case 221: schur_t<2, 2, 1>(ws, Hg, g0, count, ok); return true;
+      case 321: schur_t<3, 2, 1>(ws, Hg, g0, count, ok); return true;
+      case 421: schur_t<4, 2, 1>(ws, Hg, g0, count, ok); return true;
+      default: return false;
+    }
+  }
+
+ private:
+  /// n·100 + r·10 + q if every group of the batch has blocks of the same kinds and one of the
+  /// compiled shapes, else 0.
+  int classify(int g0, int count) const {
+    const std::vector<int>& first = groups_[g0];
+    if (first.empty()) return 0;
+    const FrequencyBlock& b0 = *blocks_[first[0]];
+    for (int g = g0; g < g0 + count; ++g) {
+      if (groups_[g].size() != first.size()) return 0;
+      for (size_t p = 0; p < first.size(); ++p) {
+        const FrequencyBlock& a = *blocks_[first[p]];
+        const FrequencyBlock& b = *blocks_[groups_[g][p]];
+        if (a.size() != b.size() || a.rows() != b.rows() || a.cols() != b.cols() || a.num_local() != b.num_local() ||
+            a.gamma() != b.gamma() || a.rows() != b0.rows() || a.cols() != b0.cols())
+          return 0;
+        const int nz = a.size() - a.cols();
+        if (a.num_local() != 0 && a.num_local() != nz * nz) return 0;
+      }
+    }
+    const int code = b0.size() * 100 + b0.rows() * 10 + b0.cols();
+    for (size_t p = 0; p < first.size(); ++p)
+      if (blocks_[first[p]]->size() * 100 + b0.rows() * 10 + b0.cols() != code) return 0;
+    return (code == 663 || code == 221 || code == 321 || code == 421) ? code : 0;
+  }
+  template <int N, int R, int Q>
+  void schur_t(detail::Workspace<cd>& ws, std::vector<Eigen::MatrixXd>& Hg, int g0, int count,
+               std::vector<char>& ok) const {
+    using S = batch::FrequencySchur<N, R, Q>;
+    constexpr int RQ = S::RQ, D2 = S::D2, NE = S::NE;
+    using lanes::kLanes;
+    thread_local std::unique_ptr<typename S::Acc> accp;
+    if (!accp) accp = std::make_unique<typename S::Acc>();
+    typename S::Acc& acc = *accp;
+    acc.set_zero();
+    const std::vector<int>& first = groups_[g0];
+    const bool gamma = blocks_[first[0]]->gamma();
+    const int gdim = D2 + (gamma ? 1 : 0);
+    auto lane_block = [&](int l, size_t p) { return groups_[g0 + std::min(l, count - 1)][p]; };
+    for (size_t p = 0; p < first.size(); ++p) {
+      const cd *si[kLanes], *z[kLanes], *k[kLanes];
+      for (int l = 0; l < kLanes; ++l) {
+        const int j = lane_block(l, p);
+        si[l] = ws.blocks[j].Sinv.data();
+        z[l] = ws.blocks[j].Z.data();
+        k[l] = blocks_[j]->K_data();
+      }
+      lanes::CMat<N, N> Si, Z;
+      lanes::CMat<N, R> K;
+      batch::gather(Si, si);
+      batch::gather(Z, z);
+      batch::gather(K, k);
+      const FrequencyBlock& b0 = *blocks_[first[p]];
+      if (b0.num_local() == 0) {
+        S::add(Si, Z, K, b0.extras_list(), gamma, acc, nullptr, nullptr);
+        continue;
+      }
+      lanes::RMat<D2, NE> cross;
+      lanes::RMat<NE, NE> Hll;
+      lanes::RMat<NE, D2> Y;
+      S::add(Si, Z, K, b0.extras_list(), false, acc, &cross, &Hll);
+      bool okl[kLanes];
+      std::fill(okl, okl + kLanes, true);
+      S::eliminate(Hll, cross, Y, acc, okl);
+      for (int l = 0; l < count; ++l) {
+        const int j = lane_block(l, p);
+        auto& pb = ws.blocks[j];
+        if (!okl[l]) ok[j] = 0;
+        pb.Hul.resize(gdim, NE);
+        pb.HllInvHlu.resize(NE, gdim);
+        pb.HllL.resize(NE, NE);
+        for (int s = 0; s < NE; ++s) {
+          for (int t = 0; t < D2; ++t) {
+            pb.Hul(t, s) = cross(t, s)[l];
+            pb.HllInvHlu(s, t) = Y(s, t)[l];
+          }
+          for (int a = 0; a < NE; ++a) pb.HllL(a, s) = Hll(a, s)[l];
+        }
+      }
+    }
+    for (int l = 0; l < count; ++l) {
+      Eigen::MatrixXd& H = Hg[g0 + l];
+      H.resize(gdim, gdim);
+      for (int c = 0; c < gdim; ++c)
+        for (int r = 0; r < gdim; ++r) H(r, c) = acc(r, c)[l];
+      for (int s = 0; s < RQ; ++s)  // H(Re_t, Im_s) = H(Im_s, Re_t)
+        for (int t = 0; t < RQ; ++t) H(t, RQ + s) = acc(RQ + s, t)[l];
+    }
+  }
+  const std::vector<std::unique_ptr<FrequencyBlock>>& blocks_;
+  const std::vector<std::vector<int>>& groups_;
+  std::vector<int> shape_;  ///< per batch: its shape code, 0 if it runs block by block
 };
 
 // ---------------------------------------------------------------------------------------------
@@ -351,25 +474,32 @@ class FrequencyMap final : public CoordinateMap {
       const Unit& un = units_[unit];
       const int nm = static_cast<int>(un.coef.cols());
       const int rows = static_cast<int>(un.Gm.rows());
-      for (int mn = 0; mn < nm; ++mn) un.Hm[mn].setZero(r_ * r_, rows);  // transposed: contiguous writes
-      for (size_t gp = 0; gp < un.points.size(); ++gp) {
-        const int pi = un.points[gp];
-        const int K = static_cast<int>(p_.points[pi].samples.size());
-        for (int k = 0; k < K; ++k) {
-          const Eigen::MatrixXd& Hk = Hu[first_[pi] + k];
-          for (int s = 0; s < 2; ++s)
-            for (int s2 = 0; s2 < 2; ++s2) {
-              const int row = 4 * k + 2 * s + s2;
+      const int r2 = r_ * r_;
+      for (int mn = 0; mn < nm; ++mn) un.Hm[mn].resize(r2, rows);  // transposed: contiguous writes
+      // Frequency by frequency, the points' Hessians summed into the 4·nm columns of that
+      // frequency (in cache), so the moment matrices are written once.
+      const int K = static_cast<int>(p_.points[un.points[0]].samples.size());
+      thread_local std::vector<double> buf;
+      buf.resize(static_cast<size_t>(nm) * 4 * r2);
+      for (int k = 0; k < K; ++k) {
+        std::fill(buf.begin(), buf.end(), 0.0);
+        for (size_t gp = 0; gp < un.points.size(); ++gp) {
+          const Eigen::MatrixXd& Hk = Hu[first_[un.points[gp]] + k];
+          for (int ss = 0; ss < 4; ++ss) {
+            const int s = ss / 2, s2 = ss % 2;
+            for (int i2 = 0; i2 < r_; ++i2) {
+              const double* in = &Hk(s * rq + r_ * un.b, s2 * rq + i2 + r_ * un.b2);
               for (int mn = 0; mn < nm; ++mn) {
-                const double w = un.coef(gp, mn);
-                double* out = un.Hm[mn].col(row).data();
-                for (int i2 = 0; i2 < r_; ++i2) {
-                  const double* in = &Hk(s * rq + r_ * un.b, s2 * rq + i2 + r_ * un.b2);
-                  for (int i = 0; i < r_; ++i) out[i + r_ * i2] += w * in[i];
-                }
+                const double w = un.coef(static_cast<Eigen::Index>(gp), mn);
+                double* out = buf.data() + (mn * 4 + ss) * r2 + r_ * i2;
+                for (int i = 0; i < r_; ++i) out[i] += w * in[i];
               }
             }
+          }
         }
+        for (int mn = 0; mn < nm; ++mn)
+          for (int ss = 0; ss < 4; ++ss)
+            std::copy_n(buf.data() + (mn * 4 + ss) * r2, r2, un.Hm[mn].col(4 * k + ss).data());
       }
       for (int mn = 0; mn < nm; ++mn) un.C[mn].noalias() = un.Hm[mn] * un.Gm;  // (i,i') × (c,c')
     });
@@ -560,12 +690,13 @@ struct Built {
   std::unique_ptr<FrequencyMap> map;
   std::unique_ptr<NullSpaceMap> reduced;
   std::vector<std::unique_ptr<FrequencyBlock>> blocks;
+  std::unique_ptr<FrequencyKernels> kernels;
   detail::CoreProblem<cd> core;
   Eigen::MatrixXd N;
   Eigen::VectorXd xp, c_theta;
 };
 
-void build(const FrequencyLmiProblem& p, Built& B) {
+void build(const FrequencyLmiProblem& p, Built& B, bool batched = false) {
   B.map = std::make_unique<FrequencyMap>(p);
   const int ntheta = B.map->num_shared();
   const int r = p.nu + p.ny, q = p.ny;
@@ -582,6 +713,10 @@ void build(const FrequencyLmiProblem& p, Built& B) {
       B.core.group_blocks.push_back(ids);
       ++g;
     }
+  if (batched) {
+    B.kernels = std::make_unique<FrequencyKernels>(B.blocks, B.core.group_blocks);
+    B.core.batch = B.kernels.get();
+  }
   nullspace(p, ntheta, B.N, B.xp);
   B.c_theta = Eigen::VectorXd::Zero(ntheta);
   if (p.minimize_gamma) B.c_theta(ntheta - 1) = 1.0;
@@ -701,7 +836,7 @@ void validate(const FrequencyLmiProblem& p) {
 Result solve(const FrequencyLmiProblem& p, const Options& options, const WarmStart* warm) {
   validate(p);
   Built B;
-  build(p, B);
+  build(p, B, options.batched);
   WarmStart w;
   const WarmStart* wp = nullptr;
   if (warm && warm->x.size() > 0) {

@@ -5,6 +5,7 @@
 #include <Eigen/Eigenvalues>
 
 #include <algorithm>
+#include <array>
 #include <atomic>
 #include <chrono>
 #include <cmath>
@@ -142,7 +143,7 @@ struct BlockOps {
     hermitian_part(b.Sinv);
     return true;
   }
-  /// dst = target S^-1 - Z - S^-1 A Z [- S^-1 dSa dZa] with A = Rp (for W) or dS (for dZ).
+  /// dst = target S^-1 - Z - S^-1 A Z [- S^-1 dSa dZa] (W, with A = Rp).
   template <typename PB>
   static void target_minus(PB& b, const Mat<Scalar>& A, double target, bool predictor, Mat<Scalar>& dst) {
     const auto Sinv = in(b.Sinv);
@@ -154,6 +155,14 @@ struct BlockOps {
       t.noalias() = Sinv * in(b.dSa);
       d.noalias() -= t * in(b.dZa);
     }
+    out(dst) = d;
+  }
+  /// dst = W - S^-1 A Z (the dual direction from W = T - S^-1 Rp Z and A = dS - Rp).
+  template <typename PB>
+  static void w_minus(PB& b, const Mat<Scalar>& A, Mat<Scalar>& dst) {
+    const F t = in(b.Sinv) * in(A);
+    F d = in(b.W);
+    d.noalias() -= t * in(b.Z);
     out(dst) = d;
   }
   /// Whether A + alpha D is positive definite (Cholesky test).
@@ -188,6 +197,13 @@ void with_block_ops(Eigen::Index n, Fn&& fn) {
   }
 }
 
+/// y ← H_ll^-1 y from the block's Cholesky factor.
+template <typename PB, typename M>
+void solve_hll(const PB& b, M& y) {
+  b.HllL.template triangularView<Eigen::Lower>().solveInPlace(y);
+  b.HllL.transpose().template triangularView<Eigen::Upper>().solveInPlace(y);
+}
+
 constexpr int kStallWindow = 5;  // iterations without progress before a run counts as stalled
 constexpr int kChunk = 16;  // groups per work unit (fixed: determinism does not depend on threads)
 
@@ -214,6 +230,12 @@ Result run_ipm(const CoreProblem<Scalar>& prob, const Options& opt, const WarmSt
     parallel_for(units, threads, [&](int unit, int) {
       if (!poll()) return;
       per_unit(unit, unit * kChunk, std::min(ng, (unit + 1) * kChunk));
+    });
+  };
+  auto for_blocks = [&](const std::function<void(int unit, int block)>& per_block) {
+    for_units([&](int unit, int begin, int end) {
+      for (int g = begin; g < end; ++g)
+        for (int j : prob.group_blocks[g]) per_block(unit, j);
     });
   };
   auto for_groups = [&](const std::function<void(int)>& per_group) {
@@ -381,14 +403,31 @@ Result run_ipm(const CoreProblem<Scalar>& prob, const Options& opt, const WarmSt
     ws.rd = prob.c - ws.grad;
     double pobj = prob.c.dot(ws.x) + prob.offset, dobj_raw = 0, rp_sq = 0, rd_sq = ws.rd.squaredNorm(), sz = 0;
     double az_sq = ws.grad.squaredNorm();
-    for (int j = 0; j < nb; ++j) {
-      const auto& b = ws.blocks[j];
-      pobj += prob.blocks[j]->local_cost().dot(b.l);
-      dobj_raw -= real_trace_product(b.F0, b.Z);
-      rp_sq += b.Rp.squaredNorm();
-      rd_sq += b.rdl.squaredNorm();
-      az_sq += b.gl.squaredNorm();
-      sz += real_trace_product(b.S, b.Z);
+    {
+      enum { kCost, kF0Z, kRp, kRdl, kGl, kSZ, kSums };
+      std::vector<std::array<double, kSums>> part(units);
+      for_blocks([&](int unit, int j) {
+        const auto& b = ws.blocks[j];
+        auto& q = part[unit];
+        q[kCost] += prob.blocks[j]->local_cost().dot(b.l);
+        q[kF0Z] -= real_trace_product(b.F0, b.Z);
+        q[kRp] += b.Rp.squaredNorm();
+        q[kRdl] += b.rdl.squaredNorm();
+        q[kGl] += b.gl.squaredNorm();
+        q[kSZ] += real_trace_product(b.S, b.Z);
+      });
+      for (const auto& q : part) {
+        pobj += q[kCost];
+        dobj_raw += q[kF0Z];
+        rp_sq += q[kRp];
+        rd_sq += q[kRdl];
+        az_sq += q[kGl];
+        sz += q[kSZ];
+      }
+    }
+    if (cancelled) {  // the sums above are partial
+      res.status = Status::Cancelled;
+      break;
     }
     const double dobj = dobj_raw + prob.offset;
     const double mu = sz / total_n;
@@ -457,20 +496,29 @@ Result run_ipm(const CoreProblem<Scalar>& prob, const Options& opt, const WarmSt
     // ---- Newton matrix ----------------------------------------------------------------------
     const auto tn = Clock::now();
     std::vector<char> hll_ok(nb, 1);
-    for_groups([&](int g) {
-      ws.Hg[g].setZero();
-      for (int j : prob.group_blocks[g]) {
-        auto& b = ws.blocks[j];
-        prob.blocks[j]->schur(b.Sinv, b.Z, ws.Hg[g], b.Hul, b.Hll);
-        if (b.Hll.rows() > 0) {
-          b.Hll_llt.compute(b.Hll);
-          if (b.Hll_llt.info() != Eigen::Success) {
-            hll_ok[j] = 0;
-            continue;
+    constexpr int kBatch = BatchKernels<Scalar>::kBatch;
+    static_assert(kChunk % kBatch == 0, "work units hold whole batches");
+    for_units([&](int, int begin, int end) {
+      for (int g0 = begin; g0 < end; g0 += kBatch) {
+        const int count = std::min(kBatch, end - g0);
+        if (prob.batch && prob.batch->schur(ws, ws.Hg, g0, count, hll_ok)) continue;
+        for (int g = g0; g < g0 + count; ++g) {
+          ws.Hg[g].setZero();
+          for (int j : prob.group_blocks[g]) {
+            auto& b = ws.blocks[j];
+            prob.blocks[j]->schur(b.Sinv, b.Z, ws.Hg[g], b.Hul, b.Hll);
+            if (b.Hll.rows() > 0) {
+              Eigen::LLT<Eigen::MatrixXd> llt(b.Hll);
+              if (llt.info() != Eigen::Success) {
+                hll_ok[j] = 0;
+                continue;
+              }
+              b.HllL = llt.matrixL();
+              b.HllInvHlu = b.Hul.transpose();
+              solve_hll(b, b.HllInvHlu);
+              mul_sub(ws.Hg[g], b.Hul, b.HllInvHlu);
+            }
           }
-          b.HllInvHlu = b.Hul.transpose();
-          b.Hll_llt.solveInPlace(b.HllInvHlu);
-          mul_sub(ws.Hg[g], b.Hul, b.HllInvHlu);
         }
       }
     });
@@ -514,7 +562,7 @@ Result run_ipm(const CoreProblem<Scalar>& prob, const Options& opt, const WarmSt
           b.rl = b.gl - b.rdl;
           if (b.rl.size() > 0) {
             b.yl = b.rl;
-            b.Hll_llt.solveInPlace(b.yl);
+            solve_hll(b, b.yl);
             mul_sub(ws.rg[g], b.Hul, b.yl);
           }
         }
@@ -533,12 +581,10 @@ Result run_ipm(const CoreProblem<Scalar>& prob, const Options& opt, const WarmSt
           } else {
             b.dl.resize(0);
           }
+          // dS = A + Rp, A = the linear part at (du, dl); dZ = herm(T - S^-1 dS Z) = herm(W - S^-1 A Z)
           blk.apply(ws.du[g], b.dl, b.dS);
+          with_block_ops<Scalar>(b.S.rows(), [&](auto ops) { decltype(ops)::w_minus(b, b.dS, b.dZ); });
           b.dS += b.Rp;
-          // dZ = T - herm(S^-1 dS Z), T as above
-          with_block_ops<Scalar>(b.S.rows(), [&](auto ops) {
-            decltype(ops)::target_minus(b, b.dS, target, predictor, b.dZ);
-          });
           hermitian_part(b.dZ);
         }
       });
@@ -574,13 +620,17 @@ Result run_ipm(const CoreProblem<Scalar>& prob, const Options& opt, const WarmSt
     double app, adp;
     step_lengths(1.0, app, adp);
     double sz_aff = 0;
-    for (int j = 0; j < nb; ++j) {
-      auto& b = ws.blocks[j];
-      b.dSa = b.dS;
-      b.dZa = b.dZ;
-      // tr((S + a dS)(Z + d dZ)) expanded, without temporaries
-      sz_aff += real_trace_product(b.S, b.Z) + adp * real_trace_product(b.S, b.dZ) +
-                app * real_trace_product(b.dS, b.Z) + app * adp * real_trace_product(b.dS, b.dZ);
+    {
+      std::vector<double> part(units, 0.0);
+      for_blocks([&](int unit, int j) {
+        auto& b = ws.blocks[j];
+        b.dSa = b.dS;
+        b.dZa = b.dZ;
+        // tr((S + a dS)(Z + d dZ)) expanded, without temporaries
+        part[unit] += real_trace_product(b.S, b.Z) + adp * real_trace_product(b.S, b.dZ) +
+                      app * real_trace_product(b.dS, b.Z) + app * adp * real_trace_product(b.dS, b.dZ);
+      });
+      for (double v : part) sz_aff += v;
     }
     const double mu_aff = std::max(0.0, sz_aff / total_n);
     double sigma = std::pow(std::min(1.0, mu_aff / mu), 3);
@@ -603,12 +653,12 @@ Result run_ipm(const CoreProblem<Scalar>& prob, const Options& opt, const WarmSt
       bad_steps = 0;
     }
     ws.x += ap * ws.dx;
-    for (int j = 0; j < nb; ++j) {
+    for_blocks([&](int, int j) {
       auto& b = ws.blocks[j];
       if (b.l.size() > 0) b.l += ap * b.dl;
       b.S += ap * b.dS;
       b.Z += ad * b.dZ;
-    }
+    });
   }
   res.iterations = it;
   res.x = ws.x;

@@ -67,8 +67,12 @@ class CoordinateMap {
 };
 
 template <typename Scalar>
+class BatchKernels;
+
+template <typename Scalar>
 struct CoreProblem {
   const CoordinateMap* map = nullptr;
+  const BatchKernels<Scalar>* batch = nullptr;  ///< optional batched per-block work
   Eigen::VectorXd c;                          ///< cost of the shared variables
   double offset = 0;                          ///< added to both objectives
   std::vector<const Block<Scalar>*> blocks;   ///< ordered by group
@@ -81,8 +85,7 @@ struct Workspace {
   struct PerBlock {
     Mat<Scalar> S, Z, Sinv, LSinv, LZinv, F0, Rp, dS, dZ, dSa, dZa, W;  // LSinv = chol(S)^-1, LZinv = chol(Z)^-1
     Eigen::VectorXd l, dl, rdl, gl, rl, yl;
-    Eigen::MatrixXd Hul, Hll, HllInvHlu;
-    Eigen::LLT<Eigen::MatrixXd> Hll_llt;
+    Eigen::MatrixXd Hul, Hll, HllL, HllInvHlu;  // HllL: lower Cholesky factor of Hll
   };
   std::vector<PerBlock> blocks;
   std::vector<Eigen::VectorXd> u, du, gu, rg;
@@ -90,6 +93,21 @@ struct Workspace {
   Eigen::MatrixXd M;
   Eigen::LLT<Eigen::MatrixXd> M_llt;
   Eigen::VectorXd x, dx, rd, rhs, grad;
+};
+
+/// Batched per-block work over kBatch consecutive groups of the same structure (SIMD across
+/// groups). A call returns false when its groups cannot be batched; the core then does them
+/// block by block, with the same formulas.
+template <typename Scalar>
+class BatchKernels {
+ public:
+  static constexpr int kBatch = 8;
+  virtual ~BatchKernels() = default;
+  /// Groups [g0, g0 + count), count ≤ kBatch: Hg[g] = Σ_j (H_uu − H_ul H_ll^-1 H_lu) of the group's
+  /// blocks and each block's Hul, HllL, HllInvHlu, from its Sinv and Z; ok[j] = 0 where H_ll is not
+  /// positive definite.
+  virtual bool schur(Workspace<Scalar>& ws, std::vector<Eigen::MatrixXd>& Hg, int g0, int count,
+                     std::vector<char>& ok) const = 0;
 };
 
 template <typename Scalar>

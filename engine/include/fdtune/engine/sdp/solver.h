@@ -46,6 +46,9 @@ struct Options {
   double time_limit_s = 1e30;
   int threads = 1;                     ///< worker threads (results do not depend on it)
   double step_fraction = 0.95;         ///< fraction of the step to the cone boundary
+  /// Structured mode: SIMD kernels across batches of samples of the same structure (false:
+  /// block by block; same formulas, kept as the reference path for tests and benchmarks).
+  bool batched = true;
   std::function<void(const IterationInfo&)> progress;  ///< called after each iteration
   const std::atomic<bool>* cancel = nullptr;           ///< polled in every work chunk
 };

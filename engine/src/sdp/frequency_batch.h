@@ -1,0 +1,227 @@
+#pragma once
+// Internal: batched (SIMD across blocks) kernels of the frequency blocks' per-iteration work.
+// One lane per sample of a batch of consecutive samples of the same structure; the formulas are
+// those of FrequencyBlock (frequency_lmi.cpp), written for lanes. See docs/SOLVER.md.
+
+#include "lanes.h"
+
+#include <cmath>
+#include <complex>
+#include <cstring>
+#include <vector>
+
+namespace fdtune::sdp::detail::batch {
+
+using lanes::C;
+using lanes::CMat;
+using lanes::kLanes;
+using lanes::RMat;
+using lanes::V;
+using cd = std::complex<double>;
+
+/// Extra direction s of a block's top-left corner as its nonzeros (row a, column c, value g).
+struct Nonzero {
+  int a, c;
+  cd g;
+};
+using Extras = std::vector<std::vector<Nonzero>>;
+
+/// M lane l = the column-major complex matrix at src[l].
+template <int R, int Cc>
+void gather(CMat<R, Cc>& M, const cd* const* src) {
+  for (int e = 0; e < R * Cc; ++e) {
+    double re[kLanes], im[kLanes];
+    for (int l = 0; l < kLanes; ++l) {
+      re[l] = src[l][e].real();
+      im[l] = src[l][e].imag();
+    }
+    std::memcpy(&M.a[e].re, re, sizeof re);
+    std::memcpy(&M.a[e].im, im, sizeof im);
+  }
+}
+
+inline C splat(const cd& z) { return {lanes::splat(z.real()), lanes::splat(z.imag())}; }
+
+/// Lane-wise square root.
+inline V sqrt(const V& v) {
+  double r[kLanes];
+  for (int l = 0; l < kLanes; ++l) r[l] = std::sqrt(v[l]);
+  V out;
+  std::memcpy(&out, r, sizeof r);
+  return out;
+}
+
+/// HKM Schur pieces of frequency blocks of shape (N, R, Q) (N = nz + Q; group coordinates
+/// u = [vec Re U; vec Im U] (D2 = 2 R Q), then γ at index D2).
+template <int N, int R, int Q>
+struct FrequencySchur {
+  static constexpr int NZ = N - Q, RQ = R * Q, D2 = 2 * RQ, G = D2 + 1, NE = NZ * NZ;
+  using Acc = RMat<G, G>;
+
+  /// acc += the block's H_uu (and with gamma its γ row and column); with local directions
+  /// (H2: the NE = nz² Hermitian basis of Γ) cross = H_ul (D2 × NE) and Hll = H_ll.
+  static void add(const CMat<N, N>& Si, const CMat<N, N>& Z, const CMat<N, R>& K, const Extras& ex, bool gamma,
+                  Acc& acc, RMat<D2, NE>* cross, RMat<NE, NE>* Hll) {
+    using lanes::fma;
+    using lanes::fma_ca;
+    using lanes::zero;
+    CMat<Q, R> P1, P2;  // E^T S^-1 K, E^T Z K
+    for (int i = 0; i < R; ++i)
+      for (int b = 0; b < Q; ++b) {
+        C s1 = zero(), s2 = zero();
+        for (int n = 0; n < N; ++n) {
+          fma(s1, Si(NZ + b, n), K(n, i));
+          fma(s2, Z(NZ + b, n), K(n, i));
+        }
+        P1(b, i) = s1;
+        P2(b, i) = s2;
+      }
+    CMat<R, R> R2, R4;  // K^H Z K, K^H S^-1 K
+    {
+      CMat<N, R> TZ, TS;
+      for (int i = 0; i < R; ++i)
+        for (int n = 0; n < N; ++n) {
+          C z = zero(), s = zero();
+          for (int m = 0; m < N; ++m) {
+            fma(z, Z(n, m), K(m, i));
+            fma(s, Si(n, m), K(m, i));
+          }
+          TZ(n, i) = z;
+          TS(n, i) = s;
+        }
+      for (int ii = 0; ii < R; ++ii)
+        for (int i = 0; i < R; ++i) {
+          C z = zero(), s = zero();
+          for (int n = 0; n < N; ++n) {
+            fma_ca(z, K(n, i), TZ(n, ii));
+            fma_ca(s, K(n, i), TS(n, ii));
+          }
+          R2(i, ii) = z;
+          R4(i, ii) = s;
+        }
+    }
+    // Column pair (b, bb): A(i, ii) = P2(bb,i) P1(b,ii) + P1(bb,i) P2(b,ii),
+    // C(i, ii) = R1(b,bb) R2(ii,i) + R3(b,bb) R4(ii,i); real Hessian blocks as in schur_t.
+    for (int bb = 0; bb < Q; ++bb)
+      for (int b = bb; b < Q; ++b) {
+        const C r1 = Si(NZ + b, NZ + bb), r3 = Z(NZ + b, NZ + bb);
+        for (int ii = 0; ii < R; ++ii)
+          for (int i = 0; i < R; ++i) {
+            C A = P2(bb, i) * P1(b, ii);
+            fma(A, P1(bb, i), P2(b, ii));
+            C Cv = r1 * R2(ii, i);
+            fma(Cv, r3, R4(ii, i));
+            acc(R * b + i, R * bb + ii) += Cv.re + A.re;
+            acc(RQ + R * b + i, RQ + R * bb + ii) += Cv.re - A.re;
+            acc(RQ + R * b + i, R * bb + ii) -= Cv.im + A.im;
+            if (b != bb) {  // the (bb, b) blocks: conj(C)^T ± A^T
+              acc(R * bb + ii, R * b + i) += Cv.re + A.re;
+              acc(RQ + R * bb + ii, RQ + R * b + i) += Cv.re - A.re;
+              acc(RQ + R * bb + ii, R * b + i) -= A.im - Cv.im;
+            }
+          }
+      }
+    const int ne = static_cast<int>(ex.size());
+    if (ne == 0) return;
+    // Cross terms with the top-left directions (see schur_t).
+    CMat<NZ, R> ZK, SK;
+    for (int i = 0; i < R; ++i)
+      for (int a = 0; a < NZ; ++a) {
+        C z = zero(), s = zero();
+        for (int m = 0; m < N; ++m) {
+          fma(z, Z(a, m), K(m, i));
+          fma(s, Si(a, m), K(m, i));
+        }
+        ZK(a, i) = z;
+        SK(a, i) = s;
+      }
+    for (int s = 0; s < ne; ++s) {
+      CMat<Q, R> Mv;
+      Mv.set_zero();
+      for (const Nonzero& nzv : ex[s]) {
+        const C g = splat(nzv.g);
+        for (int i = 0; i < R; ++i)
+          for (int b = 0; b < Q; ++b) {
+            C t = Si(NZ + b, nzv.a) * ZK(nzv.c, i);
+            fma(t, Z(NZ + b, nzv.a), SK(nzv.c, i));
+            fma(Mv(b, i), g, t);
+          }
+      }
+      V crow[D2];
+      for (int b = 0; b < Q; ++b)
+        for (int i = 0; i < R; ++i) {
+          crow[i + R * b] = Mv(b, i).re;
+          crow[RQ + i + R * b] = -Mv(b, i).im;
+        }
+      if (gamma) {
+        for (int t = 0; t < D2; ++t) {
+          acc(t, D2) += crow[t];
+          acc(D2, t) += crow[t];
+        }
+      } else {
+        for (int t = 0; t < D2; ++t) (*cross)(t, s) = crow[t];
+      }
+      for (int s2 = 0; s2 < ne; ++s2) {
+        C e = zero();
+        for (const Nonzero& x : ex[s])
+          for (const Nonzero& y : ex[s2]) fma(e, splat(y.g * x.g), Si(y.c, x.a) * Z(x.c, y.a));
+        if (gamma) {
+          acc(D2, D2) += e.re;
+        } else {
+          (*Hll)(s2, s) = e.re;
+        }
+      }
+    }
+    if (!gamma)
+      for (int c = 0; c < NE; ++c)
+        for (int a = c + 1; a < NE; ++a) {
+          const V v = 0.5 * (Hll->a[a + NE * c] + Hll->a[c + NE * a]);
+          (*Hll)(a, c) = v;
+          (*Hll)(c, a) = v;
+        }
+  }
+
+  /// Local elimination: Hll = L L^T in place (lower), Y = Hll^-1 cross^T (NE × D2),
+  /// acc[:D2, :D2] -= cross Y. ok[l] = false for lanes whose Hll is not positive definite (their
+  /// factor is continued with a unit pivot so that the other lanes stay finite).
+  static void eliminate(RMat<NE, NE>& L, const RMat<D2, NE>& cross, RMat<NE, D2>& Y, Acc& acc, bool ok[kLanes]) {
+    for (int j = 0; j < NE; ++j) {
+      V d = L(j, j);
+      for (int k = 0; k < j; ++k) d -= L(j, k) * L(j, k);
+      for (int l = 0; l < kLanes; ++l)
+        if (!(d[l] > 0)) {
+          ok[l] = false;
+          d[l] = 1.0;
+        }
+      const V ljj = sqrt(d), inv = 1.0 / ljj;
+      L(j, j) = ljj;
+      for (int i = j + 1; i < NE; ++i) {
+        V v = L(i, j);
+        for (int k = 0; k < j; ++k) v -= L(i, k) * L(j, k);
+        L(i, j) = v * inv;
+      }
+      for (int i = 0; i < j; ++i) L(i, j) = V{};
+    }
+    for (int t = 0; t < D2; ++t) {
+      V y[NE];
+      for (int s = 0; s < NE; ++s) {  // L y = cross(t, :)^T
+        V v = cross(t, s);
+        for (int k = 0; k < s; ++k) v -= L(s, k) * y[k];
+        y[s] = v / L(s, s);
+      }
+      for (int s = NE - 1; s >= 0; --s) {  // L^T y' = y
+        V v = y[s];
+        for (int k = s + 1; k < NE; ++k) v -= L(k, s) * y[k];
+        y[s] = v / L(s, s);
+      }
+      for (int s = 0; s < NE; ++s) Y(s, t) = y[s];
+    }
+    for (int t2 = 0; t2 < D2; ++t2)
+      for (int s = 0; s < NE; ++s) {
+        const V y = Y(s, t2);
+        for (int t = 0; t < D2; ++t) acc(t, t2) -= cross(t, s) * y;
+      }
+  }
+};
+
+}  // namespace fdtune::sdp::detail::batch

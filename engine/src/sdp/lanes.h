@@ -1,0 +1,65 @@
+#pragma once
+// Internal: SIMD lanes for batched per-block work. One lane per block of a batch; a complex
+// number is a pair of lanes (structure of arrays), so a complex multiply-add is four lane FMAs
+// with no shuffles. GCC vector extensions: AVX-512 with -march=native, split into narrower
+// instructions otherwise (same results, lane by lane).
+
+// -Wpsabi notes that 64-byte vector arguments change the ABI without AVX-512: these helpers are
+// inline and internal to the solver, so the ABI note does not apply (left ignored for includers).
+#pragma GCC diagnostic ignored "-Wpsabi"
+
+namespace fdtune::sdp::detail::lanes {
+
+constexpr int kLanes = 8;
+typedef double V __attribute__((vector_size(kLanes * sizeof(double))));
+
+inline V splat(double s) { return V{} + s; }
+
+/// A complex number per lane.
+struct C {
+  V re, im;
+};
+inline C operator+(const C& a, const C& b) { return {a.re + b.re, a.im + b.im}; }
+inline C operator-(const C& a, const C& b) { return {a.re - b.re, a.im - b.im}; }
+inline C operator*(const C& a, const C& b) { return {a.re * b.re - a.im * b.im, a.re * b.im + a.im * b.re}; }
+inline C operator*(const V& s, const C& a) { return {s * a.re, s * a.im}; }
+inline C conj(const C& a) { return {a.re, -a.im}; }
+/// acc += a b
+inline void fma(C& acc, const C& a, const C& b) {
+  acc.re += a.re * b.re - a.im * b.im;
+  acc.im += a.re * b.im + a.im * b.re;
+}
+/// acc += conj(a) b
+inline void fma_ca(C& acc, const C& a, const C& b) {
+  acc.re += a.re * b.re + a.im * b.im;
+  acc.im += a.re * b.im - a.im * b.re;
+}
+/// acc += a conj(b)
+inline void fma_cb(C& acc, const C& a, const C& b) {
+  acc.re += a.re * b.re + a.im * b.im;
+  acc.im += a.im * b.re - a.re * b.im;
+}
+inline C zero() { return {V{}, V{}}; }
+
+/// Column-major R×Cc complex matrix per lane.
+template <int R, int Cc>
+struct CMat {
+  C a[R * Cc];
+  C& operator()(int i, int j) { return a[i + R * j]; }
+  const C& operator()(int i, int j) const { return a[i + R * j]; }
+  void set_zero() {
+    for (C& c : a) c = zero();
+  }
+};
+/// Column-major R×Cc real matrix per lane.
+template <int R, int Cc>
+struct RMat {
+  V a[R * Cc];
+  V& operator()(int i, int j) { return a[i + R * j]; }
+  const V& operator()(int i, int j) const { return a[i + R * j]; }
+  void set_zero() {
+    for (V& c : a) c = V{};
+  }
+};
+
+}  // namespace fdtune::sdp::detail::lanes
