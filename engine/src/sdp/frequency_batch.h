@@ -51,6 +51,36 @@ inline V sqrt(const V& v) {
   return out;
 }
 
+/// Lane values into `out[l]` for lanes l < count (scatter of one matrix entry or vector element).
+template <typename Out>
+void scatter(const V& v, int count, Out&& out) {
+  for (int l = 0; l < count; ++l) out(l, v[l]);
+}
+
+/// P = A B (N×N lanes).
+template <int N>
+void mul(const CMat<N, N>& A, const CMat<N, N>& B, CMat<N, N>& P) {
+  for (int j = 0; j < N; ++j)
+    for (int i = 0; i < N; ++i) {
+      C s = lanes::zero();
+      for (int k = 0; k < N; ++k) lanes::fma(s, A(i, k), B(k, j));
+      P(i, j) = s;
+    }
+}
+/// D -= A B (N×N lanes).
+template <int N>
+void mul_sub(const CMat<N, N>& A, const CMat<N, N>& B, CMat<N, N>& D) {
+  for (int j = 0; j < N; ++j)
+    for (int i = 0; i < N; ++i) {
+      C s = D(i, j);
+      for (int k = 0; k < N; ++k) {
+        s.re -= A(i, k).re * B(k, j).re - A(i, k).im * B(k, j).im;
+        s.im -= A(i, k).re * B(k, j).im + A(i, k).im * B(k, j).re;
+      }
+      D(i, j) = s;
+    }
+}
+
 /// HKM Schur pieces of frequency blocks of shape (N, R, Q) (N = nz + Q; group coordinates
 /// u = [vec Re U; vec Im U] (D2 = 2 R Q), then γ at index D2).
 template <int N, int R, int Q>
@@ -221,6 +251,79 @@ struct FrequencySchur {
         const V y = Y(s, t2);
         for (int t = 0; t < D2; ++t) acc(t, t2) -= cross(t, s) * y;
       }
+  }
+};
+
+/// The two halves of a direction for frequency blocks of shape (N, R, Q) (formulas of the core's
+/// block-by-block path and FrequencyBlock::apply_t/adjoint_t).
+template <int N, int R, int Q>
+struct FrequencyDirection {
+  static constexpr int NZ = N - Q, RQ = R * Q, D2 = 2 * RQ, G = D2 + 1, NE = NZ * NZ;
+
+  /// W = target S^-1 - Z - S^-1 Rp Z [- S^-1 dSa dZa]; rg += 𝒜*(W) (and γ); gl = the local part.
+  static void rhs(const CMat<N, N>& Si, const CMat<N, N>& Z, const CMat<N, N>& Rp, const CMat<N, N>* dSa,
+                  const CMat<N, N>* dZa, const CMat<N, R>& K, const Extras& ex, bool gamma, double target,
+                  CMat<N, N>& W, V* rg, V* gl) {
+    const V tv = lanes::splat(target);
+    for (int e = 0; e < N * N; ++e) W.a[e] = tv * Si.a[e] - Z.a[e];
+    CMat<N, N> M;
+    if (dSa) {
+      mul(Si, *dSa, M);
+      mul_sub(M, *dZa, W);
+    }
+    mul(Si, Rp, M);
+    mul_sub(M, Z, W);
+    adjoint(W, K, ex, gamma, rg, gl);
+  }
+  /// rg += Re tr(E_t W) over the group coordinates; gl[s] = Re tr(G_s W) (or the γ coordinate).
+  static void adjoint(const CMat<N, N>& W, const CMat<N, R>& K, const Extras& ex, bool gamma, V* rg, V* gl) {
+    for (int i = 0; i < R; ++i)
+      for (int b = 0; b < Q; ++b) {
+        C m = lanes::zero();
+        for (int n = 0; n < N; ++n) {
+          const C wq = W(NZ + b, n) + lanes::conj(W(n, NZ + b));
+          lanes::fma(m, wq, K(n, i));
+        }
+        rg[i + R * b] += m.re;
+        rg[RQ + i + R * b] -= m.im;
+      }
+    for (size_t s = 0; s < ex.size(); ++s) {
+      C acc = lanes::zero();
+      for (const Nonzero& e : ex[s]) lanes::fma(acc, splat(e.g * 0.5), W(e.c, e.a) + lanes::conj(W(e.a, e.c)));
+      if (gamma) {
+        rg[D2] += acc.re;
+      } else {
+        gl[s] = acc.re;
+      }
+    }
+  }
+  /// A = the linear part at (du, dl) ([0 | K dU] + its adjoint + the extras); dZ = herm(W - S^-1 A Z).
+  static void back(const CMat<N, N>& Si, const CMat<N, N>& Z, const CMat<N, N>& W, const CMat<N, R>& K,
+                   const Extras& ex, bool gamma, const V* du, const V* dl, CMat<N, N>& A, CMat<N, N>& dZ) {
+    A.set_zero();
+    for (int b = 0; b < Q; ++b)
+      for (int n = 0; n < N; ++n) {
+        C l = lanes::zero();
+        for (int i = 0; i < R; ++i) lanes::fma(l, K(n, i), C{du[i + R * b], du[RQ + i + R * b]});
+        A(n, NZ + b) = A(n, NZ + b) + l;
+        A(NZ + b, n) = A(NZ + b, n) + lanes::conj(l);
+      }
+    for (size_t s = 0; s < ex.size(); ++s) {
+      const V v = gamma ? du[D2] : dl[s];
+      for (const Nonzero& e : ex[s]) A(e.a, e.c) = A(e.a, e.c) + v * splat(e.g);
+    }
+    CMat<N, N> M;
+    mul(Si, A, M);
+    dZ = W;
+    mul_sub(M, Z, dZ);
+    for (int c = 0; c < N; ++c) {
+      dZ(c, c).im = V{};
+      for (int r = c + 1; r < N; ++r) {
+        const C v = lanes::splat(0.5) * (dZ(r, c) + lanes::conj(dZ(c, r)));
+        dZ(r, c) = v;
+        dZ(c, r) = lanes::conj(v);
+      }
+    }
   }
 };
 

@@ -10,6 +10,7 @@
 
 #include <algorithm>
 #include <cmath>
+#include <cstring>
 #include <memory>
 #include <string>
 #include <vector>
@@ -262,17 +263,180 @@ class FrequencyKernels final : public detail::BatchKernels<cd> {
   }
   bool schur(detail::Workspace<cd>& ws, std::vector<Eigen::MatrixXd>& Hg, int g0, int count,
              std::vector<char>& ok) const override {
-    if (g0 % kBatch != 0) return false;
-    switch (shape_[g0 / kBatch]) {
-      case 663: schur_t<6, 6, 3>(ws, Hg, g0, count, ok); return true;
-      case 221: schur_t<2, 2, 1>(ws, Hg, g0, count, ok); return true;
-      case 321: schur_t<3, 2, 1>(ws, Hg, g0, count, ok); return true;
-      case 421: schur_t<4, 2, 1>(ws, Hg, g0, count, ok); return true;
-      default: return false;
-    }
+    return dispatch(g0, [&](auto n, auto r, auto q) {
+      schur_t<decltype(n)::value, decltype(r)::value, decltype(q)::value>(ws, Hg, g0, count, ok);
+    });
+  }
+  bool direction_rhs(detail::Workspace<cd>& ws, std::vector<Eigen::VectorXd>& rg, int g0, int count, bool predictor,
+                     double target) const override {
+    return dispatch(g0, [&](auto n, auto r, auto q) {
+      rhs_t<decltype(n)::value, decltype(r)::value, decltype(q)::value>(ws, rg, g0, count, predictor, target);
+    });
+  }
+  bool direction_back(detail::Workspace<cd>& ws, const std::vector<Eigen::VectorXd>& du, int g0,
+                      int count) const override {
+    return dispatch(g0, [&](auto n, auto r, auto q) {
+      back_t<decltype(n)::value, decltype(r)::value, decltype(q)::value>(ws, du, g0, count);
+    });
   }
 
  private:
+  using V = lanes::V;
+  static constexpr int kLanes = lanes::kLanes;
+  /// Calls fn with the batch's (n, r, q) as compile-time constants; false if it has none.
+  template <typename Fn>
+  bool dispatch(int g0, Fn&& fn) const {
+    using std::integral_constant;
+    if (g0 % kBatch != 0) return false;
+    switch (shape_[g0 / kBatch]) {
+      case 663: fn(integral_constant<int, 6>{}, integral_constant<int, 6>{}, integral_constant<int, 3>{}); return true;
+      case 221: fn(integral_constant<int, 2>{}, integral_constant<int, 2>{}, integral_constant<int, 1>{}); return true;
+      case 321: fn(integral_constant<int, 3>{}, integral_constant<int, 2>{}, integral_constant<int, 1>{}); return true;
+      case 421: fn(integral_constant<int, 4>{}, integral_constant<int, 2>{}, integral_constant<int, 1>{}); return true;
+      default: return false;
+    }
+  }
+  /// Block at position p of lane l's group (lanes past count repeat the last group).
+  int lane_block(int g0, int count, int l, size_t p) const { return groups_[g0 + std::min(l, count - 1)][p]; }
+  /// M = the complex matrices ptr(j) of the lanes' blocks at position p.
+  template <typename M, typename F>
+  void gather_at(M& out, int g0, int count, size_t p, F&& ptr) const {
+    const cd* src[kLanes];
+    for (int l = 0; l < kLanes; ++l) src[l] = ptr(lane_block(g0, count, l, p));
+    batch::gather(out, src);
+  }
+  /// out[0..n) = the real vectors ptr(j) of the lanes' blocks at position p.
+  template <typename F>
+  void gather_real(V* out, int n, int g0, int count, size_t p, F&& ptr) const {
+    const double* src[kLanes];
+    for (int l = 0; l < kLanes; ++l) src[l] = ptr(lane_block(g0, count, l, p));
+    for (int e = 0; e < n; ++e) {
+      double v[kLanes];
+      for (int l = 0; l < kLanes; ++l) v[l] = src[l][e];
+      std::memcpy(&out[e], v, sizeof v);
+    }
+  }
+  /// Lane l's matrix into ptr(j) (sized already) for the lanes < count.
+  template <typename M, typename F>
+  void scatter_at(const M& m, int n, int g0, int count, size_t p, F&& ptr) const {
+    for (int l = 0; l < count; ++l) {
+      cd* dst = ptr(lane_block(g0, count, l, p));
+      for (int e = 0; e < n; ++e) dst[e] = cd(m.a[e].re[l], m.a[e].im[l]);
+    }
+  }
+  template <int N, int R, int Q>
+  void rhs_t(detail::Workspace<cd>& ws, std::vector<Eigen::VectorXd>& rg, int g0, int count, bool predictor,
+             double target) const {
+    using D = batch::FrequencyDirection<N, R, Q>;
+    constexpr int D2 = D::D2, NE = D::NE, G = D::G;
+    const std::vector<int>& first = groups_[g0];
+    const bool gamma = blocks_[first[0]]->gamma();
+    const int gdim = D2 + (gamma ? 1 : 0);
+    V rgv[G] = {};
+    for (size_t p = 0; p < first.size(); ++p) {
+      lanes::CMat<N, N> Si, Z, Rp, W, dSa, dZa;
+      lanes::CMat<N, R> K;
+      gather_at(Si, g0, count, p, [&](int j) { return ws.blocks[j].Sinv.data(); });
+      gather_at(Z, g0, count, p, [&](int j) { return ws.blocks[j].Z.data(); });
+      gather_at(Rp, g0, count, p, [&](int j) { return ws.blocks[j].Rp.data(); });
+      gather_at(K, g0, count, p, [&](int j) { return blocks_[j]->K_data(); });
+      if (!predictor) {
+        gather_at(dSa, g0, count, p, [&](int j) { return ws.blocks[j].dSa.data(); });
+        gather_at(dZa, g0, count, p, [&](int j) { return ws.blocks[j].dZa.data(); });
+      }
+      const FrequencyBlock& b0 = *blocks_[first[p]];
+      V gl[NE] = {};
+      D::rhs(Si, Z, Rp, predictor ? nullptr : &dSa, predictor ? nullptr : &dZa, K, b0.extras_list(), gamma, target,
+             W, rgv, gl);
+      scatter_at(W, N * N, g0, count, p, [&](int j) { return ws.blocks[j].W.data(); });
+      if (b0.num_local() == 0) {
+        for (int l = 0; l < count; ++l) {
+          auto& pb = ws.blocks[lane_block(g0, count, l, p)];
+          pb.gl.resize(0);
+          pb.rl.resize(0);
+        }
+        continue;
+      }
+      V rdl[NE], L[NE * NE], Hul[D2 * NE], y[NE];
+      gather_real(rdl, NE, g0, count, p, [&](int j) { return ws.blocks[j].rdl.data(); });
+      gather_real(L, NE * NE, g0, count, p, [&](int j) { return ws.blocks[j].HllL.data(); });
+      gather_real(Hul, D2 * NE, g0, count, p, [&](int j) { return ws.blocks[j].Hul.data(); });
+      V rl[NE];
+      for (int s = 0; s < NE; ++s) rl[s] = gl[s] - rdl[s];
+      for (int s = 0; s < NE; ++s) {  // L L^T y = rl
+        V v = rl[s];
+        for (int k = 0; k < s; ++k) v -= L[s + NE * k] * y[k];
+        y[s] = v / L[s + NE * s];
+      }
+      for (int s = NE - 1; s >= 0; --s) {
+        V v = y[s];
+        for (int k = s + 1; k < NE; ++k) v -= L[k + NE * s] * y[k];
+        y[s] = v / L[s + NE * s];
+      }
+      for (int s = 0; s < NE; ++s)
+        for (int t = 0; t < D2; ++t) rgv[t] -= Hul[t + D2 * s] * y[s];
+      for (int l = 0; l < count; ++l) {
+        auto& pb = ws.blocks[lane_block(g0, count, l, p)];
+        pb.gl.resize(NE);
+        pb.rl.resize(NE);
+        pb.yl.resize(NE);
+        for (int s = 0; s < NE; ++s) {
+          pb.gl(s) = gl[s][l];
+          pb.rl(s) = rl[s][l];
+          pb.yl(s) = y[s][l];
+        }
+      }
+    }
+    for (int l = 0; l < count; ++l) {
+      Eigen::VectorXd& out = rg[g0 + l];
+      out.resize(gdim);
+      for (int t = 0; t < gdim; ++t) out(t) = rgv[t][l];
+    }
+  }
+  template <int N, int R, int Q>
+  void back_t(detail::Workspace<cd>& ws, const std::vector<Eigen::VectorXd>& du, int g0, int count) const {
+    using D = batch::FrequencyDirection<N, R, Q>;
+    constexpr int D2 = D::D2, NE = D::NE, G = D::G;
+    const std::vector<int>& first = groups_[g0];
+    const bool gamma = blocks_[first[0]]->gamma();
+    const int gdim = D2 + (gamma ? 1 : 0);
+    V duv[G] = {};
+    for (int t = 0; t < gdim; ++t) {
+      double v[kLanes];
+      for (int l = 0; l < kLanes; ++l) v[l] = du[g0 + std::min(l, count - 1)](t);
+      std::memcpy(&duv[t], v, sizeof v);
+    }
+    for (size_t p = 0; p < first.size(); ++p) {
+      lanes::CMat<N, N> Si, Z, W, Rp, A, dZ;
+      lanes::CMat<N, R> K;
+      gather_at(Si, g0, count, p, [&](int j) { return ws.blocks[j].Sinv.data(); });
+      gather_at(Z, g0, count, p, [&](int j) { return ws.blocks[j].Z.data(); });
+      gather_at(W, g0, count, p, [&](int j) { return ws.blocks[j].W.data(); });
+      gather_at(Rp, g0, count, p, [&](int j) { return ws.blocks[j].Rp.data(); });
+      gather_at(K, g0, count, p, [&](int j) { return blocks_[j]->K_data(); });
+      const FrequencyBlock& b0 = *blocks_[first[p]];
+      V dl[NE] = {};
+      if (b0.num_local() > 0) {
+        V yl[NE], H[NE * D2];
+        gather_real(yl, NE, g0, count, p, [&](int j) { return ws.blocks[j].yl.data(); });
+        gather_real(H, NE * D2, g0, count, p, [&](int j) { return ws.blocks[j].HllInvHlu.data(); });
+        for (int s = 0; s < NE; ++s) {
+          V v = yl[s];
+          for (int t = 0; t < D2; ++t) v -= H[s + NE * t] * duv[t];
+          dl[s] = v;
+        }
+      }
+      for (int l = 0; l < count; ++l) {
+        auto& pb = ws.blocks[lane_block(g0, count, l, p)];
+        pb.dl.resize(b0.num_local());
+        for (int s = 0; s < b0.num_local(); ++s) pb.dl(s) = dl[s][l];
+      }
+      D::back(Si, Z, W, K, b0.extras_list(), gamma, duv, dl, A, dZ);
+      for (int e = 0; e < N * N; ++e) A.a[e] = A.a[e] + Rp.a[e];  // dS = A + Rp
+      scatter_at(A, N * N, g0, count, p, [&](int j) { return ws.blocks[j].dS.data(); });
+      scatter_at(dZ, N * N, g0, count, p, [&](int j) { return ws.blocks[j].dZ.data(); });
+    }
+  }
   /// n·100 + r·10 + q if every group of the batch has blocks of the same kinds and one of the
   /// compiled shapes, else 0.
   int classify(int g0, int count) const {
@@ -448,8 +612,49 @@ class FrequencyMap final : public CoordinateMap {
     const int rq = r_ * q_;
     const int nunits = static_cast<int>(units_.size());
     const int np = static_cast<int>(p_.points.size());
-    // Unit work: C = Σ_k Σ_ss' Hk[(s,·,b),(s',·,b')] ⊗ s(β_kb) s'(β_kb')^T as (r² × e e') GEMM.
+    // Pass 1, over (class, frequency chunk): the moment sums Hm of every unit of the class,
+    // frequency by frequency; each Hk is read once, for all column pairs (one pass over the
+    // group Hessians; a pass per unit read them from memory 6 times at the paper's size).
+    // Pass 2, over units: C = Hm^T Gm as one GEMM per moment pair.
+    const int r2 = r_ * r_;
+    const int nchunks = static_cast<int>(chunks_.size());
     std::vector<Eigen::VectorXd> gam(gamma_ ? np : 0);
+    detail::parallel_for(nchunks, threads, [&](int chunk, int) {
+      const Chunk& ch = chunks_[chunk];
+      const ClassUnits& cl = classes_[ch.cls];
+      const Unit& u0 = units_[cl.first];
+      const int nm = static_cast<int>(u0.coef.cols());
+      const size_t per_unit = static_cast<size_t>(nm) * 4 * r2;
+      thread_local std::vector<double> buf;
+      buf.resize(per_unit * cl.count);
+      for (int k = ch.k0; k < ch.k1; ++k) {
+        std::fill(buf.begin(), buf.end(), 0.0);
+        for (size_t gp = 0; gp < u0.points.size(); ++gp) {
+          const Eigen::MatrixXd& Hk = Hu[first_[u0.points[gp]] + k];
+          for (int ui = 0; ui < cl.count; ++ui) {
+            const Unit& un = units_[cl.first + ui];
+            double* ubuf = buf.data() + per_unit * ui;
+            for (int ss = 0; ss < 4; ++ss) {
+              const int s = ss / 2, s2 = ss % 2;
+              for (int i2 = 0; i2 < r_; ++i2) {
+                const double* in = &Hk(s * rq + r_ * un.b, s2 * rq + i2 + r_ * un.b2);
+                for (int mn = 0; mn < nm; ++mn) {
+                  const double w = un.coef(static_cast<Eigen::Index>(gp), mn);
+                  double* out = ubuf + (mn * 4 + ss) * r2 + r_ * i2;
+                  for (int i = 0; i < r_; ++i) out[i] += w * in[i];
+                }
+              }
+            }
+          }
+        }
+        for (int ui = 0; ui < cl.count; ++ui) {
+          const Unit& un = units_[cl.first + ui];
+          for (int mn = 0; mn < nm; ++mn)
+            for (int ss = 0; ss < 4; ++ss)
+              std::copy_n(buf.data() + per_unit * ui + (mn * 4 + ss) * r2, r2, un.Hm[mn].col(4 * k + ss).data());
+        }
+      }
+    });
     detail::parallel_for(nunits + (gamma_ ? np : 0), threads, [&](int unit, int) {
       if (unit >= nunits) {
         const int pi = unit - nunits;
@@ -472,36 +677,7 @@ class FrequencyMap final : public CoordinateMap {
         return;
       }
       const Unit& un = units_[unit];
-      const int nm = static_cast<int>(un.coef.cols());
-      const int rows = static_cast<int>(un.Gm.rows());
-      const int r2 = r_ * r_;
-      for (int mn = 0; mn < nm; ++mn) un.Hm[mn].resize(r2, rows);  // transposed: contiguous writes
-      // Frequency by frequency, the points' Hessians summed into the 4·nm columns of that
-      // frequency (in cache), so the moment matrices are written once.
-      const int K = static_cast<int>(p_.points[un.points[0]].samples.size());
-      thread_local std::vector<double> buf;
-      buf.resize(static_cast<size_t>(nm) * 4 * r2);
-      for (int k = 0; k < K; ++k) {
-        std::fill(buf.begin(), buf.end(), 0.0);
-        for (size_t gp = 0; gp < un.points.size(); ++gp) {
-          const Eigen::MatrixXd& Hk = Hu[first_[un.points[gp]] + k];
-          for (int ss = 0; ss < 4; ++ss) {
-            const int s = ss / 2, s2 = ss % 2;
-            for (int i2 = 0; i2 < r_; ++i2) {
-              const double* in = &Hk(s * rq + r_ * un.b, s2 * rq + i2 + r_ * un.b2);
-              for (int mn = 0; mn < nm; ++mn) {
-                const double w = un.coef(static_cast<Eigen::Index>(gp), mn);
-                double* out = buf.data() + (mn * 4 + ss) * r2 + r_ * i2;
-                for (int i = 0; i < r_; ++i) out[i] += w * in[i];
-              }
-            }
-          }
-        }
-        for (int mn = 0; mn < nm; ++mn)
-          for (int ss = 0; ss < 4; ++ss)
-            std::copy_n(buf.data() + (mn * 4 + ss) * r2, r2, un.Hm[mn].col(4 * k + ss).data());
-      }
-      for (int mn = 0; mn < nm; ++mn) un.C[mn].noalias() = un.Hm[mn] * un.Gm;  // (i,i') × (c,c')
+      for (size_t mn = 0; mn < un.C.size(); ++mn) un.C[mn].noalias() = un.Hm[mn] * un.Gm;  // (i,i') × (c,c')
     });
     H = Eigen::MatrixXd::Zero(ntheta_, ntheta_);
     Eigen::MatrixXd D, T;
@@ -585,6 +761,11 @@ class FrequencyMap final : public CoordinateMap {
       if (!placed) classes.push_back({pi});
     }
     for (const auto& cl : classes) {
+      const int cls = static_cast<int>(classes_.size());
+      classes_.push_back({static_cast<int>(units_.size()), 0});
+      const int Kc = static_cast<int>(p_.points[cl[0]].samples.size());
+      constexpr int kFrequencies = 32;  // per chunk (fixed: the decomposition does not depend on threads)
+      for (int k0 = 0; k0 < Kc; k0 += kFrequencies) chunks_.push_back({cls, k0, std::min(Kc, k0 + kFrequencies)});
       std::vector<std::vector<Eigen::MatrixXd>> lam(q_);
       std::vector<Eigen::MatrixXd> wts(q_);
       for (int b = 0; b < q_; ++b) lift_basis(cl, b, lam[b], wts[b]);
@@ -620,10 +801,21 @@ class FrequencyMap final : public CoordinateMap {
                 }
           un.Hm.resize(n1 * n2);
           un.C.resize(n1 * n2);
+          for (auto& h : un.Hm) h.resize(r_ * r_, 4 * K);  // transposed: contiguous writes
           units_.push_back(std::move(un));
+          ++classes_.back().count;
         }
     }
   }
+  /// The units of one class of points (consecutive in units_), and fixed frequency chunks of it.
+  struct ClassUnits {
+    int first = 0, count = 0;
+  };
+  struct Chunk {
+    int cls = 0, k0 = 0, k1 = 0;
+  };
+  std::vector<ClassUnits> classes_;
+  std::vector<Chunk> chunks_;
   const FrequencyLmiProblem& p_;
   int r_ = 0, q_ = 0, ntheta_ = 0, gdim_ = 0, ngroups_ = 0;
   bool gamma_ = false;

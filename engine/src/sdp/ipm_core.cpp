@@ -238,6 +238,19 @@ Result run_ipm(const CoreProblem<Scalar>& prob, const Options& opt, const WarmSt
         for (int j : prob.group_blocks[g]) per_block(unit, j);
     });
   };
+  // Batches of BatchKernels::kBatch groups inside the units: `batched(g0, count)` does them, or
+  // returns false and `per_group` runs for each of them.
+  constexpr int kBatchSize = BatchKernels<Scalar>::kBatch;
+  static_assert(kChunk % kBatchSize == 0, "work units hold whole batches");
+  auto for_batches = [&](const std::function<bool(int, int)>& batched, const std::function<void(int)>& per_group) {
+    for_units([&](int, int begin, int end) {
+      for (int g0 = begin; g0 < end; g0 += kBatchSize) {
+        const int count = std::min(kBatchSize, end - g0);
+        if (batched(g0, count)) continue;
+        for (int g = g0; g < g0 + count; ++g) per_group(g);
+      }
+    });
+  };
   auto for_groups = [&](const std::function<void(int)>& per_group) {
     for_units([&](int, int begin, int end) {
       for (int g = begin; g < end; ++g) per_group(g);
@@ -496,13 +509,8 @@ Result run_ipm(const CoreProblem<Scalar>& prob, const Options& opt, const WarmSt
     // ---- Newton matrix ----------------------------------------------------------------------
     const auto tn = Clock::now();
     std::vector<char> hll_ok(nb, 1);
-    constexpr int kBatch = BatchKernels<Scalar>::kBatch;
-    static_assert(kChunk % kBatch == 0, "work units hold whole batches");
-    for_units([&](int, int begin, int end) {
-      for (int g0 = begin; g0 < end; g0 += kBatch) {
-        const int count = std::min(kBatch, end - g0);
-        if (prob.batch && prob.batch->schur(ws, ws.Hg, g0, count, hll_ok)) continue;
-        for (int g = g0; g < g0 + count; ++g) {
+    for_batches([&](int g0, int count) { return prob.batch && prob.batch->schur(ws, ws.Hg, g0, count, hll_ok); },
+                [&](int g) {
           ws.Hg[g].setZero();
           for (int j : prob.group_blocks[g]) {
             auto& b = ws.blocks[j];
@@ -519,9 +527,7 @@ Result run_ipm(const CoreProblem<Scalar>& prob, const Options& opt, const WarmSt
               mul_sub(ws.Hg[g], b.Hul, b.HllInvHlu);
             }
           }
-        }
-      }
-    });
+        });
     if (cancelled) {
       res.status = Status::Cancelled;
       break;
@@ -549,7 +555,9 @@ Result run_ipm(const CoreProblem<Scalar>& prob, const Options& opt, const WarmSt
 
     // ---- direction for a given T (dZ = herm(T - S^-1 dS Z)) -------------------------------
     auto direction = [&](bool predictor, double target) {
-      for_groups([&](int g) {
+      for_batches([&](int g0, int count) {
+        return prob.batch && prob.batch->direction_rhs(ws, ws.rg, g0, count, predictor, target);
+      }, [&](int g) {
         ws.rg[g].setZero();
         for (int j : prob.group_blocks[g]) {
           auto& b = ws.blocks[j];
@@ -571,7 +579,9 @@ Result run_ipm(const CoreProblem<Scalar>& prob, const Options& opt, const WarmSt
       ws.rhs -= ws.rd;
       ws.dx = m > 0 ? Eigen::VectorXd(ws.M_llt.solve(ws.rhs)) : Eigen::VectorXd();
       map.forward(ws.dx, false, ws.du, threads);
-      for_groups([&](int g) {
+      for_batches([&](int g0, int count) {
+        return prob.batch && prob.batch->direction_back(ws, ws.du, g0, count);
+      }, [&](int g) {
         for (int j : prob.group_blocks[g]) {
           auto& b = ws.blocks[j];
           const Block<Scalar>& blk = *prob.blocks[j];

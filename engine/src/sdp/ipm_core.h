@@ -108,6 +108,14 @@ class BatchKernels {
   /// positive definite.
   virtual bool schur(Workspace<Scalar>& ws, std::vector<Eigen::MatrixXd>& Hg, int g0, int count,
                      std::vector<char>& ok) const = 0;
+  /// First half of a direction: per block W = target S^-1 - Z - S^-1 Rp Z [- S^-1 dSa dZa unless
+  /// predictor], gl, rl = gl - rdl, yl = H_ll^-1 rl; rg[g] = Σ_j (𝒜_j*(W) - H_ul yl).
+  virtual bool direction_rhs(Workspace<Scalar>& ws, std::vector<Eigen::VectorXd>& rg, int g0, int count,
+                             bool predictor, double target) const = 0;
+  /// Second half, from the group steps du: dl = yl - HllInvHlu du, dS = A + Rp and
+  /// dZ = herm(W - S^-1 A Z) with A the blocks' linear part at (du, dl).
+  virtual bool direction_back(Workspace<Scalar>& ws, const std::vector<Eigen::VectorXd>& du, int g0,
+                              int count) const = 0;
 };
 
 template <typename Scalar>
