@@ -48,10 +48,13 @@ struct Run {
   double wall = 0;
 };
 
-Run timed_solve(const FrequencyLmiProblem& p, int threads, int max_iterations = 100) {
+Run timed_solve(const FrequencyLmiProblem& p, int threads, int max_iterations = 100, bool batched = true,
+               Workspace* storage = nullptr) {
   Options o;
   o.threads = threads;
   o.max_iterations = max_iterations;
+  o.batched = batched;
+  o.workspace = storage;
   const double t = now();
   Run run{solve(p, o), 0};
   run.wall = now() - t;
@@ -83,14 +86,22 @@ void paper(const std::vector<int>& thread_counts) {
   std::printf("%d parameters (%d after the %d equalities), %zu samples, %zu LMI blocks (6x6 complex)\n\n",
               num_params(inst.problem), num_params(inst.problem) - static_cast<int>(inst.problem.A_eq.rows()),
               static_cast<int>(inst.problem.A_eq.rows()), size_t(15 * 500), size_t(2 * 15 * 500));
-  std::printf("| threads | status | iterations | wall time (s) | time / iteration (ms) | Newton assembly+solve / it (ms) | objective | peak RSS (MB) |\n");
-  std::printf("|---|---|---|---|---|---|---|---|\n");
-  for (int threads : thread_counts) {
-    const Run run = timed_solve(inst.problem, threads);
-    std::printf("| %d | %s | %d | %.3f | %.1f | %.1f | %.10g | %.0f |\n", threads, to_string(run.r.status).c_str(),
-                run.r.iterations, run.wall, 1e3 * run.wall / std::max(1, run.r.iterations),
+  std::printf("Kernels: `batched` = SIMD across samples (the default), `per block` = the block-by-block\n"
+              "reference path (the baseline: session 4's kernels). Storage: `fresh` = allocated by this solve,\n"
+              "`reused` = a Workspace kept from the previous solve (as a design's steps do).\n\n");
+  std::printf("| threads | kernels | storage | status | iterations | wall time (s) | time / iteration (ms) | Newton assembly+solve / it (ms) | objective | peak RSS (MB) |\n");
+  std::printf("|---|---|---|---|---|---|---|---|---|---|\n");
+  auto row = [&](int threads, const char* kernels, const char* storage, const Run& run) {
+    std::printf("| %d | %s | %s | %s | %d | %.3f | %.1f | %.1f | %.10g | %.0f |\n", threads, kernels, storage,
+                to_string(run.r.status).c_str(), run.r.iterations, run.wall, 1e3 * run.wall / std::max(1, run.r.iterations),
                 1e3 * run.r.newton_time_s / std::max(1, run.r.iterations), run.r.objective, peak_rss_mb());
     std::fflush(stdout);
+  };
+  for (int threads : thread_counts) {
+    row(threads, "per block", "fresh", timed_solve(inst.problem, threads, 100, false));
+    Workspace storage;
+    row(threads, "batched", "fresh", timed_solve(inst.problem, threads, 100, true, &storage));
+    row(threads, "batched", "reused", timed_solve(inst.problem, threads, 100, true, &storage));
   }
   std::printf("\n");
 }

@@ -182,6 +182,27 @@ TEST(SdpStructured, BatchedKernelsAgreeWithTheBlockByBlockPath) {
     }
 }
 
+TEST(SdpStructured, ReusedWorkspaceGivesTheResultOfAFreshSolve) {
+  // One Workspace through solves of different sizes (3×3, then SISO, then 3×3 again) and the
+  // generic mode: each result equals that of a solve with its own storage.
+  const SyntheticInstance big = make_synthetic_instance(opts(3, 2, 20, 2, true, true, true, true, 301));
+  const SyntheticInstance small = make_synthetic_instance(opts(1, 2, 25, 3, true, true, true, true, 302));
+  Workspace storage;
+  Options shared, fresh;
+  shared.workspace = &storage;
+  const Result a1 = solve(big.problem, shared);
+  const Result s1 = solve(small.problem, shared);
+  const Result a2 = solve(big.problem, shared);
+  const Result ref = solve(big.problem, fresh), sref = solve(small.problem, fresh);
+  ASSERT_EQ(ref.status, Status::Optimal) << ref.message;
+  for (const Result* r : {&a1, &a2}) {
+    EXPECT_EQ(r->iterations, ref.iterations);
+    EXPECT_TRUE(test::CompareMatrices(r->x, ref.x, 1e-12, test::Tolerance::Absolute));
+  }
+  EXPECT_EQ(s1.iterations, sref.iterations);
+  EXPECT_TRUE(test::CompareMatrices(s1.x, sref.x, 1e-12, test::Tolerance::Absolute));
+}
+
 TEST(SdpStructured, CongruenceScaledBlocksHaveTheSameOptimumAndFeasibleSet) {
   SyntheticOptions o = opts(3, 3, 40, 3, true, true, true, true, 91);
   const SyntheticInstance plain = make_synthetic_instance(o);

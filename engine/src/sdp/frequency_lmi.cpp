@@ -1042,8 +1042,8 @@ Result solve(const FrequencyLmiProblem& p, const Options& options, const WarmSta
     if (warm->Z.size() == B.core.blocks.size()) w.Z = warm->Z;
     wp = &w;
   }
-  detail::Workspace<cd> ws;
-  Result r = detail::run_ipm(B.core, options, wp, ws);
+  detail::Workspace<cd> own;
+  Result r = detail::run_ipm(B.core, options, wp, options.workspace ? options.workspace->structured() : own);
   r.x = B.xp + B.N * r.x;
   if (r.status == Status::Infeasible && !p.minimize_gamma) {
     FrequencyLmiProblem g = p;

@@ -253,8 +253,8 @@ Result solve(const SdpaProblem& p, const Options& options, const WarmStart* warm
     if (static_cast<int>(w.Z.size()) != nb) w.Z.clear();
     wp = &w;
   }
-  detail::Workspace<double> ws;
-  Result r = detail::run_ipm(core, options, wp, ws);
+  detail::Workspace<double> own;
+  Result r = detail::run_ipm(core, options, wp, options.workspace ? options.workspace->generic() : own);
   Eigen::VectorXd x(m);
   for (int i = 0; i < m; ++i)
     x(i) = shared_index[i] >= 0 ? r.x(shared_index[i]) : r.local[local_block[i]](local_index[i]);

@@ -525,6 +525,8 @@ DesignResult design(const FrequencyResponseSet& frf, const DesignSpec& spec, con
   sopt.gap_tolerance = spec.solver_gap_tolerance;
   sopt.feasibility_tolerance = spec.solver_feasibility_tolerance;
   sopt.cancel = options.cancel;
+  sdp::Workspace solver_storage;  // the steps' solves reuse their per-block storage
+  sopt.workspace = &solver_storage;
   double best = std::numeric_limits<double>::infinity();
   VectorXd best_x;
   sdp::Result best_r, last_r;

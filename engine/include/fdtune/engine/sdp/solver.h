@@ -5,12 +5,39 @@
 #include <Eigen/Dense>
 
 #include <atomic>
+#include <complex>
 #include <functional>
 #include <limits>
+#include <memory>
 #include <string>
 #include <vector>
 
 namespace fdtune::sdp {
+
+namespace detail {
+template <typename Scalar>
+struct Workspace;
+}
+
+/// Reusable solver storage. Solves given the same Workspace (Options::workspace) keep their
+/// per-block matrices allocated from one solve to the next (a design's steps): at the paper's size,
+/// allocating and first touching them is about half a second of a cold solve on this machine.
+/// One solve at a time per Workspace.
+class Workspace {
+ public:
+  Workspace();
+  ~Workspace();
+  Workspace(const Workspace&) = delete;
+  Workspace& operator=(const Workspace&) = delete;
+  /// Frees the storage.
+  void clear();
+  detail::Workspace<std::complex<double>>& structured();
+  detail::Workspace<double>& generic();
+
+ private:
+  struct Impl;
+  std::unique_ptr<Impl> impl_;
+};
 
 enum class Status {
   Optimal,            ///< gap and residuals below tolerance
@@ -49,6 +76,7 @@ struct Options {
   /// Structured mode: SIMD kernels across batches of samples of the same structure (false:
   /// block by block; same formulas, kept as the reference path for tests and benchmarks).
   bool batched = true;
+  Workspace* workspace = nullptr;      ///< reusable storage (nullptr: allocated for this solve)
   std::function<void(const IterationInfo&)> progress;  ///< called after each iteration
   const std::atomic<bool>* cancel = nullptr;           ///< polled in every work chunk
 };
