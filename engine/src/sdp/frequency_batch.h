@@ -81,6 +81,35 @@ void mul_sub(const CMat<N, N>& A, const CMat<N, N>& B, CMat<N, N>& D) {
     }
 }
 
+/// ok[l] = whether lane l's A + alpha D is positive definite (Hermitian A, D; a Cholesky test on
+/// the lower triangle, continued with a unit pivot where a lane fails).
+template <int N>
+void definite(const CMat<N, N>& A, const CMat<N, N>& D, double alpha, bool ok[kLanes]) {
+  const V a = lanes::splat(alpha);
+  CMat<N, N> L;
+  for (int j = 0; j < N; ++j)
+    for (int i = j; i < N; ++i) L(i, j) = A(i, j) + a * D(i, j);
+  for (int j = 0; j < N; ++j) {
+    V d = L(j, j).re;
+    for (int k = 0; k < j; ++k) d -= L(j, k).re * L(j, k).re + L(j, k).im * L(j, k).im;
+    for (int l = 0; l < kLanes; ++l)
+      if (!(d[l] > 0)) {
+        ok[l] = false;
+        d[l] = 1.0;
+      }
+    const V inv = 1.0 / sqrt(d);
+    for (int i = j + 1; i < N; ++i) {
+      C v = L(i, j);
+      for (int k = 0; k < j; ++k) {  // v -= L(i,k) conj(L(j,k))
+        v.re -= L(i, k).re * L(j, k).re + L(i, k).im * L(j, k).im;
+        v.im -= L(i, k).im * L(j, k).re - L(i, k).re * L(j, k).im;
+      }
+      L(i, j) = inv * v;
+    }
+    L(j, j) = C{d * inv, V{}};
+  }
+}
+
 /// HKM Schur pieces of frequency blocks of shape (N, R, Q) (N = nz + Q; group coordinates
 /// u = [vec Re U; vec Im U] (D2 = 2 R Q), then γ at index D2).
 template <int N, int R, int Q>

@@ -279,6 +279,23 @@ class FrequencyKernels final : public detail::BatchKernels<cd> {
       back_t<decltype(n)::value, decltype(r)::value, decltype(q)::value>(ws, du, g0, count);
     });
   }
+  bool definite(const detail::Workspace<cd>& ws, int g0, int count, bool dual, double alpha,
+                std::vector<int>& failing) const override {
+    failing.clear();
+    return dispatch(g0, [&](auto n, auto, auto) {
+      constexpr int N = decltype(n)::value;
+      for (size_t p = 0; p < groups_[g0].size(); ++p) {
+        lanes::CMat<N, N> A, D;
+        gather_at(A, g0, count, p, [&](int j) { return (dual ? ws.blocks[j].Z : ws.blocks[j].S).data(); });
+        gather_at(D, g0, count, p, [&](int j) { return (dual ? ws.blocks[j].dZ : ws.blocks[j].dS).data(); });
+        bool ok[kLanes];
+        std::fill(ok, ok + kLanes, true);
+        batch::definite(A, D, alpha, ok);
+        for (int l = 0; l < count; ++l)
+          if (!ok[l]) failing.push_back(lane_block(g0, count, l, p));
+      }
+    });
+  }
 
  private:
   using V = lanes::V;

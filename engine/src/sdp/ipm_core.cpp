@@ -318,7 +318,8 @@ Result run_ipm(const CoreProblem<Scalar>& prob, const Options& opt, const WarmSt
       for (int j : prob.group_blocks[g]) {
         auto& b = ws.blocks[j];
         const int n = prob.blocks[j]->size();
-        const Mat<Scalar> I = Mat<Scalar>::Identity(n, n);
+        thread_local Mat<Scalar> I;
+        if (I.rows() != n) I = Mat<Scalar>::Identity(n, n);
         prob.blocks[j]->schur(I, I, ws.Hg[g], b.Hul, b.Hll);
       }
     });
@@ -617,15 +618,30 @@ Result run_ipm(const CoreProblem<Scalar>& prob, const Options& opt, const WarmSt
       std::vector<double> sp(units, cap), sd(units, cap);
       for_units([&](int unit, int begin, int end) {
         double ap_u = cap, ad_u = cap;
-        for (int g = begin; g < end; ++g)
-          for (int j : prob.group_blocks[g]) {
-            auto& b = ws.blocks[j];
-            with_block_ops<Scalar>(b.S.rows(), [&](auto ops) {
-              using Ops = decltype(ops);
-              if (!Ops::definite_at(b.S, b.dS, ap_u)) ap_u = std::min(ap_u, Ops::max_step(b.LSinv, b.dS));
-              if (!Ops::definite_at(b.Z, b.dZ, ad_u)) ad_u = std::min(ad_u, Ops::max_step(b.LZinv, b.dZ));
-            });
+        std::vector<int> failing;
+        // The exact step of block j if it fails the Cholesky test at the current a.
+        auto limit = [&](int j, bool dual, double& a) {
+          const auto& b = ws.blocks[j];
+          with_block_ops<Scalar>(b.S.rows(), [&](auto ops) {
+            using Ops = decltype(ops);
+            if (dual ? Ops::definite_at(b.Z, b.dZ, a) : Ops::definite_at(b.S, b.dS, a)) return;
+            a = std::min(a, dual ? Ops::max_step(b.LZinv, b.dZ) : Ops::max_step(b.LSinv, b.dS));
+          });
+        };
+        for (int g0 = begin; g0 < end; g0 += kBatchSize) {
+          const int count = std::min(kBatchSize, end - g0);
+          for (const bool dual : {false, true}) {
+            double& a = dual ? ad_u : ap_u;
+            // A batch tests its lanes at the batch's starting a; a lane that failed is tested again
+            // at the (possibly lowered) current a before its exact step is computed.
+            if (prob.batch && prob.batch->definite(ws, g0, count, dual, a, failing)) {
+              for (int j : failing) limit(j, dual, a);
+              continue;
+            }
+            for (int g = g0; g < g0 + count; ++g)
+              for (int j : prob.group_blocks[g]) limit(j, dual, a);
           }
+        }
         sp[unit] = ap_u;
         sd[unit] = ad_u;
       });

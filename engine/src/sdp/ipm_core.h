@@ -116,6 +116,10 @@ class BatchKernels {
   /// dZ = herm(W - S^-1 A Z) with A the blocks' linear part at (du, dl).
   virtual bool direction_back(Workspace<Scalar>& ws, const std::vector<Eigen::VectorXd>& du, int g0,
                               int count) const = 0;
+  /// failing = the blocks j of the groups whose S + alpha dS (dual: Z + alpha dZ) is not positive
+  /// definite (a Cholesky test).
+  virtual bool definite(const Workspace<Scalar>& ws, int g0, int count, bool dual, double alpha,
+                        std::vector<int>& failing) const = 0;
 };
 
 template <typename Scalar>
