@@ -81,6 +81,21 @@ void mul_sub(const CMat<N, N>& A, const CMat<N, N>& B, CMat<N, N>& D) {
     }
 }
 
+/// y = (L L^T)^-1 r lane by lane; L lower triangular, column-major n×n (L[i + n j]).
+template <int NE>
+void llt_solve(const V* L, const V* r, V* y) {
+  for (int s = 0; s < NE; ++s) {
+    V v = r[s];
+    for (int k = 0; k < s; ++k) v -= L[s + NE * k] * y[k];
+    y[s] = v / L[s + NE * s];
+  }
+  for (int s = NE - 1; s >= 0; --s) {
+    V v = y[s];
+    for (int k = s + 1; k < NE; ++k) v -= L[k + NE * s] * y[k];
+    y[s] = v / L[s + NE * s];
+  }
+}
+
 /// ok[l] = whether lane l's A + alpha D is positive definite (Hermitian A, D; a Cholesky test on
 /// the lower triangle, continued with a unit pivot where a lane fails).
 template <int N>
@@ -262,17 +277,9 @@ struct FrequencySchur {
       for (int i = 0; i < j; ++i) L(i, j) = V{};
     }
     for (int t = 0; t < D2; ++t) {
-      V y[NE];
-      for (int s = 0; s < NE; ++s) {  // L y = cross(t, :)^T
-        V v = cross(t, s);
-        for (int k = 0; k < s; ++k) v -= L(s, k) * y[k];
-        y[s] = v / L(s, s);
-      }
-      for (int s = NE - 1; s >= 0; --s) {  // L^T y' = y
-        V v = y[s];
-        for (int k = s + 1; k < NE; ++k) v -= L(k, s) * y[k];
-        y[s] = v / L(s, s);
-      }
+      V r[NE], y[NE];
+      for (int s = 0; s < NE; ++s) r[s] = cross(t, s);
+      llt_solve<NE>(L.a, r, y);
       for (int s = 0; s < NE; ++s) Y(s, t) = y[s];
     }
     for (int t2 = 0; t2 < D2; ++t2)

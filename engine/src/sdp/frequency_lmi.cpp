@@ -380,16 +380,7 @@ class FrequencyKernels final : public detail::BatchKernels<cd> {
       gather_real(Hul, D2 * NE, g0, count, p, [&](int j) { return ws.blocks[j].Hul.data(); });
       V rl[NE];
       for (int s = 0; s < NE; ++s) rl[s] = gl[s] - rdl[s];
-      for (int s = 0; s < NE; ++s) {  // L L^T y = rl
-        V v = rl[s];
-        for (int k = 0; k < s; ++k) v -= L[s + NE * k] * y[k];
-        y[s] = v / L[s + NE * s];
-      }
-      for (int s = NE - 1; s >= 0; --s) {
-        V v = y[s];
-        for (int k = s + 1; k < NE; ++k) v -= L[k + NE * s] * y[k];
-        y[s] = v / L[s + NE * s];
-      }
+      batch::llt_solve<NE>(L, rl, y);
       for (int s = 0; s < NE; ++s)
         for (int t = 0; t < D2; ++t) rgv[t] -= Hul[t + D2 * s] * y[s];
       for (int l = 0; l < count; ++l) {
@@ -482,7 +473,6 @@ class FrequencyKernels final : public detail::BatchKernels<cd> {
                std::vector<char>& ok) const {
     using S = batch::FrequencySchur<N, R, Q>;
     constexpr int RQ = S::RQ, D2 = S::D2, NE = S::NE;
-    using lanes::kLanes;
     thread_local std::unique_ptr<typename S::Acc> accp;
     if (!accp) accp = std::make_unique<typename S::Acc>();
     typename S::Acc& acc = *accp;
@@ -490,20 +480,12 @@ class FrequencyKernels final : public detail::BatchKernels<cd> {
     const std::vector<int>& first = groups_[g0];
     const bool gamma = blocks_[first[0]]->gamma();
     const int gdim = D2 + (gamma ? 1 : 0);
-    auto lane_block = [&](int l, size_t p) { return groups_[g0 + std::min(l, count - 1)][p]; };
     for (size_t p = 0; p < first.size(); ++p) {
-      const cd *si[kLanes], *z[kLanes], *k[kLanes];
-      for (int l = 0; l < kLanes; ++l) {
-        const int j = lane_block(l, p);
-        si[l] = ws.blocks[j].Sinv.data();
-        z[l] = ws.blocks[j].Z.data();
-        k[l] = blocks_[j]->K_data();
-      }
       lanes::CMat<N, N> Si, Z;
       lanes::CMat<N, R> K;
-      batch::gather(Si, si);
-      batch::gather(Z, z);
-      batch::gather(K, k);
+      gather_at(Si, g0, count, p, [&](int j) { return ws.blocks[j].Sinv.data(); });
+      gather_at(Z, g0, count, p, [&](int j) { return ws.blocks[j].Z.data(); });
+      gather_at(K, g0, count, p, [&](int j) { return blocks_[j]->K_data(); });
       const FrequencyBlock& b0 = *blocks_[first[p]];
       if (b0.num_local() == 0) {
         S::add(Si, Z, K, b0.extras_list(), gamma, acc, nullptr, nullptr);
@@ -517,7 +499,7 @@ class FrequencyKernels final : public detail::BatchKernels<cd> {
       std::fill(okl, okl + kLanes, true);
       S::eliminate(Hll, cross, Y, acc, okl);
       for (int l = 0; l < count; ++l) {
-        const int j = lane_block(l, p);
+        const int j = lane_block(g0, count, l, p);
         auto& pb = ws.blocks[j];
         if (!okl[l]) ok[j] = 0;
         pb.Hul.resize(gdim, NE);
