@@ -20,9 +20,8 @@ struct Workspace;
 }
 
 /// Reusable solver storage. Solves given the same Workspace (Options::workspace) keep their
-/// per-block matrices allocated from one solve to the next (a design's steps): at the paper's size,
-/// allocating and first touching them is about half a second of a cold solve on this machine.
-/// One solve at a time per Workspace.
+/// per-block matrices allocated from one solve to the next (a design's steps) instead of
+/// allocating them again (about 350 MB at the paper's size). One solve at a time per Workspace.
 class Workspace {
  public:
   Workspace();
