@@ -51,12 +51,6 @@ inline V sqrt(const V& v) {
   return out;
 }
 
-/// Lane values into `out[l]` for lanes l < count (scatter of one matrix entry or vector element).
-template <typename Out>
-void scatter(const V& v, int count, Out&& out) {
-  for (int l = 0; l < count; ++l) out(l, v[l]);
-}
-
 /// P = A B (N×N lanes).
 template <int N>
 void mul(const CMat<N, N>& A, const CMat<N, N>& B, CMat<N, N>& P) {
@@ -139,41 +133,32 @@ struct FrequencySchur {
     using lanes::fma;
     using lanes::fma_ca;
     using lanes::zero;
-    CMat<Q, R> P1, P2;  // E^T S^-1 K, E^T Z K
+    // TS = S^-1 K, TZ = Z K (N × R): their last Q rows are P1 = E^T S^-1 K and P2 = E^T Z K,
+    // their first NZ rows the cross terms' S^-1_1: K and Z_1: K.
+    CMat<N, R> TS, TZ;
     for (int i = 0; i < R; ++i)
-      for (int b = 0; b < Q; ++b) {
-        C s1 = zero(), s2 = zero();
-        for (int n = 0; n < N; ++n) {
-          fma(s1, Si(NZ + b, n), K(n, i));
-          fma(s2, Z(NZ + b, n), K(n, i));
+      for (int n = 0; n < N; ++n) {
+        C z = zero(), s = zero();
+        for (int m = 0; m < N; ++m) {
+          fma(z, Z(n, m), K(m, i));
+          fma(s, Si(n, m), K(m, i));
         }
-        P1(b, i) = s1;
-        P2(b, i) = s2;
+        TZ(n, i) = z;
+        TS(n, i) = s;
       }
+    auto P1 = [&](int b, int i) -> const C& { return TS(NZ + b, i); };
+    auto P2 = [&](int b, int i) -> const C& { return TZ(NZ + b, i); };
     CMat<R, R> R2, R4;  // K^H Z K, K^H S^-1 K
-    {
-      CMat<N, R> TZ, TS;
-      for (int i = 0; i < R; ++i)
+    for (int ii = 0; ii < R; ++ii)
+      for (int i = 0; i < R; ++i) {
+        C z = zero(), s = zero();
         for (int n = 0; n < N; ++n) {
-          C z = zero(), s = zero();
-          for (int m = 0; m < N; ++m) {
-            fma(z, Z(n, m), K(m, i));
-            fma(s, Si(n, m), K(m, i));
-          }
-          TZ(n, i) = z;
-          TS(n, i) = s;
+          fma_ca(z, K(n, i), TZ(n, ii));
+          fma_ca(s, K(n, i), TS(n, ii));
         }
-      for (int ii = 0; ii < R; ++ii)
-        for (int i = 0; i < R; ++i) {
-          C z = zero(), s = zero();
-          for (int n = 0; n < N; ++n) {
-            fma_ca(z, K(n, i), TZ(n, ii));
-            fma_ca(s, K(n, i), TS(n, ii));
-          }
-          R2(i, ii) = z;
-          R4(i, ii) = s;
-        }
-    }
+        R2(i, ii) = z;
+        R4(i, ii) = s;
+      }
     // Column pair (b, bb): A(i, ii) = P2(bb,i) P1(b,ii) + P1(bb,i) P2(b,ii),
     // C(i, ii) = R1(b,bb) R2(ii,i) + R3(b,bb) R4(ii,i); real Hessian blocks as in schur_t.
     for (int bb = 0; bb < Q; ++bb)
@@ -197,18 +182,7 @@ struct FrequencySchur {
       }
     const int ne = static_cast<int>(ex.size());
     if (ne == 0) return;
-    // Cross terms with the top-left directions (see schur_t).
-    CMat<NZ, R> ZK, SK;
-    for (int i = 0; i < R; ++i)
-      for (int a = 0; a < NZ; ++a) {
-        C z = zero(), s = zero();
-        for (int m = 0; m < N; ++m) {
-          fma(z, Z(a, m), K(m, i));
-          fma(s, Si(a, m), K(m, i));
-        }
-        ZK(a, i) = z;
-        SK(a, i) = s;
-      }
+    // Cross terms with the top-left directions (see schur_t): Z_1: K = TZ(a, ·), S^-1_1: K = TS(a, ·).
     for (int s = 0; s < ne; ++s) {
       CMat<Q, R> Mv;
       Mv.set_zero();
@@ -216,8 +190,8 @@ struct FrequencySchur {
         const C g = splat(nzv.g);
         for (int i = 0; i < R; ++i)
           for (int b = 0; b < Q; ++b) {
-            C t = Si(NZ + b, nzv.a) * ZK(nzv.c, i);
-            fma(t, Z(NZ + b, nzv.a), SK(nzv.c, i));
+            C t = Si(NZ + b, nzv.a) * TZ(nzv.c, i);
+            fma(t, Z(NZ + b, nzv.a), TS(nzv.c, i));
             fma(Mv(b, i), g, t);
           }
       }

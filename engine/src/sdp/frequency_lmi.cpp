@@ -155,14 +155,15 @@ class FrequencyBlock final : public Block<cd> {
     const auto Sinv = sq<N>(Sinvd);
     const auto Z = sq<N>(Zd);
     const auto K = Kmap<N, R>();
-    const CM<Q, R> P1 = Sinv.template bottomRows<Q>(q_) * K;  // q × r
-    const CM<Q, R> P2 = Z.template bottomRows<Q>(q_) * K;
+    // TS = S^-1 K, TZ = Z K: their last q rows are P1 = E^T S^-1 K, P2 = E^T Z K (q × r), their
+    // first nz rows the cross terms' (S^-1)_1: K and Z_1: K.
+    const CM<N, R> TS = Sinv * K, TZ = Z * K;
+    const CM<Q, R> P1 = TS.template bottomRows<Q>(q_);
+    const CM<Q, R> P2 = TZ.template bottomRows<Q>(q_);
     const CM<Q, Q> R1 = Sinv.template bottomRightCorner<Q, Q>(q_, q_);
     const CM<Q, Q> R3 = Z.template bottomRightCorner<Q, Q>(q_, q_);
-    CM<N, R> T = Z * K;
-    const CM<R, R> R2 = K.adjoint() * T;  // r × r
-    T.noalias() = Sinv * K;
-    const CM<R, R> R4 = K.adjoint() * T;
+    const CM<R, R> R2 = K.adjoint() * TZ;  // r × r
+    const CM<R, R> R4 = K.adjoint() * TS;
     // Complex coordinate t = (i, b) ↦ i + r b. With A(t,s) = P1(b,ii) P2(bb,i) + P1(bb,i) P2(b,ii)
     // (symmetric) and C(t,s) = R1(b,bb) R2(ii,i) + R3(b,bb) R4(ii,i) (Hermitian), the real
     // Hessian of (Re U, Im U) is [Re(A+C), -Im(A+C)^T; -Im(A+C), Re(C-A)] (blocks written per
@@ -199,8 +200,8 @@ class FrequencyBlock final : public Block<cd> {
     thread_local Eigen::MatrixXd cross, ee;
     cross.resize(2 * rq, ne);
     ee.resize(ne, ne);
-    const CM<NZ, R> ZK = Z.template topRows<NZ>(nz_) * K;  // nz × r
-    const CM<NZ, R> SK = Sinv.template topRows<NZ>(nz_) * K;
+    const CM<NZ, R> ZK = TZ.template topRows<NZ>(nz_);  // nz × r
+    const CM<NZ, R> SK = TS.template topRows<NZ>(nz_);
     CM<Q, R> Mv(q_, r_);
     for (int s = 0; s < ne; ++s) {
       Mv.setZero();
@@ -313,8 +314,9 @@ class FrequencyKernels final : public detail::BatchKernels<cd> {
       default: return false;
     }
   }
-  /// Block at position p of lane l's group (lanes past count repeat the last group).
-  int lane_block(int g0, int count, int l, size_t p) const { return groups_[g0 + std::min(l, count - 1)][p]; }
+  /// Lane l's group (lanes past count repeat the last group) and its block at position p.
+  static int lane_group(int g0, int count, int l) { return g0 + std::min(l, count - 1); }
+  int lane_block(int g0, int count, int l, size_t p) const { return groups_[lane_group(g0, count, l)][p]; }
   /// M = the complex matrices ptr(j) of the lanes' blocks at position p.
   template <typename M, typename F>
   void gather_at(M& out, int g0, int count, size_t p, F&& ptr) const {
@@ -411,7 +413,7 @@ class FrequencyKernels final : public detail::BatchKernels<cd> {
     V duv[G] = {};
     for (int t = 0; t < gdim; ++t) {
       double v[kLanes];
-      for (int l = 0; l < kLanes; ++l) v[l] = du[g0 + std::min(l, count - 1)](t);
+      for (int l = 0; l < kLanes; ++l) v[l] = du[lane_group(g0, count, l)](t);
       std::memcpy(&duv[t], v, sizeof v);
     }
     for (size_t p = 0; p < first.size(); ++p) {
@@ -445,28 +447,27 @@ class FrequencyKernels final : public detail::BatchKernels<cd> {
       scatter_at(dZ, N * N, g0, count, p, [&](int j) { return ws.blocks[j].dZ.data(); });
     }
   }
-  /// n·100 + r·10 + q if every group of the batch has blocks of the same kinds and one of the
-  /// compiled shapes, else 0.
+  /// n·100 + r·10 + q if the batch's blocks all have one of the compiled shapes and every group
+  /// has blocks of the same kinds in the same order (position p: same local directions and γ),
+  /// else 0.
   int classify(int g0, int count) const {
     const std::vector<int>& first = groups_[g0];
     if (first.empty()) return 0;
     const FrequencyBlock& b0 = *blocks_[first[0]];
+    const int code = b0.size() * 100 + b0.rows() * 10 + b0.cols();
+    if (code != 663 && code != 221 && code != 321 && code != 421) return 0;
+    const int nz = b0.size() - b0.cols();
     for (int g = g0; g < g0 + count; ++g) {
       if (groups_[g].size() != first.size()) return 0;
       for (size_t p = 0; p < first.size(); ++p) {
         const FrequencyBlock& a = *blocks_[first[p]];
         const FrequencyBlock& b = *blocks_[groups_[g][p]];
-        if (a.size() != b.size() || a.rows() != b.rows() || a.cols() != b.cols() || a.num_local() != b.num_local() ||
-            a.gamma() != b.gamma() || a.rows() != b0.rows() || a.cols() != b0.cols())
+        if (b.size() != b0.size() || b.rows() != b0.rows() || b.cols() != b0.cols() ||
+            b.num_local() != a.num_local() || b.gamma() != a.gamma() || (b.num_local() != 0 && b.num_local() != nz * nz))
           return 0;
-        const int nz = a.size() - a.cols();
-        if (a.num_local() != 0 && a.num_local() != nz * nz) return 0;
       }
     }
-    const int code = b0.size() * 100 + b0.rows() * 10 + b0.cols();
-    for (size_t p = 0; p < first.size(); ++p)
-      if (blocks_[first[p]]->size() * 100 + b0.rows() * 10 + b0.cols() != code) return 0;
-    return (code == 663 || code == 221 || code == 321 || code == 421) ? code : 0;
+    return code;
   }
   template <int N, int R, int Q>
   void schur_t(detail::Workspace<cd>& ws, std::vector<Eigen::MatrixXd>& Hg, int g0, int count,

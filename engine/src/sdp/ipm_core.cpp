@@ -35,7 +35,6 @@ struct Workspace::Impl {
 };
 Workspace::Workspace() : impl_(std::make_unique<Impl>()) {}
 Workspace::~Workspace() = default;
-void Workspace::clear() { impl_ = std::make_unique<Impl>(); }
 detail::Workspace<std::complex<double>>& Workspace::structured() { return impl_->structured; }
 detail::Workspace<double>& Workspace::generic() { return impl_->generic; }
 

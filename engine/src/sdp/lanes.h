@@ -34,11 +34,6 @@ inline void fma_ca(C& acc, const C& a, const C& b) {
   acc.re += a.re * b.re + a.im * b.im;
   acc.im += a.re * b.im - a.im * b.re;
 }
-/// acc += a conj(b)
-inline void fma_cb(C& acc, const C& a, const C& b) {
-  acc.re += a.re * b.re + a.im * b.im;
-  acc.im += a.im * b.re - a.re * b.im;
-}
 inline C zero() { return {V{}, V{}}; }
 
 /// Column-major R×Cc complex matrix per lane.

@@ -28,8 +28,6 @@ class Workspace {
   ~Workspace();
   Workspace(const Workspace&) = delete;
   Workspace& operator=(const Workspace&) = delete;
-  /// Frees the storage.
-  void clear();
   detail::Workspace<std::complex<double>>& structured();
   detail::Workspace<double>& generic();
 
