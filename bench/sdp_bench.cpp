@@ -1,7 +1,7 @@
 // Benchmarks of the structured interior-point solver (issue 4). Prints Markdown tables for
 // BENCHMARKS.md. Usage: bench_sdp [paper|paper1|paper2] [side] [scaling] [sdpa] [profile]
 // (default: paper side scaling; paper1/paper2 run the paper-size step with 1 or 2 threads only;
-// profile: a short paper-size run for perf, per-iteration time printed)
+// profile: a short paper-size run for perf, per-iteration time printed; POINTS, FREQS change its size)
 #include "fdtune/engine/sdp/frequency_lmi.h"
 #include "fdtune/engine/sdp/sdpa_format.h"
 #include "fdtune/engine/sdp/synthetic.h"
@@ -200,7 +200,7 @@ int main(int argc, char** argv) {
   if (what.count("sdpa")) sdpa_paper();
   if (what.count("profile")) {
     // A short paper-size run to profile (perf): THREADS (default 1), ITERS (default 12), VERBOSE.
-    const SyntheticInstance inst = make_synthetic_instance(paper_options(15, 500));
+    const SyntheticInstance inst = make_synthetic_instance(paper_options(std::getenv("POINTS") ? std::atoi(std::getenv("POINTS")) : 15, std::getenv("FREQS") ? std::atoi(std::getenv("FREQS")) : 500));
     const int threads = std::getenv("THREADS") ? std::atoi(std::getenv("THREADS")) : 1;
     Options o;
     o.threads = threads;

@@ -279,12 +279,13 @@ Result run_ipm(const CoreProblem<Scalar>& prob, const Options& opt, const WarmSt
     ws.rg[g].resize(p);
     ws.Hg[g].resize(p, p);
   }
-  double total_n = 0;
+  double total_n = 0, max_n = 0;
   for (int j = 0; j < nb; ++j) {
     const Block<Scalar>& blk = *prob.blocks[j];
     auto& b = ws.blocks[j];
     const int n = blk.size();
     total_n += n;
+    max_n = std::max<double>(max_n, n);
     for (Mat<Scalar>* a : {&b.S, &b.Z, &b.Sinv, &b.LSinv, &b.LZinv, &b.F0, &b.Rp, &b.dS, &b.dZ, &b.dSa, &b.dZa, &b.W})
       a->setZero(n, n);  // sized once: the iterations map them as fixed-size blocks
     b.l = Eigen::VectorXd::Zero(blk.num_local());
@@ -337,7 +338,11 @@ Result run_ipm(const CoreProblem<Scalar>& prob, const Options& opt, const WarmSt
       }
     }
   }
-  const double z_scale = 10.0 * std::max(1.0, total_n * max_ratio);
+  // CSDP's rule takes the total dimension; with thousands of blocks that puts Z so far out that
+  // the first iterations only shrink it (paper-size step: 30 iterations against 26, and the design's
+  // warm-x starts, Z = scale S^-1, stalled a few digits short). The largest block's size is the
+  // same rule for one block.
+  const double z_scale = 10.0 * std::max(1.0, max_n * max_ratio);
   const double s_scale = 10.0 * std::max(1.0, (1 + std::max(max_fi, norm_f0)) / std::sqrt(total_n));
 
   // ---- starting point ---------------------------------------------------------------------
