@@ -529,12 +529,8 @@ DesignResult design(const FrequencyResponseSet& frf, const DesignSpec& spec, con
   sopt.workspace = &solver_storage;
   double best = std::numeric_limits<double>::infinity();
   VectorXd best_x;
-  sdp::Result best_r, last_r;
-  bool have_last = false;
-  if (options.warm && options.warm->feedback_solver.x.size() > 0) {
-    last_r = options.warm->feedback_solver;
-    have_last = true;
-  }
+  sdp::Result best_r;
+  const sdp::Result* resumed = options.warm && options.warm->feedback_solver.x.size() > 0 ? &options.warm->feedback_solver : nullptr;
   res.status = DesignStatus::IterationLimit;
   for (int step = 1; step <= max_steps; ++step) {
     if (cancelled()) {
@@ -550,11 +546,15 @@ DesignResult design(const FrequencyResponseSet& frf, const DesignSpec& spec, con
       write_file_atomic(options.export_sdpa, text.str());
     }
     sopt.progress = [&](const sdp::IterationInfo& info) { report("feedback", step, max_steps, &info, best); };
+    // The previous solver state (local variables, dual Z) is a warm start only for the problem it
+    // came from up to a weight change (DesignOptions::warm, first step). After a step K_c has
+    // moved, and that state sits on the boundary of the old feasible set: from it, steps 2-5 of the
+    // paper-size design took 28-41 iterations, from x alone 25-29.
     sdp::WarmStart warm;
     warm.x = xc;
-    if (have_last && last_r.x.size() == xc.size()) {
-      warm.local = last_r.local;
-      warm.Z = last_r.Z;
+    if (step == 1 && resumed && resumed->x.size() == xc.size()) {
+      warm.local = resumed->local;
+      warm.Z = resumed->Z;
     }
     const sdp::Result r = sdp::solve(prob, sopt, &warm);
     if (step == 1) res.first_step_solver_objective = r.objective;
@@ -571,8 +571,6 @@ DesignResult design(const FrequencyResponseSet& frf, const DesignSpec& spec, con
         best = ev.objective;
         best_x = r.x;
         best_r = r;
-        last_r = r;
-        have_last = true;
         res.history.push_back(rec);
         if (std::isfinite(prev) && (prev - best) <= spec.relative_tolerance * std::abs(prev)) {
           res.status = DesignStatus::Converged;
