@@ -613,45 +613,42 @@ class FrequencyMap final : public CoordinateMap {
     const int nunits = static_cast<int>(units_.size());
     const int np = static_cast<int>(p_.points.size());
     // Pass 1, over (class, frequency chunk): the moment sums Hm of every unit of the class,
-    // frequency by frequency; each Hk is read once, for all column pairs (one pass over the
-    // group Hessians; a pass per unit read them from memory 6 times at the paper's size).
+    // frequency by frequency. The class's distinct point weights w_d (the units' coefficient
+    // columns; 4 for affine LPV) give full weighted sums A_d = Σ_p w_d(p) H_pk, contiguous
+    // (vectorised) axpys that read each Hk once; the units copy their entries out of them.
     // Pass 2, over units: C = Hm^T Gm as one GEMM per moment pair.
-    const int r2 = r_ * r_;
     const int nchunks = static_cast<int>(chunks_.size());
     std::vector<Eigen::VectorXd> gam(gamma_ ? np : 0);
     detail::parallel_for(nchunks, threads, [&](int chunk, int) {
       const Chunk& ch = chunks_[chunk];
       const ClassUnits& cl = classes_[ch.cls];
       const Unit& u0 = units_[cl.first];
-      const int nm = static_cast<int>(u0.coef.cols());
-      const size_t per_unit = static_cast<size_t>(nm) * 4 * r2;
-      thread_local std::vector<double> buf;
-      buf.resize(per_unit * cl.count);
+      const int nd = static_cast<int>(cl.weights.cols());
+      const int ld = static_cast<int>(Hu[first_[u0.points[0]]].rows());
+      const size_t hsz = static_cast<size_t>(ld) * ld;
+      thread_local std::vector<double> acc;
+      acc.resize(hsz * nd);
       for (int k = ch.k0; k < ch.k1; ++k) {
-        std::fill(buf.begin(), buf.end(), 0.0);
+        std::fill(acc.begin(), acc.end(), 0.0);
         for (size_t gp = 0; gp < u0.points.size(); ++gp) {
-          const Eigen::MatrixXd& Hk = Hu[first_[u0.points[gp]] + k];
-          for (int ui = 0; ui < cl.count; ++ui) {
-            const Unit& un = units_[cl.first + ui];
-            double* ubuf = buf.data() + per_unit * ui;
-            for (int ss = 0; ss < 4; ++ss) {
-              const int s = ss / 2, s2 = ss % 2;
-              for (int i2 = 0; i2 < r_; ++i2) {
-                const double* in = &Hk(s * rq + r_ * un.b, s2 * rq + i2 + r_ * un.b2);
-                for (int mn = 0; mn < nm; ++mn) {
-                  const double w = un.coef(static_cast<Eigen::Index>(gp), mn);
-                  double* out = ubuf + (mn * 4 + ss) * r2 + r_ * i2;
-                  for (int i = 0; i < r_; ++i) out[i] += w * in[i];
-                }
-              }
-            }
+          const double* h = Hu[first_[u0.points[gp]] + k].data();
+          for (int d = 0; d < nd; ++d) {
+            const double w = cl.weights(static_cast<Eigen::Index>(gp), d);
+            double* a = acc.data() + hsz * d;
+            for (size_t t = 0; t < hsz; ++t) a[t] += w * h[t];
           }
         }
         for (int ui = 0; ui < cl.count; ++ui) {
           const Unit& un = units_[cl.first + ui];
-          for (int mn = 0; mn < nm; ++mn)
-            for (int ss = 0; ss < 4; ++ss)
-              std::copy_n(buf.data() + per_unit * ui + (mn * 4 + ss) * r2, r2, un.Hm[mn].col(4 * k + ss).data());
+          for (size_t mn = 0; mn < un.Hm.size(); ++mn) {
+            const double* a = acc.data() + hsz * un.weight_col[mn];
+            for (int ss = 0; ss < 4; ++ss) {
+              const int s = ss / 2, s2 = ss % 2;
+              double* out = un.Hm[mn].col(4 * k + ss).data();
+              for (int i2 = 0; i2 < r_; ++i2)
+                std::copy_n(a + (s * rq + r_ * un.b) + static_cast<size_t>(ld) * (s2 * rq + i2 + r_ * un.b2), r_, out + r_ * i2);
+            }
+          }
         }
       }
     });
@@ -722,6 +719,7 @@ class FrequencyMap final : public CoordinateMap {
     Eigen::MatrixXd Gm;                     ///< 4K × e1 e2: s(β_kb[c]) s'(β_kb2[c'])
     std::vector<Eigen::MatrixXd> Lam1, Lam2;  ///< d × e lift basis of column b, b2
     Eigen::MatrixXd coef;                   ///< points × (|Lam1|·|Lam2|): w_pm w'_pn
+    std::vector<int> weight_col;            ///< per moment pair: its coefficient column in the class's weights
     mutable std::vector<Eigen::MatrixXd> Hm, C;  ///< Hm: r² × 4K moment sums (transposed)
   };
   /// Lift basis of column b over the points: vec(lift_{p,b}) = Σ_m vec(Λ_m) w(p, m).
@@ -762,7 +760,7 @@ class FrequencyMap final : public CoordinateMap {
     }
     for (const auto& cl : classes) {
       const int cls = static_cast<int>(classes_.size());
-      classes_.push_back({static_cast<int>(units_.size()), 0});
+      classes_.push_back({static_cast<int>(units_.size()), 0, {}});
       const int Kc = static_cast<int>(p_.points[cl[0]].samples.size());
       constexpr int kFrequencies = 32;  // per chunk (fixed: the decomposition does not depend on threads)
       for (int k0 = 0; k0 < Kc; k0 += kFrequencies) chunks_.push_back({cls, k0, std::min(Kc, k0 + kFrequencies)});
@@ -805,11 +803,25 @@ class FrequencyMap final : public CoordinateMap {
           units_.push_back(std::move(un));
           ++classes_.back().count;
         }
+      ClassUnits& cu = classes_.back();
+      std::vector<Eigen::VectorXd> distinct;
+      for (int ui = cu.first; ui < cu.first + cu.count; ++ui) {
+        Unit& un = units_[ui];
+        for (Eigen::Index mn = 0; mn < un.coef.cols(); ++mn) {
+          int d = 0;
+          while (d < static_cast<int>(distinct.size()) && distinct[d] != un.coef.col(mn)) ++d;
+          if (d == static_cast<int>(distinct.size())) distinct.push_back(un.coef.col(mn));
+          un.weight_col.push_back(d);
+        }
+      }
+      cu.weights.resize(static_cast<Eigen::Index>(cl.size()), static_cast<Eigen::Index>(distinct.size()));
+      for (size_t d = 0; d < distinct.size(); ++d) cu.weights.col(static_cast<Eigen::Index>(d)) = distinct[d];
     }
   }
   /// The units of one class of points (consecutive in units_), and fixed frequency chunks of it.
   struct ClassUnits {
     int first = 0, count = 0;
+    Eigen::MatrixXd weights;  ///< points × distinct coefficient columns of the units
   };
   struct Chunk {
     int cls = 0, k0 = 0, k1 = 0;
