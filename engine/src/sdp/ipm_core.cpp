@@ -388,6 +388,7 @@ Result run_ipm(const CoreProblem<Scalar>& prob, const Options& opt, const WarmSt
   std::fill(std::begin(best_vals), std::end(best_vals), std::numeric_limits<double>::infinity());
   int last_progress = 0;
   double ap = 0, ad = 0;
+  int limiting_p = -1, limiting_d = -1;  // the blocks that limited the last primal and dual steps
   for (;; ++it) {
     if (!poll()) {
       res.status = Status::Cancelled;
@@ -614,45 +615,69 @@ Result run_ipm(const CoreProblem<Scalar>& prob, const Options& opt, const WarmSt
         }
       });
     };
-    // min(cap, largest step to the boundary) over the blocks. A block whose S + cap_now dS
-    // passes a Cholesky test cannot lower the minimum below cap_now, so only blocks that fail it
-    // get the exact eigenvalue computation. cap_now starts at `cap` in every work unit (fixed
-    // units), so the minimum is the exact value of the limiting block whatever the thread count.
+    // min(cap, largest step to the boundary) over the blocks. A block whose S + a dS passes a
+    // Cholesky test cannot lower the minimum below a (S + α dS ≻ 0 on [0, a] by convexity), so
+    // only blocks that fail it get the exact eigenvalue computation. Every work unit starts at
+    // the exact step of the block that limited the previous call (it usually limits again), so
+    // few blocks fail; the minimum is the exact value of the limiting block, and the units (fixed)
+    // and their start do not depend on the thread count.
     auto step_lengths = [&](double cap, double& alpha_p, double& alpha_d) {
-      std::vector<double> sp(units, cap), sd(units, cap);
+      auto limit = [&](int j, bool dual, double& a) {  // the exact step of block j if it fails the test at a
+        const auto& b = ws.blocks[j];
+        bool lowered = false;
+        with_block_ops<Scalar>(b.S.rows(), [&](auto ops) {
+          using Ops = decltype(ops);
+          if (dual ? Ops::definite_at(b.Z, b.dZ, a) : Ops::definite_at(b.S, b.dS, a)) return;
+          const double e = dual ? Ops::max_step(b.LZinv, b.dZ) : Ops::max_step(b.LSinv, b.dS);
+          if (e < a) {
+            a = e;
+            lowered = true;
+          }
+        });
+        return lowered;
+      };
+      double start_p = cap, start_d = cap;
+      if (limiting_p >= 0) limit(limiting_p, false, start_p);
+      if (limiting_d >= 0) limit(limiting_d, true, start_d);
+      std::vector<double> sp(units, start_p), sd(units, start_d);
+      std::vector<int> jp(units, limiting_p), jd(units, limiting_d);
       for_units([&](int unit, int begin, int end) {
-        double ap_u = cap, ad_u = cap;
+        double ap_u = start_p, ad_u = start_d;
+        int jp_u = limiting_p, jd_u = limiting_d;
         std::vector<int> failing;
-        // The exact step of block j if it fails the Cholesky test at the current a.
-        auto limit = [&](int j, bool dual, double& a) {
-          const auto& b = ws.blocks[j];
-          with_block_ops<Scalar>(b.S.rows(), [&](auto ops) {
-            using Ops = decltype(ops);
-            if (dual ? Ops::definite_at(b.Z, b.dZ, a) : Ops::definite_at(b.S, b.dS, a)) return;
-            a = std::min(a, dual ? Ops::max_step(b.LZinv, b.dZ) : Ops::max_step(b.LSinv, b.dS));
-          });
-        };
         for (int g0 = begin; g0 < end; g0 += kBatchSize) {
           const int count = std::min(kBatchSize, end - g0);
           for (const bool dual : {false, true}) {
             double& a = dual ? ad_u : ap_u;
+            int& ja = dual ? jd_u : jp_u;
             // A batch tests its lanes at the batch's starting a; a lane that failed is tested again
             // at the (possibly lowered) current a before its exact step is computed.
             if (prob.batch && prob.batch->definite(ws, g0, count, dual, a, failing)) {
-              for (int j : failing) limit(j, dual, a);
+              for (int j : failing)
+                if (limit(j, dual, a)) ja = j;
               continue;
             }
             for (int g = g0; g < g0 + count; ++g)
-              for (int j : prob.group_blocks[g]) limit(j, dual, a);
+              for (int j : prob.group_blocks[g])
+                if (limit(j, dual, a)) ja = j;
           }
         }
         sp[unit] = ap_u;
         sd[unit] = ad_u;
+        jp[unit] = jp_u;
+        jd[unit] = jd_u;
       });
-      alpha_p = alpha_d = cap;
+      alpha_p = start_p;
+      alpha_d = start_d;
       for (int u = 0; u < units; ++u) {
-        alpha_p = std::min(alpha_p, sp[u]);
-        alpha_d = std::min(alpha_d, sd[u]);
+        if (sp[u] < alpha_p) {
+          alpha_p = sp[u];
+          limiting_p = jp[u];
+        }
+        if (sd[u] < alpha_d) {
+          alpha_d = sd[u];
+          limiting_d = jd[u];
+        }
       }
     };
 
