@@ -187,7 +187,8 @@ class FrequencyBlock final : public Block<cd> {
         }
       }
     // Huu(Re_t, Im_s) = Huu(Im_s, Re_t).
-    Huu.block(0, rq, rq, rq) = Huu.block(rq, 0, rq, rq).transpose().eval();
+    for (int j = 0; j < rq; ++j)  // disjoint blocks: no temporary
+      for (int i = 0; i < rq; ++i) Huu(i, rq + j) = Huu(rq + j, i);
     const int ne = extras();
     if (ne == 0) {
       Hul.resize(Huu.rows(), 0);

@@ -273,26 +273,32 @@ Result run_ipm(const CoreProblem<Scalar>& prob, const Options& opt, const WarmSt
   ws.gu.resize(ng);
   ws.rg.resize(ng);
   ws.Hg.resize(ng);
-  for (int g = 0; g < ng; ++g) {
-    const int p = map.group_dim(g);
-    ws.gu[g].resize(p);
-    ws.rg[g].resize(p);
-    ws.Hg[g].resize(p, p);
-  }
   double total_n = 0, max_n = 0;
   for (int j = 0; j < nb; ++j) {
-    const Block<Scalar>& blk = *prob.blocks[j];
-    auto& b = ws.blocks[j];
-    const int n = blk.size();
-    total_n += n;
-    max_n = std::max<double>(max_n, n);
-    for (Mat<Scalar>* a : {&b.S, &b.Z, &b.Sinv, &b.LSinv, &b.LZinv, &b.F0, &b.Rp, &b.dS, &b.dZ, &b.dSa, &b.dZa, &b.W})
-      a->setZero(n, n);  // sized once: the iterations map them as fixed-size blocks
-    b.l = Eigen::VectorXd::Zero(blk.num_local());
-    if (warm && j < static_cast<int>(warm->local.size()) && warm->local[j].size() == blk.num_local())
-      b.l = warm->local[j];
-    b.gl.resize(blk.num_local());
+    total_n += prob.blocks[j]->size();
+    max_n = std::max<double>(max_n, prob.blocks[j]->size());
   }
+  // In parallel, without the cancellation poll (every block must be sized): at the paper's size
+  // this is ~200 MB touched for the first time, and page faults cost ~10 µs each in a VM.
+  parallel_for(units, threads, [&](int unit, int) {
+    for (int g = unit * kChunk; g < std::min(ng, (unit + 1) * kChunk); ++g) {
+      const int p = map.group_dim(g);
+      ws.gu[g].resize(p);
+      ws.rg[g].resize(p);
+      ws.Hg[g].resize(p, p);
+      for (int j : prob.group_blocks[g]) {
+        const Block<Scalar>& blk = *prob.blocks[j];
+        auto& b = ws.blocks[j];
+        const int n = blk.size();
+        for (Mat<Scalar>* a : {&b.S, &b.Z, &b.Sinv, &b.LSinv, &b.LZinv, &b.F0, &b.Rp, &b.dS, &b.dZ, &b.dSa, &b.dZa, &b.W})
+          a->setZero(n, n);  // sized once: the iterations map them as fixed-size blocks
+        b.l = Eigen::VectorXd::Zero(blk.num_local());
+        if (warm && j < static_cast<int>(warm->local.size()) && warm->local[j].size() == blk.num_local())
+          b.l = warm->local[j];
+        b.gl.resize(blk.num_local());
+      }
+    }
+  });
   ws.x = Eigen::VectorXd::Zero(m);
   if (warm && warm->x.size() == m) ws.x = warm->x;
 
