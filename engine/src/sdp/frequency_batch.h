@@ -266,6 +266,70 @@ struct FrequencySchur {
 
 /// The two halves of a direction for frequency blocks of shape (N, R, Q) (formulas of the core's
 /// block-by-block path and FrequencyBlock::apply_t/adjoint_t).
+/// X = L^-1, L the lower Cholesky factor of lane-wise Hermitian A (its lower triangle); ok[l] =
+/// false where lane l's A is not positive definite (that lane continues with unit pivots).
+template <int N>
+void cholesky_inverse(const CMat<N, N>& A, CMat<N, N>& X, bool ok[kLanes]) {
+  CMat<N, N> L;
+  V dinv[N];
+  for (int j = 0; j < N; ++j) {
+    V d = A(j, j).re;
+    for (int k = 0; k < j; ++k) d -= L(j, k).re * L(j, k).re + L(j, k).im * L(j, k).im;
+    for (int l = 0; l < kLanes; ++l)
+      if (!(d[l] > 0)) {
+        ok[l] = false;
+        d[l] = 1.0;
+      }
+    const V ljj = sqrt(d);
+    const V inv = 1.0 / ljj;
+    dinv[j] = inv;
+    L(j, j) = C{ljj, V{}};
+    for (int i = j + 1; i < N; ++i) {
+      C v = A(i, j);
+      for (int k = 0; k < j; ++k) {  // v -= L(i,k) conj(L(j,k))
+        v.re -= L(i, k).re * L(j, k).re + L(i, k).im * L(j, k).im;
+        v.im -= L(i, k).im * L(j, k).re - L(i, k).re * L(j, k).im;
+      }
+      L(i, j) = inv * v;
+    }
+  }
+  X.set_zero();
+  for (int j = 0; j < N; ++j) {
+    X(j, j) = C{dinv[j], V{}};
+    for (int i = j + 1; i < N; ++i) {
+      C v = lanes::zero();
+      for (int k = j; k < i; ++k) lanes::fma(v, L(i, k), X(k, j));
+      X(i, j) = (-dinv[i]) * v;
+    }
+  }
+}
+
+/// P = X^H X for lower-triangular X (Hermitian, real diagonal).
+template <int N>
+void gram_lower(const CMat<N, N>& X, CMat<N, N>& P) {
+  for (int j = 0; j < N; ++j)
+    for (int i = j; i < N; ++i) {
+      C s = lanes::zero();
+      for (int k = i; k < N; ++k) lanes::fma_ca(s, X(k, i), X(k, j));
+      if (i == j) s.im = V{};
+      P(i, j) = s;
+      P(j, i) = lanes::conj(s);
+    }
+}
+
+/// The lanes' Hermitian part of M, in place.
+template <int N>
+void hermitian_part(CMat<N, N>& M) {
+  for (int c = 0; c < N; ++c) {
+    M(c, c).im = V{};
+    for (int r = c + 1; r < N; ++r) {
+      const C v = lanes::splat(0.5) * (M(r, c) + lanes::conj(M(c, r)));
+      M(r, c) = v;
+      M(c, r) = lanes::conj(v);
+    }
+  }
+}
+
 template <int N, int R, int Q>
 struct FrequencyDirection {
   static constexpr int NZ = N - Q, RQ = R * Q, D2 = 2 * RQ, G = D2 + 1, NE = NZ * NZ;
@@ -311,28 +375,25 @@ struct FrequencyDirection {
   static void back(const CMat<N, N>& Si, const CMat<N, N>& Z, const CMat<N, N>& W, const CMat<N, R>& K,
                    const Extras& ex, bool gamma, const V* du, const V* dl, CMat<N, N>& A, CMat<N, N>& dZ) {
     A.set_zero();
-    for (int b = 0; b < Q; ++b)
-      for (int n = 0; n < N; ++n) {
-        C l = lanes::zero();
-        for (int i = 0; i < R; ++i) lanes::fma(l, K(n, i), C{du[i + R * b], du[RQ + i + R * b]});
-        A(n, NZ + b) = A(n, NZ + b) + l;
-        A(NZ + b, n) = A(NZ + b, n) + lanes::conj(l);
-      }
-    for (size_t s = 0; s < ex.size(); ++s) {
-      const V v = gamma ? du[D2] : dl[s];
-      for (const Nonzero& e : ex[s]) A(e.a, e.c) = A(e.a, e.c) + v * splat(e.g);
-    }
+    add_linear(K, ex, gamma, du, dl, A);
     CMat<N, N> M;
     mul(Si, A, M);
     dZ = W;
     mul_sub(M, Z, dZ);
-    for (int c = 0; c < N; ++c) {
-      dZ(c, c).im = V{};
-      for (int r = c + 1; r < N; ++r) {
-        const C v = lanes::splat(0.5) * (dZ(r, c) + lanes::conj(dZ(c, r)));
-        dZ(r, c) = v;
-        dZ(c, r) = lanes::conj(v);
+    hermitian_part(dZ);
+  }
+  /// A += the linear part at (u, l): [0 | K U] + its adjoint + the extras (γ from u, or l).
+  static void add_linear(const CMat<N, R>& K, const Extras& ex, bool gamma, const V* u, const V* l, CMat<N, N>& A) {
+    for (int b = 0; b < Q; ++b)
+      for (int n = 0; n < N; ++n) {
+        C v = lanes::zero();
+        for (int i = 0; i < R; ++i) lanes::fma(v, K(n, i), C{u[i + R * b], u[RQ + i + R * b]});
+        A(n, NZ + b) = A(n, NZ + b) + v;
+        A(NZ + b, n) = A(NZ + b, n) + lanes::conj(v);
       }
+    for (size_t s = 0; s < ex.size(); ++s) {
+      const V v = gamma ? u[D2] : l[s];
+      for (const Nonzero& e : ex[s]) A(e.a, e.c) = A(e.a, e.c) + v * splat(e.g);
     }
   }
 };

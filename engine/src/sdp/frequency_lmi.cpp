@@ -56,6 +56,7 @@ class FrequencyBlock final : public Block<cd> {
   int cols() const { return q_; }
   bool gamma() const { return gamma_; }
   const cd* K_data() const { return K_.data(); }
+  const cd* F0_data() const { return F0_.data(); }
   const batch::Extras& extras_list() const { return nonzeros_; }
   const Eigen::VectorXd& local_cost() const override { return cost_; }
 
@@ -263,6 +264,11 @@ class FrequencyKernels final : public detail::BatchKernels<cd> {
     const int ng = static_cast<int>(groups_.size());
     for (int g0 = 0; g0 < ng; g0 += kBatch) shape_.push_back(classify(g0, std::min(kBatch, ng - g0)));
   }
+  bool residual(detail::Workspace<cd>& ws, int g0, int count, std::vector<char>& ok) const override {
+    return dispatch(g0, [&](auto n, auto r, auto q) {
+      residual_t<decltype(n)::value, decltype(r)::value, decltype(q)::value>(ws, g0, count, ok);
+    });
+  }
   bool schur(detail::Workspace<cd>& ws, std::vector<Eigen::MatrixXd>& Hg, int g0, int count,
              std::vector<char>& ok) const override {
     return dispatch(g0, [&](auto n, auto r, auto q) {
@@ -344,6 +350,68 @@ class FrequencyKernels final : public detail::BatchKernels<cd> {
       for (int e = 0; e < n; ++e) dst[e] = cd(m.a[e].re[l], m.a[e].im[l]);
     }
   }
+  /// The lanes' group vectors v[g](0..n) as lanes.
+  template <int G>
+  static void gather_groups(V (&out)[G], const std::vector<Eigen::VectorXd>& v, int n, int g0, int count) {
+    for (int t = 0; t < std::min(n, G); ++t) {
+      double x[kLanes];
+      for (int l = 0; l < kLanes; ++l) x[l] = v[lane_group(g0, count, l)](t);
+      std::memcpy(&out[t], x, sizeof x);
+    }
+  }
+  template <int N, int R, int Q>
+  void residual_t(detail::Workspace<cd>& ws, int g0, int count, std::vector<char>& ok) const {
+    using D = batch::FrequencyDirection<N, R, Q>;
+    constexpr int D2 = D::D2, NE = D::NE, G = D::G;
+    const std::vector<int>& first = groups_[g0];
+    const bool gamma = blocks_[first[0]]->gamma();
+    const int gdim = D2 + (gamma ? 1 : 0);
+    V uv[G] = {}, guv[G] = {};
+    gather_groups(uv, ws.u, gdim, g0, count);
+    for (size_t p = 0; p < first.size(); ++p) {
+      lanes::CMat<N, N> S, Z, F, X, Si;
+      lanes::CMat<N, R> K;
+      gather_at(S, g0, count, p, [&](int j) { return ws.blocks[j].S.data(); });
+      gather_at(Z, g0, count, p, [&](int j) { return ws.blocks[j].Z.data(); });
+      gather_at(F, g0, count, p, [&](int j) { return blocks_[j]->F0_data(); });
+      gather_at(K, g0, count, p, [&](int j) { return blocks_[j]->K_data(); });
+      const FrequencyBlock& b0 = *blocks_[first[p]];
+      const int nl = b0.num_local();
+      V l[NE] = {};
+      if (nl > 0) gather_real(l, NE, g0, count, p, [&](int j) { return ws.blocks[j].l.data(); });
+      D::add_linear(K, b0.extras_list(), gamma, uv, l, F);  // F = F(u, l)
+      for (int e = 0; e < N * N; ++e) F.a[e] = F.a[e] - S.a[e];
+      batch::hermitian_part(F);  // Rp
+      scatter_at(F, N * N, g0, count, p, [&](int j) { return ws.blocks[j].Rp.data(); });
+      bool okl[kLanes];
+      std::fill(okl, okl + kLanes, true);
+      batch::cholesky_inverse(S, X, okl);
+      batch::gram_lower(X, Si);
+      scatter_at(X, N * N, g0, count, p, [&](int j) { return ws.blocks[j].LSinv.data(); });
+      scatter_at(Si, N * N, g0, count, p, [&](int j) { return ws.blocks[j].Sinv.data(); });
+      batch::cholesky_inverse(Z, X, okl);
+      scatter_at(X, N * N, g0, count, p, [&](int j) { return ws.blocks[j].LZinv.data(); });
+      V gl[NE] = {};
+      D::adjoint(Z, K, b0.extras_list(), gamma, guv, gl);
+      for (int ln = 0; ln < count; ++ln) {
+        const int j = lane_block(g0, count, ln, p);
+        if (!okl[ln]) ok[j] = 0;
+        auto& pb = ws.blocks[j];
+        const Eigen::VectorXd& cost = blocks_[j]->local_cost();
+        pb.gl.resize(nl);
+        pb.rdl.resize(nl);
+        for (int s = 0; s < nl; ++s) {
+          pb.gl(s) = gl[s][ln];
+          pb.rdl(s) = cost(s) - gl[s][ln];
+        }
+      }
+    }
+    for (int ln = 0; ln < count; ++ln) {
+      Eigen::VectorXd& out = ws.gu[g0 + ln];
+      out.resize(gdim);
+      for (int t = 0; t < gdim; ++t) out(t) = guv[t][ln];
+    }
+  }
   template <int N, int R, int Q>
   void rhs_t(detail::Workspace<cd>& ws, std::vector<Eigen::VectorXd>& rg, int g0, int count, bool predictor,
              double target) const {
@@ -412,11 +480,7 @@ class FrequencyKernels final : public detail::BatchKernels<cd> {
     const bool gamma = blocks_[first[0]]->gamma();
     const int gdim = D2 + (gamma ? 1 : 0);
     V duv[G] = {};
-    for (int t = 0; t < gdim; ++t) {
-      double v[kLanes];
-      for (int l = 0; l < kLanes; ++l) v[l] = du[lane_group(g0, count, l)](t);
-      std::memcpy(&duv[t], v, sizeof v);
-    }
+    gather_groups(duv, du, gdim, g0, count);
     for (size_t p = 0; p < first.size(); ++p) {
       lanes::CMat<N, N> Si, Z, W, Rp, A, dZ;
       lanes::CMat<N, R> K;

@@ -407,7 +407,8 @@ Result run_ipm(const CoreProblem<Scalar>& prob, const Options& opt, const WarmSt
     // ---- residuals and objectives ---------------------------------------------------------
     map.forward(ws.x, true, ws.u, threads);
     std::vector<char> chol_ok(nb, 1);
-    for_groups([&](int g) {
+    for_batches([&](int g0, int count) { return prob.batch && prob.batch->residual(ws, g0, count, chol_ok); },
+                [&](int g) {
       ws.gu[g].setZero();
       for (int j : prob.group_blocks[g]) {
         auto& b = ws.blocks[j];

@@ -103,6 +103,10 @@ class BatchKernels {
  public:
   static constexpr int kBatch = 8;
   virtual ~BatchKernels() = default;
+  /// Groups [g0, g0 + count), count ≤ kBatch, at u = ws.u: per block Rp = herm(F(u_g, l) − S),
+  /// LSinv, LZinv (inverse Cholesky factors of S, Z), Sinv, gl = 𝒜_l*(Z) and rdl = d − gl;
+  /// ws.gu[g] = Σ_j 𝒜_j*(Z). ok[j] = 0 where S or Z is not positive definite.
+  virtual bool residual(Workspace<Scalar>& ws, int g0, int count, std::vector<char>& ok) const = 0;
   /// Groups [g0, g0 + count), count ≤ kBatch: Hg[g] = Σ_j (H_uu − H_ul H_ll^-1 H_lu) of the group's
   /// blocks and each block's Hul, HllL, HllInvHlu, from its Sinv and Z; ok[j] = 0 where H_ll is not
   /// positive definite.
