@@ -696,11 +696,11 @@ Result run_ipm(const CoreProblem<Scalar>& prob, const Options& opt, const WarmSt
       std::vector<double> part(units, 0.0);
       for_blocks([&](int unit, int j) {
         auto& b = ws.blocks[j];
-        b.dSa = b.dS;
-        b.dZa = b.dZ;
+        b.dSa.swap(b.dS);  // keep the predictor (no copy: the corrector overwrites dS, dZ)
+        b.dZa.swap(b.dZ);
         // tr((S + a dS)(Z + d dZ)) expanded, without temporaries
-        part[unit] += real_trace_product(b.S, b.Z) + adp * real_trace_product(b.S, b.dZ) +
-                      app * real_trace_product(b.dS, b.Z) + app * adp * real_trace_product(b.dS, b.dZ);
+        part[unit] += real_trace_product(b.S, b.Z) + adp * real_trace_product(b.S, b.dZa) +
+                      app * real_trace_product(b.dSa, b.Z) + app * adp * real_trace_product(b.dSa, b.dZa);
       });
       for (double v : part) sz_aff += v;
     }
