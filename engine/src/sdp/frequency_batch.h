@@ -90,14 +90,11 @@ void llt_solve(const V* L, const V* r, V* y) {
   }
 }
 
-/// ok[l] = whether lane l's A + alpha D is positive definite (Hermitian A, D; a Cholesky test on
-/// the lower triangle, continued with a unit pivot where a lane fails).
+/// In place: the lower Cholesky factor of the lanes' Hermitian L (its lower triangle is read);
+/// dinv[j] = 1 / L(j, j). ok[l] = false where lane l is not positive definite (that lane
+/// continues with unit pivots, so everything stays finite).
 template <int N>
-void definite(const CMat<N, N>& A, const CMat<N, N>& D, double alpha, bool ok[kLanes]) {
-  const V a = lanes::splat(alpha);
-  CMat<N, N> L;
-  for (int j = 0; j < N; ++j)
-    for (int i = j; i < N; ++i) L(i, j) = A(i, j) + a * D(i, j);
+void cholesky_in_place(CMat<N, N>& L, V* dinv, bool ok[kLanes]) {
   for (int j = 0; j < N; ++j) {
     V d = L(j, j).re;
     for (int k = 0; k < j; ++k) d -= L(j, k).re * L(j, k).re + L(j, k).im * L(j, k).im;
@@ -106,7 +103,9 @@ void definite(const CMat<N, N>& A, const CMat<N, N>& D, double alpha, bool ok[kL
         ok[l] = false;
         d[l] = 1.0;
       }
-    const V inv = 1.0 / sqrt(d);
+    const V ljj = sqrt(d);
+    const V inv = 1.0 / ljj;
+    dinv[j] = inv;
     for (int i = j + 1; i < N; ++i) {
       C v = L(i, j);
       for (int k = 0; k < j; ++k) {  // v -= L(i,k) conj(L(j,k))
@@ -115,8 +114,20 @@ void definite(const CMat<N, N>& A, const CMat<N, N>& D, double alpha, bool ok[kL
       }
       L(i, j) = inv * v;
     }
-    L(j, j) = C{d * inv, V{}};
+    L(j, j) = C{ljj, V{}};
   }
+}
+
+/// ok[l] = whether lane l's A + alpha D is positive definite (Hermitian A, D; a Cholesky test on
+/// the lower triangle).
+template <int N>
+void definite(const CMat<N, N>& A, const CMat<N, N>& D, double alpha, bool ok[kLanes]) {
+  const V a = lanes::splat(alpha);
+  CMat<N, N> L;
+  for (int j = 0; j < N; ++j)
+    for (int i = j; i < N; ++i) L(i, j) = A(i, j) + a * D(i, j);
+  V dinv[N];
+  cholesky_in_place(L, dinv, ok);
 }
 
 /// HKM Schur pieces of frequency blocks of shape (N, R, Q) (N = nz + Q; group coordinates
@@ -266,33 +277,15 @@ struct FrequencySchur {
 
 /// The two halves of a direction for frequency blocks of shape (N, R, Q) (formulas of the core's
 /// block-by-block path and FrequencyBlock::apply_t/adjoint_t).
-/// X = L^-1, L the lower Cholesky factor of lane-wise Hermitian A (its lower triangle); ok[l] =
-/// false where lane l's A is not positive definite (that lane continues with unit pivots).
+/// X = L^-1, L the lower Cholesky factor of the lanes' Hermitian A (its lower triangle); ok[l] =
+/// false where lane l's A is not positive definite.
 template <int N>
 void cholesky_inverse(const CMat<N, N>& A, CMat<N, N>& X, bool ok[kLanes]) {
   CMat<N, N> L;
+  for (int j = 0; j < N; ++j)
+    for (int i = j; i < N; ++i) L(i, j) = A(i, j);
   V dinv[N];
-  for (int j = 0; j < N; ++j) {
-    V d = A(j, j).re;
-    for (int k = 0; k < j; ++k) d -= L(j, k).re * L(j, k).re + L(j, k).im * L(j, k).im;
-    for (int l = 0; l < kLanes; ++l)
-      if (!(d[l] > 0)) {
-        ok[l] = false;
-        d[l] = 1.0;
-      }
-    const V ljj = sqrt(d);
-    const V inv = 1.0 / ljj;
-    dinv[j] = inv;
-    L(j, j) = C{ljj, V{}};
-    for (int i = j + 1; i < N; ++i) {
-      C v = A(i, j);
-      for (int k = 0; k < j; ++k) {  // v -= L(i,k) conj(L(j,k))
-        v.re -= L(i, k).re * L(j, k).re + L(i, k).im * L(j, k).im;
-        v.im -= L(i, k).im * L(j, k).re - L(i, k).re * L(j, k).im;
-      }
-      L(i, j) = inv * v;
-    }
-  }
+  cholesky_in_place(L, dinv, ok);
   X.set_zero();
   for (int j = 0; j < N; ++j) {
     X(j, j) = C{dinv[j], V{}};
