@@ -171,8 +171,9 @@ sdp::FrequencyLmiProblem build_problem(const Parametrization& par, const VectorX
 /// Whether a convex step's result can be used as the next controller: Optimal, or an interior-point
 /// run that stalled (numerical_trouble / iteration_limit) with a relative gap ≤ 1e-3 at a point
 /// whose LMIs hold (scaled λ_min ≥ −1e-9 in every block, checked here, not taken from the solver).
-/// The stall happens on dense frequency grids where the dual step collapses (dual residual ~1e-6,
-/// gap 1e-7 at 3×300 samples, 8e-5 at 15×500); the primal point is what the design uses — it is
+/// A stall comes from the dual step collapsing near the optimum (before the solver's start rule
+/// was scaled per block, every step at 15×500 samples stopped at gap ~1e-4; now they reach the
+/// tolerance, but a run can still stall); the primal point is what the design uses — it is
 /// feasible, at most the gap above the step's optimum, and its true objective is re-evaluated and
 /// must not rise — so a stall costs convergence speed, not correctness.
 bool step_usable(const sdp::FrequencyLmiProblem& prob, const sdp::Result& r, StepRecord& rec) {
