@@ -359,6 +359,14 @@ class FrequencyKernels final : public detail::BatchKernels<cd> {
       std::memcpy(&out[t], x, sizeof x);
     }
   }
+  /// v[g] (resized to n) = the lanes' values, for the lanes' groups g < g0 + count.
+  static void scatter_groups(const V* in, std::vector<Eigen::VectorXd>& v, int n, int g0, int count) {
+    for (int l = 0; l < count; ++l) {
+      Eigen::VectorXd& out = v[g0 + l];
+      out.resize(n);
+      for (int t = 0; t < n; ++t) out(t) = in[t][l];
+    }
+  }
   template <int N, int R, int Q>
   void residual_t(detail::Workspace<cd>& ws, int g0, int count, std::vector<char>& ok) const {
     using D = batch::FrequencyDirection<N, R, Q>;
@@ -406,11 +414,7 @@ class FrequencyKernels final : public detail::BatchKernels<cd> {
         }
       }
     }
-    for (int ln = 0; ln < count; ++ln) {
-      Eigen::VectorXd& out = ws.gu[g0 + ln];
-      out.resize(gdim);
-      for (int t = 0; t < gdim; ++t) out(t) = guv[t][ln];
-    }
+    scatter_groups(guv, ws.gu, gdim, g0, count);
   }
   template <int N, int R, int Q>
   void rhs_t(detail::Workspace<cd>& ws, std::vector<Eigen::VectorXd>& rg, int g0, int count, bool predictor,
@@ -466,11 +470,7 @@ class FrequencyKernels final : public detail::BatchKernels<cd> {
         }
       }
     }
-    for (int l = 0; l < count; ++l) {
-      Eigen::VectorXd& out = rg[g0 + l];
-      out.resize(gdim);
-      for (int t = 0; t < gdim; ++t) out(t) = rgv[t][l];
-    }
+    scatter_groups(rgv, rg, gdim, g0, count);
   }
   template <int N, int R, int Q>
   void back_t(detail::Workspace<cd>& ws, const std::vector<Eigen::VectorXd>& du, int g0, int count) const {
@@ -783,8 +783,7 @@ class FrequencyMap final : public CoordinateMap {
     std::vector<int> points;
     Eigen::MatrixXd Gm;                     ///< 4K × e1 e2: s(β_kb[c]) s'(β_kb2[c'])
     std::vector<Eigen::MatrixXd> Lam1, Lam2;  ///< d × e lift basis of column b, b2
-    Eigen::MatrixXd coef;                   ///< points × (|Lam1|·|Lam2|): w_pm w'_pn
-    std::vector<int> weight_col;            ///< per moment pair: its coefficient column in the class's weights
+    std::vector<int> weight_col;            ///< per moment pair (m, n): its column w_pm w'_pn in the class's weights
     mutable std::vector<Eigen::MatrixXd> Hm, C;  ///< Hm: r² × 4K moment sums (transposed)
   };
   /// Lift basis of column b over the points: vec(lift_{p,b}) = Σ_m vec(Λ_m) w(p, m).
@@ -832,6 +831,7 @@ class FrequencyMap final : public CoordinateMap {
       std::vector<std::vector<Eigen::MatrixXd>> lam(q_);
       std::vector<Eigen::MatrixXd> wts(q_);
       for (int b = 0; b < q_; ++b) lift_basis(cl, b, lam[b], wts[b]);
+      std::vector<Eigen::VectorXd> distinct;  // the class's distinct point weights
       for (int b = 0; b < q_; ++b)
         for (int b2 = b; b2 < q_; ++b2) {
           Unit un;
@@ -843,9 +843,14 @@ class FrequencyMap final : public CoordinateMap {
           const Eigen::MatrixXd& w1 = wts[b];
           const Eigen::MatrixXd& w2 = wts[b2];
           const int n1 = static_cast<int>(un.Lam1.size()), n2 = static_cast<int>(un.Lam2.size());
-          un.coef.resize(static_cast<Eigen::Index>(cl.size()), n1 * n2);
-          for (int m = 0; m < n1; ++m)
-            for (int n = 0; n < n2; ++n) un.coef.col(m * n2 + n) = w1.col(m).cwiseProduct(w2.col(n));
+          for (int m = 0; m < n1; ++m)  // moment pair (m, n): its point weights w_pm w'_pn, stored once per class
+            for (int n = 0; n < n2; ++n) {
+              const Eigen::VectorXd w = w1.col(m).cwiseProduct(w2.col(n));
+              size_t d = 0;
+              while (d < distinct.size() && distinct[d] != w) ++d;
+              if (d == distinct.size()) distinct.push_back(w);
+              un.weight_col.push_back(static_cast<int>(d));
+            }
           const auto& pt = p_.points[cl[0]];
           const Eigen::MatrixXcd& B1 = pt.basis[b];
           const Eigen::MatrixXcd& B2 = pt.basis[b2];
@@ -869,16 +874,6 @@ class FrequencyMap final : public CoordinateMap {
           ++classes_.back().count;
         }
       ClassUnits& cu = classes_.back();
-      std::vector<Eigen::VectorXd> distinct;
-      for (int ui = cu.first; ui < cu.first + cu.count; ++ui) {
-        Unit& un = units_[ui];
-        for (Eigen::Index mn = 0; mn < un.coef.cols(); ++mn) {
-          int d = 0;
-          while (d < static_cast<int>(distinct.size()) && distinct[d] != un.coef.col(mn)) ++d;
-          if (d == static_cast<int>(distinct.size())) distinct.push_back(un.coef.col(mn));
-          un.weight_col.push_back(d);
-        }
-      }
       cu.weights.resize(static_cast<Eigen::Index>(cl.size()), static_cast<Eigen::Index>(distinct.size()));
       for (size_t d = 0; d < distinct.size(); ++d) cu.weights.col(static_cast<Eigen::Index>(d)) = distinct[d];
     }
