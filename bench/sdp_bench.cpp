@@ -199,12 +199,14 @@ int main(int argc, char** argv) {
   if (what.count("scaling")) scaling();
   if (what.count("sdpa")) sdpa_paper();
   if (what.count("profile")) {
-    // A short paper-size run to profile (perf): THREADS (default 1), ITERS (default 12), VERBOSE.
+    // A short paper-size run to profile (perf): THREADS (default 1), ITERS (default 12), VERBOSE,
+    // STEP_FRACTION.
     const SyntheticInstance inst = make_synthetic_instance(paper_options(std::getenv("POINTS") ? std::atoi(std::getenv("POINTS")) : 15, std::getenv("FREQS") ? std::atoi(std::getenv("FREQS")) : 500));
     const int threads = std::getenv("THREADS") ? std::atoi(std::getenv("THREADS")) : 1;
     Options o;
     o.threads = threads;
     o.max_iterations = std::getenv("ITERS") ? std::atoi(std::getenv("ITERS")) : 12;
+    if (std::getenv("STEP_FRACTION")) o.step_fraction = std::atof(std::getenv("STEP_FRACTION"));
     std::vector<double> at;
     o.progress = [&](const IterationInfo& info) {
       at.push_back(info.elapsed_s);
@@ -215,8 +217,8 @@ int main(int argc, char** argv) {
     };
     const double t = now();
     const Result r = solve(inst.problem, o);
-    std::printf("profile (%d threads): %d iterations, %.3f s, Newton %.3f s; first iteration done at %.3f s,"
-                " then %.1f ms per iteration\n", threads, r.iterations, now() - t, r.newton_time_s,
+    std::printf("profile (%d threads): %s after %d iterations, %.3f s, Newton %.3f s; first iteration done at %.3f s,"
+                " then %.1f ms per iteration\n", threads, to_string(r.status).c_str(), r.iterations, now() - t, r.newton_time_s,
                 at.empty() ? 0.0 : at.front(),
                 at.size() > 1 ? 1e3 * (at.back() - at.front()) / double(at.size() - 1) : 0.0);
   }

@@ -26,18 +26,82 @@ struct Nonzero {
 };
 using Extras = std::vector<std::vector<Nonzero>>;
 
+/// In place: the 8×8 transpose of r (r[i] lane j ↔ r[j] lane i), 24 two-source shuffles.
+inline void transpose8(V r[kLanes]) {
+  static_assert(kLanes == 8, "the transpose is written for 8 lanes");
+  typedef long long I __attribute__((vector_size(kLanes * sizeof(long long))));
+  V t[8], u[8];
+  for (int i = 0; i < 8; i += 2) {  // pairs of rows: even and odd columns interleaved
+    t[i] = __builtin_shuffle(r[i], r[i + 1], I{0, 8, 2, 10, 4, 12, 6, 14});
+    t[i + 1] = __builtin_shuffle(r[i], r[i + 1], I{1, 9, 3, 11, 5, 13, 7, 15});
+  }
+  for (int i = 0; i < 8; i += 4)  // quadruples of rows
+    for (int h = 0; h < 2; ++h) {
+      u[i + h] = __builtin_shuffle(t[i + h], t[i + 2 + h], I{0, 1, 8, 9, 4, 5, 12, 13});
+      u[i + 2 + h] = __builtin_shuffle(t[i + h], t[i + 2 + h], I{2, 3, 10, 11, 6, 7, 14, 15});
+    }
+  // u[0..3]: rows 0-3 at columns {0,4}, {1,5}, {2,6}, {3,7}; u[4..7] the same for rows 4-7
+  for (int c = 0; c < 4; ++c) {
+    r[c] = __builtin_shuffle(u[c], u[4 + c], I{0, 1, 2, 3, 8, 9, 10, 11});
+    r[c + 4] = __builtin_shuffle(u[c], u[4 + c], I{4, 5, 6, 7, 12, 13, 14, 15});
+  }
+}
+
+/// at(k) lane l = src[l][k] for k in [0, n): whole 8×8 tiles by transposes, the rest scalar.
+template <typename At>
+void gather_rows(int n, const double* const* src, At&& at) {
+  int k = 0;
+  for (; k + kLanes <= n; k += kLanes) {
+    V r[kLanes];
+    for (int l = 0; l < kLanes; ++l) std::memcpy(&r[l], src[l] + k, sizeof(V));
+    transpose8(r);
+    for (int c = 0; c < kLanes; ++c) at(k + c) = r[c];
+  }
+  for (; k < n; ++k) {
+    double v[kLanes];
+    for (int l = 0; l < kLanes; ++l) v[l] = src[l][k];
+    std::memcpy(&at(k), v, sizeof v);
+  }
+}
+/// dst[l][k] = at(k) lane l for k in [0, n) and the lanes l < count.
+template <typename At>
+void scatter_rows(int n, double* const* dst, int count, At&& at) {
+  int k = 0;
+  for (; k + kLanes <= n; k += kLanes) {
+    V r[kLanes];
+    for (int c = 0; c < kLanes; ++c) r[c] = at(k + c);
+    transpose8(r);
+    for (int l = 0; l < count; ++l) std::memcpy(dst[l] + k, &r[l], sizeof(V));
+  }
+  for (; k < n; ++k) {
+    const V v = at(k);
+    for (int l = 0; l < count; ++l) dst[l][k] = v[l];
+  }
+}
+/// The k-th double of a complex lane matrix's column-major data (real and imaginary parts
+/// interleaved, as in std::complex arrays).
+template <int R, int Cc>
+V& part(CMat<R, Cc>& M, int k) {
+  return k & 1 ? M.a[k >> 1].im : M.a[k >> 1].re;
+}
+template <int R, int Cc>
+const V& part(const CMat<R, Cc>& M, int k) {
+  return k & 1 ? M.a[k >> 1].im : M.a[k >> 1].re;
+}
+
 /// M lane l = the column-major complex matrix at src[l].
 template <int R, int Cc>
 void gather(CMat<R, Cc>& M, const cd* const* src) {
-  for (int e = 0; e < R * Cc; ++e) {
-    double re[kLanes], im[kLanes];
-    for (int l = 0; l < kLanes; ++l) {
-      re[l] = src[l][e].real();
-      im[l] = src[l][e].imag();
-    }
-    std::memcpy(&M.a[e].re, re, sizeof re);
-    std::memcpy(&M.a[e].im, im, sizeof im);
-  }
+  const double* s[kLanes];
+  for (int l = 0; l < kLanes; ++l) s[l] = reinterpret_cast<const double*>(src[l]);
+  gather_rows(2 * R * Cc, s, [&](int k) -> V& { return part(M, k); });
+}
+/// dst[l] = lane l of M for the lanes l < count.
+template <int R, int Cc>
+void scatter(const CMat<R, Cc>& M, cd* const* dst, int count) {
+  double* d[kLanes];
+  for (int l = 0; l < count; ++l) d[l] = reinterpret_cast<double*>(dst[l]);
+  scatter_rows(2 * R * Cc, d, count, [&](int k) -> const V& { return part(M, k); });
 }
 
 inline C splat(const cd& z) { return {lanes::splat(z.real()), lanes::splat(z.imag())}; }
@@ -241,7 +305,7 @@ struct FrequencySchur {
   }
 
   /// Local elimination: Hll = L L^T in place (lower), Y = Hll^-1 cross^T (NE × D2),
-  /// acc[:D2, :D2] -= cross Y. ok[l] = false for lanes whose Hll is not positive definite (their
+  /// acc[:D2, :D2] -= cross Y on and below the diagonal only (the caller mirrors acc). ok[l] = false for lanes whose Hll is not positive definite (their
   /// factor is continued with a unit pivot so that the other lanes stay finite).
   static void eliminate(RMat<NE, NE>& L, const RMat<D2, NE>& cross, RMat<NE, D2>& Y, Acc& acc, bool ok[kLanes]) {
     for (int j = 0; j < NE; ++j) {
@@ -270,7 +334,7 @@ struct FrequencySchur {
     for (int t2 = 0; t2 < D2; ++t2)
       for (int s = 0; s < NE; ++s) {
         const V y = Y(s, t2);
-        for (int t = 0; t < D2; ++t) acc(t, t2) -= cross(t, s) * y;
+        for (int t = t2; t < D2; ++t) acc(t, t2) -= cross(t, s) * y;
       }
   }
 };
@@ -310,6 +374,19 @@ void gram_lower(const CMat<N, N>& X, CMat<N, N>& P) {
     }
 }
 
+/// Re tr(A B) for Hermitian B (Σ Re A_ij conj B_ij), lane by lane.
+template <int N>
+V real_trace(const CMat<N, N>& A, const CMat<N, N>& B) {
+  V s{};
+  for (int e = 0; e < N * N; ++e) s += A.a[e].re * B.a[e].re + A.a[e].im * B.a[e].im;
+  return s;
+}
+/// Σ |M_ij|², lane by lane.
+template <int N>
+V squared_norm(const CMat<N, N>& M) {
+  return real_trace(M, M);
+}
+
 /// The lanes' Hermitian part of M, in place.
 template <int N>
 void hermitian_part(CMat<N, N>& M) {
@@ -327,19 +404,24 @@ template <int N, int R, int Q>
 struct FrequencyDirection {
   static constexpr int NZ = N - Q, RQ = R * Q, D2 = 2 * RQ, G = D2 + 1, NE = NZ * NZ;
 
-  /// W = target S^-1 - Z - S^-1 Rp Z [- S^-1 dSa dZa]; rg += 𝒜*(W) (and γ); gl = the local part.
-  static void rhs(const CMat<N, N>& Si, const CMat<N, N>& Z, const CMat<N, N>& Rp, const CMat<N, N>* dSa,
-                  const CMat<N, N>* dZa, const CMat<N, R>& K, const Extras& ex, bool gamma, double target,
-                  CMat<N, N>& W, V* rg, V* gl) {
-    const V tv = lanes::splat(target);
-    for (int e = 0; e < N * N; ++e) W.a[e] = tv * Si.a[e] - Z.a[e];
+  /// Predictor: W = -Z - S^-1 Rp Z; rg += 𝒜*(W) (and γ); gl = the local part.
+  static void rhs_predictor(const CMat<N, N>& Si, const CMat<N, N>& Z, const CMat<N, N>& Rp, const CMat<N, R>& K,
+                            const Extras& ex, bool gamma, CMat<N, N>& W, V* rg, V* gl) {
+    for (int e = 0; e < N * N; ++e) W.a[e] = lanes::zero() - Z.a[e];
     CMat<N, N> M;
-    if (dSa) {
-      mul(Si, *dSa, M);
-      mul_sub(M, *dZa, W);
-    }
     mul(Si, Rp, M);
     mul_sub(M, Z, W);
+    adjoint(W, K, ex, gamma, rg, gl);
+  }
+  /// Corrector, from the predictor's W in place: W += target S^-1 - S^-1 dSa dZa (= target S^-1 - Z
+  /// - S^-1 Rp Z - S^-1 dSa dZa); rg += 𝒜*(W); gl = the local part.
+  static void rhs_corrector(const CMat<N, N>& Si, const CMat<N, N>& dSa, const CMat<N, N>& dZa, const CMat<N, R>& K,
+                            const Extras& ex, bool gamma, double target, CMat<N, N>& W, V* rg, V* gl) {
+    const V tv = lanes::splat(target);
+    for (int e = 0; e < N * N; ++e) W.a[e] = W.a[e] + tv * Si.a[e];
+    CMat<N, N> M;
+    mul(Si, dSa, M);
+    mul_sub(M, dZa, W);
     adjoint(W, K, ex, gamma, rg, gl);
   }
   /// rg += Re tr(E_t W) over the group coordinates; gl[s] = Re tr(G_s W) (or the γ coordinate).

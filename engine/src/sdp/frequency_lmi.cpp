@@ -281,10 +281,10 @@ class FrequencyKernels final : public detail::BatchKernels<cd> {
       rhs_t<decltype(n)::value, decltype(r)::value, decltype(q)::value>(ws, rg, g0, count, predictor, target);
     });
   }
-  bool direction_back(detail::Workspace<cd>& ws, const std::vector<Eigen::VectorXd>& du, int g0,
-                      int count) const override {
+  bool direction_back(detail::Workspace<cd>& ws, const std::vector<Eigen::VectorXd>& du, int g0, int count,
+                      bool predictor) const override {
     return dispatch(g0, [&](auto n, auto r, auto q) {
-      back_t<decltype(n)::value, decltype(r)::value, decltype(q)::value>(ws, du, g0, count);
+      back_t<decltype(n)::value, decltype(r)::value, decltype(q)::value>(ws, du, g0, count, predictor);
     });
   }
   bool definite(const detail::Workspace<cd>& ws, int g0, int count, bool dual, double alpha,
@@ -336,36 +336,37 @@ class FrequencyKernels final : public detail::BatchKernels<cd> {
   void gather_real(V* out, int n, int g0, int count, size_t p, F&& ptr) const {
     const double* src[kLanes];
     for (int l = 0; l < kLanes; ++l) src[l] = ptr(lane_block(g0, count, l, p));
-    for (int e = 0; e < n; ++e) {
-      double v[kLanes];
-      for (int l = 0; l < kLanes; ++l) v[l] = src[l][e];
-      std::memcpy(&out[e], v, sizeof v);
-    }
+    batch::gather_rows(n, src, [&](int k) -> V& { return out[k]; });
+  }
+  /// ptr(j)[0..n) (sized already) = the lanes' values in[0..n), for the lanes < count.
+  template <typename F>
+  void scatter_real(const V* in, int n, int g0, int count, size_t p, F&& ptr) const {
+    double* dst[kLanes];
+    for (int l = 0; l < count; ++l) dst[l] = ptr(lane_block(g0, count, l, p));
+    batch::scatter_rows(n, dst, count, [&](int k) -> const V& { return in[k]; });
   }
   /// Lane l's matrix into ptr(j) (sized already) for the lanes < count.
-  template <typename M, typename F>
-  void scatter_at(const M& m, int n, int g0, int count, size_t p, F&& ptr) const {
-    for (int l = 0; l < count; ++l) {
-      cd* dst = ptr(lane_block(g0, count, l, p));
-      for (int e = 0; e < n; ++e) dst[e] = cd(m.a[e].re[l], m.a[e].im[l]);
-    }
+  template <int R, int Cc, typename F>
+  void scatter_at(const lanes::CMat<R, Cc>& m, int g0, int count, size_t p, F&& ptr) const {
+    cd* dst[kLanes];
+    for (int l = 0; l < count; ++l) dst[l] = ptr(lane_block(g0, count, l, p));
+    batch::scatter(m, dst, count);
   }
-  /// The lanes' group vectors v[g](0..n) as lanes.
+  /// The lanes' group vectors v[g](0..n) as lanes (n ≤ G).
   template <int G>
   static void gather_groups(V (&out)[G], const std::vector<Eigen::VectorXd>& v, int n, int g0, int count) {
-    for (int t = 0; t < std::min(n, G); ++t) {
-      double x[kLanes];
-      for (int l = 0; l < kLanes; ++l) x[l] = v[lane_group(g0, count, l)](t);
-      std::memcpy(&out[t], x, sizeof x);
-    }
+    const double* src[kLanes];
+    for (int l = 0; l < kLanes; ++l) src[l] = v[lane_group(g0, count, l)].data();
+    batch::gather_rows(std::min(n, G), src, [&](int k) -> V& { return out[k]; });
   }
   /// v[g] (resized to n) = the lanes' values, for the lanes' groups g < g0 + count.
   static void scatter_groups(const V* in, std::vector<Eigen::VectorXd>& v, int n, int g0, int count) {
+    double* dst[kLanes];
     for (int l = 0; l < count; ++l) {
-      Eigen::VectorXd& out = v[g0 + l];
-      out.resize(n);
-      for (int t = 0; t < n; ++t) out(t) = in[t][l];
+      v[g0 + l].resize(n);
+      dst[l] = v[g0 + l].data();
     }
+    batch::scatter_rows(n, dst, count, [&](int k) -> const V& { return in[k]; });
   }
   template <int N, int R, int Q>
   void residual_t(detail::Workspace<cd>& ws, int g0, int count, std::vector<char>& ok) const {
@@ -387,31 +388,51 @@ class FrequencyKernels final : public detail::BatchKernels<cd> {
       const int nl = b0.num_local();
       V l[NE] = {};
       if (nl > 0) gather_real(l, NE, g0, count, p, [&](int j) { return ws.blocks[j].l.data(); });
+      V sums[6] = {};
+      {
+        lanes::CMat<N, N> F0;  // at the map's offset (the blocks' own F0 is at u = 0)
+        gather_at(F0, g0, count, p, [&](int j) { return ws.blocks[j].F0.data(); });
+        sums[detail::Workspace<cd>::kF0Z] = batch::real_trace(F0, Z);
+      }
+      sums[detail::Workspace<cd>::kSZ] = batch::real_trace(S, Z);
       D::add_linear(K, b0.extras_list(), gamma, uv, l, F);  // F = F(u, l)
       for (int e = 0; e < N * N; ++e) F.a[e] = F.a[e] - S.a[e];
       batch::hermitian_part(F);  // Rp
-      scatter_at(F, N * N, g0, count, p, [&](int j) { return ws.blocks[j].Rp.data(); });
+      sums[detail::Workspace<cd>::kRp] = batch::squared_norm(F);
+      scatter_at(F, g0, count, p, [&](int j) { return ws.blocks[j].Rp.data(); });
       bool okl[kLanes];
       std::fill(okl, okl + kLanes, true);
       batch::cholesky_inverse(S, X, okl);
       batch::gram_lower(X, Si);
-      scatter_at(X, N * N, g0, count, p, [&](int j) { return ws.blocks[j].LSinv.data(); });
-      scatter_at(Si, N * N, g0, count, p, [&](int j) { return ws.blocks[j].Sinv.data(); });
-      batch::cholesky_inverse(Z, X, okl);
-      scatter_at(X, N * N, g0, count, p, [&](int j) { return ws.blocks[j].LZinv.data(); });
+      scatter_at(Si, g0, count, p, [&](int j) { return ws.blocks[j].Sinv.data(); });
+      {  // Z ≻ 0 (a Cholesky test)
+        V dinv[N];
+        X = Z;
+        batch::cholesky_in_place(X, dinv, okl);
+      }
       V gl[NE] = {};
       D::adjoint(Z, K, b0.extras_list(), gamma, guv, gl);
       for (int ln = 0; ln < count; ++ln) {
         const int j = lane_block(g0, count, ln, p);
         if (!okl[ln]) ok[j] = 0;
-        auto& pb = ws.blocks[j];
-        const Eigen::VectorXd& cost = blocks_[j]->local_cost();
-        pb.gl.resize(nl);
-        pb.rdl.resize(nl);
-        for (int s = 0; s < nl; ++s) {
-          pb.gl(s) = gl[s][ln];
-          pb.rdl(s) = cost(s) - gl[s][ln];
+        ws.blocks[j].gl.resize(nl);
+        ws.blocks[j].rdl.resize(nl);
+      }
+      if (nl > 0) {
+        V rdl[NE];
+        gather_real(rdl, NE, g0, count, p, [&](int j) { return blocks_[j]->local_cost().data(); });
+        for (int s = 0; s < NE; ++s) {
+          sums[detail::Workspace<cd>::kCost] += rdl[s] * l[s];
+          rdl[s] -= gl[s];
+          sums[detail::Workspace<cd>::kRdl] += rdl[s] * rdl[s];
+          sums[detail::Workspace<cd>::kGl] += gl[s] * gl[s];
         }
+        scatter_real(gl, NE, g0, count, p, [&](int j) { return ws.blocks[j].gl.data(); });
+        scatter_real(rdl, NE, g0, count, p, [&](int j) { return ws.blocks[j].rdl.data(); });
+      }
+      for (int ln = 0; ln < count; ++ln) {
+        auto& out = ws.blocks[lane_block(g0, count, ln, p)].sums;
+        for (int k = 0; k < 6; ++k) out[k] = sums[k][ln];
       }
     }
     scatter_groups(guv, ws.gu, gdim, g0, count);
@@ -426,21 +447,25 @@ class FrequencyKernels final : public detail::BatchKernels<cd> {
     const int gdim = D2 + (gamma ? 1 : 0);
     V rgv[G] = {};
     for (size_t p = 0; p < first.size(); ++p) {
-      lanes::CMat<N, N> Si, Z, Rp, W, dSa, dZa;
+      lanes::CMat<N, N> Si, W;
       lanes::CMat<N, R> K;
       gather_at(Si, g0, count, p, [&](int j) { return ws.blocks[j].Sinv.data(); });
-      gather_at(Z, g0, count, p, [&](int j) { return ws.blocks[j].Z.data(); });
-      gather_at(Rp, g0, count, p, [&](int j) { return ws.blocks[j].Rp.data(); });
       gather_at(K, g0, count, p, [&](int j) { return blocks_[j]->K_data(); });
-      if (!predictor) {
-        gather_at(dSa, g0, count, p, [&](int j) { return ws.blocks[j].dSa.data(); });
-        gather_at(dZa, g0, count, p, [&](int j) { return ws.blocks[j].dZa.data(); });
-      }
       const FrequencyBlock& b0 = *blocks_[first[p]];
       V gl[NE] = {};
-      D::rhs(Si, Z, Rp, predictor ? nullptr : &dSa, predictor ? nullptr : &dZa, K, b0.extras_list(), gamma, target,
-             W, rgv, gl);
-      scatter_at(W, N * N, g0, count, p, [&](int j) { return ws.blocks[j].W.data(); });
+      if (predictor) {
+        lanes::CMat<N, N> Z, Rp;
+        gather_at(Z, g0, count, p, [&](int j) { return ws.blocks[j].Z.data(); });
+        gather_at(Rp, g0, count, p, [&](int j) { return ws.blocks[j].Rp.data(); });
+        D::rhs_predictor(Si, Z, Rp, K, b0.extras_list(), gamma, W, rgv, gl);
+      } else {  // the predictor's W is still in the workspace
+        lanes::CMat<N, N> dSa, dZa;
+        gather_at(W, g0, count, p, [&](int j) { return ws.blocks[j].W.data(); });
+        gather_at(dSa, g0, count, p, [&](int j) { return ws.blocks[j].dSa.data(); });
+        gather_at(dZa, g0, count, p, [&](int j) { return ws.blocks[j].dZa.data(); });
+        D::rhs_corrector(Si, dSa, dZa, K, b0.extras_list(), gamma, target, W, rgv, gl);
+      }
+      scatter_at(W, g0, count, p, [&](int j) { return ws.blocks[j].W.data(); });
       if (b0.num_local() == 0) {
         for (int l = 0; l < count; ++l) {
           auto& pb = ws.blocks[lane_block(g0, count, l, p)];
@@ -462,18 +487,15 @@ class FrequencyKernels final : public detail::BatchKernels<cd> {
         auto& pb = ws.blocks[lane_block(g0, count, l, p)];
         pb.gl.resize(NE);
         pb.rl.resize(NE);
-        pb.yl.resize(NE);
-        for (int s = 0; s < NE; ++s) {
-          pb.gl(s) = gl[s][l];
-          pb.rl(s) = rl[s][l];
-          pb.yl(s) = y[s][l];
-        }
       }
+      scatter_real(gl, NE, g0, count, p, [&](int j) { return ws.blocks[j].gl.data(); });
+      scatter_real(rl, NE, g0, count, p, [&](int j) { return ws.blocks[j].rl.data(); });
     }
     scatter_groups(rgv, rg, gdim, g0, count);
   }
   template <int N, int R, int Q>
-  void back_t(detail::Workspace<cd>& ws, const std::vector<Eigen::VectorXd>& du, int g0, int count) const {
+  void back_t(detail::Workspace<cd>& ws, const std::vector<Eigen::VectorXd>& du, int g0, int count,
+              bool predictor) const {
     using D = batch::FrequencyDirection<N, R, Q>;
     constexpr int D2 = D::D2, NE = D::NE, G = D::G;
     const std::vector<int>& first = groups_[g0];
@@ -491,25 +513,28 @@ class FrequencyKernels final : public detail::BatchKernels<cd> {
       gather_at(K, g0, count, p, [&](int j) { return blocks_[j]->K_data(); });
       const FrequencyBlock& b0 = *blocks_[first[p]];
       V dl[NE] = {};
-      if (b0.num_local() > 0) {
-        V yl[NE], H[NE * D2];
-        gather_real(yl, NE, g0, count, p, [&](int j) { return ws.blocks[j].yl.data(); });
-        gather_real(H, NE * D2, g0, count, p, [&](int j) { return ws.blocks[j].HllInvHlu.data(); });
-        for (int s = 0; s < NE; ++s) {
-          V v = yl[s];
-          for (int t = 0; t < D2; ++t) v -= H[s + NE * t] * duv[t];
-          dl[s] = v;
-        }
+      if (b0.num_local() > 0) {  // dl = H_ll^-1 (rl - H_lu du)
+        V rl[NE], L[NE * NE], Hul[D2 * NE];
+        gather_real(rl, NE, g0, count, p, [&](int j) { return ws.blocks[j].rl.data(); });
+        gather_real(L, NE * NE, g0, count, p, [&](int j) { return ws.blocks[j].HllL.data(); });
+        gather_real(Hul, D2 * NE, g0, count, p, [&](int j) { return ws.blocks[j].Hul.data(); });
+        for (int s = 0; s < NE; ++s)
+          for (int t = 0; t < D2; ++t) rl[s] -= Hul[t + D2 * s] * duv[t];
+        batch::llt_solve<NE>(L, rl, dl);
       }
-      for (int l = 0; l < count; ++l) {
-        auto& pb = ws.blocks[lane_block(g0, count, l, p)];
-        pb.dl.resize(b0.num_local());
-        for (int s = 0; s < b0.num_local(); ++s) pb.dl(s) = dl[s][l];
-      }
+      for (int l = 0; l < count; ++l) ws.blocks[lane_block(g0, count, l, p)].dl.resize(b0.num_local());
+      if (b0.num_local() > 0) scatter_real(dl, NE, g0, count, p, [&](int j) { return ws.blocks[j].dl.data(); });
       D::back(Si, Z, W, K, b0.extras_list(), gamma, duv, dl, A, dZ);
       for (int e = 0; e < N * N; ++e) A.a[e] = A.a[e] + Rp.a[e];  // dS = A + Rp
-      scatter_at(A, N * N, g0, count, p, [&](int j) { return ws.blocks[j].dS.data(); });
-      scatter_at(dZ, N * N, g0, count, p, [&](int j) { return ws.blocks[j].dZ.data(); });
+      scatter_at(A, g0, count, p, [&](int j) { return ws.blocks[j].dS.data(); });
+      scatter_at(dZ, g0, count, p, [&](int j) { return ws.blocks[j].dZ.data(); });
+      if (predictor) {
+        lanes::CMat<N, N> S;
+        gather_at(S, g0, count, p, [&](int j) { return ws.blocks[j].S.data(); });
+        const V t[3] = {batch::real_trace(S, dZ), batch::real_trace(A, Z), batch::real_trace(A, dZ)};
+        for (int ln = 0; ln < count; ++ln)
+          for (int k = 0; k < 3; ++k) ws.blocks[lane_block(g0, count, ln, p)].aff[k] = t[k][ln];
+      }
     }
   }
   /// n·100 + r·10 + q if the batch's blocks all have one of the compiled shapes and every group
@@ -538,7 +563,7 @@ class FrequencyKernels final : public detail::BatchKernels<cd> {
   void schur_t(detail::Workspace<cd>& ws, std::vector<Eigen::MatrixXd>& Hg, int g0, int count,
                std::vector<char>& ok) const {
     using S = batch::FrequencySchur<N, R, Q>;
-    constexpr int RQ = S::RQ, D2 = S::D2, NE = S::NE;
+    constexpr int D2 = S::D2, NE = S::NE;
     thread_local std::unique_ptr<typename S::Acc> accp;
     if (!accp) accp = std::make_unique<typename S::Acc>();
     typename S::Acc& acc = *accp;
@@ -568,25 +593,27 @@ class FrequencyKernels final : public detail::BatchKernels<cd> {
         const int j = lane_block(g0, count, l, p);
         auto& pb = ws.blocks[j];
         if (!okl[l]) ok[j] = 0;
-        pb.Hul.resize(gdim, NE);
-        pb.HllInvHlu.resize(NE, gdim);
+        pb.Hul.resize(D2, NE);  // gdim = D2: min-γ problems have no H2 blocks
         pb.HllL.resize(NE, NE);
-        for (int s = 0; s < NE; ++s) {
-          for (int t = 0; t < D2; ++t) {
-            pb.Hul(t, s) = cross(t, s)[l];
-            pb.HllInvHlu(s, t) = Y(s, t)[l];
-          }
-          for (int a = 0; a < NE; ++a) pb.HllL(a, s) = Hll(a, s)[l];
-        }
       }
+      scatter_real(cross.a, D2 * NE, g0, count, p, [&](int j) { return ws.blocks[j].Hul.data(); });
+      scatter_real(Hll.a, NE * NE, g0, count, p, [&](int j) { return ws.blocks[j].HllL.data(); });
+    }
+    // acc's lower triangle is the group's matrix (the elimination and the (Re, Im) block leave
+    // the upper one incomplete): copied out column by column, then mirrored.
+    double* dst[kLanes];
+    for (int l = 0; l < count; ++l) {
+      Hg[g0 + l].resize(gdim, gdim);
+      dst[l] = Hg[g0 + l].data();
+    }
+    for (int c = 0; c < gdim; ++c) {
+      batch::scatter_rows(gdim - c, dst, count, [&](int r) -> const V& { return acc(c + r, c); });
+      for (int l = 0; l < count; ++l) dst[l] += gdim + 1;
     }
     for (int l = 0; l < count; ++l) {
       Eigen::MatrixXd& H = Hg[g0 + l];
-      H.resize(gdim, gdim);
-      for (int c = 0; c < gdim; ++c)
-        for (int r = 0; r < gdim; ++r) H(r, c) = acc(r, c)[l];
-      for (int s = 0; s < RQ; ++s)  // H(Re_t, Im_s) = H(Im_s, Re_t)
-        for (int t = 0; t < RQ; ++t) H(t, RQ + s) = acc(RQ + s, t)[l];
+      for (int c = 1; c < gdim; ++c)
+        for (int r = 0; r < c; ++r) H(r, c) = H(c, r);
     }
   }
   const std::vector<std::unique_ptr<FrequencyBlock>>& blocks_;

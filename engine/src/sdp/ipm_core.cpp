@@ -139,15 +139,12 @@ struct BlockOps {
     }
     return X;
   }
-  /// Inverse Cholesky factors LSinv = chol(S)^-1, LZinv = chol(Z)^-1 and S^-1 = LSinv^H LSinv;
-  /// false if S or Z is not positive definite.
+  /// S^-1 = X^H X with X = chol(S)^-1; false if S or Z is not positive definite.
   template <typename PB>
   static bool factor(PB& b) {
     F Ls, Lz;
     if (!cholesky(in(b.S), Ls) || !cholesky(in(b.Z), Lz)) return false;
     const F Xs = lower_inverse(Ls);
-    out(b.LSinv) = Xs;
-    out(b.LZinv) = lower_inverse(Lz);
     out(b.Sinv).noalias() = Xs.adjoint() * Xs;
     hermitian_part(b.Sinv);
     return true;
@@ -180,9 +177,12 @@ struct BlockOps {
     F L;
     return cholesky(t, L);
   }
-  /// Largest α ≤ ∞ with L L^H + α D ⪰ 0 from the smallest eigenvalue of X D X^H, X = L^-1 given.
-  static double max_step(const Mat<Scalar>& Linv, const Mat<Scalar>& D) {
-    const auto X = in(Linv);
+  /// Largest α ≤ ∞ with A + α D ⪰ 0 (A ≻ 0) from the smallest eigenvalue of X D X^H, X = chol(A)^-1
+  /// (recomputed here: only the few blocks that fail the Cholesky test need it).
+  static double max_step(const Mat<Scalar>& A, const Mat<Scalar>& D) {
+    F L;
+    if (!cholesky(in(A), L)) return 0.0;
+    const F X = lower_inverse(L);
     const F t = X * in(D);
     F h;
     h.noalias() = t * X.adjoint();
@@ -220,6 +220,7 @@ constexpr int kChunk = 16;  // groups per work unit (fixed: determinism does not
 
 template <typename Scalar>
 Result run_ipm(const CoreProblem<Scalar>& prob, const Options& opt, const WarmStart* warm, Workspace<Scalar>& ws) {
+  using WS = Workspace<Scalar>;
   const auto t0 = Clock::now();
   auto elapsed = [&] { return std::chrono::duration<double>(Clock::now() - t0).count(); };
   const CoordinateMap& map = *prob.map;
@@ -290,7 +291,7 @@ Result run_ipm(const CoreProblem<Scalar>& prob, const Options& opt, const WarmSt
         const Block<Scalar>& blk = *prob.blocks[j];
         auto& b = ws.blocks[j];
         const int n = blk.size();
-        for (Mat<Scalar>* a : {&b.S, &b.Z, &b.Sinv, &b.LSinv, &b.LZinv, &b.F0, &b.Rp, &b.dS, &b.dZ, &b.dSa, &b.dZa, &b.W})
+        for (Mat<Scalar>* a : {&b.S, &b.Z, &b.Sinv, &b.F0, &b.Rp, &b.dS, &b.dZ, &b.dSa, &b.dZa, &b.W})
           a->setZero(n, n);  // sized once: the iterations map them as fixed-size blocks
         b.l = Eigen::VectorXd::Zero(blk.num_local());
         if (warm && j < static_cast<int>(warm->local.size()) && warm->local[j].size() == blk.num_local())
@@ -424,6 +425,12 @@ Result run_ipm(const CoreProblem<Scalar>& prob, const Options& opt, const WarmSt
         }
         blk.adjoint(b.Z, ws.gu[g], b.gl);
         b.rdl = blk.local_cost() - b.gl;
+        b.sums[WS::kCost] = blk.local_cost().dot(b.l);
+        b.sums[WS::kF0Z] = real_trace_product(b.F0, b.Z);
+        b.sums[WS::kRp] = b.Rp.squaredNorm();
+        b.sums[WS::kRdl] = b.rdl.squaredNorm();
+        b.sums[WS::kGl] = b.gl.squaredNorm();
+        b.sums[WS::kSZ] = real_trace_product(b.S, b.Z);
       }
     });
     if (cancelled) {
@@ -440,26 +447,15 @@ Result run_ipm(const CoreProblem<Scalar>& prob, const Options& opt, const WarmSt
     double pobj = prob.c.dot(ws.x) + prob.offset, dobj_raw = 0, rp_sq = 0, rd_sq = ws.rd.squaredNorm(), sz = 0;
     double az_sq = ws.grad.squaredNorm();
     {
-      enum { kCost, kF0Z, kRp, kRdl, kGl, kSZ, kSums };
-      std::vector<std::array<double, kSums>> part(units);
-      for_blocks([&](int unit, int j) {
-        const auto& b = ws.blocks[j];
-        auto& q = part[unit];
-        q[kCost] += prob.blocks[j]->local_cost().dot(b.l);
-        q[kF0Z] -= real_trace_product(b.F0, b.Z);
-        q[kRp] += b.Rp.squaredNorm();
-        q[kRdl] += b.rdl.squaredNorm();
-        q[kGl] += b.gl.squaredNorm();
-        q[kSZ] += real_trace_product(b.S, b.Z);
-      });
-      for (const auto& q : part) {
-        pobj += q[kCost];
-        dobj_raw += q[kF0Z];
-        rp_sq += q[kRp];
-        rd_sq += q[kRdl];
-        az_sq += q[kGl];
-        sz += q[kSZ];
-      }
+      std::array<double, 6> q{};
+      for (int j = 0; j < nb; ++j)
+        for (int k = 0; k < 6; ++k) q[k] += ws.blocks[j].sums[k];
+      pobj += q[WS::kCost];
+      dobj_raw -= q[WS::kF0Z];
+      rp_sq += q[WS::kRp];
+      rd_sq += q[WS::kRdl];
+      az_sq += q[WS::kGl];
+      sz += q[WS::kSZ];
     }
     if (cancelled) {  // the sums above are partial
       res.status = Status::Cancelled;
@@ -603,7 +599,7 @@ Result run_ipm(const CoreProblem<Scalar>& prob, const Options& opt, const WarmSt
       ws.dx = m > 0 ? Eigen::VectorXd(ws.M_llt.solve(ws.rhs)) : Eigen::VectorXd();
       map.forward(ws.dx, false, ws.du, threads);
       for_batches([&](int g0, int count) {
-        return prob.batch && prob.batch->direction_back(ws, ws.du, g0, count);
+        return prob.batch && prob.batch->direction_back(ws, ws.du, g0, count, predictor);
       }, [&](int g) {
         for (int j : prob.group_blocks[g]) {
           auto& b = ws.blocks[j];
@@ -619,6 +615,8 @@ Result run_ipm(const CoreProblem<Scalar>& prob, const Options& opt, const WarmSt
           with_block_ops<Scalar>(b.S.rows(), [&](auto ops) { decltype(ops)::w_minus(b, b.dS, b.dZ); });
           b.dS += b.Rp;
           hermitian_part(b.dZ);
+          if (predictor)
+            b.aff = {real_trace_product(b.S, b.dZ), real_trace_product(b.dS, b.Z), real_trace_product(b.dS, b.dZ)};
         }
       });
     };
@@ -635,7 +633,7 @@ Result run_ipm(const CoreProblem<Scalar>& prob, const Options& opt, const WarmSt
         with_block_ops<Scalar>(b.S.rows(), [&](auto ops) {
           using Ops = decltype(ops);
           if (dual ? Ops::definite_at(b.Z, b.dZ, a) : Ops::definite_at(b.S, b.dS, a)) return;
-          const double e = dual ? Ops::max_step(b.LZinv, b.dZ) : Ops::max_step(b.LSinv, b.dS);
+          const double e = dual ? Ops::max_step(b.Z, b.dZ) : Ops::max_step(b.S, b.dS);
           if (e < a) {
             a = e;
             lowered = true;
@@ -693,16 +691,13 @@ Result run_ipm(const CoreProblem<Scalar>& prob, const Options& opt, const WarmSt
     step_lengths(1.0, app, adp);
     double sz_aff = 0;
     {
-      std::vector<double> part(units, 0.0);
-      for_blocks([&](int unit, int j) {
+      for (int j = 0; j < nb; ++j) {
         auto& b = ws.blocks[j];
         b.dSa.swap(b.dS);  // keep the predictor (no copy: the corrector overwrites dS, dZ)
         b.dZa.swap(b.dZ);
-        // tr((S + a dS)(Z + d dZ)) expanded, without temporaries
-        part[unit] += real_trace_product(b.S, b.Z) + adp * real_trace_product(b.S, b.dZa) +
-                      app * real_trace_product(b.dSa, b.Z) + app * adp * real_trace_product(b.dSa, b.dZa);
-      });
-      for (double v : part) sz_aff += v;
+        // tr((S + a dS)(Z + d dZ)) expanded
+        sz_aff += b.sums[WS::kSZ] + adp * b.aff[0] + app * b.aff[1] + app * adp * b.aff[2];
+      }
     }
     const double mu_aff = std::max(0.0, sz_aff / total_n);
     double sigma = std::pow(std::min(1.0, mu_aff / mu), 3);

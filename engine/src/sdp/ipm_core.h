@@ -7,6 +7,7 @@
 
 #include <Eigen/Dense>
 
+#include <array>
 #include <functional>
 #include <vector>
 
@@ -83,10 +84,15 @@ struct CoreProblem {
 template <typename Scalar>
 struct Workspace {
   struct PerBlock {
-    Mat<Scalar> S, Z, Sinv, LSinv, LZinv, F0, Rp, dS, dZ, dSa, dZa, W;  // LSinv = chol(S)^-1, LZinv = chol(Z)^-1
+    Mat<Scalar> S, Z, Sinv, F0, Rp, dS, dZ, dSa, dZa, W;
     Eigen::VectorXd l, dl, rdl, gl, rl, yl;
     Eigen::MatrixXd Hul, Hll, HllL, HllInvHlu;  // HllL: lower Cholesky factor of Hll
+    /// The residual pass's scalars (indices Sum::k...) and the predictor's trace products
+    /// tr(S dZ), tr(dS Z), tr(dS dZ) (real parts), summed by the core in a fixed order.
+    std::array<double, 6> sums{};
+    std::array<double, 3> aff{};
   };
+  enum Sum { kCost, kF0Z, kRp, kRdl, kGl, kSZ };  ///< d·l, tr(F0 Z), ‖Rp‖², ‖rdl‖², ‖gl‖², tr(S Z)
   std::vector<PerBlock> blocks;
   std::vector<Eigen::VectorXd> u, du, gu, rg;
   std::vector<Eigen::MatrixXd> Hg;
@@ -104,22 +110,25 @@ class BatchKernels {
   static constexpr int kBatch = 8;
   virtual ~BatchKernels() = default;
   /// Groups [g0, g0 + count), count ≤ kBatch, at u = ws.u: per block Rp = herm(F(u_g, l) − S),
-  /// LSinv, LZinv (inverse Cholesky factors of S, Z), Sinv, gl = 𝒜_l*(Z) and rdl = d − gl;
-  /// ws.gu[g] = Σ_j 𝒜_j*(Z). ok[j] = 0 where S or Z is not positive definite.
+  /// Sinv, gl = 𝒜_l*(Z) and rdl = d − gl;
+  /// ws.gu[g] = Σ_j 𝒜_j*(Z), and each block's sums. ok[j] = 0 where S or Z is not positive definite.
   virtual bool residual(Workspace<Scalar>& ws, int g0, int count, std::vector<char>& ok) const = 0;
   /// Groups [g0, g0 + count), count ≤ kBatch: Hg[g] = Σ_j (H_uu − H_ul H_ll^-1 H_lu) of the group's
-  /// blocks and each block's Hul, HllL, HllInvHlu, from its Sinv and Z; ok[j] = 0 where H_ll is not
+  /// blocks and each block's Hul and HllL (HllInvHlu too, unless direction_back is batched as
+  /// well), from its Sinv and Z; ok[j] = 0 where H_ll is not
   /// positive definite.
   virtual bool schur(Workspace<Scalar>& ws, std::vector<Eigen::MatrixXd>& Hg, int g0, int count,
                      std::vector<char>& ok) const = 0;
   /// First half of a direction: per block W = target S^-1 - Z - S^-1 Rp Z [- S^-1 dSa dZa unless
-  /// predictor], gl, rl = gl - rdl, yl = H_ll^-1 rl; rg[g] = Σ_j (𝒜_j*(W) - H_ul yl).
+  /// predictor], gl, rl = gl - rdl; rg[g] = Σ_j (𝒜_j*(W) - H_ul H_ll^-1 rl). The
+  /// predictor's target is 0, and the corrector may form its W from the predictor's (still in ws.W).
   virtual bool direction_rhs(Workspace<Scalar>& ws, std::vector<Eigen::VectorXd>& rg, int g0, int count,
                              bool predictor, double target) const = 0;
-  /// Second half, from the group steps du: dl = yl - HllInvHlu du, dS = A + Rp and
-  /// dZ = herm(W - S^-1 A Z) with A the blocks' linear part at (du, dl).
-  virtual bool direction_back(Workspace<Scalar>& ws, const std::vector<Eigen::VectorXd>& du, int g0,
-                              int count) const = 0;
+  /// Second half, from the group steps du: dl = H_ll^-1 (rl - H_lu du), dS = A + Rp and
+  /// dZ = herm(W - S^-1 A Z) with A the blocks' linear part at (du, dl); for the predictor also
+  /// each block's aff.
+  virtual bool direction_back(Workspace<Scalar>& ws, const std::vector<Eigen::VectorXd>& du, int g0, int count,
+                              bool predictor) const = 0;
   /// failing = the blocks j of the groups whose S + alpha dS (dual: Z + alpha dZ) is not positive
   /// definite (a Cholesky test).
   virtual bool definite(const Workspace<Scalar>& ws, int g0, int count, bool dual, double alpha,
