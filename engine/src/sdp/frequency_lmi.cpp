@@ -275,6 +275,12 @@ class FrequencyKernels final : public detail::BatchKernels<cd> {
       schur_t<decltype(n)::value, decltype(r)::value, decltype(q)::value>(ws, Hg, g0, count, ok);
     });
   }
+  bool norms(detail::Workspace<cd>& ws, std::vector<Eigen::MatrixXd>& Hg, int g0, int count) const override {
+    std::vector<char> ok;
+    return dispatch(g0, [&](auto n, auto r, auto q) {
+      schur_t<decltype(n)::value, decltype(r)::value, decltype(q)::value>(ws, Hg, g0, count, ok, true);
+    });
+  }
   bool direction_rhs(detail::Workspace<cd>& ws, std::vector<Eigen::VectorXd>& rg, int g0, int count, bool predictor,
                      double target) const override {
     return dispatch(g0, [&](auto n, auto r, auto q) {
@@ -559,9 +565,10 @@ class FrequencyKernels final : public detail::BatchKernels<cd> {
     }
     return code;
   }
+  /// With norms: at S^-1 = Z = I, without the elimination, each block's Hll into pb.Hll.
   template <int N, int R, int Q>
   void schur_t(detail::Workspace<cd>& ws, std::vector<Eigen::MatrixXd>& Hg, int g0, int count,
-               std::vector<char>& ok) const {
+               std::vector<char>& ok, bool norms = false) const {
     using S = batch::FrequencySchur<N, R, Q>;
     constexpr int D2 = S::D2, NE = S::NE;
     thread_local std::unique_ptr<typename S::Acc> accp;
@@ -574,18 +581,31 @@ class FrequencyKernels final : public detail::BatchKernels<cd> {
     for (size_t p = 0; p < first.size(); ++p) {
       lanes::CMat<N, N> Si, Z;
       lanes::CMat<N, R> K;
-      gather_at(Si, g0, count, p, [&](int j) { return ws.blocks[j].Sinv.data(); });
-      gather_at(Z, g0, count, p, [&](int j) { return ws.blocks[j].Z.data(); });
+      if (norms) {
+        Si.set_zero();
+        for (int i = 0; i < N; ++i) Si(i, i) = batch::splat(cd(1));
+        Z = Si;
+      } else {
+        gather_at(Si, g0, count, p, [&](int j) { return ws.blocks[j].Sinv.data(); });
+        gather_at(Z, g0, count, p, [&](int j) { return ws.blocks[j].Z.data(); });
+      }
       gather_at(K, g0, count, p, [&](int j) { return blocks_[j]->K_data(); });
       const FrequencyBlock& b0 = *blocks_[first[p]];
       if (b0.num_local() == 0) {
         S::add(Si, Z, K, b0.extras_list(), gamma, acc, nullptr, nullptr);
+        if (norms)  // (a reused workspace may hold another problem's)
+          for (int l = 0; l < count; ++l) ws.blocks[lane_block(g0, count, l, p)].Hll.resize(0, 0);
         continue;
       }
       lanes::RMat<D2, NE> cross;
       lanes::RMat<NE, NE> Hll;
       lanes::RMat<NE, D2> Y;
       S::add(Si, Z, K, b0.extras_list(), false, acc, &cross, &Hll);
+      if (norms) {
+        for (int l = 0; l < count; ++l) ws.blocks[lane_block(g0, count, l, p)].Hll.resize(NE, NE);
+        scatter_real(Hll.a, NE * NE, g0, count, p, [&](int j) { return ws.blocks[j].Hll.data(); });
+        continue;
+      }
       bool okl[kLanes];
       std::fill(okl, okl + kLanes, true);
       S::eliminate(Hll, cross, Y, acc, okl);

@@ -320,7 +320,8 @@ Result run_ipm(const CoreProblem<Scalar>& prob, const Options& opt, const WarmSt
   // ||F_i|| of every variable from the Schur form with S^-1 = Z = I (CSDP's starting rule).
   double max_ratio = 0, max_fi = 0;
   {
-    for_groups([&](int g) {
+    for_batches([&](int g0, int count) { return prob.batch && prob.batch->norms(ws, ws.Hg, g0, count); },
+                [&](int g) {
       ws.Hg[g].setZero();
       for (int j : prob.group_blocks[g]) {
         auto& b = ws.blocks[j];
@@ -338,7 +339,9 @@ Result run_ipm(const CoreProblem<Scalar>& prob, const Options& opt, const WarmSt
     }
     for (int j = 0; j < nb; ++j) {
       const auto& b = ws.blocks[j];
-      for (int s = 0; s < b.Hll.rows(); ++s) {
+      // (a cancelled pass leaves blocks unsized; the result is then discarded)
+      const Eigen::Index nl = std::min<Eigen::Index>(b.Hll.rows(), prob.blocks[j]->num_local());
+      for (Eigen::Index s = 0; s < nl; ++s) {
         const double fi = std::sqrt(std::max(0.0, b.Hll(s, s)));
         max_fi = std::max(max_fi, fi);
         max_ratio = std::max(max_ratio, (1 + std::abs(prob.blocks[j]->local_cost()(s))) / (1 + fi));

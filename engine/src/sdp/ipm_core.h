@@ -119,6 +119,9 @@ class BatchKernels {
   /// positive definite.
   virtual bool schur(Workspace<Scalar>& ws, std::vector<Eigen::MatrixXd>& Hg, int g0, int count,
                      std::vector<char>& ok) const = 0;
+  /// Groups [g0, g0 + count): Hg[g] = Σ_j H_uu and each block's Hll at S^-1 = Z = I (no
+  /// elimination; the norms ‖F_i‖² of the start rule are their diagonals).
+  virtual bool norms(Workspace<Scalar>& ws, std::vector<Eigen::MatrixXd>& Hg, int g0, int count) const = 0;
   /// First half of a direction: per block W = target S^-1 - Z - S^-1 Rp Z [- S^-1 dSa dZa unless
   /// predictor], gl, rl = gl - rdl; rg[g] = Σ_j (𝒜_j*(W) - H_ul H_ll^-1 rl). The
   /// predictor's target is 0, and the corrector may form its W from the predictor's (still in ws.W).
