@@ -1,7 +1,8 @@
 // Benchmarks of the structured interior-point solver (issue 4). Prints Markdown tables for
-// BENCHMARKS.md. Usage: bench_sdp [paper|paper1|paper2] [side] [scaling] [sdpa] [profile]
+// BENCHMARKS.md. Usage: bench_sdp [paper|paper1|paper2] [side] [scaling] [sdpa] [sdpa_sizes] [profile]
 // (default: paper side scaling; paper1/paper2 run the paper-size step with 1 or 2 threads only;
-// profile: a short paper-size run for perf, per-iteration time printed; POINTS, FREQS change its size)
+// profile: a short paper-size run for perf, per-iteration time printed; POINTS, FREQS change its size;
+// sdpa_sizes: sdpa on the lifted export of 15 points x 20 and x 100 frequencies)
 #include "fdtune/engine/sdp/frequency_lmi.h"
 #include "fdtune/engine/sdp/sdpa_format.h"
 #include "fdtune/engine/sdp/synthetic.h"
@@ -10,6 +11,7 @@
 
 #include <array>
 #include <cctype>
+#include <cmath>
 #include <chrono>
 #include <cstdio>
 #include <cstdlib>
@@ -156,35 +158,62 @@ void scaling() {
   std::printf("\n");
 }
 
-void sdpa_paper() {
-  const SyntheticInstance inst = make_synthetic_instance(paper_options(15, 500));
+/// sdpa on the lifted export of a 15-point instance with `freqs` frequencies per point.
+struct SdpaRun {
+  Run st;
+  std::string phase = "?";
+  double wall = 0, obj = 0, dobj = 0;
+};
+SdpaRun sdpa_lifted(int points, int freqs) {
+  const SyntheticInstance inst = make_synthetic_instance(paper_options(points, freqs));
   const std::string file = (std::filesystem::temp_directory_path() / "fdtune_bench_lifted.dat-s").string();
   const SdpaProblem lifted = to_sdpa_lifted(inst.problem);
-  write_sdpa_file(file, lifted, "fdtune bench: lifted paper-size problem");
-  const Run st = timed_solve(inst.problem, 2);
+  write_sdpa_file(file, lifted, "fdtune bench: lifted problem");
+  SdpaRun run;
+  run.st = timed_solve(inst.problem, 2);
   std::string out;
   const std::string result = file + ".out";
-  const double wall = run_external("/usr/bin/sdpa -ds " + file + " -o " + result + " -pt 0", out);
+  run.wall = run_external("/usr/bin/sdpa -ds " + file + " -o " + result + " -pt 0", out);
   std::string text;
   run_external("cat " + result, text);
   // sdpa minimises c^T x like the exported file; its "objValPrimal" is that value.
-  const double obj = parse_after(text, "objValPrimal") + lifted.objective_offset;
-  const double dobj = parse_after(text, "objValDual") + lifted.objective_offset;
-  std::string phase = "?";
+  run.obj = parse_after(text, "objValPrimal") + lifted.objective_offset;
+  run.dobj = parse_after(text, "objValDual") + lifted.objective_offset;
   if (const size_t pos = text.find("phase.value"); pos != std::string::npos) {
     size_t a = text.find('=', pos);
     a = a == std::string::npos ? pos : a + 1;
     while (a < text.size() && text[a] == ' ') ++a;
     size_t e = a;
     while (e < text.size() && !std::isspace(static_cast<unsigned char>(text[e]))) ++e;
-    phase = text.substr(a, e - a);
+    run.phase = text.substr(a, e - a);
   }
-  std::printf("### Paper size against sdpa (lifted export)\n\n| solver | status | wall time (s) | ratio | primal objective | dual objective |\n|---|---|---|---|---|---|\n");
-  std::printf("| fdtune structured (2 threads) | %s | %.3f | 1 | %.10g | %.10g |\n", to_string(st.r.status).c_str(), st.wall,
-              st.r.objective, st.r.dual_objective);
-  std::printf("| sdpa 7 (lifted file) | %s | %.1f | %.0f | %.10g | %.10g |\n\n", phase.c_str(), wall, wall / st.wall, obj, dobj);
   std::filesystem::remove(file);
   std::filesystem::remove(result);
+  return run;
+}
+
+void sdpa_paper() {
+  const SdpaRun r = sdpa_lifted(15, 500);
+  std::printf("### Paper size against sdpa (lifted export)\n\n| solver | status | wall time (s) | ratio | primal objective | dual objective |\n|---|---|---|---|---|---|\n");
+  std::printf("| fdtune structured (2 threads) | %s | %.3f | 1 | %.10g | %.10g |\n", to_string(r.st.r.status).c_str(),
+              r.st.wall, r.st.r.objective, r.st.r.dual_objective);
+  std::printf("| sdpa 7 (lifted file) | %s | %.1f | %.0f | %.10g | %.10g |\n\n", r.phase.c_str(), r.wall,
+              r.wall / r.st.wall, r.obj, r.dobj);
+}
+
+/// Where sdpa stops reaching the optimum on the lifted export: 15 points, 20 and 100 frequencies.
+void sdpa_sizes() {
+  std::printf("### sdpa on the lifted export by size (15 points, default parameters)\n\n| blocks | fdtune status | "
+              "fdtune (s) | fdtune objective | sdpa status | sdpa (s) | sdpa primal / dual objective | ratio | "
+              "rel. diff |\n|---|---|---|---|---|---|---|---|---|\n");
+  for (int freqs : {20, 100}) {
+    const SdpaRun r = sdpa_lifted(15, freqs);
+    const double rel = std::abs(r.obj - r.st.r.objective) / std::max(1.0, std::abs(r.st.r.objective));
+    std::printf("| %d | %s | %.3f | %.10g | %s | %.1f | %.10g / %.10g | %.0f | %.1e |\n", 15 * freqs * 2,
+                to_string(r.st.r.status).c_str(), r.st.wall, r.st.r.objective, r.phase.c_str(), r.wall, r.obj, r.dobj,
+                r.wall / r.st.wall, rel);
+  }
+  std::printf("\n");
 }
 
 }  // namespace
@@ -198,6 +227,7 @@ int main(int argc, char** argv) {
   if (what.count("side")) side_by_side();
   if (what.count("scaling")) scaling();
   if (what.count("sdpa")) sdpa_paper();
+  if (what.count("sdpa_sizes")) sdpa_sizes();
   if (what.count("profile")) {
     // A short paper-size run to profile (perf): THREADS (default 1), ITERS (default 12), VERBOSE,
     // STEP_FRACTION.
