@@ -305,8 +305,9 @@ struct FrequencySchur {
   }
 
   /// Local elimination: Hll = L L^T in place (lower), Y = Hll^-1 cross^T (NE × D2),
-  /// acc[:D2, :D2] -= cross Y on and below the diagonal only (the caller mirrors acc). ok[l] = false for lanes whose Hll is not positive definite (their
-  /// factor is continued with a unit pivot so that the other lanes stay finite).
+  /// acc[:D2, :D2] -= cross Y on and below the diagonal only (the caller mirrors acc). ok[l] =
+  /// false for lanes whose Hll is not positive definite (their factor is continued with a unit
+  /// pivot so that the other lanes stay finite).
   static void eliminate(RMat<NE, NE>& L, const RMat<D2, NE>& cross, RMat<NE, D2>& Y, Acc& acc, bool ok[kLanes]) {
     for (int j = 0; j < NE; ++j) {
       V d = L(j, j);

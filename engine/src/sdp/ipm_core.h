@@ -87,7 +87,7 @@ struct Workspace {
     Mat<Scalar> S, Z, Sinv, F0, Rp, dS, dZ, dSa, dZa, W;
     Eigen::VectorXd l, dl, rdl, gl, rl, yl;
     Eigen::MatrixXd Hul, Hll, HllL, HllInvHlu;  // HllL: lower Cholesky factor of Hll
-    /// The residual pass's scalars (indices Sum::k...) and the predictor's trace products
+    /// The residual pass's scalars (indexed by Workspace::Sum) and the predictor's trace products
     /// tr(S dZ), tr(dS Z), tr(dS dZ) (real parts), summed by the core in a fixed order.
     std::array<double, 6> sums{};
     std::array<double, 3> aff{};
@@ -110,13 +110,12 @@ class BatchKernels {
   static constexpr int kBatch = 8;
   virtual ~BatchKernels() = default;
   /// Groups [g0, g0 + count), count ≤ kBatch, at u = ws.u: per block Rp = herm(F(u_g, l) − S),
-  /// Sinv, gl = 𝒜_l*(Z) and rdl = d − gl;
-  /// ws.gu[g] = Σ_j 𝒜_j*(Z), and each block's sums. ok[j] = 0 where S or Z is not positive definite.
+  /// Sinv, gl = 𝒜_l*(Z), rdl = d − gl and sums; ws.gu[g] = Σ_j 𝒜_j*(Z). ok[j] = 0 where S or Z is
+  /// not positive definite.
   virtual bool residual(Workspace<Scalar>& ws, int g0, int count, std::vector<char>& ok) const = 0;
   /// Groups [g0, g0 + count), count ≤ kBatch: Hg[g] = Σ_j (H_uu − H_ul H_ll^-1 H_lu) of the group's
-  /// blocks and each block's Hul and HllL (HllInvHlu too, unless direction_back is batched as
-  /// well), from its Sinv and Z; ok[j] = 0 where H_ll is not
-  /// positive definite.
+  /// blocks and each block's Hul and HllL, from its Sinv and Z (the block-by-block path also keeps
+  /// HllInvHlu); ok[j] = 0 where H_ll is not positive definite.
   virtual bool schur(Workspace<Scalar>& ws, std::vector<Eigen::MatrixXd>& Hg, int g0, int count,
                      std::vector<char>& ok) const = 0;
   /// Groups [g0, g0 + count): Hg[g] = Σ_j H_uu and each block's Hll at S^-1 = Z = I (no
