@@ -9,6 +9,7 @@
 #include <Eigen/QR>
 
 #include <algorithm>
+#include <atomic>
 #include <cmath>
 #include <cstring>
 #include <memory>
@@ -258,6 +259,62 @@ class FrequencyBlock final : public Block<cd> {
 /// samples of one operating point): one SIMD lane per sample.
 class FrequencyKernels final : public detail::BatchKernels<cd> {
  public:
+  /// The groups of a batch's lanes (lanes ≥ count repeat the last group).
+  struct LaneSet {
+    int g[lanes::kLanes];
+    int count;
+  };
+  static LaneSet consecutive(int g0, int count) {
+    LaneSet ls{};
+    for (int l = 0; l < lanes::kLanes; ++l) ls.g[l] = g0 + std::min(l, count - 1);
+    ls.count = count;
+    return ls;
+  }
+  /// The shape code of lane sets that can run as one batch shape (each set is one batch), 0 if
+  /// none (see classify).
+  int shape_of(const std::vector<LaneSet>& sets) const {
+    std::vector<int> gs;
+    for (const LaneSet& ls : sets) gs.insert(gs.end(), ls.g, ls.g + ls.count);
+    return gs.empty() || blocks_[groups_[gs[0]].empty() ? 0 : groups_[gs[0]][0]]->gamma() ? 0 : classify_groups(gs);
+  }
+  /// Fused Newton assembly over the samples of one frequency batch at several operating points:
+  /// for each set i (a batch of groups, one lane per frequency) the group Schur matrices H_i
+  /// (with the local elimination; each block's Hul, HllL kept as in schur), and their weighted
+  /// sums A_d = Σ_i w(i, d) H_i lane by lane. Then out(l, get) for each lane l < count, with
+  /// get(d, row, col) the lane's A_d(row, col). `code` = shape_of(sets) (nonzero). ok[j] = 0
+  /// where H_ll is not positive definite. Also the predictor's first half (direction_rhs with
+  /// predictor) into ws.rg and the blocks. With norms: at S^-1 = Z = I without the elimination
+  /// and without the predictor (BatchKernels::norms); sets must be consecutive groups.
+  template <typename Out>
+  void weighted_schur(detail::Workspace<cd>& ws, int code, const std::vector<LaneSet>& sets, const Eigen::MatrixXd& w,
+                      std::vector<char>& ok, bool norms, Out&& out) const {
+    dispatch_code(code, [&](auto n, auto r, auto q) {
+      constexpr int N = decltype(n)::value, R = decltype(r)::value, Q = decltype(q)::value;
+      using S = batch::FrequencySchur<N, R, Q>;
+      constexpr int D2 = S::D2;
+      using Acc = typename S::Acc;
+      thread_local std::unique_ptr<Acc> accp;
+      thread_local std::vector<std::unique_ptr<Acc>> mom;
+      if (!accp) accp = std::make_unique<Acc>();
+      const int nd = static_cast<int>(w.cols());
+      while (static_cast<int>(mom.size()) < nd) mom.push_back(std::make_unique<Acc>());
+      for (int d = 0; d < nd; ++d)
+        for (int c = 0; c < D2; ++c)
+          for (int rr = c; rr < D2; ++rr) (*mom[d])(rr, c) = V{};
+      Acc& acc = *accp;
+      for (size_t i = 0; i < sets.size(); ++i) {
+        schur_acc<N, R, Q>(ws, sets[i], ok, norms, acc, norms ? nullptr : &ws.rg);
+        for (int d = 0; d < nd; ++d) {
+          const V wv = lanes::splat(w(static_cast<Eigen::Index>(i), d));
+          Acc& md = *mom[d];
+          for (int c = 0; c < D2; ++c)
+            for (int rr = c; rr < D2; ++rr) md(rr, c) += wv * acc(rr, c);
+        }
+      }
+      for (int l = 0; l < sets[0].count; ++l)
+        out(l, [&](int d, int row, int col) { return row >= col ? (*mom[d])(row, col)[l] : (*mom[d])(col, row)[l]; });
+    });
+  }
   FrequencyKernels(const std::vector<std::unique_ptr<FrequencyBlock>>& blocks,
                    const std::vector<std::vector<int>>& group_blocks)
       : blocks_(blocks), groups_(group_blocks) {
@@ -288,26 +345,13 @@ class FrequencyKernels final : public detail::BatchKernels<cd> {
     });
   }
   bool direction_back(detail::Workspace<cd>& ws, const std::vector<Eigen::VectorXd>& du, int g0, int count,
-                      bool predictor) const override {
+                      bool predictor, const StepTest* test) const override {
+    if (test) {
+      test->failing_p->clear();
+      test->failing_d->clear();
+    }
     return dispatch(g0, [&](auto n, auto r, auto q) {
-      back_t<decltype(n)::value, decltype(r)::value, decltype(q)::value>(ws, du, g0, count, predictor);
-    });
-  }
-  bool definite(const detail::Workspace<cd>& ws, int g0, int count, bool dual, double alpha,
-                std::vector<int>& failing) const override {
-    failing.clear();
-    return dispatch(g0, [&](auto n, auto, auto) {
-      constexpr int N = decltype(n)::value;
-      for (size_t p = 0; p < groups_[g0].size(); ++p) {
-        lanes::CMat<N, N> A, D;
-        gather_at(A, g0, count, p, [&](int j) { return (dual ? ws.blocks[j].Z : ws.blocks[j].S).data(); });
-        gather_at(D, g0, count, p, [&](int j) { return (dual ? ws.blocks[j].dZ : ws.blocks[j].dS).data(); });
-        bool ok[kLanes];
-        std::fill(ok, ok + kLanes, true);
-        batch::definite(A, D, alpha, ok);
-        for (int l = 0; l < count; ++l)
-          if (!ok[l]) failing.push_back(lane_block(g0, count, l, p));
-      }
+      back_t<decltype(n)::value, decltype(r)::value, decltype(q)::value>(ws, du, g0, count, predictor, test);
     });
   }
 
@@ -317,9 +361,13 @@ class FrequencyKernels final : public detail::BatchKernels<cd> {
   /// Calls fn with the batch's (n, r, q) as compile-time constants; false if it has none.
   template <typename Fn>
   bool dispatch(int g0, Fn&& fn) const {
-    using std::integral_constant;
     if (g0 % kBatch != 0) return false;
-    switch (shape_[g0 / kBatch]) {
+    return dispatch_code(shape_[g0 / kBatch], fn);
+  }
+  template <typename Fn>
+  static bool dispatch_code(int code, Fn&& fn) {
+    using std::integral_constant;
+    switch (code) {
       case 663: fn(integral_constant<int, 6>{}, integral_constant<int, 6>{}, integral_constant<int, 3>{}); return true;
       case 221: fn(integral_constant<int, 2>{}, integral_constant<int, 2>{}, integral_constant<int, 1>{}); return true;
       case 321: fn(integral_constant<int, 3>{}, integral_constant<int, 2>{}, integral_constant<int, 1>{}); return true;
@@ -330,33 +378,50 @@ class FrequencyKernels final : public detail::BatchKernels<cd> {
   /// Lane l's group (lanes past count repeat the last group) and its block at position p.
   static int lane_group(int g0, int count, int l) { return g0 + std::min(l, count - 1); }
   int lane_block(int g0, int count, int l, size_t p) const { return groups_[lane_group(g0, count, l)][p]; }
+  int lane_block(const LaneSet& ls, int l, size_t p) const { return groups_[ls.g[l]][p]; }
   /// M = the complex matrices ptr(j) of the lanes' blocks at position p.
   template <typename M, typename F>
   void gather_at(M& out, int g0, int count, size_t p, F&& ptr) const {
+    gather_at(out, consecutive(g0, count), p, ptr);
+  }
+  template <typename M, typename F>
+  void gather_at(M& out, const LaneSet& ls, size_t p, F&& ptr) const {
     const cd* src[kLanes];
-    for (int l = 0; l < kLanes; ++l) src[l] = ptr(lane_block(g0, count, l, p));
+    for (int l = 0; l < kLanes; ++l) src[l] = ptr(lane_block(ls, l, p));
     batch::gather(out, src);
   }
   /// out[0..n) = the real vectors ptr(j) of the lanes' blocks at position p.
   template <typename F>
   void gather_real(V* out, int n, int g0, int count, size_t p, F&& ptr) const {
+    gather_real(out, n, consecutive(g0, count), p, ptr);
+  }
+  template <typename F>
+  void gather_real(V* out, int n, const LaneSet& ls, size_t p, F&& ptr) const {
     const double* src[kLanes];
-    for (int l = 0; l < kLanes; ++l) src[l] = ptr(lane_block(g0, count, l, p));
+    for (int l = 0; l < kLanes; ++l) src[l] = ptr(lane_block(ls, l, p));
     batch::gather_rows(n, src, [&](int k) -> V& { return out[k]; });
   }
   /// ptr(j)[0..n) (sized already) = the lanes' values in[0..n), for the lanes < count.
   template <typename F>
   void scatter_real(const V* in, int n, int g0, int count, size_t p, F&& ptr) const {
+    scatter_real(in, n, consecutive(g0, count), p, ptr);
+  }
+  template <typename F>
+  void scatter_real(const V* in, int n, const LaneSet& ls, size_t p, F&& ptr) const {
     double* dst[kLanes];
-    for (int l = 0; l < count; ++l) dst[l] = ptr(lane_block(g0, count, l, p));
-    batch::scatter_rows(n, dst, count, [&](int k) -> const V& { return in[k]; });
+    for (int l = 0; l < ls.count; ++l) dst[l] = ptr(lane_block(ls, l, p));
+    batch::scatter_rows(n, dst, ls.count, [&](int k) -> const V& { return in[k]; });
   }
   /// Lane l's matrix into ptr(j) (sized already) for the lanes < count.
   template <int R, int Cc, typename F>
   void scatter_at(const lanes::CMat<R, Cc>& m, int g0, int count, size_t p, F&& ptr) const {
+    scatter_at(m, consecutive(g0, count), p, ptr);
+  }
+  template <int R, int Cc, typename F>
+  void scatter_at(const lanes::CMat<R, Cc>& m, const LaneSet& ls, size_t p, F&& ptr) const {
     cd* dst[kLanes];
-    for (int l = 0; l < count; ++l) dst[l] = ptr(lane_block(g0, count, l, p));
-    batch::scatter(m, dst, count);
+    for (int l = 0; l < ls.count; ++l) dst[l] = ptr(lane_block(ls, l, p));
+    batch::scatter(m, dst, ls.count);
   }
   /// The lanes' group vectors v[g](0..n) as lanes (n ≤ G).
   template <int G>
@@ -501,7 +566,7 @@ class FrequencyKernels final : public detail::BatchKernels<cd> {
   }
   template <int N, int R, int Q>
   void back_t(detail::Workspace<cd>& ws, const std::vector<Eigen::VectorXd>& du, int g0, int count,
-              bool predictor) const {
+              bool predictor, const StepTest* test) const {
     using D = batch::FrequencyDirection<N, R, Q>;
     constexpr int D2 = D::D2, NE = D::NE, G = D::G;
     const std::vector<int>& first = groups_[g0];
@@ -509,6 +574,15 @@ class FrequencyKernels final : public detail::BatchKernels<cd> {
     const int gdim = D2 + (gamma ? 1 : 0);
     V duv[G] = {};
     gather_groups(duv, du, gdim, g0, count);
+    thread_local std::vector<std::vector<int>> fail_p, fail_d;  // per position
+    if (test) {
+      fail_p.resize(first.size());
+      fail_d.resize(first.size());
+      for (size_t p = 0; p < first.size(); ++p) {
+        fail_p[p].clear();
+        fail_d[p].clear();
+      }
+    }
     for (size_t p = 0; p < first.size(); ++p) {
       lanes::CMat<N, N> Si, Z, W, Rp, A, dZ;
       lanes::CMat<N, R> K;
@@ -534,26 +608,48 @@ class FrequencyKernels final : public detail::BatchKernels<cd> {
       for (int e = 0; e < N * N; ++e) A.a[e] = A.a[e] + Rp.a[e];  // dS = A + Rp
       scatter_at(A, g0, count, p, [&](int j) { return ws.blocks[j].dS.data(); });
       scatter_at(dZ, g0, count, p, [&](int j) { return ws.blocks[j].dZ.data(); });
+      if (!predictor && !test) continue;
+      lanes::CMat<N, N> S;
+      gather_at(S, g0, count, p, [&](int j) { return ws.blocks[j].S.data(); });
       if (predictor) {
-        lanes::CMat<N, N> S;
-        gather_at(S, g0, count, p, [&](int j) { return ws.blocks[j].S.data(); });
         const V t[3] = {batch::real_trace(S, dZ), batch::real_trace(A, Z), batch::real_trace(A, dZ)};
         for (int ln = 0; ln < count; ++ln)
           for (int k = 0; k < 3; ++k) ws.blocks[lane_block(g0, count, ln, p)].aff[k] = t[k][ln];
       }
+      if (test) {  // the step-length test on the fresh direction (definite)
+        bool okp[kLanes], okd[kLanes];
+        std::fill(okp, okp + kLanes, true);
+        std::fill(okd, okd + kLanes, true);
+        batch::definite(S, A, test->alpha_p, okp);
+        batch::definite(Z, dZ, test->alpha_d, okd);
+        for (int l = 0; l < count; ++l) {
+          if (!okp[l]) fail_p[p].push_back(lane_block(g0, count, l, p));
+          if (!okd[l]) fail_d[p].push_back(lane_block(g0, count, l, p));
+        }
+      }
     }
+    if (test)  // in definite's order: position by position, lane by lane
+      for (size_t p = 0; p < first.size(); ++p) {
+        test->failing_p->insert(test->failing_p->end(), fail_p[p].begin(), fail_p[p].end());
+        test->failing_d->insert(test->failing_d->end(), fail_d[p].begin(), fail_d[p].end());
+      }
   }
   /// n·100 + r·10 + q if the batch's blocks all have one of the compiled shapes and every group
   /// has blocks of the same kinds in the same order (position p: same local directions and γ),
   /// else 0.
   int classify(int g0, int count) const {
-    const std::vector<int>& first = groups_[g0];
+    std::vector<int> gs(static_cast<size_t>(count));
+    for (int l = 0; l < count; ++l) gs[static_cast<size_t>(l)] = g0 + l;
+    return classify_groups(gs);
+  }
+  int classify_groups(const std::vector<int>& gs) const {
+    const std::vector<int>& first = groups_[gs[0]];
     if (first.empty()) return 0;
     const FrequencyBlock& b0 = *blocks_[first[0]];
     const int code = b0.size() * 100 + b0.rows() * 10 + b0.cols();
     if (code != 663 && code != 221 && code != 321 && code != 421) return 0;
     const int nz = b0.size() - b0.cols();
-    for (int g = g0; g < g0 + count; ++g) {
+    for (int g : gs) {
       if (groups_[g].size() != first.size()) return 0;
       for (size_t p = 0; p < first.size(); ++p) {
         const FrequencyBlock& a = *blocks_[first[p]];
@@ -570,55 +666,13 @@ class FrequencyKernels final : public detail::BatchKernels<cd> {
   void schur_t(detail::Workspace<cd>& ws, std::vector<Eigen::MatrixXd>& Hg, int g0, int count,
                std::vector<char>& ok, bool norms = false) const {
     using S = batch::FrequencySchur<N, R, Q>;
-    constexpr int D2 = S::D2, NE = S::NE;
+    constexpr int D2 = S::D2;
     thread_local std::unique_ptr<typename S::Acc> accp;
     if (!accp) accp = std::make_unique<typename S::Acc>();
     typename S::Acc& acc = *accp;
-    acc.set_zero();
-    const std::vector<int>& first = groups_[g0];
-    const bool gamma = blocks_[first[0]]->gamma();
+    schur_acc<N, R, Q>(ws, consecutive(g0, count), ok, norms, acc);
+    const bool gamma = blocks_[groups_[g0][0]]->gamma();
     const int gdim = D2 + (gamma ? 1 : 0);
-    for (size_t p = 0; p < first.size(); ++p) {
-      lanes::CMat<N, N> Si, Z;
-      lanes::CMat<N, R> K;
-      if (norms) {
-        Si.set_zero();
-        for (int i = 0; i < N; ++i) Si(i, i) = batch::splat(cd(1));
-        Z = Si;
-      } else {
-        gather_at(Si, g0, count, p, [&](int j) { return ws.blocks[j].Sinv.data(); });
-        gather_at(Z, g0, count, p, [&](int j) { return ws.blocks[j].Z.data(); });
-      }
-      gather_at(K, g0, count, p, [&](int j) { return blocks_[j]->K_data(); });
-      const FrequencyBlock& b0 = *blocks_[first[p]];
-      if (b0.num_local() == 0) {
-        S::add(Si, Z, K, b0.extras_list(), gamma, acc, nullptr, nullptr);
-        if (norms)  // (a reused workspace may hold another problem's)
-          for (int l = 0; l < count; ++l) ws.blocks[lane_block(g0, count, l, p)].Hll.resize(0, 0);
-        continue;
-      }
-      lanes::RMat<D2, NE> cross;
-      lanes::RMat<NE, NE> Hll;
-      lanes::RMat<NE, D2> Y;
-      S::add(Si, Z, K, b0.extras_list(), false, acc, &cross, &Hll);
-      if (norms) {
-        for (int l = 0; l < count; ++l) ws.blocks[lane_block(g0, count, l, p)].Hll.resize(NE, NE);
-        scatter_real(Hll.a, NE * NE, g0, count, p, [&](int j) { return ws.blocks[j].Hll.data(); });
-        continue;
-      }
-      bool okl[kLanes];
-      std::fill(okl, okl + kLanes, true);
-      S::eliminate(Hll, cross, Y, acc, okl);
-      for (int l = 0; l < count; ++l) {
-        const int j = lane_block(g0, count, l, p);
-        auto& pb = ws.blocks[j];
-        if (!okl[l]) ok[j] = 0;
-        pb.Hul.resize(D2, NE);  // gdim = D2: min-γ problems have no H2 blocks
-        pb.HllL.resize(NE, NE);
-      }
-      scatter_real(cross.a, D2 * NE, g0, count, p, [&](int j) { return ws.blocks[j].Hul.data(); });
-      scatter_real(Hll.a, NE * NE, g0, count, p, [&](int j) { return ws.blocks[j].HllL.data(); });
-    }
     // acc's lower triangle is the group's matrix (the elimination and the (Re, Im) block leave
     // the upper one incomplete): copied out column by column, then mirrored.
     double* dst[kLanes];
@@ -635,6 +689,91 @@ class FrequencyKernels final : public detail::BatchKernels<cd> {
       for (int c = 1; c < gdim; ++c)
         for (int r = 0; r < c; ++r) H(r, c) = H(c, r);
     }
+  }
+  /// acc = the lanes' group Schur matrices (lower triangle; with the local elimination unless
+  /// norms) and each block's Hul and HllL (norms: Hll at S^-1 = Z = I).
+  /// With rg: also the predictor's first half (rhs_t's, same formulas) into rg and the blocks.
+  template <int N, int R, int Q>
+  void schur_acc(detail::Workspace<cd>& ws, const LaneSet& ls, std::vector<char>& ok, bool norms,
+                 typename batch::FrequencySchur<N, R, Q>::Acc& acc, std::vector<Eigen::VectorXd>* rg = nullptr) const {
+    using S = batch::FrequencySchur<N, R, Q>;
+    using D = batch::FrequencyDirection<N, R, Q>;
+    constexpr int D2 = S::D2, NE = S::NE, G = S::G;
+    acc.set_zero();
+    const int count = ls.count;
+    const std::vector<int>& first = groups_[ls.g[0]];
+    const bool gamma = blocks_[first[0]]->gamma();
+    V rgv[G] = {};
+    // The predictor's W, 𝒜*(W) and gl; rl and rg -= H_ul H_ll^-1 rl from this position's
+    // elimination (L, cross) if it has local variables.
+    auto predictor = [&](size_t p, const lanes::CMat<N, N>& Si, const lanes::CMat<N, N>& Z,
+                         const lanes::CMat<N, R>& K, const V* L, const V* cross) {
+      const FrequencyBlock& b0 = *blocks_[first[p]];
+      lanes::CMat<N, N> Rp, W;
+      gather_at(Rp, ls, p, [&](int j) { return ws.blocks[j].Rp.data(); });
+      V gl[NE] = {};
+      D::rhs_predictor(Si, Z, Rp, K, b0.extras_list(), gamma, W, rgv, gl);
+      scatter_at(W, ls, p, [&](int j) { return ws.blocks[j].W.data(); });
+      const int nl = b0.num_local() > 0 ? NE : 0;
+      for (int l = 0; l < count; ++l) {
+        auto& pb = ws.blocks[lane_block(ls, l, p)];
+        pb.gl.resize(nl);
+        pb.rl.resize(nl);
+      }
+      if (nl == 0) return;
+      V rdl[NE], y[NE], rl[NE];
+      gather_real(rdl, NE, ls, p, [&](int j) { return ws.blocks[j].rdl.data(); });
+      for (int s = 0; s < NE; ++s) rl[s] = gl[s] - rdl[s];
+      batch::llt_solve<NE>(L, rl, y);
+      for (int s = 0; s < NE; ++s)
+        for (int t = 0; t < D2; ++t) rgv[t] -= cross[t + D2 * s] * y[s];
+      scatter_real(gl, NE, ls, p, [&](int j) { return ws.blocks[j].gl.data(); });
+      scatter_real(rl, NE, ls, p, [&](int j) { return ws.blocks[j].rl.data(); });
+    };
+    for (size_t p = 0; p < first.size(); ++p) {
+      lanes::CMat<N, N> Si, Z;
+      lanes::CMat<N, R> K;
+      if (norms) {
+        Si.set_zero();
+        for (int i = 0; i < N; ++i) Si(i, i) = batch::splat(cd(1));
+        Z = Si;
+      } else {
+        gather_at(Si, ls, p, [&](int j) { return ws.blocks[j].Sinv.data(); });
+        gather_at(Z, ls, p, [&](int j) { return ws.blocks[j].Z.data(); });
+      }
+      gather_at(K, ls, p, [&](int j) { return blocks_[j]->K_data(); });
+      const FrequencyBlock& b0 = *blocks_[first[p]];
+      if (b0.num_local() == 0) {
+        S::add(Si, Z, K, b0.extras_list(), gamma, acc, nullptr, nullptr);
+        if (norms)  // (a reused workspace may hold another problem's)
+          for (int l = 0; l < count; ++l) ws.blocks[lane_block(ls, l, p)].Hll.resize(0, 0);
+        if (rg) predictor(p, Si, Z, K, nullptr, nullptr);
+        continue;
+      }
+      lanes::RMat<D2, NE> cross;
+      lanes::RMat<NE, NE> Hll;
+      lanes::RMat<NE, D2> Y;
+      S::add(Si, Z, K, b0.extras_list(), false, acc, &cross, &Hll);
+      if (norms) {
+        for (int l = 0; l < count; ++l) ws.blocks[lane_block(ls, l, p)].Hll.resize(NE, NE);
+        scatter_real(Hll.a, NE * NE, ls, p, [&](int j) { return ws.blocks[j].Hll.data(); });
+        continue;
+      }
+      bool okl[kLanes];
+      std::fill(okl, okl + kLanes, true);
+      S::eliminate(Hll, cross, Y, acc, okl);
+      for (int l = 0; l < count; ++l) {
+        const int j = lane_block(ls, l, p);
+        auto& pb = ws.blocks[j];
+        if (!okl[l]) ok[j] = 0;
+        pb.Hul.resize(D2, NE);  // gdim = D2: min-γ problems have no H2 blocks
+        pb.HllL.resize(NE, NE);
+      }
+      scatter_real(cross.a, D2 * NE, ls, p, [&](int j) { return ws.blocks[j].Hul.data(); });
+      scatter_real(Hll.a, NE * NE, ls, p, [&](int j) { return ws.blocks[j].HllL.data(); });
+      if (rg) predictor(p, Si, Z, K, Hll.a, cross.a);
+    }
+    if (rg) scatter_groups(rgv, *rg, D2 + (gamma ? 1 : 0), ls.g[0], count);
   }
   const std::vector<std::unique_ptr<FrequencyBlock>>& blocks_;
   const std::vector<std::vector<int>>& groups_;
@@ -721,16 +860,12 @@ class FrequencyMap final : public CoordinateMap {
     for (int pi = 0; pi < np; ++pi) g += part[pi];
   }
   void hessian(const std::vector<Eigen::MatrixXd>& Hu, Eigen::MatrixXd& H, int threads) const override {
-    const int rq = r_ * q_;
-    const int nunits = static_cast<int>(units_.size());
-    const int np = static_cast<int>(p_.points.size());
     // Pass 1, over (class, frequency chunk): the moment sums Hm of every unit of the class,
     // frequency by frequency. The class's distinct point weights w_d (the units' coefficient
     // columns; 4 for affine LPV) give full weighted sums A_d = Σ_p w_d(p) H_pk, contiguous
     // (vectorised) axpys that read each Hk once; the units copy their entries out of them.
-    // Pass 2, over units: C = Hm^T Gm as one GEMM per moment pair.
+    // Pass 2 (hessian_from_moments), over units: C = Hm^T Gm as one GEMM per moment pair.
     const int nchunks = static_cast<int>(chunks_.size());
-    std::vector<Eigen::VectorXd> gam(gamma_ ? np : 0);
     detail::parallel_for(nchunks, threads, [&](int chunk, int) {
       const Chunk& ch = chunks_[chunk];
       const ClassUnits& cl = classes_[ch.cls];
@@ -750,20 +885,49 @@ class FrequencyMap final : public CoordinateMap {
             for (size_t t = 0; t < hsz; ++t) a[t] += w * h[t];
           }
         }
-        for (int ui = 0; ui < cl.count; ++ui) {
-          const Unit& un = units_[cl.first + ui];
-          for (size_t mn = 0; mn < un.Hm.size(); ++mn) {
-            const double* a = acc.data() + hsz * un.weight_col[mn];
-            for (int ss = 0; ss < 4; ++ss) {
-              const int s = ss / 2, s2 = ss % 2;
-              double* out = un.Hm[mn].col(4 * k + ss).data();
-              for (int i2 = 0; i2 < r_; ++i2)
-                std::copy_n(a + (s * rq + r_ * un.b) + static_cast<size_t>(ld) * (s2 * rq + i2 + r_ * un.b2), r_, out + r_ * i2);
-            }
-          }
-        }
+        store_moments(chunk, k, [&](int d, int row, int col) { return acc[hsz * d + row + static_cast<size_t>(ld) * col]; });
       }
     });
+    hessian_from_moments(&Hu, H, threads);
+  }
+
+  /// Work chunks of the Newton assembly: (class of points sharing basis values, frequencies
+  /// [k0, k1)); the class's points and their moment weights (points × distinct weights).
+  int num_chunks() const { return static_cast<int>(chunks_.size()); }
+  int chunk_k0(int c) const { return chunks_[c].k0; }
+  int chunk_k1(int c) const { return chunks_[c].k1; }
+  const std::vector<int>& chunk_points(int c) const { return units_[classes_[chunks_[c].cls].first].points; }
+  const Eigen::MatrixXd& chunk_weights(int c) const { return classes_[chunks_[c].cls].weights; }
+  int first_group(int point) const { return first_[point]; }
+  bool has_gamma() const { return gamma_; }
+
+  /// Frequency k of chunk c: the units' moment columns from the weighted sums
+  /// get(d, row, col) = Σ_p w_d(p) H_pk(row, col) of the class's points.
+  template <typename Get>
+  void store_moments(int c, int k, Get&& get) const {
+    const int rq = r_ * q_;
+    const ClassUnits& cl = classes_[chunks_[c].cls];
+    for (int ui = 0; ui < cl.count; ++ui) {
+      const Unit& un = units_[cl.first + ui];
+      for (size_t mn = 0; mn < un.Hm.size(); ++mn) {
+        const int d = un.weight_col[mn];
+        for (int ss = 0; ss < 4; ++ss) {
+          const int s = ss / 2, s2 = ss % 2;
+          double* out = un.Hm[mn].col(4 * k + ss).data();
+          for (int i2 = 0; i2 < r_; ++i2)
+            for (int i = 0; i < r_; ++i) out[i + r_ * i2] = get(d, s * rq + r_ * un.b + i, s2 * rq + i2 + r_ * un.b2);
+        }
+      }
+    }
+  }
+
+  /// H from the units' moment sums (store_moments for every chunk and frequency); Hu is needed
+  /// only for the γ row of min-γ problems.
+  void hessian_from_moments(const std::vector<Eigen::MatrixXd>* Hu, Eigen::MatrixXd& H, int threads) const {
+    const int rq = r_ * q_;
+    const int nunits = static_cast<int>(units_.size());
+    const int np = static_cast<int>(p_.points.size());
+    std::vector<Eigen::VectorXd> gam(gamma_ ? np : 0);
     detail::parallel_for(nunits + (gamma_ ? np : 0), threads, [&](int unit, int) {
       if (unit >= nunits) {
         const int pi = unit - nunits;
@@ -774,14 +938,14 @@ class FrequencyMap final : public CoordinateMap {
           Eigen::MatrixXd Gre(r_, K), Gim(r_, K);
           for (int k = 0; k < K; ++k)
             for (int i = 0; i < r_; ++i) {
-              Gre(i, k) = Hu[first_[pi] + k](gamma_coord(), i + r_ * b);
-              Gim(i, k) = Hu[first_[pi] + k](gamma_coord(), rq + i + r_ * b);
+              Gre(i, k) = (*Hu)[first_[pi] + k](gamma_coord(), i + r_ * b);
+              Gim(i, k) = (*Hu)[first_[pi] + k](gamma_coord(), rq + i + r_ * b);
             }
           Eigen::Map<Eigen::MatrixXd> T(row.data() + off_[b], r_, d);
           T.noalias() += Gre * a_[pi][b].real();
           T.noalias() += Gim * a_[pi][b].imag();
         }
-        for (int k = 0; k < K; ++k) row(ntheta_ - 1) += Hu[first_[pi] + k](gamma_coord(), gamma_coord());
+        for (int k = 0; k < K; ++k) row(ntheta_ - 1) += (*Hu)[first_[pi] + k](gamma_coord(), gamma_coord());
         gam[pi] = row;
         return;
       }
@@ -1002,10 +1166,64 @@ struct Built {
   std::unique_ptr<NullSpaceMap> reduced;
   std::vector<std::unique_ptr<FrequencyBlock>> blocks;
   std::unique_ptr<FrequencyKernels> kernels;
+  /// The fused Newton assembly's batches: per chunk of the map, per 8 frequencies, one lane set
+  /// per operating point of the chunk's class, and their shape code.
+  struct FusedBatch {
+    int chunk = 0, k0 = 0, code = 0;
+    std::vector<FrequencyKernels::LaneSet> sets;
+  };
+  std::vector<std::vector<FusedBatch>> fused;
   detail::CoreProblem<cd> core;
   Eigen::MatrixXd N;
   Eigen::VectorXd xp, c_theta;
 };
+
+/// The fused Newton assembly (schur and the map's moment pass in one, without the group
+/// matrices) where every batch of it has a compiled shape; none otherwise.
+void plan_fused(Built& B) {
+  const FrequencyMap& map = *B.map;
+  const FrequencyKernels& kern = *B.kernels;
+  constexpr int kB = FrequencyKernels::kBatch;
+  B.fused.assign(static_cast<size_t>(map.num_chunks()), {});
+  for (int c = 0; c < map.num_chunks(); ++c)
+    for (int k0 = map.chunk_k0(c); k0 < map.chunk_k1(c); k0 += kB) {
+      Built::FusedBatch fb;
+      fb.chunk = c;
+      fb.k0 = k0;
+      const int count = std::min(kB, map.chunk_k1(c) - k0);
+      for (int pt : map.chunk_points(c)) fb.sets.push_back(FrequencyKernels::consecutive(map.first_group(pt) + k0, count));
+      fb.code = kern.shape_of(fb.sets);
+      if (fb.code == 0) {
+        B.fused.clear();
+        return;
+      }
+      B.fused[static_cast<size_t>(c)].push_back(std::move(fb));
+    }
+  Built* bp = &B;
+  B.core.assemble = [bp](detail::Workspace<cd>& ws, std::vector<char>& hll_ok, Eigen::MatrixXd& M, int threads,
+                         const std::function<bool()>& poll, bool norms) {
+    const Built& b = *bp;
+    const FrequencyMap& fm = *b.map;
+    std::atomic<bool> stop{false};
+    detail::parallel_for(static_cast<int>(b.fused.size()), threads, [&](int c, int) {
+      if (stop.load(std::memory_order_relaxed) || !poll()) {
+        stop.store(true);
+        return;
+      }
+      for (const Built::FusedBatch& fb : b.fused[static_cast<size_t>(c)])
+        b.kernels->weighted_schur(ws, fb.code, fb.sets, fm.chunk_weights(c), hll_ok, norms,
+                                  [&](int l, auto&& get) { fm.store_moments(c, fb.k0 + l, get); });
+    });
+    if (stop.load()) {  // the core sees the cancellation; M stays sized for its reads
+      M.setZero(b.N.cols(), b.N.cols());
+      return;
+    }
+    Eigen::MatrixXd Hx;
+    fm.hessian_from_moments(nullptr, Hx, threads);
+    const Eigen::MatrixXd HN = Hx * b.N;
+    M.noalias() = b.N.transpose() * HN;
+  };
+}
 
 void build(const FrequencyLmiProblem& p, Built& B, bool batched = false) {
   B.map = std::make_unique<FrequencyMap>(p);
@@ -1029,6 +1247,7 @@ void build(const FrequencyLmiProblem& p, Built& B, bool batched = false) {
     B.core.batch = B.kernels.get();
   }
   nullspace(p, ntheta, B.N, B.xp);
+  if (batched && !B.map->has_gamma()) plan_fused(B);
   B.c_theta = Eigen::VectorXd::Zero(ntheta);
   if (p.minimize_gamma) B.c_theta(ntheta - 1) = 1.0;
   B.reduced = std::make_unique<NullSpaceMap>(*B.map, B.N, B.xp);

@@ -267,6 +267,10 @@ Result run_ipm(const CoreProblem<Scalar>& prob, const Options& opt, const WarmSt
     });
   };
 
+  std::vector<int> block_group(static_cast<size_t>(nb), 0);
+  for (int g = 0; g < ng; ++g)
+    for (int j : prob.group_blocks[g]) block_group[j] = g;
+
   // ---- allocate -------------------------------------------------------------------------
   ws.blocks.resize(nb);
   ws.u.resize(ng);
@@ -286,7 +290,7 @@ Result run_ipm(const CoreProblem<Scalar>& prob, const Options& opt, const WarmSt
       const int p = map.group_dim(g);
       ws.gu[g].resize(p);
       ws.rg[g].resize(p);
-      ws.Hg[g].resize(p, p);
+      if (!prob.assemble) ws.Hg[g].resize(p, p);  // (the fused assembly has no group matrices)
       for (int j : prob.group_blocks[g]) {
         const Block<Scalar>& blk = *prob.blocks[j];
         auto& b = ws.blocks[j];
@@ -319,7 +323,10 @@ Result run_ipm(const CoreProblem<Scalar>& prob, const Options& opt, const WarmSt
   const double norm_f0 = std::sqrt(norm_f0_sq), norm_c = std::sqrt(norm_c_sq);
   // ||F_i|| of every variable from the Schur form with S^-1 = Z = I (CSDP's starting rule).
   double max_ratio = 0, max_fi = 0;
-  {
+  if (prob.assemble) {
+    std::vector<char> unused(nb, 1);
+    prob.assemble(ws, unused, ws.M, threads, poll, true);
+  } else {
     for_batches([&](int g0, int count) { return prob.batch && prob.batch->norms(ws, ws.Hg, g0, count); },
                 [&](int g) {
       ws.Hg[g].setZero();
@@ -332,6 +339,8 @@ Result run_ipm(const CoreProblem<Scalar>& prob, const Options& opt, const WarmSt
       }
     });
     map.hessian(ws.Hg, ws.M, threads);
+  }
+  {
     for (int i = 0; i < m; ++i) {
       const double fi = std::sqrt(std::max(0.0, ws.M(i, i)));
       max_fi = std::max(max_fi, fi);
@@ -531,7 +540,11 @@ Result run_ipm(const CoreProblem<Scalar>& prob, const Options& opt, const WarmSt
     // ---- Newton matrix ----------------------------------------------------------------------
     const auto tn = Clock::now();
     std::vector<char> hll_ok(nb, 1);
-    for_batches([&](int g0, int count) { return prob.batch && prob.batch->schur(ws, ws.Hg, g0, count, hll_ok); },
+    const bool fused = static_cast<bool>(prob.assemble);
+    if (fused)
+      prob.assemble(ws, hll_ok, ws.M, threads, poll, false);
+    else
+      for_batches([&](int g0, int count) { return prob.batch && prob.batch->schur(ws, ws.Hg, g0, count, hll_ok); },
                 [&](int g) {
           ws.Hg[g].setZero();
           for (int j : prob.group_blocks[g]) {
@@ -559,7 +572,7 @@ Result run_ipm(const CoreProblem<Scalar>& prob, const Options& opt, const WarmSt
       res.message = "local Schur block not positive definite";
       break;
     }
-    map.hessian(ws.Hg, ws.M, threads);
+    if (!fused) map.hessian(ws.Hg, ws.M, threads);
     if (m > 0) {
       ws.M_llt.compute(ws.M);
       if (ws.M_llt.info() != Eigen::Success) {
@@ -577,7 +590,8 @@ Result run_ipm(const CoreProblem<Scalar>& prob, const Options& opt, const WarmSt
 
     // ---- direction for a given T (dZ = herm(T - S^-1 dS Z)) -------------------------------
     auto direction = [&](bool predictor, double target) {
-      for_batches([&](int g0, int count) {
+      if (!(predictor && fused))  // (the fused assembly formed the predictor's first half)
+        for_batches([&](int g0, int count) {
         return prob.batch && prob.batch->direction_rhs(ws, ws.rg, g0, count, predictor, target);
       }, [&](int g) {
         ws.rg[g].setZero();
@@ -601,35 +615,43 @@ Result run_ipm(const CoreProblem<Scalar>& prob, const Options& opt, const WarmSt
       ws.rhs -= ws.rd;
       ws.dx = m > 0 ? Eigen::VectorXd(ws.M_llt.solve(ws.rhs)) : Eigen::VectorXd();
       map.forward(ws.dx, false, ws.du, threads);
-      for_batches([&](int g0, int count) {
-        return prob.batch && prob.batch->direction_back(ws, ws.du, g0, count, predictor);
-      }, [&](int g) {
-        for (int j : prob.group_blocks[g]) {
-          auto& b = ws.blocks[j];
-          const Block<Scalar>& blk = *prob.blocks[j];
-          if (b.rl.size() > 0) {
-            b.dl = b.yl;
-            mul_sub(b.dl, b.HllInvHlu, ws.du[g]);
-          } else {
-            b.dl.resize(0);
-          }
-          // dS = A + Rp, A = the linear part at (du, dl); dZ = herm(T - S^-1 dS Z) = herm(W - S^-1 A Z)
-          blk.apply(ws.du[g], b.dl, b.dS);
-          with_block_ops<Scalar>(b.S.rows(), [&](auto ops) { decltype(ops)::w_minus(b, b.dS, b.dZ); });
-          b.dS += b.Rp;
-          hermitian_part(b.dZ);
-          if (predictor)
-            b.aff = {real_trace_product(b.S, b.dZ), real_trace_product(b.dS, b.Z), real_trace_product(b.dS, b.dZ)};
-        }
-      });
     };
+    // The second half of the direction for group g, block by block (dl, dS, dZ; aff).
+    auto back_group = [&](int g, bool predictor) {
+      for (int j : prob.group_blocks[g]) {
+        auto& b = ws.blocks[j];
+        const Block<Scalar>& blk = *prob.blocks[j];
+        if (b.rl.size() > 0) {
+          b.dl = b.yl;
+          mul_sub(b.dl, b.HllInvHlu, ws.du[g]);
+        } else {
+          b.dl.resize(0);
+        }
+        // dS = A + Rp, A = the linear part at (du, dl); dZ = herm(T - S^-1 dS Z) = herm(W - S^-1 A Z)
+        blk.apply(ws.du[g], b.dl, b.dS);
+        with_block_ops<Scalar>(b.S.rows(), [&](auto ops) { decltype(ops)::w_minus(b, b.dS, b.dZ); });
+        b.dS += b.Rp;
+        hermitian_part(b.dZ);
+        if (predictor)
+          b.aff = {real_trace_product(b.S, b.dZ), real_trace_product(b.dS, b.Z), real_trace_product(b.dS, b.dZ)};
+      }
+    };
+    // The batch [g0, g0 + count) of a work unit: batched (with the step test if given) or block
+    // by block; false if block by block (the test then is the caller's).
+    using StepTest = typename BatchKernels<Scalar>::StepTest;
+    auto back_batch = [&](int g0, int count, bool predictor, const StepTest* test) {
+      if (prob.batch && prob.batch->direction_back(ws, ws.du, g0, count, predictor, test)) return true;
+      for (int g = g0; g < g0 + count; ++g) back_group(g, predictor);
+      return false;
+    };
+    // The second half of the direction and the step lengths, in one pass over the blocks:
     // min(cap, largest step to the boundary) over the blocks. A block whose S + a dS passes a
     // Cholesky test cannot lower the minimum below a (S + α dS ≻ 0 on [0, a] by convexity), so
     // only blocks that fail it get the exact eigenvalue computation. Every work unit starts at
-    // the exact step of the block that limited the previous call (it usually limits again), so
-    // few blocks fail; the minimum is the exact value of the limiting block, and the units (fixed)
-    // and their start do not depend on the thread count.
-    auto step_lengths = [&](double cap, double& alpha_p, double& alpha_d) {
+    // the exact step of the block that limited the previous call (it usually limits again; its
+    // batch's direction is formed first), so few blocks fail; the minimum is the exact value of
+    // the limiting block, and the units (fixed) and their start do not depend on the thread count.
+    auto back_steps = [&](bool predictor, double cap, double& alpha_p, double& alpha_d) {
       auto limit = [&](int j, bool dual, double& a) {  // the exact step of block j if it fails the test at a
         const auto& b = ws.blocks[j];
         bool lowered = false;
@@ -644,6 +666,20 @@ Result run_ipm(const CoreProblem<Scalar>& prob, const Options& opt, const WarmSt
         });
         return lowered;
       };
+      auto batch_of = [&](int j) {  // the unit batch (g0, count) that holds block j
+        const int g = block_group[j];
+        const int u0 = (g / kChunk) * kChunk, u1 = std::min(ng, u0 + kChunk);
+        const int g0 = u0 + ((g - u0) / kBatchSize) * kBatchSize;
+        return std::make_pair(g0, std::min(kBatchSize, u1 - g0));
+      };
+      if (limiting_p >= 0) {
+        const auto [g0, count] = batch_of(limiting_p);
+        back_batch(g0, count, predictor, nullptr);
+      }
+      if (limiting_d >= 0 && (limiting_p < 0 || batch_of(limiting_d) != batch_of(limiting_p))) {
+        const auto [g0, count] = batch_of(limiting_d);
+        back_batch(g0, count, predictor, nullptr);
+      }
       double start_p = cap, start_d = cap;
       if (limiting_p >= 0) limit(limiting_p, false, start_p);
       if (limiting_d >= 0) limit(limiting_d, true, start_d);
@@ -652,23 +688,23 @@ Result run_ipm(const CoreProblem<Scalar>& prob, const Options& opt, const WarmSt
       for_units([&](int unit, int begin, int end) {
         double ap_u = start_p, ad_u = start_d;
         int jp_u = limiting_p, jd_u = limiting_d;
-        std::vector<int> failing;
+        std::vector<int> fail_p, fail_d;
         for (int g0 = begin; g0 < end; g0 += kBatchSize) {
           const int count = std::min(kBatchSize, end - g0);
-          for (const bool dual : {false, true}) {
-            double& a = dual ? ad_u : ap_u;
-            int& ja = dual ? jd_u : jp_u;
-            // A batch tests its lanes at the batch's starting a; a lane that failed is tested again
-            // at the (possibly lowered) current a before its exact step is computed.
-            if (prob.batch && prob.batch->definite(ws, g0, count, dual, a, failing)) {
-              for (int j : failing)
-                if (limit(j, dual, a)) ja = j;
-              continue;
-            }
+          // A batch tests its lanes at the batch's starting a; a lane that failed is tested again
+          // at the (possibly lowered) current a before its exact step is computed.
+          const StepTest test{ap_u, ad_u, &fail_p, &fail_d};
+          if (back_batch(g0, count, predictor, &test)) {
+            for (int j : fail_p)
+              if (limit(j, false, ap_u)) jp_u = j;
+            for (int j : fail_d)
+              if (limit(j, true, ad_u)) jd_u = j;
+            continue;
+          }
+          for (const bool dual : {false, true})
             for (int g = g0; g < g0 + count; ++g)
               for (int j : prob.group_blocks[g])
-                if (limit(j, dual, a)) ja = j;
-          }
+                if (limit(j, dual, dual ? ad_u : ap_u)) (dual ? jd_u : jp_u) = j;
         }
         sp[unit] = ap_u;
         sd[unit] = ad_u;
@@ -691,7 +727,7 @@ Result run_ipm(const CoreProblem<Scalar>& prob, const Options& opt, const WarmSt
 
     direction(true, 0.0);
     double app, adp;
-    step_lengths(1.0, app, adp);
+    back_steps(true, 1.0, app, adp);
     double sz_aff = 0;
     {
       for (int j = 0; j < nb; ++j) {
@@ -706,7 +742,7 @@ Result run_ipm(const CoreProblem<Scalar>& prob, const Options& opt, const WarmSt
     double sigma = std::pow(std::min(1.0, mu_aff / mu), 3);
     sigma = std::clamp(sigma, 0.0, 1.0);
     direction(false, sigma * mu);
-    step_lengths(1.0 / opt.step_fraction, ap, ad);
+    back_steps(false, 1.0 / opt.step_fraction, ap, ad);
     if (cancelled) {
       res.status = Status::Cancelled;
       break;

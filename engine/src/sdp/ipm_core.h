@@ -69,6 +69,8 @@ class CoordinateMap {
 
 template <typename Scalar>
 class BatchKernels;
+template <typename Scalar>
+struct Workspace;
 
 template <typename Scalar>
 struct CoreProblem {
@@ -78,6 +80,15 @@ struct CoreProblem {
   double offset = 0;                          ///< added to both objectives
   std::vector<const Block<Scalar>*> blocks;   ///< ordered by group
   std::vector<std::vector<int>> group_blocks; ///< blocks of each group
+  /// Optional fused Newton assembly: the batched Schur pieces and M = Σ_g P_g^T H_g P_g in one
+  /// pass, without the group matrices ws.Hg (hll_ok[j] = 0 where H_ll is not positive definite;
+  /// poll() false = cancelled), and the predictor's first half (BatchKernels::direction_rhs
+  /// with predictor, into ws.rg); with norms, the start rule's pass (BatchKernels::norms) the
+  /// same way. When set, it covers every group and ws.Hg stays unsized; otherwise the core runs
+  /// the schur (norms) pass and CoordinateMap::hessian.
+  std::function<void(Workspace<Scalar>& ws, std::vector<char>& hll_ok, Eigen::MatrixXd& M, int threads,
+                     const std::function<bool()>& poll, bool norms)>
+      assemble;
 };
 
 /// Reusable storage (keep one across solves of the same size to avoid reallocation).
@@ -126,15 +137,18 @@ class BatchKernels {
   /// predictor's target is 0, and the corrector may form its W from the predictor's (still in ws.W).
   virtual bool direction_rhs(Workspace<Scalar>& ws, std::vector<Eigen::VectorXd>& rg, int g0, int count,
                              bool predictor, double target) const = 0;
+  /// The step-length test of `definite`, fused into direction_back: failing_p (failing_d) = the
+  /// blocks whose S + alpha_p dS (Z + alpha_d dZ) is not positive definite.
+  struct StepTest {
+    double alpha_p = 0, alpha_d = 0;
+    std::vector<int>* failing_p = nullptr;
+    std::vector<int>* failing_d = nullptr;
+  };
   /// Second half, from the group steps du: dl = H_ll^-1 (rl - H_lu du), dS = A + Rp and
   /// dZ = herm(W - S^-1 A Z) with A the blocks' linear part at (du, dl); for the predictor also
-  /// each block's aff.
+  /// each block's aff; with test, the step-length test of the new direction.
   virtual bool direction_back(Workspace<Scalar>& ws, const std::vector<Eigen::VectorXd>& du, int g0, int count,
-                              bool predictor) const = 0;
-  /// failing = the blocks j of the groups whose S + alpha dS (dual: Z + alpha dZ) is not positive
-  /// definite (a Cholesky test).
-  virtual bool definite(const Workspace<Scalar>& ws, int g0, int count, bool dual, double alpha,
-                        std::vector<int>& failing) const = 0;
+                              bool predictor, const StepTest* test) const = 0;
 };
 
 template <typename Scalar>
