@@ -321,9 +321,9 @@ class FrequencyKernels final : public detail::BatchKernels<cd> {
     const int ng = static_cast<int>(groups_.size());
     for (int g0 = 0; g0 < ng; g0 += kBatch) shape_.push_back(classify(g0, std::min(kBatch, ng - g0)));
   }
-  bool residual(detail::Workspace<cd>& ws, int g0, int count, std::vector<char>& ok) const override {
+  bool residual(detail::Workspace<cd>& ws, int g0, int count, const double* step, std::vector<char>& ok) const override {
     return dispatch(g0, [&](auto n, auto r, auto q) {
-      residual_t<decltype(n)::value, decltype(r)::value, decltype(q)::value>(ws, g0, count, ok);
+      residual_t<decltype(n)::value, decltype(r)::value, decltype(q)::value>(ws, g0, count, step, ok);
     });
   }
   bool schur(detail::Workspace<cd>& ws, std::vector<Eigen::MatrixXd>& Hg, int g0, int count,
@@ -345,13 +345,13 @@ class FrequencyKernels final : public detail::BatchKernels<cd> {
     });
   }
   bool direction_back(detail::Workspace<cd>& ws, const std::vector<Eigen::VectorXd>& du, int g0, int count,
-                      bool predictor, const StepTest* test) const override {
+                      bool predictor, double target, const StepTest* test) const override {
     if (test) {
       test->failing_p->clear();
       test->failing_d->clear();
     }
     return dispatch(g0, [&](auto n, auto r, auto q) {
-      back_t<decltype(n)::value, decltype(r)::value, decltype(q)::value>(ws, du, g0, count, predictor, test);
+      back_t<decltype(n)::value, decltype(r)::value, decltype(q)::value>(ws, du, g0, count, predictor, target, test);
     });
   }
 
@@ -440,7 +440,7 @@ class FrequencyKernels final : public detail::BatchKernels<cd> {
     batch::scatter_rows(n, dst, count, [&](int k) -> const V& { return in[k]; });
   }
   template <int N, int R, int Q>
-  void residual_t(detail::Workspace<cd>& ws, int g0, int count, std::vector<char>& ok) const {
+  void residual_t(detail::Workspace<cd>& ws, int g0, int count, const double* step, std::vector<char>& ok) const {
     using D = batch::FrequencyDirection<N, R, Q>;
     constexpr int D2 = D::D2, NE = D::NE, G = D::G;
     const std::vector<int>& first = groups_[g0];
@@ -459,6 +459,22 @@ class FrequencyKernels final : public detail::BatchKernels<cd> {
       const int nl = b0.num_local();
       V l[NE] = {};
       if (nl > 0) gather_real(l, NE, g0, count, p, [&](int j) { return ws.blocks[j].l.data(); });
+      if (step) {  // the last iteration's update
+        const V ap = lanes::splat(step[0]), ad = lanes::splat(step[1]);
+        lanes::CMat<N, N> D;
+        gather_at(D, g0, count, p, [&](int j) { return ws.blocks[j].dS.data(); });
+        for (int e = 0; e < N * N; ++e) S.a[e] = S.a[e] + ap * D.a[e];
+        gather_at(D, g0, count, p, [&](int j) { return ws.blocks[j].dZ.data(); });
+        for (int e = 0; e < N * N; ++e) Z.a[e] = Z.a[e] + ad * D.a[e];
+        scatter_at(S, g0, count, p, [&](int j) { return ws.blocks[j].S.data(); });
+        scatter_at(Z, g0, count, p, [&](int j) { return ws.blocks[j].Z.data(); });
+        if (nl > 0) {
+          V dl[NE];
+          gather_real(dl, NE, g0, count, p, [&](int j) { return ws.blocks[j].dl.data(); });
+          for (int s2 = 0; s2 < NE; ++s2) l[s2] = l[s2] + ap * dl[s2];
+          scatter_real(l, NE, g0, count, p, [&](int j) { return ws.blocks[j].l.data(); });
+        }
+      }
       V sums[6] = {};
       {
         lanes::CMat<N, N> F0;  // at the map's offset (the blocks' own F0 is at u = 0)
@@ -516,6 +532,14 @@ class FrequencyKernels final : public detail::BatchKernels<cd> {
     const std::vector<int>& first = groups_[g0];
     const bool gamma = blocks_[first[0]]->gamma();
     const int gdim = D2 + (gamma ? 1 : 0);
+    if (!predictor) {  // back_t prepared all but the target's terms (rs, gs)
+      for (int g = g0; g < g0 + count; ++g) {
+        rg[g] += target * ws.rs[g];
+        for (int j : groups_[g])
+          if (ws.blocks[j].rl.size() > 0) ws.blocks[j].rl += target * ws.blocks[j].gs;
+      }
+      return;
+    }
     V rgv[G] = {};
     for (size_t p = 0; p < first.size(); ++p) {
       lanes::CMat<N, N> Si, W;
@@ -566,7 +590,7 @@ class FrequencyKernels final : public detail::BatchKernels<cd> {
   }
   template <int N, int R, int Q>
   void back_t(detail::Workspace<cd>& ws, const std::vector<Eigen::VectorXd>& du, int g0, int count,
-              bool predictor, const StepTest* test) const {
+              bool predictor, double target, const StepTest* test) const {
     using D = batch::FrequencyDirection<N, R, Q>;
     constexpr int D2 = D::D2, NE = D::NE, G = D::G;
     const std::vector<int>& first = groups_[g0];
@@ -583,6 +607,14 @@ class FrequencyKernels final : public detail::BatchKernels<cd> {
         fail_d[p].clear();
       }
     }
+    // The predictor's pass with the step test (not back_steps' first batch) also prepares the
+    // corrector's first half but for its target terms: W' = W - S^-1 dSa dZa, rl' and rg' (its
+    // local solve and 𝒜*), and the target's parts: gs = 𝒜_l*(S^-1), rs = 𝒜_u*(S^-1) - H_ul
+    // H_ll^-1 gs. direction_rhs (corrector) then adds target × (rs, gs); the corrector's back
+    // forms W = W' + target S^-1.
+    const bool prepare = predictor && test;
+    V rgw[G] = {}, rgs[G] = {};
+    const V tv = lanes::splat(target);
     for (size_t p = 0; p < first.size(); ++p) {
       lanes::CMat<N, N> Si, Z, W, Rp, A, dZ;
       lanes::CMat<N, R> K;
@@ -591,10 +623,12 @@ class FrequencyKernels final : public detail::BatchKernels<cd> {
       gather_at(W, g0, count, p, [&](int j) { return ws.blocks[j].W.data(); });
       gather_at(Rp, g0, count, p, [&](int j) { return ws.blocks[j].Rp.data(); });
       gather_at(K, g0, count, p, [&](int j) { return blocks_[j]->K_data(); });
+      if (!predictor)
+        for (int e = 0; e < N * N; ++e) W.a[e] = W.a[e] + tv * Si.a[e];
       const FrequencyBlock& b0 = *blocks_[first[p]];
-      V dl[NE] = {};
+      V dl[NE] = {}, L[NE * NE] = {}, Hul[D2 * NE] = {};
       if (b0.num_local() > 0) {  // dl = H_ll^-1 (rl - H_lu du)
-        V rl[NE], L[NE * NE], Hul[D2 * NE];
+        V rl[NE];
         gather_real(rl, NE, g0, count, p, [&](int j) { return ws.blocks[j].rl.data(); });
         gather_real(L, NE * NE, g0, count, p, [&](int j) { return ws.blocks[j].HllL.data(); });
         gather_real(Hul, D2 * NE, g0, count, p, [&](int j) { return ws.blocks[j].Hul.data(); });
@@ -608,6 +642,29 @@ class FrequencyKernels final : public detail::BatchKernels<cd> {
       for (int e = 0; e < N * N; ++e) A.a[e] = A.a[e] + Rp.a[e];  // dS = A + Rp
       scatter_at(A, g0, count, p, [&](int j) { return ws.blocks[j].dS.data(); });
       scatter_at(dZ, g0, count, p, [&](int j) { return ws.blocks[j].dZ.data(); });
+      if (prepare) {
+        lanes::CMat<N, N> M;
+        batch::mul(Si, A, M);
+        batch::mul_sub(M, dZ, W);  // W' = W - S^-1 dSa dZa
+        scatter_at(W, g0, count, p, [&](int j) { return ws.blocks[j].W.data(); });
+        V glw[NE] = {}, gls[NE] = {};
+        D::adjoint(W, K, b0.extras_list(), gamma, rgw, glw);
+        D::adjoint(Si, K, b0.extras_list(), gamma, rgs, gls);
+        if (b0.num_local() > 0) {
+          V rdl[NE], y[NE];
+          gather_real(rdl, NE, g0, count, p, [&](int j) { return ws.blocks[j].rdl.data(); });
+          for (int s2 = 0; s2 < NE; ++s2) glw[s2] = glw[s2] - rdl[s2];  // rl'
+          batch::llt_solve<NE>(L, glw, y);
+          for (int s2 = 0; s2 < NE; ++s2)
+            for (int t = 0; t < D2; ++t) rgw[t] -= Hul[t + D2 * s2] * y[s2];
+          batch::llt_solve<NE>(L, gls, y);
+          for (int s2 = 0; s2 < NE; ++s2)
+            for (int t = 0; t < D2; ++t) rgs[t] -= Hul[t + D2 * s2] * y[s2];
+          for (int l = 0; l < count; ++l) ws.blocks[lane_block(g0, count, l, p)].gs.resize(NE);
+          scatter_real(glw, NE, g0, count, p, [&](int j) { return ws.blocks[j].rl.data(); });
+          scatter_real(gls, NE, g0, count, p, [&](int j) { return ws.blocks[j].gs.data(); });
+        }
+      }
       if (!predictor && !test) continue;
       lanes::CMat<N, N> S;
       gather_at(S, g0, count, p, [&](int j) { return ws.blocks[j].S.data(); });
@@ -627,6 +684,10 @@ class FrequencyKernels final : public detail::BatchKernels<cd> {
           if (!okd[l]) fail_d[p].push_back(lane_block(g0, count, l, p));
         }
       }
+    }
+    if (prepare) {
+      scatter_groups(rgw, ws.rg, gdim, g0, count);
+      scatter_groups(rgs, ws.rs, gdim, g0, count);
     }
     if (test)  // in definite's order: position by position, lane by lane
       for (size_t p = 0; p < first.size(); ++p) {

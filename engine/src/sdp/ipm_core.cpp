@@ -242,12 +242,6 @@ Result run_ipm(const CoreProblem<Scalar>& prob, const Options& opt, const WarmSt
       per_unit(unit, unit * kChunk, std::min(ng, (unit + 1) * kChunk));
     });
   };
-  auto for_blocks = [&](const std::function<void(int unit, int block)>& per_block) {
-    for_units([&](int unit, int begin, int end) {
-      for (int g = begin; g < end; ++g)
-        for (int j : prob.group_blocks[g]) per_block(unit, j);
-    });
-  };
   // Batches of BatchKernels::kBatch groups inside the units: `batched(g0, count)` does them, or
   // returns false and `per_group` runs for each of them.
   constexpr int kBatchSize = BatchKernels<Scalar>::kBatch;
@@ -277,6 +271,7 @@ Result run_ipm(const CoreProblem<Scalar>& prob, const Options& opt, const WarmSt
   ws.du.resize(ng);
   ws.gu.resize(ng);
   ws.rg.resize(ng);
+  ws.rs.resize(ng);
   ws.Hg.resize(ng);
   double total_n = 0, max_n = 0;
   for (int j = 0; j < nb; ++j) {
@@ -408,6 +403,19 @@ Result run_ipm(const CoreProblem<Scalar>& prob, const Options& opt, const WarmSt
   int last_progress = 0;
   double ap = 0, ad = 0;
   int limiting_p = -1, limiting_d = -1;  // the blocks that limited the last primal and dual steps
+  // The update S += α_p dS, Z += α_d dZ, l += α_p dl of an iteration is applied by the next
+  // residual pass (one pass over the blocks fewer); `updated` marks the work units it has done.
+  bool pending = false;
+  double step[2] = {0, 0};
+  std::vector<char> updated(static_cast<size_t>(units), 0);
+  auto update_group = [&](int g) {
+    for (int j : prob.group_blocks[g]) {
+      auto& b = ws.blocks[j];
+      if (b.l.size() > 0) b.l += step[0] * b.dl;
+      b.S += step[0] * b.dS;
+      b.Z += step[1] * b.dZ;
+    }
+  };
   for (;; ++it) {
     if (!poll()) {
       res.status = Status::Cancelled;
@@ -420,8 +428,9 @@ Result run_ipm(const CoreProblem<Scalar>& prob, const Options& opt, const WarmSt
     // ---- residuals and objectives ---------------------------------------------------------
     map.forward(ws.x, true, ws.u, threads);
     std::vector<char> chol_ok(nb, 1);
-    for_batches([&](int g0, int count) { return prob.batch && prob.batch->residual(ws, g0, count, chol_ok); },
-                [&](int g) {
+    // (with the last iteration's update of S, Z and l, applied block by block in the same pass)
+    auto residual_group = [&](int g) {
+      if (pending) update_group(g);
       ws.gu[g].setZero();
       for (int j : prob.group_blocks[g]) {
         auto& b = ws.blocks[j];
@@ -444,11 +453,20 @@ Result run_ipm(const CoreProblem<Scalar>& prob, const Options& opt, const WarmSt
         b.sums[WS::kGl] = b.gl.squaredNorm();
         b.sums[WS::kSZ] = real_trace_product(b.S, b.Z);
       }
+    };
+    for_units([&](int unit, int begin, int end) {
+      for (int g0 = begin; g0 < end; g0 += kBatchSize) {
+        const int count = std::min(kBatchSize, end - g0);
+        if (prob.batch && prob.batch->residual(ws, g0, count, pending ? step : nullptr, chol_ok)) continue;
+        for (int g = g0; g < g0 + count; ++g) residual_group(g);
+      }
+      updated[unit] = 1;
     });
     if (cancelled) {
       res.status = Status::Cancelled;
       break;
     }
+    pending = false;
     if (std::find(chol_ok.begin(), chol_ok.end(), 0) != chol_ok.end()) {
       res.status = Status::NumericalTrouble;
       res.message = "iterate left the cone (Cholesky of S or Z failed)";
@@ -639,8 +657,8 @@ Result run_ipm(const CoreProblem<Scalar>& prob, const Options& opt, const WarmSt
     // The batch [g0, g0 + count) of a work unit: batched (with the step test if given) or block
     // by block; false if block by block (the test then is the caller's).
     using StepTest = typename BatchKernels<Scalar>::StepTest;
-    auto back_batch = [&](int g0, int count, bool predictor, const StepTest* test) {
-      if (prob.batch && prob.batch->direction_back(ws, ws.du, g0, count, predictor, test)) return true;
+    auto back_batch = [&](int g0, int count, bool predictor, double target, const StepTest* test) {
+      if (prob.batch && prob.batch->direction_back(ws, ws.du, g0, count, predictor, target, test)) return true;
       for (int g = g0; g < g0 + count; ++g) back_group(g, predictor);
       return false;
     };
@@ -651,7 +669,7 @@ Result run_ipm(const CoreProblem<Scalar>& prob, const Options& opt, const WarmSt
     // the exact step of the block that limited the previous call (it usually limits again; its
     // batch's direction is formed first), so few blocks fail; the minimum is the exact value of
     // the limiting block, and the units (fixed) and their start do not depend on the thread count.
-    auto back_steps = [&](bool predictor, double cap, double& alpha_p, double& alpha_d) {
+    auto back_steps = [&](bool predictor, double target, double cap, double& alpha_p, double& alpha_d) {
       auto limit = [&](int j, bool dual, double& a) {  // the exact step of block j if it fails the test at a
         const auto& b = ws.blocks[j];
         bool lowered = false;
@@ -674,11 +692,11 @@ Result run_ipm(const CoreProblem<Scalar>& prob, const Options& opt, const WarmSt
       };
       if (limiting_p >= 0) {
         const auto [g0, count] = batch_of(limiting_p);
-        back_batch(g0, count, predictor, nullptr);
+        back_batch(g0, count, predictor, target, nullptr);
       }
       if (limiting_d >= 0 && (limiting_p < 0 || batch_of(limiting_d) != batch_of(limiting_p))) {
         const auto [g0, count] = batch_of(limiting_d);
-        back_batch(g0, count, predictor, nullptr);
+        back_batch(g0, count, predictor, target, nullptr);
       }
       double start_p = cap, start_d = cap;
       if (limiting_p >= 0) limit(limiting_p, false, start_p);
@@ -694,7 +712,7 @@ Result run_ipm(const CoreProblem<Scalar>& prob, const Options& opt, const WarmSt
           // A batch tests its lanes at the batch's starting a; a lane that failed is tested again
           // at the (possibly lowered) current a before its exact step is computed.
           const StepTest test{ap_u, ad_u, &fail_p, &fail_d};
-          if (back_batch(g0, count, predictor, &test)) {
+          if (back_batch(g0, count, predictor, target, &test)) {
             for (int j : fail_p)
               if (limit(j, false, ap_u)) jp_u = j;
             for (int j : fail_d)
@@ -727,7 +745,7 @@ Result run_ipm(const CoreProblem<Scalar>& prob, const Options& opt, const WarmSt
 
     direction(true, 0.0);
     double app, adp;
-    back_steps(true, 1.0, app, adp);
+    back_steps(true, 0.0, 1.0, app, adp);
     double sz_aff = 0;
     {
       for (int j = 0; j < nb; ++j) {
@@ -742,7 +760,7 @@ Result run_ipm(const CoreProblem<Scalar>& prob, const Options& opt, const WarmSt
     double sigma = std::pow(std::min(1.0, mu_aff / mu), 3);
     sigma = std::clamp(sigma, 0.0, 1.0);
     direction(false, sigma * mu);
-    back_steps(false, 1.0 / opt.step_fraction, ap, ad);
+    back_steps(false, sigma * mu, 1.0 / opt.step_fraction, ap, ad);
     if (cancelled) {
       res.status = Status::Cancelled;
       break;
@@ -759,13 +777,15 @@ Result run_ipm(const CoreProblem<Scalar>& prob, const Options& opt, const WarmSt
       bad_steps = 0;
     }
     ws.x += ap * ws.dx;
-    for_blocks([&](int, int j) {
-      auto& b = ws.blocks[j];
-      if (b.l.size() > 0) b.l += ap * b.dl;
-      b.S += ap * b.dS;
-      b.Z += ad * b.dZ;
-    });
+    pending = true;
+    step[0] = ap;
+    step[1] = ad;
+    std::fill(updated.begin(), updated.end(), 0);
   }
+  if (pending)  // the loop stopped before the residual pass had applied the last update
+    for (int unit = 0; unit < units; ++unit)
+      if (!updated[static_cast<size_t>(unit)])
+        for (int g = unit * kChunk; g < std::min(ng, (unit + 1) * kChunk); ++g) update_group(g);
   res.iterations = it;
   res.x = ws.x;
   res.local.resize(nb);

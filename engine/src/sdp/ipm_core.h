@@ -96,7 +96,7 @@ template <typename Scalar>
 struct Workspace {
   struct PerBlock {
     Mat<Scalar> S, Z, Sinv, F0, Rp, dS, dZ, dSa, dZa, W;
-    Eigen::VectorXd l, dl, rdl, gl, rl, yl;
+    Eigen::VectorXd l, dl, rdl, gl, rl, yl, gs;  // gs: 𝒜_l*(S^-1) (batched corrector, see direction_back)
     Eigen::MatrixXd Hul, Hll, HllL, HllInvHlu;  // HllL: lower Cholesky factor of Hll
     /// The residual pass's scalars (indexed by Workspace::Sum) and the predictor's trace products
     /// tr(S dZ), tr(dS Z), tr(dS dZ) (real parts), summed by the core in a fixed order.
@@ -105,7 +105,7 @@ struct Workspace {
   };
   enum Sum { kCost, kF0Z, kRp, kRdl, kGl, kSZ };  ///< d·l, tr(F0 Z), ‖Rp‖², ‖rdl‖², ‖gl‖², tr(S Z)
   std::vector<PerBlock> blocks;
-  std::vector<Eigen::VectorXd> u, du, gu, rg;
+  std::vector<Eigen::VectorXd> u, du, gu, rg, rs;  // rs: the batched corrector's target part of rg
   std::vector<Eigen::MatrixXd> Hg;
   Eigen::MatrixXd M;
   Eigen::LLT<Eigen::MatrixXd> M_llt;
@@ -120,10 +120,11 @@ class BatchKernels {
  public:
   static constexpr int kBatch = 8;
   virtual ~BatchKernels() = default;
-  /// Groups [g0, g0 + count), count ≤ kBatch, at u = ws.u: per block Rp = herm(F(u_g, l) − S),
-  /// Sinv, gl = 𝒜_l*(Z), rdl = d − gl and sums; ws.gu[g] = Σ_j 𝒜_j*(Z). ok[j] = 0 where S or Z is
-  /// not positive definite.
-  virtual bool residual(Workspace<Scalar>& ws, int g0, int count, std::vector<char>& ok) const = 0;
+  /// Groups [g0, g0 + count), count ≤ kBatch, at u = ws.u: with step = {α_p, α_d} first the
+  /// last iteration's update S += α_p dS, Z += α_d dZ, l += α_p dl; then per block
+  /// Rp = herm(F(u_g, l) − S), Sinv, gl = 𝒜_l*(Z), rdl = d − gl and sums; ws.gu[g] = Σ_j 𝒜_j*(Z).
+  /// ok[j] = 0 where S or Z is not positive definite.
+  virtual bool residual(Workspace<Scalar>& ws, int g0, int count, const double* step, std::vector<char>& ok) const = 0;
   /// Groups [g0, g0 + count), count ≤ kBatch: Hg[g] = Σ_j (H_uu − H_ul H_ll^-1 H_lu) of the group's
   /// blocks and each block's Hul and HllL, from its Sinv and Z (the block-by-block path also keeps
   /// HllInvHlu); ok[j] = 0 where H_ll is not positive definite.
@@ -134,7 +135,8 @@ class BatchKernels {
   virtual bool norms(Workspace<Scalar>& ws, std::vector<Eigen::MatrixXd>& Hg, int g0, int count) const = 0;
   /// First half of a direction: per block W = target S^-1 - Z - S^-1 Rp Z [- S^-1 dSa dZa unless
   /// predictor], gl, rl = gl - rdl; rg[g] = Σ_j (𝒜_j*(W) - H_ul H_ll^-1 rl). The
-  /// predictor's target is 0, and the corrector may form its W from the predictor's (still in ws.W).
+  /// predictor's target is 0, and the corrector may form its W from the predictor's (still in ws.W),
+  /// or complete what the predictor's direction_back prepared.
   virtual bool direction_rhs(Workspace<Scalar>& ws, std::vector<Eigen::VectorXd>& rg, int g0, int count,
                              bool predictor, double target) const = 0;
   /// The step-length test of `definite`, fused into direction_back: failing_p (failing_d) = the
@@ -146,9 +148,11 @@ class BatchKernels {
   };
   /// Second half, from the group steps du: dl = H_ll^-1 (rl - H_lu du), dS = A + Rp and
   /// dZ = herm(W - S^-1 A Z) with A the blocks' linear part at (du, dl); for the predictor also
-  /// each block's aff; with test, the step-length test of the new direction.
+  /// each block's aff; with test, the step-length test of the new direction. A kernel may move
+  /// part of the corrector's direction_rhs into the predictor's pass with test (its W, rl, rg
+  /// then hold the corrector's without the target terms); the corrector's call passes its target.
   virtual bool direction_back(Workspace<Scalar>& ws, const std::vector<Eigen::VectorXd>& du, int g0, int count,
-                              bool predictor, const StepTest* test) const = 0;
+                              bool predictor, double target, const StepTest* test) const = 0;
 };
 
 template <typename Scalar>
