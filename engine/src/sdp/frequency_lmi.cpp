@@ -946,7 +946,7 @@ class FrequencyMap final : public CoordinateMap {
             for (size_t t = 0; t < hsz; ++t) a[t] += w * h[t];
           }
         }
-        store_moments(chunk, k, [&](int d, int row, int col) { return acc[hsz * d + row + static_cast<size_t>(ld) * col]; });
+        store_moments(chunk, k, acc.data(), ld);
       }
     });
     hessian_from_moments(&Hu, H, threads);
@@ -977,6 +977,25 @@ class FrequencyMap final : public CoordinateMap {
           double* out = un.Hm[mn].col(4 * k + ss).data();
           for (int i2 = 0; i2 < r_; ++i2)
             for (int i = 0; i < r_; ++i) out[i + r_ * i2] = get(d, s * rq + r_ * un.b + i, s2 * rq + i2 + r_ * un.b2);
+        }
+      }
+    }
+  }
+
+  /// The same from full column-major ld × ld sums A_d at a + d ld² (contiguous copies).
+  void store_moments(int c, int k, const double* a, int ld) const {
+    const int rq = r_ * q_;
+    const size_t hsz = static_cast<size_t>(ld) * ld;
+    const ClassUnits& cl = classes_[chunks_[c].cls];
+    for (int ui = 0; ui < cl.count; ++ui) {
+      const Unit& un = units_[cl.first + ui];
+      for (size_t mn = 0; mn < un.Hm.size(); ++mn) {
+        const double* ad = a + hsz * static_cast<size_t>(un.weight_col[mn]);
+        for (int ss = 0; ss < 4; ++ss) {
+          const int s = ss / 2, s2 = ss % 2;
+          double* out = un.Hm[mn].col(4 * k + ss).data();
+          for (int i2 = 0; i2 < r_; ++i2)
+            std::copy_n(ad + (s * rq + r_ * un.b) + static_cast<size_t>(ld) * (s2 * rq + i2 + r_ * un.b2), r_, out + r_ * i2);
         }
       }
     }
