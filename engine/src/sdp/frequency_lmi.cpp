@@ -689,7 +689,7 @@ class FrequencyKernels final : public detail::BatchKernels<cd> {
       scatter_groups(rgw, ws.rg, gdim, g0, count);
       scatter_groups(rgs, ws.rs, gdim, g0, count);
     }
-    if (test)  // in definite's order: position by position, lane by lane
+    if (test)  // position by position, lane by lane (StepTest's order)
       for (size_t p = 0; p < first.size(); ++p) {
         test->failing_p->insert(test->failing_p->end(), fail_p[p].begin(), fail_p[p].end());
         test->failing_d->insert(test->failing_d->end(), fail_d[p].begin(), fail_d[p].end());

@@ -139,8 +139,9 @@ class BatchKernels {
   /// or complete what the predictor's direction_back prepared.
   virtual bool direction_rhs(Workspace<Scalar>& ws, std::vector<Eigen::VectorXd>& rg, int g0, int count,
                              bool predictor, double target) const = 0;
-  /// The step-length test of `definite`, fused into direction_back: failing_p (failing_d) = the
-  /// blocks whose S + alpha_p dS (Z + alpha_d dZ) is not positive definite.
+  /// The step-length test run inside direction_back on the new direction (a Cholesky test):
+  /// failing_p (failing_d) = the blocks whose S + alpha_p dS (Z + alpha_d dZ) is not positive
+  /// definite, position by position, lane by lane.
   struct StepTest {
     double alpha_p = 0, alpha_d = 0;
     std::vector<int>* failing_p = nullptr;
