@@ -154,6 +154,16 @@ void llt_solve(const V* L, const V* r, V* y) {
   }
 }
 
+/// rg -= H_ul H_ll^-1 r, lane by lane (L the lower Cholesky factor of H_ll, Hul the D2 × NE
+/// column-major H_ul): the local variables' elimination from a right-hand side.
+template <int D2, int NE>
+void subtract_local(const V* L, const V* Hul, const V* r, V* rg) {
+  V y[NE];
+  llt_solve<NE>(L, r, y);
+  for (int s = 0; s < NE; ++s)
+    for (int t = 0; t < D2; ++t) rg[t] -= Hul[t + D2 * s] * y[s];
+}
+
 /// In place: the lower Cholesky factor of the lanes' Hermitian L (its lower triangle is read);
 /// dinv[j] = 1 / L(j, j). ok[l] = false where lane l is not positive definite (that lane
 /// continues with unit pivots, so everything stays finite).
@@ -412,17 +422,6 @@ struct FrequencyDirection {
     CMat<N, N> M;
     mul(Si, Rp, M);
     mul_sub(M, Z, W);
-    adjoint(W, K, ex, gamma, rg, gl);
-  }
-  /// Corrector, from the predictor's W in place: W += target S^-1 - S^-1 dSa dZa (= target S^-1 - Z
-  /// - S^-1 Rp Z - S^-1 dSa dZa); rg += 𝒜*(W); gl = the local part.
-  static void rhs_corrector(const CMat<N, N>& Si, const CMat<N, N>& dSa, const CMat<N, N>& dZa, const CMat<N, R>& K,
-                            const Extras& ex, bool gamma, double target, CMat<N, N>& W, V* rg, V* gl) {
-    const V tv = lanes::splat(target);
-    for (int e = 0; e < N * N; ++e) W.a[e] = W.a[e] + tv * Si.a[e];
-    CMat<N, N> M;
-    mul(Si, dSa, M);
-    mul_sub(M, dZa, W);
     adjoint(W, K, ex, gamma, rg, gl);
   }
   /// rg += Re tr(E_t W) over the group coordinates; gl[s] = Re tr(G_s W) (or the γ coordinate).

@@ -275,7 +275,7 @@ class FrequencyKernels final : public detail::BatchKernels<cd> {
   int shape_of(const std::vector<LaneSet>& sets) const {
     std::vector<int> gs;
     for (const LaneSet& ls : sets) gs.insert(gs.end(), ls.g, ls.g + ls.count);
-    return gs.empty() || blocks_[groups_[gs[0]].empty() ? 0 : groups_[gs[0]][0]]->gamma() ? 0 : classify_groups(gs);
+    return gs.empty() ? 0 : classify_groups(gs);
   }
   /// Fused Newton assembly over the samples of one frequency batch at several operating points:
   /// for each set i (a batch of groups, one lane per frequency) the group Schur matrices H_i
@@ -283,8 +283,9 @@ class FrequencyKernels final : public detail::BatchKernels<cd> {
   /// sums A_d = Σ_i w(i, d) H_i lane by lane. Then out(l, get) for each lane l < count, with
   /// get(d, row, col) the lane's A_d(row, col). `code` = shape_of(sets) (nonzero). ok[j] = 0
   /// where H_ll is not positive definite. Also the predictor's first half (direction_rhs with
-  /// predictor) into ws.rg and the blocks. With norms: at S^-1 = Z = I without the elimination
-  /// and without the predictor (BatchKernels::norms); sets must be consecutive groups.
+  /// predictor) into ws.rg and the blocks (each set must be consecutive groups). With norms: at
+  /// S^-1 = Z = I without the elimination and without the predictor (BatchKernels::norms).
+  /// Min-γ problems are not handled (their γ row is not in A_d).
   template <typename Out>
   void weighted_schur(detail::Workspace<cd>& ws, int code, const std::vector<LaneSet>& sets, const Eigen::MatrixXd& w,
                       std::vector<char>& ok, bool norms, Out&& out) const {
@@ -541,50 +542,21 @@ class FrequencyKernels final : public detail::BatchKernels<cd> {
       return;
     }
     V rgv[G] = {};
+    const LaneSet ls = consecutive(g0, count);
     for (size_t p = 0; p < first.size(); ++p) {
-      lanes::CMat<N, N> Si, W;
+      lanes::CMat<N, N> Si, Z;
       lanes::CMat<N, R> K;
-      gather_at(Si, g0, count, p, [&](int j) { return ws.blocks[j].Sinv.data(); });
-      gather_at(K, g0, count, p, [&](int j) { return blocks_[j]->K_data(); });
-      const FrequencyBlock& b0 = *blocks_[first[p]];
-      V gl[NE] = {};
-      if (predictor) {
-        lanes::CMat<N, N> Z, Rp;
-        gather_at(Z, g0, count, p, [&](int j) { return ws.blocks[j].Z.data(); });
-        gather_at(Rp, g0, count, p, [&](int j) { return ws.blocks[j].Rp.data(); });
-        D::rhs_predictor(Si, Z, Rp, K, b0.extras_list(), gamma, W, rgv, gl);
-      } else {  // the predictor's W is still in the workspace
-        lanes::CMat<N, N> dSa, dZa;
-        gather_at(W, g0, count, p, [&](int j) { return ws.blocks[j].W.data(); });
-        gather_at(dSa, g0, count, p, [&](int j) { return ws.blocks[j].dSa.data(); });
-        gather_at(dZa, g0, count, p, [&](int j) { return ws.blocks[j].dZa.data(); });
-        D::rhs_corrector(Si, dSa, dZa, K, b0.extras_list(), gamma, target, W, rgv, gl);
-      }
-      scatter_at(W, g0, count, p, [&](int j) { return ws.blocks[j].W.data(); });
-      if (b0.num_local() == 0) {
-        for (int l = 0; l < count; ++l) {
-          auto& pb = ws.blocks[lane_block(g0, count, l, p)];
-          pb.gl.resize(0);
-          pb.rl.resize(0);
-        }
+      gather_at(Si, ls, p, [&](int j) { return ws.blocks[j].Sinv.data(); });
+      gather_at(Z, ls, p, [&](int j) { return ws.blocks[j].Z.data(); });
+      gather_at(K, ls, p, [&](int j) { return blocks_[j]->K_data(); });
+      if (blocks_[first[p]]->num_local() == 0) {
+        predictor_rhs<N, R, Q>(ws, ls, p, Si, Z, K, nullptr, nullptr, rgv);
         continue;
       }
-      V rdl[NE], L[NE * NE], Hul[D2 * NE], y[NE];
-      gather_real(rdl, NE, g0, count, p, [&](int j) { return ws.blocks[j].rdl.data(); });
-      gather_real(L, NE * NE, g0, count, p, [&](int j) { return ws.blocks[j].HllL.data(); });
-      gather_real(Hul, D2 * NE, g0, count, p, [&](int j) { return ws.blocks[j].Hul.data(); });
-      V rl[NE];
-      for (int s = 0; s < NE; ++s) rl[s] = gl[s] - rdl[s];
-      batch::llt_solve<NE>(L, rl, y);
-      for (int s = 0; s < NE; ++s)
-        for (int t = 0; t < D2; ++t) rgv[t] -= Hul[t + D2 * s] * y[s];
-      for (int l = 0; l < count; ++l) {
-        auto& pb = ws.blocks[lane_block(g0, count, l, p)];
-        pb.gl.resize(NE);
-        pb.rl.resize(NE);
-      }
-      scatter_real(gl, NE, g0, count, p, [&](int j) { return ws.blocks[j].gl.data(); });
-      scatter_real(rl, NE, g0, count, p, [&](int j) { return ws.blocks[j].rl.data(); });
+      V L[NE * NE], Hul[D2 * NE];
+      gather_real(L, NE * NE, ls, p, [&](int j) { return ws.blocks[j].HllL.data(); });
+      gather_real(Hul, D2 * NE, ls, p, [&](int j) { return ws.blocks[j].Hul.data(); });
+      predictor_rhs<N, R, Q>(ws, ls, p, Si, Z, K, L, Hul, rgv);
     }
     scatter_groups(rgv, rg, gdim, g0, count);
   }
@@ -651,15 +623,11 @@ class FrequencyKernels final : public detail::BatchKernels<cd> {
         D::adjoint(W, K, b0.extras_list(), gamma, rgw, glw);
         D::adjoint(Si, K, b0.extras_list(), gamma, rgs, gls);
         if (b0.num_local() > 0) {
-          V rdl[NE], y[NE];
+          V rdl[NE];
           gather_real(rdl, NE, g0, count, p, [&](int j) { return ws.blocks[j].rdl.data(); });
           for (int s2 = 0; s2 < NE; ++s2) glw[s2] = glw[s2] - rdl[s2];  // rl'
-          batch::llt_solve<NE>(L, glw, y);
-          for (int s2 = 0; s2 < NE; ++s2)
-            for (int t = 0; t < D2; ++t) rgw[t] -= Hul[t + D2 * s2] * y[s2];
-          batch::llt_solve<NE>(L, gls, y);
-          for (int s2 = 0; s2 < NE; ++s2)
-            for (int t = 0; t < D2; ++t) rgs[t] -= Hul[t + D2 * s2] * y[s2];
+          batch::subtract_local<D2, NE>(L, Hul, glw, rgw);
+          batch::subtract_local<D2, NE>(L, Hul, gls, rgs);
           for (int l = 0; l < count; ++l) ws.blocks[lane_block(g0, count, l, p)].gs.resize(NE);
           scatter_real(glw, NE, g0, count, p, [&](int j) { return ws.blocks[j].rl.data(); });
           scatter_real(gls, NE, g0, count, p, [&](int j) { return ws.blocks[j].gs.data(); });
@@ -751,6 +719,34 @@ class FrequencyKernels final : public detail::BatchKernels<cd> {
         for (int r = 0; r < c; ++r) H(r, c) = H(c, r);
     }
   }
+  /// The predictor's first half for the lanes' blocks at position p: W = -Z - S^-1 Rp Z, gl,
+  /// rl = gl - rdl into the blocks; rgv += 𝒜*(W) - H_ul H_ll^-1 rl (L, Hul: the position's
+  /// elimination; null without local variables).
+  template <int N, int R, int Q>
+  void predictor_rhs(detail::Workspace<cd>& ws, const LaneSet& ls, size_t p, const lanes::CMat<N, N>& Si,
+                     const lanes::CMat<N, N>& Z, const lanes::CMat<N, R>& K, const V* L, const V* Hul, V* rgv) const {
+    using D = batch::FrequencyDirection<N, R, Q>;
+    constexpr int D2 = D::D2, NE = D::NE;
+    const FrequencyBlock& b0 = *blocks_[groups_[ls.g[0]][p]];
+    lanes::CMat<N, N> Rp, W;
+    gather_at(Rp, ls, p, [&](int j) { return ws.blocks[j].Rp.data(); });
+    V gl[NE] = {};
+    D::rhs_predictor(Si, Z, Rp, K, b0.extras_list(), b0.gamma(), W, rgv, gl);
+    scatter_at(W, ls, p, [&](int j) { return ws.blocks[j].W.data(); });
+    const int nl = b0.num_local() > 0 ? NE : 0;
+    for (int l = 0; l < ls.count; ++l) {
+      auto& pb = ws.blocks[lane_block(ls, l, p)];
+      pb.gl.resize(nl);
+      pb.rl.resize(nl);
+    }
+    if (nl == 0) return;
+    V rdl[NE], rl[NE];
+    gather_real(rdl, NE, ls, p, [&](int j) { return ws.blocks[j].rdl.data(); });
+    for (int s = 0; s < NE; ++s) rl[s] = gl[s] - rdl[s];
+    batch::subtract_local<D2, NE>(L, Hul, rl, rgv);
+    scatter_real(gl, NE, ls, p, [&](int j) { return ws.blocks[j].gl.data(); });
+    scatter_real(rl, NE, ls, p, [&](int j) { return ws.blocks[j].rl.data(); });
+  }
   /// acc = the lanes' group Schur matrices (lower triangle; with the local elimination unless
   /// norms) and each block's Hul and HllL (norms: Hll at S^-1 = Z = I).
   /// With rg: also the predictor's first half (rhs_t's, same formulas) into rg and the blocks.
@@ -758,39 +754,12 @@ class FrequencyKernels final : public detail::BatchKernels<cd> {
   void schur_acc(detail::Workspace<cd>& ws, const LaneSet& ls, std::vector<char>& ok, bool norms,
                  typename batch::FrequencySchur<N, R, Q>::Acc& acc, std::vector<Eigen::VectorXd>* rg = nullptr) const {
     using S = batch::FrequencySchur<N, R, Q>;
-    using D = batch::FrequencyDirection<N, R, Q>;
     constexpr int D2 = S::D2, NE = S::NE, G = S::G;
     acc.set_zero();
     const int count = ls.count;
     const std::vector<int>& first = groups_[ls.g[0]];
     const bool gamma = blocks_[first[0]]->gamma();
     V rgv[G] = {};
-    // The predictor's W, 𝒜*(W) and gl; rl and rg -= H_ul H_ll^-1 rl from this position's
-    // elimination (L, cross) if it has local variables.
-    auto predictor = [&](size_t p, const lanes::CMat<N, N>& Si, const lanes::CMat<N, N>& Z,
-                         const lanes::CMat<N, R>& K, const V* L, const V* cross) {
-      const FrequencyBlock& b0 = *blocks_[first[p]];
-      lanes::CMat<N, N> Rp, W;
-      gather_at(Rp, ls, p, [&](int j) { return ws.blocks[j].Rp.data(); });
-      V gl[NE] = {};
-      D::rhs_predictor(Si, Z, Rp, K, b0.extras_list(), gamma, W, rgv, gl);
-      scatter_at(W, ls, p, [&](int j) { return ws.blocks[j].W.data(); });
-      const int nl = b0.num_local() > 0 ? NE : 0;
-      for (int l = 0; l < count; ++l) {
-        auto& pb = ws.blocks[lane_block(ls, l, p)];
-        pb.gl.resize(nl);
-        pb.rl.resize(nl);
-      }
-      if (nl == 0) return;
-      V rdl[NE], y[NE], rl[NE];
-      gather_real(rdl, NE, ls, p, [&](int j) { return ws.blocks[j].rdl.data(); });
-      for (int s = 0; s < NE; ++s) rl[s] = gl[s] - rdl[s];
-      batch::llt_solve<NE>(L, rl, y);
-      for (int s = 0; s < NE; ++s)
-        for (int t = 0; t < D2; ++t) rgv[t] -= cross[t + D2 * s] * y[s];
-      scatter_real(gl, NE, ls, p, [&](int j) { return ws.blocks[j].gl.data(); });
-      scatter_real(rl, NE, ls, p, [&](int j) { return ws.blocks[j].rl.data(); });
-    };
     for (size_t p = 0; p < first.size(); ++p) {
       lanes::CMat<N, N> Si, Z;
       lanes::CMat<N, R> K;
@@ -808,7 +777,7 @@ class FrequencyKernels final : public detail::BatchKernels<cd> {
         S::add(Si, Z, K, b0.extras_list(), gamma, acc, nullptr, nullptr);
         if (norms)  // (a reused workspace may hold another problem's)
           for (int l = 0; l < count; ++l) ws.blocks[lane_block(ls, l, p)].Hll.resize(0, 0);
-        if (rg) predictor(p, Si, Z, K, nullptr, nullptr);
+        if (rg) predictor_rhs<N, R, Q>(ws, ls, p, Si, Z, K, nullptr, nullptr, rgv);
         continue;
       }
       lanes::RMat<D2, NE> cross;
@@ -832,7 +801,7 @@ class FrequencyKernels final : public detail::BatchKernels<cd> {
       }
       scatter_real(cross.a, D2 * NE, ls, p, [&](int j) { return ws.blocks[j].Hul.data(); });
       scatter_real(Hll.a, NE * NE, ls, p, [&](int j) { return ws.blocks[j].HllL.data(); });
-      if (rg) predictor(p, Si, Z, K, Hll.a, cross.a);
+      if (rg) predictor_rhs<N, R, Q>(ws, ls, p, Si, Z, K, Hll.a, cross.a, rgv);
     }
     if (rg) scatter_groups(rgv, *rg, D2 + (gamma ? 1 : 0), ls.g[0], count);
   }
@@ -1209,6 +1178,10 @@ class NullSpaceMap final : public CoordinateMap {
   void hessian(const std::vector<Eigen::MatrixXd>& Hu, Eigen::MatrixXd& H, int threads) const override {
     Eigen::MatrixXd Hx;
     in_.hessian(Hu, Hx, threads);
+    reduce(Hx, H);
+  }
+  /// H = N^T Hx N: the inner map's Hessian in the null-space coordinates.
+  void reduce(const Eigen::MatrixXd& Hx, Eigen::MatrixXd& H) const {
     const Eigen::MatrixXd HN = Hx * N_;
     H.noalias() = N_.transpose() * HN;
   }
@@ -1249,7 +1222,7 @@ struct Built {
   /// The fused Newton assembly's batches: per chunk of the map, per 8 frequencies, one lane set
   /// per operating point of the chunk's class, and their shape code.
   struct FusedBatch {
-    int chunk = 0, k0 = 0, code = 0;
+    int k0 = 0, code = 0;
     std::vector<FrequencyKernels::LaneSet> sets;
   };
   std::vector<std::vector<FusedBatch>> fused;
@@ -1268,7 +1241,6 @@ void plan_fused(Built& B) {
   for (int c = 0; c < map.num_chunks(); ++c)
     for (int k0 = map.chunk_k0(c); k0 < map.chunk_k1(c); k0 += kB) {
       Built::FusedBatch fb;
-      fb.chunk = c;
       fb.k0 = k0;
       const int count = std::min(kB, map.chunk_k1(c) - k0);
       for (int pt : map.chunk_points(c)) fb.sets.push_back(FrequencyKernels::consecutive(map.first_group(pt) + k0, count));
@@ -1300,8 +1272,7 @@ void plan_fused(Built& B) {
     }
     Eigen::MatrixXd Hx;
     fm.hessian_from_moments(nullptr, Hx, threads);
-    const Eigen::MatrixXd HN = Hx * b.N;
-    M.noalias() = b.N.transpose() * HN;
+    b.reduced->reduce(Hx, M);
   };
 }
 
