@@ -158,7 +158,7 @@ void scaling() {
   std::printf("\n");
 }
 
-/// sdpa on the lifted export of a 15-point instance with `freqs` frequencies per point.
+/// sdpa on the lifted export of the instance with `points` operating points × `freqs` frequencies.
 struct SdpaRun {
   Run st;
   std::string phase = "?";
