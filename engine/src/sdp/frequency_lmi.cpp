@@ -321,6 +321,47 @@ class FrequencyKernels final : public detail::BatchKernels<cd> {
       : blocks_(blocks), groups_(group_blocks) {
     const int ng = static_cast<int>(groups_.size());
     for (int g0 = 0; g0 < ng; g0 += kBatch) shape_.push_back(classify(g0, std::min(kBatch, ng - g0)));
+    layout();
+  }
+  /// Whether the batches a window reads (b, and b + 1 if it spans two) are in the lane store with
+  /// shape `code` (a fused set must be).
+  bool window_stored(const LaneSet& ls, int code) const {
+    const Win w = window(ls);
+    if (shape_[w.b] != code) return false;
+    return !w.two || (w.b + 1 < static_cast<int>(shape_.size()) && shape_[w.b + 1] == code);
+  }
+  bool stored(int j) const override { return shape_[block_group_[j] / kBatch] != 0; }
+  void prepare(detail::Workspace<cd>& ws) const override { ws.lanes.reserve(state_size_); }
+  void read(const detail::Workspace<cd>& ws, int j, Field f, Eigen::MatrixXcd& out) const override {
+    with_state_matrix(j, f, [&](int n, int b, size_t p, int lane, int, auto&& field, auto N_, auto R_, auto Q_) {
+      const auto& M = field(state<decltype(N_)::value, decltype(R_)::value, decltype(Q_)::value>(ws, b, p));
+      out.resize(n, n);
+      for (int e = 0; e < n * n; ++e) out.data()[e] = cd(M.a[e].re[lane], M.a[e].im[lane]);
+    });
+  }
+  void write(detail::Workspace<cd>& ws, int j, Field f, const Eigen::MatrixXcd& in) const override {
+    with_state_matrix(j, f, [&](int n, int b, size_t p, int lane, int end, auto&& field, auto N_, auto R_, auto Q_) {
+      auto& M = field(state<decltype(N_)::value, decltype(R_)::value, decltype(Q_)::value>(ws, b, p));
+      for (int e = 0; e < n * n; ++e)
+        for (int l = lane; l < end; ++l) {
+          M.a[e].re[l] = in.data()[e].real();
+          M.a[e].im[l] = in.data()[e].imag();
+        }
+    });
+  }
+  void read_local(const detail::Workspace<cd>& ws, int j, Eigen::VectorXd& l) const override {
+    with_state_matrix(j, Field::S, [&](int, int b, size_t p, int lane, int, auto&&, auto N_, auto R_, auto Q_) {
+      const auto& st = state<decltype(N_)::value, decltype(R_)::value, decltype(Q_)::value>(ws, b, p);
+      l.resize(blocks_[j]->num_local());
+      for (Eigen::Index s = 0; s < l.size(); ++s) l(s) = st.l[s][lane];
+    });
+  }
+  void write_local(detail::Workspace<cd>& ws, int j, const Eigen::VectorXd& l) const override {
+    with_state_matrix(j, Field::S, [&](int, int b, size_t p, int lane, int end, auto&&, auto N_, auto R_, auto Q_) {
+      auto& st = state<decltype(N_)::value, decltype(R_)::value, decltype(Q_)::value>(ws, b, p);
+      for (Eigen::Index s = 0; s < l.size(); ++s)
+        for (int ln = lane; ln < end; ++ln) st.l[s][ln] = l(s);
+    });
   }
   bool residual(detail::Workspace<cd>& ws, int g0, int count, const double* step, std::vector<char>& ok) const override {
     return dispatch(g0, [&](auto n, auto r, auto q) {
@@ -440,6 +481,160 @@ class FrequencyKernels final : public detail::BatchKernels<cd> {
     }
     batch::scatter_rows(n, dst, count, [&](int k) -> const V& { return in[k]; });
   }
+  // ---- the lane store -----------------------------------------------------------------------
+  /// The iteration state of one batch position (one block of each of the batch's 8 groups), in
+  /// ws.lanes: the kernels read and write it in place (no gathers).
+  template <int N, int R, int Q>
+  struct State {
+    static constexpr int NZ = N - Q, NE = NZ * NZ, D2 = 2 * R * Q;
+    lanes::CMat<N, N> S, Z, Sinv, F0, Rp, dS, dZ, W;  // F0: the constant term at the map's offset
+    V l[NE], dl[NE], rdl[NE], gl[NE], rl[NE], gs[NE];
+    V Hul[D2 * NE], HllL[NE * NE];
+  };
+  /// The blocks' constant data of one batch position (kernel-owned).
+  template <int N, int R, int Q>
+  struct Data {
+    static constexpr int NE = (N - Q) * (N - Q);
+    lanes::CMat<N, R> K;
+    lanes::CMat<N, N> F0;
+    V cost[NE];
+  };
+  template <int N, int R, int Q>
+  State<N, R, Q>& state(detail::Workspace<cd>& ws, int b, size_t p) const {
+    return reinterpret_cast<State<N, R, Q>*>(ws.lanes.data() + state_off_[b])[p];
+  }
+  template <int N, int R, int Q>
+  const State<N, R, Q>& state(const detail::Workspace<cd>& ws, int b, size_t p) const {
+    return reinterpret_cast<const State<N, R, Q>*>(ws.lanes.data() + state_off_[b])[p];
+  }
+  template <int N, int R, int Q>
+  const Data<N, R, Q>& data(int b, size_t p) const {
+    return reinterpret_cast<const Data<N, R, Q>*>(data_.data() + data_off_[b])[p];
+  }
+  /// Lays out the store (offsets per batch) and fills the constant data; padding lanes of the
+  /// last batch repeat the last group (so that they evolve as its copy).
+  void layout() {
+    const int ng = static_cast<int>(groups_.size());
+    const int nbatch = static_cast<int>(shape_.size());
+    state_off_.assign(nbatch, kNone);
+    data_off_.assign(nbatch, kNone);
+    size_t soff = 0, doff = 0;
+    for (int b = 0; b < nbatch; ++b) {
+      dispatch_code(shape_[b], [&](auto n, auto r, auto q) {
+        constexpr int N = decltype(n)::value, R = decltype(r)::value, Q = decltype(q)::value;
+        const size_t np = groups_[b * kBatch].size();
+        state_off_[b] = soff;
+        data_off_[b] = doff;
+        soff += np * sizeof(State<N, R, Q>) / sizeof(double);
+        doff += np * sizeof(Data<N, R, Q>) / sizeof(double);
+      });
+    }
+    state_size_ = soff;
+    data_.reserve(std::max<size_t>(doff, 1));
+    block_group_.assign(blocks_.size(), 0);
+    block_pos_.assign(blocks_.size(), 0);
+    for (int g = 0; g < ng; ++g)
+      for (size_t p = 0; p < groups_[g].size(); ++p) {
+        block_group_[groups_[g][p]] = g;
+        block_pos_[groups_[g][p]] = static_cast<int>(p);
+      }
+    for (int b = 0; b < nbatch; ++b) {
+      dispatch_code(shape_[b], [&](auto n, auto r, auto q) {
+        constexpr int N = decltype(n)::value, R = decltype(r)::value, Q = decltype(q)::value;
+        using Dt = Data<N, R, Q>;
+        const int count = std::min(kBatch, ng - b * kBatch);
+        for (size_t p = 0; p < groups_[b * kBatch].size(); ++p) {
+          Dt& d = const_cast<Dt&>(data<N, R, Q>(b, p));
+          gather_at(d.K, b * kBatch, count, p, [&](int j) { return blocks_[j]->K_data(); });
+          gather_at(d.F0, b * kBatch, count, p, [&](int j) { return blocks_[j]->F0_data(); });
+          if (blocks_[groups_[b * kBatch][p]]->num_local() > 0)
+            gather_real(d.cost, Dt::NE, b * kBatch, count, p, [&](int j) { return blocks_[j]->local_cost().data(); });
+        }
+      });
+    }
+  }
+  /// The lanes a write of group g's lane touches: its own, and the padding lanes after it when
+  /// g is the last group.
+  int lane_end(int g) const {
+    const int ng = static_cast<int>(groups_.size());
+    return g == ng - 1 ? kLanes : g % kBatch + 1;
+  }
+  template <typename Fn>
+  void with_state_matrix(int j, Field f, Fn&& fn) const {
+    const int g = block_group_[j], b = g / kBatch;
+    dispatch_code(shape_[b], [&](auto n, auto r, auto q) {
+      constexpr int N = decltype(n)::value, R = decltype(r)::value, Q = decltype(q)::value;
+      using St = State<N, R, Q>;
+      lanes::CMat<N, N> St::*m = f == Field::S ? &St::S : f == Field::Z ? &St::Z : f == Field::dS ? &St::dS
+                                 : f == Field::dZ ? &St::dZ : &St::F0;
+      fn(N, b, static_cast<size_t>(block_pos_[j]), g % kBatch, lane_end(g), [m](auto& st) -> auto& { return st.*m; },
+         std::integral_constant<int, N>{}, std::integral_constant<int, R>{}, std::integral_constant<int, Q>{});
+    });
+  }
+  // ---- windows: the lanes of a LaneSet that does not start on a batch --------------------------
+  /// A set's lanes l are groups g + l: batch b's lanes from s on, then batch b + 1's (two; else
+  /// the lanes past count wrap around batch b and are not written back).
+  struct Win {
+    int g, b, s, count;
+    bool two;
+  };
+  Win window(const LaneSet& ls) const {
+    const int g = ls.g[0];
+    return {g, g / kBatch, g % kBatch, ls.count, g % kBatch + ls.count > kBatch};
+  }
+  using Idx = long long __attribute__((vector_size(kLanes * sizeof(long long))));
+  /// out[0..nv) = the window's lanes of the V arrays at a (batch b) and bsrc (batch b + 1).
+  static void load_win(V* out, int nv, const V* a, const V* bsrc, const Win& w) {
+    if (w.s == 0) {
+      std::memcpy(static_cast<void*>(out), a, sizeof(V) * nv);
+      return;
+    }
+    Idx idx;
+    for (int t = 0; t < kLanes; ++t) idx[t] = w.s + t;
+    const V* b = w.two ? bsrc : a;
+    for (int k = 0; k < nv; ++k) out[k] = __builtin_shuffle(a[k], b[k], idx);
+  }
+  /// The window's lanes l < count (and those on padding lanes past the last group) of in[0..nv)
+  /// into a (batch b) and bsrc (batch b + 1).
+  void store_win(const V* in, int nv, V* a, V* bsrc, const Win& w) const {
+    const int ng = static_cast<int>(groups_.size());
+    if (w.s == 0 && w.count == kLanes) {
+      std::memcpy(static_cast<void*>(a), in, sizeof(V) * nv);
+      return;
+    }
+    auto writes = [&](int l) { return l < w.count || w.g + l >= ng; };
+    Idx ma, mb;
+    bool any_b = false;
+    for (int t = 0; t < kLanes; ++t) {
+      const int l = t - w.s;
+      ma[t] = l >= 0 && writes(l) ? kLanes + l : t;
+      const int lb = t + kLanes - w.s;
+      mb[t] = w.two && lb < kLanes && writes(lb) ? kLanes + lb : t;
+      any_b = any_b || mb[t] != t;
+    }
+    for (int k = 0; k < nv; ++k) a[k] = __builtin_shuffle(a[k], in[k], ma);
+    if (any_b)
+      for (int k = 0; k < nv; ++k) bsrc[k] = __builtin_shuffle(bsrc[k], in[k], mb);
+  }
+  template <int N, int R, int Q, typename T>
+  void load_state(T& out, detail::Workspace<cd>& ws, const Win& w, size_t p, T State<N, R, Q>::*f) const {
+    const V* a = reinterpret_cast<const V*>(&(state<N, R, Q>(ws, w.b, p).*f));
+    const V* b = w.two ? reinterpret_cast<const V*>(&(state<N, R, Q>(ws, w.b + 1, p).*f)) : a;
+    load_win(reinterpret_cast<V*>(&out), sizeof(T) / sizeof(V), a, b, w);
+  }
+  template <int N, int R, int Q, typename T>
+  void store_state(const T& in, detail::Workspace<cd>& ws, const Win& w, size_t p, T State<N, R, Q>::*f) const {
+    V* a = reinterpret_cast<V*>(&(state<N, R, Q>(ws, w.b, p).*f));
+    V* b = w.two ? reinterpret_cast<V*>(&(state<N, R, Q>(ws, w.b + 1, p).*f)) : a;
+    store_win(reinterpret_cast<const V*>(&in), sizeof(T) / sizeof(V), a, b, w);
+  }
+  template <int N, int R, int Q, typename T>
+  void load_data(T& out, const Win& w, size_t p, const T Data<N, R, Q>::*f) const {
+    const V* a = reinterpret_cast<const V*>(&(data<N, R, Q>(w.b, p).*f));
+    const V* b = w.two ? reinterpret_cast<const V*>(&(data<N, R, Q>(w.b + 1, p).*f)) : a;
+    load_win(reinterpret_cast<V*>(&out), sizeof(T) / sizeof(V), a, b, w);
+  }
+
   template <int N, int R, int Q>
   void residual_t(detail::Workspace<cd>& ws, int g0, int count, const double* step, std::vector<char>& ok) const {
     using D = batch::FrequencyDirection<N, R, Q>;
@@ -447,52 +642,41 @@ class FrequencyKernels final : public detail::BatchKernels<cd> {
     const std::vector<int>& first = groups_[g0];
     const bool gamma = blocks_[first[0]]->gamma();
     const int gdim = D2 + (gamma ? 1 : 0);
+    const int b = g0 / kBatch;
     V uv[G] = {}, guv[G] = {};
     gather_groups(uv, ws.u, gdim, g0, count);
     for (size_t p = 0; p < first.size(); ++p) {
-      lanes::CMat<N, N> S, Z, F, X, Si;
-      lanes::CMat<N, R> K;
-      gather_at(S, g0, count, p, [&](int j) { return ws.blocks[j].S.data(); });
-      gather_at(Z, g0, count, p, [&](int j) { return ws.blocks[j].Z.data(); });
-      gather_at(F, g0, count, p, [&](int j) { return blocks_[j]->F0_data(); });
-      gather_at(K, g0, count, p, [&](int j) { return blocks_[j]->K_data(); });
+      State<N, R, Q>& st = state<N, R, Q>(ws, b, p);
+      const Data<N, R, Q>& dt = data<N, R, Q>(b, p);
+      lanes::CMat<N, N> S = st.S, Z = st.Z;  // (local copies: no aliasing with the store)
+      const lanes::CMat<N, R> K = dt.K;
       const FrequencyBlock& b0 = *blocks_[first[p]];
       const int nl = b0.num_local();
-      V l[NE] = {};
-      if (nl > 0) gather_real(l, NE, g0, count, p, [&](int j) { return ws.blocks[j].l.data(); });
+      const V zero_l[NE] = {};
       if (step) {  // the last iteration's update
         const V ap = lanes::splat(step[0]), ad = lanes::splat(step[1]);
-        lanes::CMat<N, N> D;
-        gather_at(D, g0, count, p, [&](int j) { return ws.blocks[j].dS.data(); });
-        for (int e = 0; e < N * N; ++e) S.a[e] = S.a[e] + ap * D.a[e];
-        gather_at(D, g0, count, p, [&](int j) { return ws.blocks[j].dZ.data(); });
-        for (int e = 0; e < N * N; ++e) Z.a[e] = Z.a[e] + ad * D.a[e];
-        scatter_at(S, g0, count, p, [&](int j) { return ws.blocks[j].S.data(); });
-        scatter_at(Z, g0, count, p, [&](int j) { return ws.blocks[j].Z.data(); });
-        if (nl > 0) {
-          V dl[NE];
-          gather_real(dl, NE, g0, count, p, [&](int j) { return ws.blocks[j].dl.data(); });
-          for (int s2 = 0; s2 < NE; ++s2) l[s2] = l[s2] + ap * dl[s2];
-          scatter_real(l, NE, g0, count, p, [&](int j) { return ws.blocks[j].l.data(); });
-        }
+        for (int e = 0; e < N * N; ++e) S.a[e] = S.a[e] + ap * st.dS.a[e];
+        for (int e = 0; e < N * N; ++e) Z.a[e] = Z.a[e] + ad * st.dZ.a[e];
+        if (nl > 0)
+          for (int s2 = 0; s2 < NE; ++s2) st.l[s2] = st.l[s2] + ap * st.dl[s2];
+        st.S = S;
+        st.Z = Z;
       }
       V sums[6] = {};
-      {
-        lanes::CMat<N, N> F0;  // at the map's offset (the blocks' own F0 is at u = 0)
-        gather_at(F0, g0, count, p, [&](int j) { return ws.blocks[j].F0.data(); });
-        sums[detail::Workspace<cd>::kF0Z] = batch::real_trace(F0, Z);
-      }
+      sums[detail::Workspace<cd>::kF0Z] = batch::real_trace(st.F0, Z);
       sums[detail::Workspace<cd>::kSZ] = batch::real_trace(S, Z);
-      D::add_linear(K, b0.extras_list(), gamma, uv, l, F);  // F = F(u, l)
+      lanes::CMat<N, N> F = dt.F0;
+      D::add_linear(K, b0.extras_list(), gamma, uv, nl > 0 ? st.l : zero_l, F);  // F = F(u, l)
       for (int e = 0; e < N * N; ++e) F.a[e] = F.a[e] - S.a[e];
       batch::hermitian_part(F);  // Rp
       sums[detail::Workspace<cd>::kRp] = batch::squared_norm(F);
-      scatter_at(F, g0, count, p, [&](int j) { return ws.blocks[j].Rp.data(); });
+      st.Rp = F;
       bool okl[kLanes];
       std::fill(okl, okl + kLanes, true);
+      lanes::CMat<N, N> X, Si;
       batch::cholesky_inverse(S, X, okl);
       batch::gram_lower(X, Si);
-      scatter_at(Si, g0, count, p, [&](int j) { return ws.blocks[j].Sinv.data(); });
+      st.Sinv = Si;
       {  // Z ≻ 0 (a Cholesky test)
         V dinv[N];
         X = Z;
@@ -500,23 +684,18 @@ class FrequencyKernels final : public detail::BatchKernels<cd> {
       }
       V gl[NE] = {};
       D::adjoint(Z, K, b0.extras_list(), gamma, guv, gl);
-      for (int ln = 0; ln < count; ++ln) {
-        const int j = lane_block(g0, count, ln, p);
-        if (!okl[ln]) ok[j] = 0;
-        ws.blocks[j].gl.resize(nl);
-        ws.blocks[j].rdl.resize(nl);
-      }
+      for (int ln = 0; ln < count; ++ln)
+        if (!okl[ln]) ok[lane_block(g0, count, ln, p)] = 0;
       if (nl > 0) {
-        V rdl[NE];
-        gather_real(rdl, NE, g0, count, p, [&](int j) { return blocks_[j]->local_cost().data(); });
         for (int s = 0; s < NE; ++s) {
-          sums[detail::Workspace<cd>::kCost] += rdl[s] * l[s];
-          rdl[s] -= gl[s];
-          sums[detail::Workspace<cd>::kRdl] += rdl[s] * rdl[s];
+          V rdl = dt.cost[s];
+          sums[detail::Workspace<cd>::kCost] += rdl * st.l[s];
+          rdl -= gl[s];
+          sums[detail::Workspace<cd>::kRdl] += rdl * rdl;
           sums[detail::Workspace<cd>::kGl] += gl[s] * gl[s];
+          st.gl[s] = gl[s];
+          st.rdl[s] = rdl;
         }
-        scatter_real(gl, NE, g0, count, p, [&](int j) { return ws.blocks[j].gl.data(); });
-        scatter_real(rdl, NE, g0, count, p, [&](int j) { return ws.blocks[j].rdl.data(); });
       }
       for (int ln = 0; ln < count; ++ln) {
         auto& out = ws.blocks[lane_block(g0, count, ln, p)].sums;
@@ -533,30 +712,28 @@ class FrequencyKernels final : public detail::BatchKernels<cd> {
     const std::vector<int>& first = groups_[g0];
     const bool gamma = blocks_[first[0]]->gamma();
     const int gdim = D2 + (gamma ? 1 : 0);
+    const int b = g0 / kBatch;
     if (!predictor) {  // back_t prepared all but the target's terms (rs, gs)
-      for (int g = g0; g < g0 + count; ++g) {
-        rg[g] += target * ws.rs[g];
-        for (int j : groups_[g])
-          if (ws.blocks[j].rl.size() > 0) ws.blocks[j].rl += target * ws.blocks[j].gs;
+      for (int g = g0; g < g0 + count; ++g) rg[g] += target * ws.rs[g];
+      const V tv = lanes::splat(target);
+      for (size_t p = 0; p < first.size(); ++p) {
+        if (blocks_[first[p]]->num_local() == 0) continue;
+        State<N, R, Q>& st = state<N, R, Q>(ws, b, p);
+        for (int s = 0; s < NE; ++s) st.rl[s] = st.rl[s] + tv * st.gs[s];
       }
       return;
     }
     V rgv[G] = {};
     const LaneSet ls = consecutive(g0, count);
+    const Win w = window(ls);
     for (size_t p = 0; p < first.size(); ++p) {
-      lanes::CMat<N, N> Si, Z;
-      lanes::CMat<N, R> K;
-      gather_at(Si, ls, p, [&](int j) { return ws.blocks[j].Sinv.data(); });
-      gather_at(Z, ls, p, [&](int j) { return ws.blocks[j].Z.data(); });
-      gather_at(K, ls, p, [&](int j) { return blocks_[j]->K_data(); });
+      const State<N, R, Q>& st = state<N, R, Q>(ws, b, p);
+      const Data<N, R, Q>& dt = data<N, R, Q>(b, p);
       if (blocks_[first[p]]->num_local() == 0) {
-        predictor_rhs<N, R, Q>(ws, ls, p, Si, Z, K, nullptr, nullptr, rgv);
+        predictor_rhs<N, R, Q>(ws, w, p, st.Sinv, st.Z, dt.K, nullptr, nullptr, rgv);
         continue;
       }
-      V L[NE * NE], Hul[D2 * NE];
-      gather_real(L, NE * NE, ls, p, [&](int j) { return ws.blocks[j].HllL.data(); });
-      gather_real(Hul, D2 * NE, ls, p, [&](int j) { return ws.blocks[j].Hul.data(); });
-      predictor_rhs<N, R, Q>(ws, ls, p, Si, Z, K, L, Hul, rgv);
+      predictor_rhs<N, R, Q>(ws, w, p, st.Sinv, st.Z, dt.K, st.HllL, st.Hul, rgv);
     }
     scatter_groups(rgv, rg, gdim, g0, count);
   }
@@ -568,6 +745,7 @@ class FrequencyKernels final : public detail::BatchKernels<cd> {
     const std::vector<int>& first = groups_[g0];
     const bool gamma = blocks_[first[0]]->gamma();
     const int gdim = D2 + (gamma ? 1 : 0);
+    const int b = g0 / kBatch;
     V duv[G] = {};
     gather_groups(duv, du, gdim, g0, count);
     thread_local std::vector<std::vector<int>> fail_p, fail_d;  // per position
@@ -588,54 +766,47 @@ class FrequencyKernels final : public detail::BatchKernels<cd> {
     V rgw[G] = {}, rgs[G] = {};
     const V tv = lanes::splat(target);
     for (size_t p = 0; p < first.size(); ++p) {
-      lanes::CMat<N, N> Si, Z, W, Rp, A, dZ;
-      lanes::CMat<N, R> K;
-      gather_at(Si, g0, count, p, [&](int j) { return ws.blocks[j].Sinv.data(); });
-      gather_at(Z, g0, count, p, [&](int j) { return ws.blocks[j].Z.data(); });
-      gather_at(W, g0, count, p, [&](int j) { return ws.blocks[j].W.data(); });
-      gather_at(Rp, g0, count, p, [&](int j) { return ws.blocks[j].Rp.data(); });
-      gather_at(K, g0, count, p, [&](int j) { return blocks_[j]->K_data(); });
+      // Local copies (plain vector copies): the kernels' products then do not alias the store.
+      State<N, R, Q>& st = state<N, R, Q>(ws, b, p);
+      const lanes::CMat<N, R> K = data<N, R, Q>(b, p).K;
+      const lanes::CMat<N, N> Si = st.Sinv, Z = st.Z;
+      lanes::CMat<N, N> W = st.W, A, dZ;
+      // (the corrector's W = W' + target S^-1 is not stored: back_steps may run a batch twice)
       if (!predictor)
         for (int e = 0; e < N * N; ++e) W.a[e] = W.a[e] + tv * Si.a[e];
       const FrequencyBlock& b0 = *blocks_[first[p]];
-      V dl[NE] = {}, L[NE * NE] = {}, Hul[D2 * NE] = {};
-      if (b0.num_local() > 0) {  // dl = H_ll^-1 (rl - H_lu du)
+      const bool local = b0.num_local() > 0;
+      const V zero_l[NE] = {};
+      if (local) {  // dl = H_ll^-1 (rl - H_lu du)
         V rl[NE];
-        gather_real(rl, NE, g0, count, p, [&](int j) { return ws.blocks[j].rl.data(); });
-        gather_real(L, NE * NE, g0, count, p, [&](int j) { return ws.blocks[j].HllL.data(); });
-        gather_real(Hul, D2 * NE, g0, count, p, [&](int j) { return ws.blocks[j].Hul.data(); });
-        for (int s = 0; s < NE; ++s)
-          for (int t = 0; t < D2; ++t) rl[s] -= Hul[t + D2 * s] * duv[t];
-        batch::llt_solve<NE>(L, rl, dl);
+        for (int s = 0; s < NE; ++s) {
+          rl[s] = st.rl[s];
+          for (int t = 0; t < D2; ++t) rl[s] -= st.Hul[t + D2 * s] * duv[t];
+        }
+        batch::llt_solve<NE>(st.HllL, rl, st.dl);
       }
-      for (int l = 0; l < count; ++l) ws.blocks[lane_block(g0, count, l, p)].dl.resize(b0.num_local());
-      if (b0.num_local() > 0) scatter_real(dl, NE, g0, count, p, [&](int j) { return ws.blocks[j].dl.data(); });
-      D::back(Si, Z, W, K, b0.extras_list(), gamma, duv, dl, A, dZ);
-      for (int e = 0; e < N * N; ++e) A.a[e] = A.a[e] + Rp.a[e];  // dS = A + Rp
-      scatter_at(A, g0, count, p, [&](int j) { return ws.blocks[j].dS.data(); });
-      scatter_at(dZ, g0, count, p, [&](int j) { return ws.blocks[j].dZ.data(); });
+      D::back(Si, Z, W, K, b0.extras_list(), gamma, duv, local ? st.dl : zero_l, A, dZ);
+      for (int e = 0; e < N * N; ++e) A.a[e] = A.a[e] + st.Rp.a[e];  // dS = A + Rp
+      st.dS = A;
+      st.dZ = dZ;
       if (prepare) {
         lanes::CMat<N, N> M;
         batch::mul(Si, A, M);
         batch::mul_sub(M, dZ, W);  // W' = W - S^-1 dSa dZa
-        scatter_at(W, g0, count, p, [&](int j) { return ws.blocks[j].W.data(); });
+        st.W = W;
         V glw[NE] = {}, gls[NE] = {};
         D::adjoint(W, K, b0.extras_list(), gamma, rgw, glw);
         D::adjoint(Si, K, b0.extras_list(), gamma, rgs, gls);
-        if (b0.num_local() > 0) {
-          V rdl[NE];
-          gather_real(rdl, NE, g0, count, p, [&](int j) { return ws.blocks[j].rdl.data(); });
-          for (int s2 = 0; s2 < NE; ++s2) glw[s2] = glw[s2] - rdl[s2];  // rl'
-          batch::subtract_local<D2, NE>(L, Hul, glw, rgw);
-          batch::subtract_local<D2, NE>(L, Hul, gls, rgs);
-          for (int l = 0; l < count; ++l) ws.blocks[lane_block(g0, count, l, p)].gs.resize(NE);
-          scatter_real(glw, NE, g0, count, p, [&](int j) { return ws.blocks[j].rl.data(); });
-          scatter_real(gls, NE, g0, count, p, [&](int j) { return ws.blocks[j].gs.data(); });
+        if (local) {
+          for (int s2 = 0; s2 < NE; ++s2) glw[s2] = glw[s2] - st.rdl[s2];  // rl'
+          batch::subtract_local<D2, NE>(st.HllL, st.Hul, glw, rgw);
+          batch::subtract_local<D2, NE>(st.HllL, st.Hul, gls, rgs);
+          std::memcpy(static_cast<void*>(st.rl), glw, sizeof glw);
+          std::memcpy(static_cast<void*>(st.gs), gls, sizeof gls);
         }
       }
       if (!predictor && !test) continue;
-      lanes::CMat<N, N> S;
-      gather_at(S, g0, count, p, [&](int j) { return ws.blocks[j].S.data(); });
+      const lanes::CMat<N, N> S = st.S;
       if (predictor) {
         const V t[3] = {batch::real_trace(S, dZ), batch::real_trace(A, Z), batch::real_trace(A, dZ)};
         for (int ln = 0; ln < count; ++ln)
@@ -719,44 +890,42 @@ class FrequencyKernels final : public detail::BatchKernels<cd> {
         for (int r = 0; r < c; ++r) H(r, c) = H(c, r);
     }
   }
-  /// The predictor's first half for the lanes' blocks at position p: W = -Z - S^-1 Rp Z, gl,
+  /// The predictor's first half for the window's blocks at position p: W = -Z - S^-1 Rp Z, gl,
   /// rl = gl - rdl into the blocks; rgv += 𝒜*(W) - H_ul H_ll^-1 rl (L, Hul: the position's
   /// elimination; null without local variables).
   template <int N, int R, int Q>
-  void predictor_rhs(detail::Workspace<cd>& ws, const LaneSet& ls, size_t p, const lanes::CMat<N, N>& Si,
+  void predictor_rhs(detail::Workspace<cd>& ws, const Win& w, size_t p, const lanes::CMat<N, N>& Si,
                      const lanes::CMat<N, N>& Z, const lanes::CMat<N, R>& K, const V* L, const V* Hul, V* rgv) const {
     using D = batch::FrequencyDirection<N, R, Q>;
+    using St = State<N, R, Q>;
     constexpr int D2 = D::D2, NE = D::NE;
-    const FrequencyBlock& b0 = *blocks_[groups_[ls.g[0]][p]];
+    const FrequencyBlock& b0 = *blocks_[groups_[w.g][p]];
     lanes::CMat<N, N> Rp, W;
-    gather_at(Rp, ls, p, [&](int j) { return ws.blocks[j].Rp.data(); });
+    load_state(Rp, ws, w, p, &St::Rp);
     V gl[NE] = {};
     D::rhs_predictor(Si, Z, Rp, K, b0.extras_list(), b0.gamma(), W, rgv, gl);
-    scatter_at(W, ls, p, [&](int j) { return ws.blocks[j].W.data(); });
-    const int nl = b0.num_local() > 0 ? NE : 0;
-    for (int l = 0; l < ls.count; ++l) {
-      auto& pb = ws.blocks[lane_block(ls, l, p)];
-      pb.gl.resize(nl);
-      pb.rl.resize(nl);
-    }
-    if (nl == 0) return;
+    store_state(W, ws, w, p, &St::W);
+    if (b0.num_local() == 0) return;
     V rdl[NE], rl[NE];
-    gather_real(rdl, NE, ls, p, [&](int j) { return ws.blocks[j].rdl.data(); });
+    load_state(rdl, ws, w, p, &St::rdl);
     for (int s = 0; s < NE; ++s) rl[s] = gl[s] - rdl[s];
     batch::subtract_local<D2, NE>(L, Hul, rl, rgv);
-    scatter_real(gl, NE, ls, p, [&](int j) { return ws.blocks[j].gl.data(); });
-    scatter_real(rl, NE, ls, p, [&](int j) { return ws.blocks[j].rl.data(); });
+    store_state(gl, ws, w, p, &St::gl);
+    store_state(rl, ws, w, p, &St::rl);
   }
   /// acc = the lanes' group Schur matrices (lower triangle; with the local elimination unless
-  /// norms) and each block's Hul and HllL (norms: Hll at S^-1 = Z = I).
+  /// norms) and each block's Hul and HllL (norms: Hll at S^-1 = Z = I, into ws.blocks).
   /// With rg: also the predictor's first half (rhs_t's, same formulas) into rg and the blocks.
   template <int N, int R, int Q>
   void schur_acc(detail::Workspace<cd>& ws, const LaneSet& ls, std::vector<char>& ok, bool norms,
                  typename batch::FrequencySchur<N, R, Q>::Acc& acc, std::vector<Eigen::VectorXd>* rg = nullptr) const {
     using S = batch::FrequencySchur<N, R, Q>;
+    using St = State<N, R, Q>;
+    using Dt = Data<N, R, Q>;
     constexpr int D2 = S::D2, NE = S::NE, G = S::G;
     acc.set_zero();
     const int count = ls.count;
+    const Win w = window(ls);
     const std::vector<int>& first = groups_[ls.g[0]];
     const bool gamma = blocks_[first[0]]->gamma();
     V rgv[G] = {};
@@ -768,16 +937,16 @@ class FrequencyKernels final : public detail::BatchKernels<cd> {
         for (int i = 0; i < N; ++i) Si(i, i) = batch::splat(cd(1));
         Z = Si;
       } else {
-        gather_at(Si, ls, p, [&](int j) { return ws.blocks[j].Sinv.data(); });
-        gather_at(Z, ls, p, [&](int j) { return ws.blocks[j].Z.data(); });
+        load_state(Si, ws, w, p, &St::Sinv);
+        load_state(Z, ws, w, p, &St::Z);
       }
-      gather_at(K, ls, p, [&](int j) { return blocks_[j]->K_data(); });
+      load_data(K, w, p, &Dt::K);
       const FrequencyBlock& b0 = *blocks_[first[p]];
       if (b0.num_local() == 0) {
         S::add(Si, Z, K, b0.extras_list(), gamma, acc, nullptr, nullptr);
         if (norms)  // (a reused workspace may hold another problem's)
           for (int l = 0; l < count; ++l) ws.blocks[lane_block(ls, l, p)].Hll.resize(0, 0);
-        if (rg) predictor_rhs<N, R, Q>(ws, ls, p, Si, Z, K, nullptr, nullptr, rgv);
+        if (rg) predictor_rhs<N, R, Q>(ws, w, p, Si, Z, K, nullptr, nullptr, rgv);
         continue;
       }
       lanes::RMat<D2, NE> cross;
@@ -792,22 +961,22 @@ class FrequencyKernels final : public detail::BatchKernels<cd> {
       bool okl[kLanes];
       std::fill(okl, okl + kLanes, true);
       S::eliminate(Hll, cross, Y, acc, okl);
-      for (int l = 0; l < count; ++l) {
-        const int j = lane_block(ls, l, p);
-        auto& pb = ws.blocks[j];
-        if (!okl[l]) ok[j] = 0;
-        pb.Hul.resize(D2, NE);  // gdim = D2: min-γ problems have no H2 blocks
-        pb.HllL.resize(NE, NE);
-      }
-      scatter_real(cross.a, D2 * NE, ls, p, [&](int j) { return ws.blocks[j].Hul.data(); });
-      scatter_real(Hll.a, NE * NE, ls, p, [&](int j) { return ws.blocks[j].HllL.data(); });
-      if (rg) predictor_rhs<N, R, Q>(ws, ls, p, Si, Z, K, Hll.a, cross.a, rgv);
+      for (int l = 0; l < count; ++l)
+        if (!okl[l]) ok[lane_block(ls, l, p)] = 0;
+      store_state(cross.a, ws, w, p, &St::Hul);
+      store_state(Hll.a, ws, w, p, &St::HllL);
+      if (rg) predictor_rhs<N, R, Q>(ws, w, p, Si, Z, K, Hll.a, cross.a, rgv);
     }
     if (rg) scatter_groups(rgv, *rg, D2 + (gamma ? 1 : 0), ls.g[0], count);
   }
   const std::vector<std::unique_ptr<FrequencyBlock>>& blocks_;
   const std::vector<std::vector<int>>& groups_;
   std::vector<int> shape_;  ///< per batch: its shape code, 0 if it runs block by block
+  static constexpr size_t kNone = ~size_t(0);
+  std::vector<size_t> state_off_, data_off_;  ///< per batch: its records' offset (doubles), kNone if unbatched
+  size_t state_size_ = 0;                     ///< doubles of ws.lanes
+  detail::LaneBuffer data_;                   ///< the Data records
+  std::vector<int> block_group_, block_pos_;
 };
 
 // ---------------------------------------------------------------------------------------------
@@ -1245,7 +1414,9 @@ void plan_fused(Built& B) {
       const int count = std::min(kB, map.chunk_k1(c) - k0);
       for (int pt : map.chunk_points(c)) fb.sets.push_back(FrequencyKernels::consecutive(map.first_group(pt) + k0, count));
       fb.code = kern.shape_of(fb.sets);
-      if (fb.code == 0) {
+      bool stored = fb.code != 0;
+      for (const FrequencyKernels::LaneSet& ls : fb.sets) stored = stored && kern.window_stored(ls, fb.code);
+      if (!stored) {
         B.fused.clear();
         return;
       }

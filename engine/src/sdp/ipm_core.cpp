@@ -4,13 +4,21 @@
 
 #include <Eigen/Eigenvalues>
 
+#if defined(__linux__)
+#include <sys/mman.h>
+#endif
+
 #include <algorithm>
 #include <array>
 #include <atomic>
 #include <chrono>
 #include <cmath>
 #include <complex>
+#include <cstdint>
+#include <cstdlib>
+#include <cstring>
 #include <limits>
+#include <new>
 #include <thread>
 #include <type_traits>
 
@@ -39,6 +47,31 @@ detail::Workspace<std::complex<double>>& Workspace::structured() { return impl_-
 detail::Workspace<double>& Workspace::generic() { return impl_->generic; }
 
 namespace detail {
+
+LaneBuffer::~LaneBuffer() { std::free(raw_); }
+
+void LaneBuffer::reserve(std::size_t n) {
+  if (n <= capacity_) return;
+  std::free(raw_);
+  raw_ = nullptr;
+  data_ = nullptr;
+  capacity_ = 0;
+  // calloc: zeroed (the kernels' unused lanes then hold finite values) without a pass over the
+  // memory when it comes fresh from the system, as a large block does.
+  const std::size_t bytes = n * sizeof(double) + 64;
+  raw_ = std::calloc(bytes, 1);
+  if (!raw_) throw std::bad_alloc();
+  const auto addr = reinterpret_cast<std::uintptr_t>(raw_);
+  data_ = reinterpret_cast<double*>((addr + 63) & ~std::uintptr_t(63));
+  capacity_ = n;
+#ifdef MADV_HUGEPAGE
+  // Transparent huge pages where the system offers them on request: at the paper's size the
+  // store is ~120 MB, 30 000 page faults of 4 KB (each ~10 µs in a VM) against ~60 of 2 MB.
+  const std::uintptr_t page = std::uintptr_t(2) << 20;
+  const std::uintptr_t lo = (addr + page - 1) & ~(page - 1), hi = (addr + bytes) & ~(page - 1);
+  if (hi > lo) madvise(reinterpret_cast<void*>(lo), hi - lo, MADV_HUGEPAGE);
+#endif
+}
 
 void parallel_for(int units, int threads, const std::function<void(int, int)>& fn) {
   if (units <= 0) return;
@@ -264,6 +297,14 @@ Result run_ipm(const CoreProblem<Scalar>& prob, const Options& opt, const WarmSt
   std::vector<int> block_group(static_cast<size_t>(nb), 0);
   for (int g = 0; g < ng; ++g)
     for (int j : prob.group_blocks[g]) block_group[j] = g;
+  // Blocks whose state the batched kernels keep in ws.lanes (reached through read/write).
+  const BatchKernels<Scalar>* kern = prob.batch;
+  std::vector<char> in_lanes(static_cast<size_t>(nb), 0);
+  if (kern) {
+    for (int j = 0; j < nb; ++j) in_lanes[j] = kern->stored(j) ? 1 : 0;
+    kern->prepare(ws);
+  }
+  using BlockField = typename BatchKernels<Scalar>::Field;
 
   // ---- allocate -------------------------------------------------------------------------
   ws.blocks.resize(nb);
@@ -290,6 +331,14 @@ Result run_ipm(const CoreProblem<Scalar>& prob, const Options& opt, const WarmSt
         const Block<Scalar>& blk = *prob.blocks[j];
         auto& b = ws.blocks[j];
         const int n = blk.size();
+        if (in_lanes[j]) {
+          b = typename Workspace<Scalar>::PerBlock{};  // (a reused workspace may hold another problem's)
+          Eigen::VectorXd l0 = Eigen::VectorXd::Zero(blk.num_local());
+          if (warm && j < static_cast<int>(warm->local.size()) && warm->local[j].size() == blk.num_local())
+            l0 = warm->local[j];
+          kern->write_local(ws, j, l0);
+          continue;
+        }
         for (Mat<Scalar>* a : {&b.S, &b.Z, &b.Sinv, &b.F0, &b.Rp, &b.dS, &b.dZ, &b.dSa, &b.dZa, &b.W})
           a->setZero(n, n);  // sized once: the iterations map them as fixed-size blocks
         b.l = Eigen::VectorXd::Zero(blk.num_local());
@@ -305,14 +354,18 @@ Result run_ipm(const CoreProblem<Scalar>& prob, const Options& opt, const WarmSt
   // ---- constant terms and data norms ------------------------------------------------------
   map.forward(Eigen::VectorXd::Zero(m), true, ws.u, threads);
   double norm_f0_sq = 0, norm_c_sq = prob.c.squaredNorm();
+  std::vector<double> f0_sq(static_cast<size_t>(nb), 0.0);
   for_groups([&](int g) {
     for (int j : prob.group_blocks[g]) {
-      auto& b = ws.blocks[j];
-      prob.blocks[j]->value(ws.u[g], Eigen::VectorXd::Zero(prob.blocks[j]->num_local()), b.F0);
+      thread_local Mat<Scalar> F;
+      Mat<Scalar>& F0 = in_lanes[j] ? F : ws.blocks[j].F0;
+      prob.blocks[j]->value(ws.u[g], Eigen::VectorXd::Zero(prob.blocks[j]->num_local()), F0);
+      f0_sq[j] = F0.squaredNorm();
+      if (in_lanes[j]) kern->write(ws, j, BlockField::F0, F0);
     }
   });
   for (int j = 0; j < nb; ++j) {
-    norm_f0_sq += ws.blocks[j].F0.squaredNorm();
+    norm_f0_sq += f0_sq[j];
     norm_c_sq += prob.blocks[j]->local_cost().squaredNorm();
   }
   const double norm_f0 = std::sqrt(norm_f0_sq), norm_c = std::sqrt(norm_c_sq);
@@ -366,29 +419,39 @@ Result run_ipm(const CoreProblem<Scalar>& prob, const Options& opt, const WarmSt
     for (int j : prob.group_blocks[g]) {
       auto& b = ws.blocks[j];
       const int n = prob.blocks[j]->size();
+      thread_local Mat<Scalar> tS, tZ;
+      thread_local Eigen::VectorXd tl;
+      const bool lanes_j = in_lanes[j];
+      Mat<Scalar>& S = lanes_j ? tS : b.S;
+      Mat<Scalar>& Z = lanes_j ? tZ : b.Z;
       if (warm_x) {
-        prob.blocks[j]->value(ws.u[g], b.l, b.S);
-        hermitian_part(b.S);
-        Eigen::SelfAdjointEigenSolver<Mat<Scalar>> eig(b.S, Eigen::EigenvaluesOnly);
+        if (lanes_j) kern->read_local(ws, j, tl);
+        prob.blocks[j]->value(ws.u[g], lanes_j ? tl : b.l, S);
+        hermitian_part(S);
+        Eigen::SelfAdjointEigenSolver<Mat<Scalar>> eig(S, Eigen::EigenvaluesOnly);
         const double lmin = eig.eigenvalues().minCoeff();
         const double floor = 1e-3 * (1 + eig.eigenvalues().cwiseAbs().maxCoeff());
-        if (lmin < floor) b.S += Mat<Scalar>::Identity(n, n) * (floor - lmin);
+        if (lmin < floor) S += Mat<Scalar>::Identity(n, n) * (floor - lmin);
         if (warm && j < static_cast<int>(warm->Z.size()) && warm->Z[j].rows() == n) {
           if constexpr (std::is_same_v<Scalar, double>) {
-            b.Z = warm->Z[j].real();
+            Z = warm->Z[j].real();
           } else {
-            b.Z = warm->Z[j];
+            Z = warm->Z[j];
           }
-          Eigen::SelfAdjointEigenSolver<Mat<Scalar>> ez(b.Z, Eigen::EigenvaluesOnly);
+          Eigen::SelfAdjointEigenSolver<Mat<Scalar>> ez(Z, Eigen::EigenvaluesOnly);
           const double zmin = ez.eigenvalues().minCoeff();
           const double zfloor = 1e-3 * (1 + ez.eigenvalues().cwiseAbs().maxCoeff());
-          if (zmin < zfloor) b.Z += Mat<Scalar>::Identity(n, n) * (zfloor - zmin);
+          if (zmin < zfloor) Z += Mat<Scalar>::Identity(n, n) * (zfloor - zmin);
         } else {
-          b.Z = b.S.inverse() * (s_scale * z_scale * 1e-4);
+          Z = S.inverse() * (s_scale * z_scale * 1e-4);
         }
       } else {
-        b.S = Mat<Scalar>::Identity(n, n) * s_scale;
-        b.Z = Mat<Scalar>::Identity(n, n) * z_scale;
+        S = Mat<Scalar>::Identity(n, n) * s_scale;
+        Z = Mat<Scalar>::Identity(n, n) * z_scale;
+      }
+      if (lanes_j) {
+        kern->write(ws, j, BlockField::S, S);
+        kern->write(ws, j, BlockField::Z, Z);
       }
     }
   });
@@ -672,11 +735,18 @@ Result run_ipm(const CoreProblem<Scalar>& prob, const Options& opt, const WarmSt
     auto back_steps = [&](bool predictor, double target, double cap, double& alpha_p, double& alpha_d) {
       auto limit = [&](int j, bool dual, double& a) {  // the exact step of block j if it fails the test at a
         const auto& b = ws.blocks[j];
+        thread_local Mat<Scalar> tA, tD;
+        if (in_lanes[j]) {
+          kern->read(ws, j, dual ? BlockField::Z : BlockField::S, tA);
+          kern->read(ws, j, dual ? BlockField::dZ : BlockField::dS, tD);
+        }
+        const Mat<Scalar>& A = in_lanes[j] ? tA : dual ? b.Z : b.S;
+        const Mat<Scalar>& D = in_lanes[j] ? tD : dual ? b.dZ : b.dS;
         bool lowered = false;
-        with_block_ops<Scalar>(b.S.rows(), [&](auto ops) {
+        with_block_ops<Scalar>(prob.blocks[j]->size(), [&](auto ops) {
           using Ops = decltype(ops);
-          if (dual ? Ops::definite_at(b.Z, b.dZ, a) : Ops::definite_at(b.S, b.dS, a)) return;
-          const double e = dual ? Ops::max_step(b.Z, b.dZ) : Ops::max_step(b.S, b.dS);
+          if (Ops::definite_at(A, D, a)) return;
+          const double e = Ops::max_step(A, D);
           if (e < a) {
             a = e;
             lowered = true;
@@ -782,15 +852,30 @@ Result run_ipm(const CoreProblem<Scalar>& prob, const Options& opt, const WarmSt
     step[1] = ad;
     std::fill(updated.begin(), updated.end(), 0);
   }
-  if (pending)  // the loop stopped before the residual pass had applied the last update
-    for (int unit = 0; unit < units; ++unit)
-      if (!updated[static_cast<size_t>(unit)])
-        for (int g = unit * kChunk; g < std::min(ng, (unit + 1) * kChunk); ++g) update_group(g);
+  if (pending) {  // the loop stopped before the residual pass had applied the last update
+    std::vector<char> unused(static_cast<size_t>(nb), 1);
+    for (int unit = 0; unit < units; ++unit) {
+      if (updated[static_cast<size_t>(unit)]) continue;
+      const int end = std::min(ng, (unit + 1) * kChunk);
+      for (int g0 = unit * kChunk; g0 < end; g0 += kBatchSize) {
+        const int count = std::min(kBatchSize, end - g0);
+        if (kern && kern->residual(ws, g0, count, step, unused)) continue;  // (its residuals unused)
+        for (int g = g0; g < g0 + count; ++g) update_group(g);
+      }
+    }
+  }
   res.iterations = it;
   res.x = ws.x;
   res.local.resize(nb);
   res.Z.resize(nb);
   for (int j = 0; j < nb; ++j) {
+    if (in_lanes[j]) {
+      Mat<Scalar> Z;
+      kern->read_local(ws, j, res.local[j]);
+      kern->read(ws, j, BlockField::Z, Z);
+      res.Z[j] = Z.template cast<std::complex<double>>();
+      continue;
+    }
     res.local[j] = ws.blocks[j].l;
     res.Z[j] = ws.blocks[j].Z.template cast<std::complex<double>>();
   }

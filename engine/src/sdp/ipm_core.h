@@ -8,6 +8,7 @@
 #include <Eigen/Dense>
 
 #include <array>
+#include <cstddef>
 #include <functional>
 #include <vector>
 
@@ -91,6 +92,24 @@ struct CoreProblem {
       assemble;
 };
 
+/// A 64-byte aligned buffer of doubles that keeps its capacity (the batched kernels' lane store).
+class LaneBuffer {
+ public:
+  LaneBuffer() = default;
+  LaneBuffer(const LaneBuffer&) = delete;
+  LaneBuffer& operator=(const LaneBuffer&) = delete;
+  ~LaneBuffer();
+  /// At least n doubles; a new allocation is zeroed, a kept one keeps its contents.
+  void reserve(std::size_t n);
+  double* data() { return data_; }
+  const double* data() const { return data_; }
+
+ private:
+  void* raw_ = nullptr;
+  double* data_ = nullptr;
+  std::size_t capacity_ = 0;
+};
+
 /// Reusable storage (keep one across solves of the same size to avoid reallocation).
 template <typename Scalar>
 struct Workspace {
@@ -110,6 +129,9 @@ struct Workspace {
   Eigen::MatrixXd M;
   Eigen::LLT<Eigen::MatrixXd> M_llt;
   Eigen::VectorXd x, dx, rd, rhs, grad;
+  /// The iteration state of the blocks that BatchKernels::stored says live in it (their
+  /// matrices and local vectors in `blocks` stay empty; `sums` and `aff` are still used).
+  LaneBuffer lanes;
 };
 
 /// Batched per-block work over kBatch consecutive groups of the same structure (SIMD across
@@ -120,6 +142,21 @@ class BatchKernels {
  public:
   static constexpr int kBatch = 8;
   virtual ~BatchKernels() = default;
+  /// Whether block j keeps its iteration state in ws.lanes (a structure-of-arrays layout the
+  /// kernels read and write in place) rather than in ws.blocks[j]. The core reaches such a
+  /// block's state only through read/write below.
+  virtual bool stored(int /*j*/) const { return false; }
+  /// Sizes ws.lanes for this problem (called once per solve before any other call).
+  virtual void prepare(Workspace<Scalar>& /*ws*/) const {}
+  /// The matrices of a stored block the core reads or sets (F0: the constant term at the map's
+  /// offset).
+  enum class Field { S, Z, dS, dZ, F0 };
+  /// out (n×n) = the field of stored block j.
+  virtual void read(const Workspace<Scalar>& /*ws*/, int /*j*/, Field /*f*/, Mat<Scalar>& /*out*/) const {}
+  virtual void write(Workspace<Scalar>& /*ws*/, int /*j*/, Field /*f*/, const Mat<Scalar>& /*in*/) const {}
+  /// The local variables l of stored block j (num_local() of them).
+  virtual void read_local(const Workspace<Scalar>& /*ws*/, int /*j*/, Eigen::VectorXd& /*l*/) const {}
+  virtual void write_local(Workspace<Scalar>& /*ws*/, int /*j*/, const Eigen::VectorXd& /*l*/) const {}
   /// Groups [g0, g0 + count), count ≤ kBatch, at u = ws.u: with step = {α_p, α_d} first the
   /// last iteration's update S += α_p dS, Z += α_d dZ, l += α_p dl; then per block
   /// Rp = herm(F(u_g, l) − S), Sinv, gl = 𝒜_l*(Z), rdl = d − gl and sums; ws.gu[g] = Σ_j 𝒜_j*(Z).
