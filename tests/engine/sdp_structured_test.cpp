@@ -12,12 +12,15 @@
 #include <gtest/gtest.h>
 
 #include <algorithm>
+#include <atomic>
+#include <chrono>
 #include <cstdio>
 #include <cstdlib>
 #include <filesystem>
 #include <fstream>
 #include <iterator>
 #include <string>
+#include <thread>
 
 namespace fdtune::sdp {
 namespace {
@@ -261,6 +264,35 @@ TEST(SdpStructured, CancellationAndIterationLimitAreReported) {
   const Result r = solve(inst.problem, lim);
   EXPECT_EQ(r.status, Status::IterationLimit);
   EXPECT_EQ(calls, 2);
+}
+
+// A run stopped by the time limit leaves the last update to the epilogue (the residual pass that
+// would apply it does not run): its result must be the iterate of a run stopped by the iteration
+// limit after as many updates. 3×3, two points of 20 samples (batches of 8, 8 and 4 per point).
+TEST(SdpStructured, TimeLimitReturnsTheUpdatedIterate) {
+  const SyntheticInstance inst = make_synthetic_instance(opts(3, 2, 20, 2, true, true, true, true, 5));
+  Options lim;
+  lim.max_iterations = 3;
+  const Result by_iterations = solve(inst.problem, lim);
+  ASSERT_EQ(by_iterations.status, Status::IterationLimit);
+  Options timed;
+  timed.time_limit_s = 0.5;
+  timed.progress = [](const IterationInfo& info) {  // the limit passes during iteration 2
+    if (info.iteration == 2) std::this_thread::sleep_for(std::chrono::milliseconds(600));
+  };
+  const Result by_time = solve(inst.problem, timed);
+  ASSERT_EQ(by_time.status, Status::TimeLimit);
+  EXPECT_EQ(by_time.iterations, 3);
+  EXPECT_LE((by_time.x - by_iterations.x).cwiseAbs().maxCoeff(), 0.0) << by_time.x.transpose() << "\n"
+                                                                       << by_iterations.x.transpose();
+  ASSERT_EQ(by_time.Z.size(), by_iterations.Z.size());
+  double dz = 0, dl = 0;
+  for (size_t j = 0; j < by_time.Z.size(); ++j) {
+    dz = std::max(dz, (by_time.Z[j] - by_iterations.Z[j]).cwiseAbs().maxCoeff());
+    if (by_time.local[j].size() > 0) dl = std::max(dl, (by_time.local[j] - by_iterations.local[j]).cwiseAbs().maxCoeff());
+  }
+  EXPECT_EQ(dz, 0.0) << "largest difference of a block's Z";
+  EXPECT_EQ(dl, 0.0) << "largest difference of a block's local variables";
 }
 
 TEST(SdpStructured, BadInputThrowsNamingTheValue) {

@@ -106,6 +106,42 @@ void scatter(const CMat<R, Cc>& M, cd* const* dst, int count) {
 
 inline C splat(const cd& z) { return {lanes::splat(z.real()), lanes::splat(z.imag())}; }
 
+using lanes::HMat;
+/// H = the lower triangle and real diagonal of the Hermitian M.
+template <int N>
+void pack(const CMat<N, N>& M, HMat<N>& H) {
+  int k = 0;
+  for (int j = 0; j < N; ++j) {
+    H.d[j] = M(j, j).re;
+    for (int i = j + 1; i < N; ++i) H.o[k++] = M(i, j);
+  }
+}
+/// M = the Hermitian matrix packed in H.
+template <int N>
+void unpack(const HMat<N>& H, CMat<N, N>& M) {
+  int k = 0;
+  for (int j = 0; j < N; ++j) {
+    M(j, j) = C{H.d[j], V{}};
+    for (int i = j + 1; i < N; ++i) {
+      M(i, j) = H.o[k];
+      M(j, i) = lanes::conj(H.o[k]);
+      ++k;
+    }
+  }
+}
+template <int N>
+CMat<N, N> unpacked(const HMat<N>& H) {
+  CMat<N, N> M;
+  unpack(H, M);
+  return M;
+}
+template <int N>
+HMat<N> packed(const CMat<N, N>& M) {
+  HMat<N> H;
+  pack(M, H);
+  return H;
+}
+
 /// Lane-wise square root.
 inline V sqrt(const V& v) {
   double r[kLanes];

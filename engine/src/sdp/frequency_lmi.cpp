@@ -316,37 +316,63 @@ class FrequencyKernels final : public detail::BatchKernels<cd> {
         out(l, [&](int d, int row, int col) { return row >= col ? (*mom[d])(row, col)[l] : (*mom[d])(col, row)[l]; });
     });
   }
+  /// Batches: kBatch consecutive samples of an operating point (point_first: each point's first
+  /// group), the last of a point's batches shorter.
   FrequencyKernels(const std::vector<std::unique_ptr<FrequencyBlock>>& blocks,
-                   const std::vector<std::vector<int>>& group_blocks)
+                   const std::vector<std::vector<int>>& group_blocks, const std::vector<int>& point_first)
       : blocks_(blocks), groups_(group_blocks) {
     const int ng = static_cast<int>(groups_.size());
-    for (int g0 = 0; g0 < ng; g0 += kBatch) shape_.push_back(classify(g0, std::min(kBatch, ng - g0)));
+    for (size_t pt = 0; pt < point_first.size(); ++pt) {
+      const int end = pt + 1 < point_first.size() ? point_first[pt + 1] : ng;
+      for (int g0 = point_first[pt]; g0 < end; g0 += kBatch) bstart_.push_back(g0);
+    }
+    if (bstart_.empty() || bstart_[0] != 0)  // (no points: every kBatch groups)
+      for (int g0 = 0; g0 < ng; g0 += kBatch) bstart_.push_back(g0);
+    bstart_.push_back(ng);
+    batch_of_.assign(static_cast<size_t>(ng), 0);
+    for (size_t b = 0; b + 1 < bstart_.size(); ++b) {
+      for (int g = bstart_[b]; g < bstart_[b + 1]; ++g) batch_of_[g] = static_cast<int>(b);
+      shape_.push_back(classify(bstart_[b], bstart_[b + 1] - bstart_[b]));
+    }
     layout();
   }
-  /// Whether the batches a window reads (b, and b + 1 if it spans two) are in the lane store with
-  /// shape `code` (a fused set must be).
+  /// The first group of each batch (the core's batches, CoreProblem::batch_starts).
+  std::vector<int> batch_starts() const { return {bstart_.begin(), bstart_.end() - 1}; }
+  /// Whether a lane set is one whole batch of the lane store with shape `code` (a fused set must be).
   bool window_stored(const LaneSet& ls, int code) const {
-    const Win w = window(ls);
-    if (shape_[w.b] != code) return false;
-    return !w.two || (w.b + 1 < static_cast<int>(shape_.size()) && shape_[w.b + 1] == code);
+    const int b = batch_of_[ls.g[0]];
+    return bstart_[b] == ls.g[0] && bstart_[b + 1] - bstart_[b] == ls.count && shape_[b] == code;
   }
-  bool stored(int j) const override { return shape_[block_group_[j] / kBatch] != 0; }
+  bool stored(int j) const override { return shape_[batch_of_[block_group_[j]]] != 0; }
   void prepare(detail::Workspace<cd>& ws) const override { ws.lanes.reserve(state_size_); }
   void read(const detail::Workspace<cd>& ws, int j, Field f, Eigen::MatrixXcd& out) const override {
     with_state_matrix(j, f, [&](int n, int b, size_t p, int lane, int, auto&& field, auto N_, auto R_, auto Q_) {
-      const auto& M = field(state<decltype(N_)::value, decltype(R_)::value, decltype(Q_)::value>(ws, b, p));
+      const auto& H = field(state<decltype(N_)::value, decltype(R_)::value, decltype(Q_)::value>(ws, b, p));
       out.resize(n, n);
-      for (int e = 0; e < n * n; ++e) out.data()[e] = cd(M.a[e].re[lane], M.a[e].im[lane]);
+      int k = 0;
+      for (int c = 0; c < n; ++c) {
+        out(c, c) = cd(H.d[c][lane], 0.0);
+        for (int r = c + 1; r < n; ++r, ++k) {
+          out(r, c) = cd(H.o[k].re[lane], H.o[k].im[lane]);
+          out(c, r) = std::conj(out(r, c));
+        }
+      }
     });
   }
   void write(detail::Workspace<cd>& ws, int j, Field f, const Eigen::MatrixXcd& in) const override {
     with_state_matrix(j, f, [&](int n, int b, size_t p, int lane, int end, auto&& field, auto N_, auto R_, auto Q_) {
-      auto& M = field(state<decltype(N_)::value, decltype(R_)::value, decltype(Q_)::value>(ws, b, p));
-      for (int e = 0; e < n * n; ++e)
-        for (int l = lane; l < end; ++l) {
-          M.a[e].re[l] = in.data()[e].real();
-          M.a[e].im[l] = in.data()[e].imag();
+      auto& H = field(state<decltype(N_)::value, decltype(R_)::value, decltype(Q_)::value>(ws, b, p));
+      int k = 0;  // (the Hermitian part of in)
+      for (int c = 0; c < n; ++c) {
+        for (int l = lane; l < end; ++l) H.d[c][l] = in(c, c).real();
+        for (int r = c + 1; r < n; ++r, ++k) {
+          const cd v = 0.5 * (in(r, c) + std::conj(in(c, r)));
+          for (int l = lane; l < end; ++l) {
+            H.o[k].re[l] = v.real();
+            H.o[k].im[l] = v.imag();
+          }
         }
+      }
     });
   }
   void read_local(const detail::Workspace<cd>& ws, int j, Eigen::VectorXd& l) const override {
@@ -403,8 +429,9 @@ class FrequencyKernels final : public detail::BatchKernels<cd> {
   /// Calls fn with the batch's (n, r, q) as compile-time constants; false if it has none.
   template <typename Fn>
   bool dispatch(int g0, Fn&& fn) const {
-    if (g0 % kBatch != 0) return false;
-    return dispatch_code(shape_[g0 / kBatch], fn);
+    const int b = batch_of_[g0];
+    if (bstart_[b] != g0) return false;
+    return dispatch_code(shape_[b], fn);
   }
   template <typename Fn>
   static bool dispatch_code(int code, Fn&& fn) {
@@ -487,7 +514,8 @@ class FrequencyKernels final : public detail::BatchKernels<cd> {
   template <int N, int R, int Q>
   struct State {
     static constexpr int NZ = N - Q, NE = NZ * NZ, D2 = 2 * R * Q;
-    lanes::CMat<N, N> S, Z, Sinv, F0, Rp, dS, dZ, W;  // F0: the constant term at the map's offset
+    batch::HMat<N> S, Z, Sinv, F0, Rp, dS, dZ;  // Hermitian, packed (F0: the constant term at the map's offset)
+    lanes::CMat<N, N> W;
     V l[NE], dl[NE], rdl[NE], gl[NE], rl[NE], gs[NE];
     V Hul[D2 * NE], HllL[NE * NE];
   };
@@ -522,7 +550,7 @@ class FrequencyKernels final : public detail::BatchKernels<cd> {
     for (int b = 0; b < nbatch; ++b) {
       dispatch_code(shape_[b], [&](auto n, auto r, auto q) {
         constexpr int N = decltype(n)::value, R = decltype(r)::value, Q = decltype(q)::value;
-        const size_t np = groups_[b * kBatch].size();
+        const size_t np = groups_[bstart_[b]].size();
         state_off_[b] = soff;
         data_off_[b] = doff;
         soff += np * sizeof(State<N, R, Q>) / sizeof(double);
@@ -542,98 +570,70 @@ class FrequencyKernels final : public detail::BatchKernels<cd> {
       dispatch_code(shape_[b], [&](auto n, auto r, auto q) {
         constexpr int N = decltype(n)::value, R = decltype(r)::value, Q = decltype(q)::value;
         using Dt = Data<N, R, Q>;
-        const int count = std::min(kBatch, ng - b * kBatch);
-        for (size_t p = 0; p < groups_[b * kBatch].size(); ++p) {
+        const int g0 = bstart_[b], count = bstart_[b + 1] - g0;
+        for (size_t p = 0; p < groups_[g0].size(); ++p) {
           Dt& d = const_cast<Dt&>(data<N, R, Q>(b, p));
-          gather_at(d.K, b * kBatch, count, p, [&](int j) { return blocks_[j]->K_data(); });
-          gather_at(d.F0, b * kBatch, count, p, [&](int j) { return blocks_[j]->F0_data(); });
-          if (blocks_[groups_[b * kBatch][p]]->num_local() > 0)
-            gather_real(d.cost, Dt::NE, b * kBatch, count, p, [&](int j) { return blocks_[j]->local_cost().data(); });
+          gather_at(d.K, g0, count, p, [&](int j) { return blocks_[j]->K_data(); });
+          gather_at(d.F0, g0, count, p, [&](int j) { return blocks_[j]->F0_data(); });
+          if (blocks_[groups_[g0][p]]->num_local() > 0)
+            gather_real(d.cost, Dt::NE, g0, count, p, [&](int j) { return blocks_[j]->local_cost().data(); });
         }
       });
     }
   }
   /// The lanes a write of group g's lane touches: its own, and the padding lanes after it when
-  /// g is the last group.
+  /// g is the last group of its batch.
   int lane_end(int g) const {
-    const int ng = static_cast<int>(groups_.size());
-    return g == ng - 1 ? kLanes : g % kBatch + 1;
+    const int b = batch_of_[g];
+    return g == bstart_[b + 1] - 1 ? kLanes : g - bstart_[b] + 1;
   }
   template <typename Fn>
   void with_state_matrix(int j, Field f, Fn&& fn) const {
-    const int g = block_group_[j], b = g / kBatch;
+    const int g = block_group_[j], b = batch_of_[g];
     dispatch_code(shape_[b], [&](auto n, auto r, auto q) {
       constexpr int N = decltype(n)::value, R = decltype(r)::value, Q = decltype(q)::value;
       using St = State<N, R, Q>;
-      lanes::CMat<N, N> St::*m = f == Field::S ? &St::S : f == Field::Z ? &St::Z : f == Field::dS ? &St::dS
+      batch::HMat<N> St::*m = f == Field::S ? &St::S : f == Field::Z ? &St::Z : f == Field::dS ? &St::dS
                                  : f == Field::dZ ? &St::dZ : &St::F0;
-      fn(N, b, static_cast<size_t>(block_pos_[j]), g % kBatch, lane_end(g), [m](auto& st) -> auto& { return st.*m; },
+      fn(N, b, static_cast<size_t>(block_pos_[j]), g - bstart_[b], lane_end(g), [m](auto& st) -> auto& { return st.*m; },
          std::integral_constant<int, N>{}, std::integral_constant<int, R>{}, std::integral_constant<int, Q>{});
     });
   }
-  // ---- windows: the lanes of a LaneSet that does not start on a batch --------------------------
-  /// A set's lanes l are groups g + l: batch b's lanes from s on, then batch b + 1's (two; else
-  /// the lanes past count wrap around batch b and are not written back).
+  // ---- lane sets: the fused pass's batches ---------------------------------------------------
+  /// A lane set that is one whole batch b of the store (window_stored): its lanes past count are
+  /// the batch's padding lanes, copies of its last group, and are written back as such.
   struct Win {
-    int g, b, s, count;
-    bool two;
+    int g, b, count;
   };
-  Win window(const LaneSet& ls) const {
-    const int g = ls.g[0];
-    return {g, g / kBatch, g % kBatch, ls.count, g % kBatch + ls.count > kBatch};
-  }
-  using Idx = long long __attribute__((vector_size(kLanes * sizeof(long long))));
-  /// out[0..nv) = the window's lanes of the V arrays at a (batch b) and bsrc (batch b + 1).
-  static void load_win(V* out, int nv, const V* a, const V* bsrc, const Win& w) {
-    if (w.s == 0) {
-      std::memcpy(static_cast<void*>(out), a, sizeof(V) * nv);
-      return;
-    }
-    Idx idx;
-    for (int t = 0; t < kLanes; ++t) idx[t] = w.s + t;
-    const V* b = w.two ? bsrc : a;
-    for (int k = 0; k < nv; ++k) out[k] = __builtin_shuffle(a[k], b[k], idx);
-  }
-  /// The window's lanes l < count (and those on padding lanes past the last group) of in[0..nv)
-  /// into a (batch b) and bsrc (batch b + 1).
-  void store_win(const V* in, int nv, V* a, V* bsrc, const Win& w) const {
-    const int ng = static_cast<int>(groups_.size());
-    if (w.s == 0 && w.count == kLanes) {
-      std::memcpy(static_cast<void*>(a), in, sizeof(V) * nv);
-      return;
-    }
-    auto writes = [&](int l) { return l < w.count || w.g + l >= ng; };
-    Idx ma, mb;
-    bool any_b = false;
-    for (int t = 0; t < kLanes; ++t) {
-      const int l = t - w.s;
-      ma[t] = l >= 0 && writes(l) ? kLanes + l : t;
-      const int lb = t + kLanes - w.s;
-      mb[t] = w.two && lb < kLanes && writes(lb) ? kLanes + lb : t;
-      any_b = any_b || mb[t] != t;
-    }
-    for (int k = 0; k < nv; ++k) a[k] = __builtin_shuffle(a[k], in[k], ma);
-    if (any_b)
-      for (int k = 0; k < nv; ++k) bsrc[k] = __builtin_shuffle(bsrc[k], in[k], mb);
-  }
+  Win window(const LaneSet& ls) const { return {ls.g[0], batch_of_[ls.g[0]], ls.count}; }
   template <int N, int R, int Q, typename T>
   void load_state(T& out, detail::Workspace<cd>& ws, const Win& w, size_t p, T State<N, R, Q>::*f) const {
-    const V* a = reinterpret_cast<const V*>(&(state<N, R, Q>(ws, w.b, p).*f));
-    const V* b = w.two ? reinterpret_cast<const V*>(&(state<N, R, Q>(ws, w.b + 1, p).*f)) : a;
-    load_win(reinterpret_cast<V*>(&out), sizeof(T) / sizeof(V), a, b, w);
+    out = state<N, R, Q>(ws, w.b, p).*f;
+  }
+  template <int N, int R, int Q, typename T, size_t K>
+  void load_state(T (&out)[K], detail::Workspace<cd>& ws, const Win& w, size_t p, T (State<N, R, Q>::*f)[K]) const {
+    std::memcpy(static_cast<void*>(out), state<N, R, Q>(ws, w.b, p).*f, sizeof out);
   }
   template <int N, int R, int Q, typename T>
   void store_state(const T& in, detail::Workspace<cd>& ws, const Win& w, size_t p, T State<N, R, Q>::*f) const {
-    V* a = reinterpret_cast<V*>(&(state<N, R, Q>(ws, w.b, p).*f));
-    V* b = w.two ? reinterpret_cast<V*>(&(state<N, R, Q>(ws, w.b + 1, p).*f)) : a;
-    store_win(reinterpret_cast<const V*>(&in), sizeof(T) / sizeof(V), a, b, w);
+    state<N, R, Q>(ws, w.b, p).*f = in;
+  }
+  template <int N, int R, int Q, typename T, size_t K>
+  void store_state(const T (&in)[K], detail::Workspace<cd>& ws, const Win& w, size_t p, T (State<N, R, Q>::*f)[K]) const {
+    std::memcpy(static_cast<void*>(state<N, R, Q>(ws, w.b, p).*f), in, sizeof in);
+  }
+  template <int N, int R, int Q>
+  void load_herm(lanes::CMat<N, N>& out, detail::Workspace<cd>& ws, const Win& w, size_t p,
+                 batch::HMat<N> State<N, R, Q>::*f) const {
+    batch::HMat<N> h;
+    load_state(h, ws, w, p, f);
+    batch::unpack(h, out);
   }
   template <int N, int R, int Q, typename T>
   void load_data(T& out, const Win& w, size_t p, const T Data<N, R, Q>::*f) const {
-    const V* a = reinterpret_cast<const V*>(&(data<N, R, Q>(w.b, p).*f));
-    const V* b = w.two ? reinterpret_cast<const V*>(&(data<N, R, Q>(w.b + 1, p).*f)) : a;
-    load_win(reinterpret_cast<V*>(&out), sizeof(T) / sizeof(V), a, b, w);
+    out = data<N, R, Q>(w.b, p).*f;
   }
+
 
   template <int N, int R, int Q>
   void residual_t(detail::Workspace<cd>& ws, int g0, int count, const double* step, std::vector<char>& ok) const {
@@ -642,41 +642,45 @@ class FrequencyKernels final : public detail::BatchKernels<cd> {
     const std::vector<int>& first = groups_[g0];
     const bool gamma = blocks_[first[0]]->gamma();
     const int gdim = D2 + (gamma ? 1 : 0);
-    const int b = g0 / kBatch;
+    const int b = batch_of_[g0];
     V uv[G] = {}, guv[G] = {};
     gather_groups(uv, ws.u, gdim, g0, count);
     for (size_t p = 0; p < first.size(); ++p) {
       State<N, R, Q>& st = state<N, R, Q>(ws, b, p);
       const Data<N, R, Q>& dt = data<N, R, Q>(b, p);
-      lanes::CMat<N, N> S = st.S, Z = st.Z;  // (local copies: no aliasing with the store)
-      const lanes::CMat<N, R> K = dt.K;
+      const lanes::CMat<N, R> K = dt.K;  // (local copies: no aliasing with the store)
       const FrequencyBlock& b0 = *blocks_[first[p]];
       const int nl = b0.num_local();
       const V zero_l[NE] = {};
-      if (step) {  // the last iteration's update
+      if (step) {  // the last iteration's update (packed: the same operations on the lower triangle)
         const V ap = lanes::splat(step[0]), ad = lanes::splat(step[1]);
-        for (int e = 0; e < N * N; ++e) S.a[e] = S.a[e] + ap * st.dS.a[e];
-        for (int e = 0; e < N * N; ++e) Z.a[e] = Z.a[e] + ad * st.dZ.a[e];
+        for (int i = 0; i < N; ++i) {
+          st.S.d[i] = st.S.d[i] + ap * st.dS.d[i];
+          st.Z.d[i] = st.Z.d[i] + ad * st.dZ.d[i];
+        }
+        for (int k = 0; k < N * (N - 1) / 2; ++k) {
+          st.S.o[k] = st.S.o[k] + ap * st.dS.o[k];
+          st.Z.o[k] = st.Z.o[k] + ad * st.dZ.o[k];
+        }
         if (nl > 0)
           for (int s2 = 0; s2 < NE; ++s2) st.l[s2] = st.l[s2] + ap * st.dl[s2];
-        st.S = S;
-        st.Z = Z;
       }
+      const lanes::CMat<N, N> S = batch::unpacked(st.S), Z = batch::unpacked(st.Z);
       V sums[6] = {};
-      sums[detail::Workspace<cd>::kF0Z] = batch::real_trace(st.F0, Z);
+      sums[detail::Workspace<cd>::kF0Z] = batch::real_trace(batch::unpacked(st.F0), Z);
       sums[detail::Workspace<cd>::kSZ] = batch::real_trace(S, Z);
       lanes::CMat<N, N> F = dt.F0;
       D::add_linear(K, b0.extras_list(), gamma, uv, nl > 0 ? st.l : zero_l, F);  // F = F(u, l)
       for (int e = 0; e < N * N; ++e) F.a[e] = F.a[e] - S.a[e];
       batch::hermitian_part(F);  // Rp
       sums[detail::Workspace<cd>::kRp] = batch::squared_norm(F);
-      st.Rp = F;
+      st.Rp = batch::packed(F);
       bool okl[kLanes];
       std::fill(okl, okl + kLanes, true);
       lanes::CMat<N, N> X, Si;
       batch::cholesky_inverse(S, X, okl);
       batch::gram_lower(X, Si);
-      st.Sinv = Si;
+      st.Sinv = batch::packed(Si);
       {  // Z ≻ 0 (a Cholesky test)
         V dinv[N];
         X = Z;
@@ -712,7 +716,7 @@ class FrequencyKernels final : public detail::BatchKernels<cd> {
     const std::vector<int>& first = groups_[g0];
     const bool gamma = blocks_[first[0]]->gamma();
     const int gdim = D2 + (gamma ? 1 : 0);
-    const int b = g0 / kBatch;
+    const int b = batch_of_[g0];
     if (!predictor) {  // back_t prepared all but the target's terms (rs, gs)
       for (int g = g0; g < g0 + count; ++g) rg[g] += target * ws.rs[g];
       const V tv = lanes::splat(target);
@@ -729,11 +733,12 @@ class FrequencyKernels final : public detail::BatchKernels<cd> {
     for (size_t p = 0; p < first.size(); ++p) {
       const State<N, R, Q>& st = state<N, R, Q>(ws, b, p);
       const Data<N, R, Q>& dt = data<N, R, Q>(b, p);
+      const lanes::CMat<N, N> Si = batch::unpacked(st.Sinv), Z = batch::unpacked(st.Z);
       if (blocks_[first[p]]->num_local() == 0) {
-        predictor_rhs<N, R, Q>(ws, w, p, st.Sinv, st.Z, dt.K, nullptr, nullptr, rgv);
+        predictor_rhs<N, R, Q>(ws, w, p, Si, Z, dt.K, nullptr, nullptr, rgv);
         continue;
       }
-      predictor_rhs<N, R, Q>(ws, w, p, st.Sinv, st.Z, dt.K, st.HllL, st.Hul, rgv);
+      predictor_rhs<N, R, Q>(ws, w, p, Si, Z, dt.K, st.HllL, st.Hul, rgv);
     }
     scatter_groups(rgv, rg, gdim, g0, count);
   }
@@ -745,7 +750,7 @@ class FrequencyKernels final : public detail::BatchKernels<cd> {
     const std::vector<int>& first = groups_[g0];
     const bool gamma = blocks_[first[0]]->gamma();
     const int gdim = D2 + (gamma ? 1 : 0);
-    const int b = g0 / kBatch;
+    const int b = batch_of_[g0];
     V duv[G] = {};
     gather_groups(duv, du, gdim, g0, count);
     thread_local std::vector<std::vector<int>> fail_p, fail_d;  // per position
@@ -769,7 +774,7 @@ class FrequencyKernels final : public detail::BatchKernels<cd> {
       // Local copies (plain vector copies): the kernels' products then do not alias the store.
       State<N, R, Q>& st = state<N, R, Q>(ws, b, p);
       const lanes::CMat<N, R> K = data<N, R, Q>(b, p).K;
-      const lanes::CMat<N, N> Si = st.Sinv, Z = st.Z;
+      const lanes::CMat<N, N> Si = batch::unpacked(st.Sinv), Z = batch::unpacked(st.Z);
       lanes::CMat<N, N> W = st.W, A, dZ;
       // (the corrector's W = W' + target S^-1 is not stored: back_steps may run a batch twice)
       if (!predictor)
@@ -786,9 +791,12 @@ class FrequencyKernels final : public detail::BatchKernels<cd> {
         batch::llt_solve<NE>(st.HllL, rl, st.dl);
       }
       D::back(Si, Z, W, K, b0.extras_list(), gamma, duv, local ? st.dl : zero_l, A, dZ);
-      for (int e = 0; e < N * N; ++e) A.a[e] = A.a[e] + st.Rp.a[e];  // dS = A + Rp
-      st.dS = A;
-      st.dZ = dZ;
+      {
+        const lanes::CMat<N, N> Rp = batch::unpacked(st.Rp);
+        for (int e = 0; e < N * N; ++e) A.a[e] = A.a[e] + Rp.a[e];  // dS = A + Rp
+      }
+      st.dS = batch::packed(A);
+      st.dZ = batch::packed(dZ);
       if (prepare) {
         lanes::CMat<N, N> M;
         batch::mul(Si, A, M);
@@ -806,7 +814,7 @@ class FrequencyKernels final : public detail::BatchKernels<cd> {
         }
       }
       if (!predictor && !test) continue;
-      const lanes::CMat<N, N> S = st.S;
+      const lanes::CMat<N, N> S = batch::unpacked(st.S);
       if (predictor) {
         const V t[3] = {batch::real_trace(S, dZ), batch::real_trace(A, Z), batch::real_trace(A, dZ)};
         for (int ln = 0; ln < count; ++ln)
@@ -901,7 +909,7 @@ class FrequencyKernels final : public detail::BatchKernels<cd> {
     constexpr int D2 = D::D2, NE = D::NE;
     const FrequencyBlock& b0 = *blocks_[groups_[w.g][p]];
     lanes::CMat<N, N> Rp, W;
-    load_state(Rp, ws, w, p, &St::Rp);
+    load_herm(Rp, ws, w, p, &St::Rp);
     V gl[NE] = {};
     D::rhs_predictor(Si, Z, Rp, K, b0.extras_list(), b0.gamma(), W, rgv, gl);
     store_state(W, ws, w, p, &St::W);
@@ -937,8 +945,8 @@ class FrequencyKernels final : public detail::BatchKernels<cd> {
         for (int i = 0; i < N; ++i) Si(i, i) = batch::splat(cd(1));
         Z = Si;
       } else {
-        load_state(Si, ws, w, p, &St::Sinv);
-        load_state(Z, ws, w, p, &St::Z);
+        load_herm(Si, ws, w, p, &St::Sinv);
+        load_herm(Z, ws, w, p, &St::Z);
       }
       load_data(K, w, p, &Dt::K);
       const FrequencyBlock& b0 = *blocks_[first[p]];
@@ -977,6 +985,8 @@ class FrequencyKernels final : public detail::BatchKernels<cd> {
   size_t state_size_ = 0;                     ///< doubles of ws.lanes
   detail::LaneBuffer data_;                   ///< the Data records
   std::vector<int> block_group_, block_pos_;
+  std::vector<int> bstart_;    ///< first group of each batch, then the number of groups
+  std::vector<int> batch_of_;  ///< per group: its batch
 };
 
 // ---------------------------------------------------------------------------------------------
@@ -1465,8 +1475,11 @@ void build(const FrequencyLmiProblem& p, Built& B, bool batched = false) {
       ++g;
     }
   if (batched) {
-    B.kernels = std::make_unique<FrequencyKernels>(B.blocks, B.core.group_blocks);
+    std::vector<int> point_first;
+    for (int pt = 0; pt < static_cast<int>(p.points.size()); ++pt) point_first.push_back(B.map->first_group(pt));
+    B.kernels = std::make_unique<FrequencyKernels>(B.blocks, B.core.group_blocks, point_first);
     B.core.batch = B.kernels.get();
+    B.core.batch_starts = B.kernels->batch_starts();
   }
   nullspace(p, ntheta, B.N, B.xp);
   if (batched && !B.map->has_gamma()) plan_fused(B);

@@ -19,6 +19,8 @@
 #include <cstring>
 #include <limits>
 #include <new>
+#include <stdexcept>
+#include <string>
 #include <thread>
 #include <type_traits>
 
@@ -247,7 +249,7 @@ void solve_hll(const PB& b, M& y) {
 }
 
 constexpr int kStallWindow = 5;  // iterations without progress before a run counts as stalled
-constexpr int kChunk = 16;  // groups per work unit (fixed: determinism does not depend on threads)
+constexpr int kUnitBatches = 2;  // batches per work unit (fixed: determinism does not depend on threads)
 
 }  // namespace
 
@@ -260,7 +262,28 @@ Result run_ipm(const CoreProblem<Scalar>& prob, const Options& opt, const WarmSt
   const int m = map.num_shared();
   const int nb = static_cast<int>(prob.blocks.size());
   const int ng = map.num_groups();
-  const int units = (ng + kChunk - 1) / kChunk;
+  constexpr int kBatchSize = BatchKernels<Scalar>::kBatch;
+  // Batches [bstart[i], bstart[i + 1]) of at most kBatchSize groups (the kernels' plan, or every
+  // kBatchSize groups) and work units of kUnitBatches batches.
+  std::vector<int> bstart = prob.batch_starts;
+  if (bstart.empty())
+    for (int g = 0; g < ng; g += kBatchSize) bstart.push_back(g);
+  bstart.push_back(ng);
+  const int nbatches = static_cast<int>(bstart.size()) - 1;
+  for (int i = 0; i < nbatches; ++i)
+    if (bstart[i + 1] <= bstart[i] || bstart[i + 1] - bstart[i] > kBatchSize || (i == 0 && bstart[0] != 0))
+      throw std::invalid_argument("run_ipm: batch_starts must rise from 0 in steps of 1.." + std::to_string(kBatchSize));
+  std::vector<int> group_batch(static_cast<size_t>(ng), 0);
+  for (int i = 0; i < nbatches; ++i)
+    for (int g = bstart[i]; g < bstart[i + 1]; ++g) group_batch[g] = i;
+  const int units = (nbatches + kUnitBatches - 1) / kUnitBatches;
+  auto unit_batches = [&](int unit) {
+    return std::make_pair(unit * kUnitBatches, std::min(nbatches, (unit + 1) * kUnitBatches));
+  };
+  auto unit_groups = [&](int unit) {
+    const auto [b0, b1] = unit_batches(unit);
+    return std::make_pair(bstart[b0], bstart[b1]);
+  };
   const int threads = std::max(1, opt.threads);
   double newton_time = 0;
   std::atomic<bool> cancelled{false};
@@ -268,24 +291,28 @@ Result run_ipm(const CoreProblem<Scalar>& prob, const Options& opt, const WarmSt
     if (opt.cancel && opt.cancel->load(std::memory_order_relaxed)) cancelled.store(true);
     return !cancelled.load(std::memory_order_relaxed);
   };
-  // Work units: fixed chunks of kChunk groups (the decomposition does not depend on threads).
+  // Work units: fixed runs of batches (the decomposition does not depend on threads); per_unit
+  // gets the unit's groups [begin, end).
   auto for_units = [&](const std::function<void(int unit, int begin, int end)>& per_unit) {
     parallel_for(units, threads, [&](int unit, int) {
       if (!poll()) return;
-      per_unit(unit, unit * kChunk, std::min(ng, (unit + 1) * kChunk));
+      const auto [begin, end] = unit_groups(unit);
+      per_unit(unit, begin, end);
     });
   };
-  // Batches of BatchKernels::kBatch groups inside the units: `batched(g0, count)` does them, or
-  // returns false and `per_group` runs for each of them.
-  constexpr int kBatchSize = BatchKernels<Scalar>::kBatch;
-  static_assert(kChunk % kBatchSize == 0, "work units hold whole batches");
+  // fn(g0, count) for each batch of a unit.
+  auto each_batch = [&](int unit, const std::function<void(int, int)>& fn) {
+    const auto [b0, b1] = unit_batches(unit);
+    for (int i = b0; i < b1; ++i) fn(bstart[i], bstart[i + 1] - bstart[i]);
+  };
+  // The batches of the units: `batched(g0, count)` does them, or returns false and `per_group`
+  // runs for each of them.
   auto for_batches = [&](const std::function<bool(int, int)>& batched, const std::function<void(int)>& per_group) {
-    for_units([&](int, int begin, int end) {
-      for (int g0 = begin; g0 < end; g0 += kBatchSize) {
-        const int count = std::min(kBatchSize, end - g0);
-        if (batched(g0, count)) continue;
+    for_units([&](int unit, int, int) {
+      each_batch(unit, [&](int g0, int count) {
+        if (batched(g0, count)) return;
         for (int g = g0; g < g0 + count; ++g) per_group(g);
-      }
+      });
     });
   };
   auto for_groups = [&](const std::function<void(int)>& per_group) {
@@ -322,7 +349,8 @@ Result run_ipm(const CoreProblem<Scalar>& prob, const Options& opt, const WarmSt
   // In parallel, without the cancellation poll (every block must be sized): at the paper's size
   // this is ~200 MB touched for the first time, and page faults cost ~10 µs each in a VM.
   parallel_for(units, threads, [&](int unit, int) {
-    for (int g = unit * kChunk; g < std::min(ng, (unit + 1) * kChunk); ++g) {
+    const auto [begin, end] = unit_groups(unit);
+    for (int g = begin; g < end; ++g) {
       const int p = map.group_dim(g);
       ws.gu[g].resize(p);
       ws.rg[g].resize(p);
@@ -517,12 +545,11 @@ Result run_ipm(const CoreProblem<Scalar>& prob, const Options& opt, const WarmSt
         b.sums[WS::kSZ] = real_trace_product(b.S, b.Z);
       }
     };
-    for_units([&](int unit, int begin, int end) {
-      for (int g0 = begin; g0 < end; g0 += kBatchSize) {
-        const int count = std::min(kBatchSize, end - g0);
-        if (prob.batch && prob.batch->residual(ws, g0, count, pending ? step : nullptr, chol_ok)) continue;
+    for_units([&](int unit, int, int) {
+      each_batch(unit, [&](int g0, int count) {
+        if (prob.batch && prob.batch->residual(ws, g0, count, pending ? step : nullptr, chol_ok)) return;
         for (int g = g0; g < g0 + count; ++g) residual_group(g);
-      }
+      });
       updated[unit] = 1;
     });
     if (cancelled) {
@@ -754,11 +781,9 @@ Result run_ipm(const CoreProblem<Scalar>& prob, const Options& opt, const WarmSt
         });
         return lowered;
       };
-      auto batch_of = [&](int j) {  // the unit batch (g0, count) that holds block j
-        const int g = block_group[j];
-        const int u0 = (g / kChunk) * kChunk, u1 = std::min(ng, u0 + kChunk);
-        const int g0 = u0 + ((g - u0) / kBatchSize) * kBatchSize;
-        return std::make_pair(g0, std::min(kBatchSize, u1 - g0));
+      auto batch_of = [&](int j) {  // the batch (g0, count) that holds block j
+        const int i = group_batch[block_group[j]];
+        return std::make_pair(bstart[i], bstart[i + 1] - bstart[i]);
       };
       if (limiting_p >= 0) {
         const auto [g0, count] = batch_of(limiting_p);
@@ -773,12 +798,11 @@ Result run_ipm(const CoreProblem<Scalar>& prob, const Options& opt, const WarmSt
       if (limiting_d >= 0) limit(limiting_d, true, start_d);
       std::vector<double> sp(units, start_p), sd(units, start_d);
       std::vector<int> jp(units, limiting_p), jd(units, limiting_d);
-      for_units([&](int unit, int begin, int end) {
+      for_units([&](int unit, int, int) {
         double ap_u = start_p, ad_u = start_d;
         int jp_u = limiting_p, jd_u = limiting_d;
         std::vector<int> fail_p, fail_d;
-        for (int g0 = begin; g0 < end; g0 += kBatchSize) {
-          const int count = std::min(kBatchSize, end - g0);
+        each_batch(unit, [&](int g0, int count) {
           // A batch tests its lanes at the batch's starting a; a lane that failed is tested again
           // at the (possibly lowered) current a before its exact step is computed.
           const StepTest test{ap_u, ad_u, &fail_p, &fail_d};
@@ -787,13 +811,13 @@ Result run_ipm(const CoreProblem<Scalar>& prob, const Options& opt, const WarmSt
               if (limit(j, false, ap_u)) jp_u = j;
             for (int j : fail_d)
               if (limit(j, true, ad_u)) jd_u = j;
-            continue;
+            return;
           }
           for (const bool dual : {false, true})
             for (int g = g0; g < g0 + count; ++g)
               for (int j : prob.group_blocks[g])
                 if (limit(j, dual, dual ? ad_u : ap_u)) (dual ? jd_u : jp_u) = j;
-        }
+        });
         sp[unit] = ap_u;
         sd[unit] = ad_u;
         jp[unit] = jp_u;
@@ -856,12 +880,10 @@ Result run_ipm(const CoreProblem<Scalar>& prob, const Options& opt, const WarmSt
     std::vector<char> unused(static_cast<size_t>(nb), 1);
     for (int unit = 0; unit < units; ++unit) {
       if (updated[static_cast<size_t>(unit)]) continue;
-      const int end = std::min(ng, (unit + 1) * kChunk);
-      for (int g0 = unit * kChunk; g0 < end; g0 += kBatchSize) {
-        const int count = std::min(kBatchSize, end - g0);
-        if (kern && kern->residual(ws, g0, count, step, unused)) continue;  // (its residuals unused)
+      each_batch(unit, [&](int g0, int count) {
+        if (kern && kern->residual(ws, g0, count, step, unused)) return;  // (its residuals unused)
         for (int g = g0; g < g0 + count; ++g) update_group(g);
-      }
+      });
     }
   }
   res.iterations = it;

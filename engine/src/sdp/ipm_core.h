@@ -81,6 +81,9 @@ struct CoreProblem {
   double offset = 0;                          ///< added to both objectives
   std::vector<const Block<Scalar>*> blocks;   ///< ordered by group
   std::vector<std::vector<int>> group_blocks; ///< blocks of each group
+  /// The first group of each batch (increasing from 0, at most BatchKernels::kBatch groups per
+  /// batch; the batches the kernels are called with). Empty: every kBatch groups.
+  std::vector<int> batch_starts;
   /// Optional fused Newton assembly: the batched Schur pieces and M = Σ_g P_g^T H_g P_g in one
   /// pass, without the group matrices ws.Hg (hll_ok[j] = 0 where H_ll is not positive definite;
   /// poll() false = cancelled), and the predictor's first half (BatchKernels::direction_rhs

@@ -46,6 +46,13 @@ struct CMat {
     for (C& c : a) c = zero();
   }
 };
+/// Hermitian N×N matrix per lane, packed: the real diagonal and the strictly lower triangle
+/// (column by column), half the bytes of a CMat.
+template <int N>
+struct HMat {
+  V d[N];
+  C o[N * (N - 1) / 2];
+};
 /// Column-major R×Cc real matrix per lane.
 template <int R, int Cc>
 struct RMat {
