@@ -629,10 +629,7 @@ class FrequencyKernels final : public detail::BatchKernels<cd> {
     load_state(h, ws, w, p, f);
     batch::unpack(h, out);
   }
-  template <int N, int R, int Q, typename T>
-  void load_data(T& out, const Win& w, size_t p, const T Data<N, R, Q>::*f) const {
-    out = data<N, R, Q>(w.b, p).*f;
-  }
+
 
 
   template <int N, int R, int Q>
@@ -648,7 +645,7 @@ class FrequencyKernels final : public detail::BatchKernels<cd> {
     for (size_t p = 0; p < first.size(); ++p) {
       State<N, R, Q>& st = state<N, R, Q>(ws, b, p);
       const Data<N, R, Q>& dt = data<N, R, Q>(b, p);
-      const lanes::CMat<N, R> K = dt.K;  // (local copies: no aliasing with the store)
+      const lanes::CMat<N, R>& K = dt.K;
       const FrequencyBlock& b0 = *blocks_[first[p]];
       const int nl = b0.num_local();
       const V zero_l[NE] = {};
@@ -771,14 +768,15 @@ class FrequencyKernels final : public detail::BatchKernels<cd> {
     V rgw[G] = {}, rgs[G] = {};
     const V tv = lanes::splat(target);
     for (size_t p = 0; p < first.size(); ++p) {
-      // Local copies (plain vector copies): the kernels' products then do not alias the store.
+      // The products write locals only (A, dZ, M), so they do not alias the store they read.
       State<N, R, Q>& st = state<N, R, Q>(ws, b, p);
-      const lanes::CMat<N, R> K = data<N, R, Q>(b, p).K;
+      const lanes::CMat<N, R>& K = data<N, R, Q>(b, p).K;
       const lanes::CMat<N, N> Si = batch::unpacked(st.Sinv), Z = batch::unpacked(st.Z);
-      lanes::CMat<N, N> W = st.W, A, dZ;
+      lanes::CMat<N, N> A, dZ, Wc;
       // (the corrector's W = W' + target S^-1 is not stored: back_steps may run a batch twice)
       if (!predictor)
-        for (int e = 0; e < N * N; ++e) W.a[e] = W.a[e] + tv * Si.a[e];
+        for (int e = 0; e < N * N; ++e) Wc.a[e] = st.W.a[e] + tv * Si.a[e];
+      lanes::CMat<N, N>& W = predictor ? st.W : Wc;
       const FrequencyBlock& b0 = *blocks_[first[p]];
       const bool local = b0.num_local() > 0;
       const V zero_l[NE] = {};
@@ -800,8 +798,7 @@ class FrequencyKernels final : public detail::BatchKernels<cd> {
       if (prepare) {
         lanes::CMat<N, N> M;
         batch::mul(Si, A, M);
-        batch::mul_sub(M, dZ, W);  // W' = W - S^-1 dSa dZa
-        st.W = W;
+        batch::mul_sub(M, dZ, W);  // W' = W - S^-1 dSa dZa (in the store: prepare implies predictor)
         V glw[NE] = {}, gls[NE] = {};
         D::adjoint(W, K, b0.extras_list(), gamma, rgw, glw);
         D::adjoint(Si, K, b0.extras_list(), gamma, rgs, gls);
@@ -929,7 +926,6 @@ class FrequencyKernels final : public detail::BatchKernels<cd> {
                  typename batch::FrequencySchur<N, R, Q>::Acc& acc, std::vector<Eigen::VectorXd>* rg = nullptr) const {
     using S = batch::FrequencySchur<N, R, Q>;
     using St = State<N, R, Q>;
-    using Dt = Data<N, R, Q>;
     constexpr int D2 = S::D2, NE = S::NE, G = S::G;
     acc.set_zero();
     const int count = ls.count;
@@ -939,7 +935,6 @@ class FrequencyKernels final : public detail::BatchKernels<cd> {
     V rgv[G] = {};
     for (size_t p = 0; p < first.size(); ++p) {
       lanes::CMat<N, N> Si, Z;
-      lanes::CMat<N, R> K;
       if (norms) {
         Si.set_zero();
         for (int i = 0; i < N; ++i) Si(i, i) = batch::splat(cd(1));
@@ -948,7 +943,7 @@ class FrequencyKernels final : public detail::BatchKernels<cd> {
         load_herm(Si, ws, w, p, &St::Sinv);
         load_herm(Z, ws, w, p, &St::Z);
       }
-      load_data(K, w, p, &Dt::K);
+      const lanes::CMat<N, R>& K = data<N, R, Q>(w.b, p).K;
       const FrequencyBlock& b0 = *blocks_[first[p]];
       if (b0.num_local() == 0) {
         S::add(Si, Z, K, b0.extras_list(), gamma, acc, nullptr, nullptr);
