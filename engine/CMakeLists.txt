@@ -13,6 +13,7 @@ add_library(engine
   src/codec_csv.cpp
   src/codec_mat.cpp
   src/file_io.cpp
+  src/parallel.cpp
   src/sdp/ipm_core.cpp
   src/sdp/problem.cpp
   src/sdp/sdpa_format.cpp

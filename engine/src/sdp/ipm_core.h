@@ -5,6 +5,8 @@
 
 #include "fdtune/engine/sdp/solver.h"
 
+#include "../parallel.h"
+
 #include <Eigen/Dense>
 
 #include <array>
@@ -27,10 +29,7 @@ void mul_sub(D&& dst, const A& a, const B& b) {
   else dst.noalias() -= a * b;
 }
 
-/// Runs fn(unit, worker) for unit in [0, units) on up to `threads` threads (dynamic assignment;
-/// worker in [0, threads) indexes per-thread scratch). The caller makes each unit write its own
-/// output, so results do not depend on the thread count.
-void parallel_for(int units, int threads, const std::function<void(int, int)>& fn);
+using fdtune::detail::parallel_for;
 
 /// One Hermitian LMI F(u, l) = F0 + Σ_t u_t E_t + Σ_s l_s G_s ⪰ 0 in its group coordinates u
 /// and its own local variables l.

@@ -2,6 +2,7 @@
 #include "fdtune/engine/synthesis/design.h"
 
 #include "parametrization.h"
+#include "../parallel.h"
 
 #include "fdtune/engine/codecs.h"
 #include "fdtune/engine/reduction.h"
@@ -100,11 +101,13 @@ struct Evaluation {
 };
 
 Evaluation evaluate(const Parametrization& par, const VectorXd& x, const std::vector<PointData>& pts, const StageData& st,
-                    const VectorXd& quad) {
-  Evaluation ev;
+                    const VectorXd& quad, int threads) {
   const int nout = par.nout;
-  for (size_t p = 0; p < pts.size(); ++p) {
-    double jp = 0;
+  // Per point in parallel, summed in point order (the same value for any thread count).
+  std::vector<double> jps(pts.size(), 0.0), worst(pts.size(), 0.0);
+  fdtune::detail::parallel_for(static_cast<int>(pts.size()), threads, [&](int pi, int) {
+    const size_t p = static_cast<size_t>(pi);
+    double jp = 0, hinf = 0;
     for (size_t k = 0; k < pts[p].samples.size(); ++k) {
       const Sample& s = pts[p].samples[k];
       const MatrixXcd U = par.factors(x, s.z, pts[p].sigma);
@@ -117,17 +120,24 @@ Evaluation evaluate(const Parametrization& par, const VectorXd& x, const std::ve
         channel_blocks(ob.channel, s.W[o], s.P, st.feedforward ? &(*st.S)[p][k] : nullptr, delay, G11, G12);
         const MatrixXcd T = channel_value(G11, G12, X, Phi);
         if (ob.norm == Norm::H2) jp += quad(static_cast<Eigen::Index>(k)) * T.squaredNorm();
-        else ev.hinf_worst = std::max(ev.hinf_worst, sigma_max(T));
+        else hinf = std::max(hinf, sigma_max(T));
       }
     }
-    ev.objective += jp / static_cast<double>(pts.size());
+    jps[p] = jp;
+    worst[p] = hinf;
+  });
+  Evaluation ev;
+  for (size_t p = 0; p < pts.size(); ++p) {
+    ev.objective += jps[p] / static_cast<double>(pts.size());
+    ev.hinf_worst = std::max(ev.hinf_worst, worst[p]);
   }
   return ev;
 }
 
 /// The convex step around Φc = Φ(x_c) (eq. 25/30), H2 weights scaled by `h2_scale`.
 sdp::FrequencyLmiProblem build_problem(const Parametrization& par, const VectorXd& xc, const std::vector<PointData>& pts,
-                                       const StageData& st, const VectorXd& quad, double h2_scale, bool integral, double hinf_margin) {
+                                       const StageData& st, const VectorXd& quad, double h2_scale, bool integral, double hinf_margin,
+                                       int threads) {
   std::vector<cd> z;
   std::vector<double> sig;
   for (const Sample& s : pts.front().samples) z.push_back(s.z);
@@ -135,7 +145,8 @@ sdp::FrequencyLmiProblem build_problem(const Parametrization& par, const VectorX
   sdp::FrequencyLmiProblem prob = par.skeleton(z, sig);
   const int nout = par.nout, nin = par.nin;
   const double np = static_cast<double>(pts.size());
-  for (size_t p = 0; p < pts.size(); ++p) {
+  fdtune::detail::parallel_for(static_cast<int>(pts.size()), threads, [&](int pi, int) {  // each point its own samples
+    const size_t p = static_cast<size_t>(pi);
     for (size_t k = 0; k < pts[p].samples.size(); ++k) {
       const Sample& s = pts[p].samples[k];
       const MatrixXcd U = par.factors(xc, s.z, pts[p].sigma);
@@ -163,7 +174,7 @@ sdp::FrequencyLmiProblem build_problem(const Parametrization& par, const VectorX
       }
       prob.points[p].samples.push_back(std::move(blocks));
     }
-  }
+  });
   par.equalities(integral, prob.A_eq, prob.b_eq);
   return prob;
 }
@@ -516,7 +527,7 @@ DesignResult design(const FrequencyResponseSet& frf, const DesignSpec& spec, con
   // Feedback iterations (Remark 4).
   StageData fb;
   fb.objectives = &spec.objectives;
-  const Evaluation ev0 = evaluate(par, x, pts, fb, quad);
+  const Evaluation ev0 = evaluate(par, x, pts, fb, quad, spec.threads);
   res.initial_objective = ev0.objective;
   const double h2_scale = ev0.objective > 0 && std::isfinite(ev0.objective) ? 1.0 / ev0.objective : 1.0;
   const int max_steps = options.max_iterations > 0 ? options.max_iterations : spec.max_iterations;
@@ -540,7 +551,7 @@ DesignResult design(const FrequencyResponseSet& frf, const DesignSpec& spec, con
     }
     const auto t0 = Clock::now();
     const VectorXd& xc = best_x.size() ? best_x : x;
-    const sdp::FrequencyLmiProblem prob = build_problem(par, xc, pts, fb, quad, h2_scale, spec.integral_action, spec.grid.hinf_margin);
+    const sdp::FrequencyLmiProblem prob = build_problem(par, xc, pts, fb, quad, h2_scale, spec.integral_action, spec.grid.hinf_margin, spec.threads);
     if (step == 1 && !options.export_sdpa.empty()) {  // atomically (sdp::write_sdpa_file is not)
       std::ostringstream text;
       sdp::write_sdpa(text, sdp::to_sdpa(prob).sdpa, "fdtune design: first feedback convex step");
@@ -561,7 +572,7 @@ DesignResult design(const FrequencyResponseSet& frf, const DesignSpec& spec, con
     if (step == 1) res.first_step_solver_objective = r.objective;
     StepRecord rec = solver_record("feedback", step, r, h2_scale);
     if (step_usable(prob, r, rec)) {
-      const Evaluation ev = evaluate(par, r.x, pts, fb, quad);
+      const Evaluation ev = evaluate(par, r.x, pts, fb, quad, spec.threads);
       rec.objective = ev.objective;
       rec.hinf_worst = ev.hinf_worst;
       rec.time_s = seconds_since(t0);
@@ -640,21 +651,21 @@ DesignResult design(const FrequencyResponseSet& frf, const DesignSpec& spec, con
     VectorXd fb_eq;
     ffpar->equalities(false, fA, fb_eq);
     fx = ffpar->identity_denominator();
-    const Evaluation f0 = evaluate(*ffpar, fx, fpts, ff, quad);
+    const Evaluation f0 = evaluate(*ffpar, fx, fpts, ff, quad, spec.threads);
     const double fscale = f0.objective > 0 && std::isfinite(f0.objective) ? 1.0 / f0.objective : 1.0;
     double fbest = f0.objective;
     bool any = false;
     for (int step = 1; step <= spec.feedforward.iterations; ++step) {
       if (cancelled()) break;
       const auto t0 = Clock::now();
-      const sdp::FrequencyLmiProblem prob = build_problem(*ffpar, fx, fpts, ff, quad, fscale, false, spec.grid.hinf_margin);
+      const sdp::FrequencyLmiProblem prob = build_problem(*ffpar, fx, fpts, ff, quad, fscale, false, spec.grid.hinf_margin, spec.threads);
       sopt.progress = [&](const sdp::IterationInfo& info) { report("feedforward", step, spec.feedforward.iterations, &info, fbest); };
       sdp::WarmStart warm;
       warm.x = fx;
       const sdp::Result r = sdp::solve(prob, sopt, &warm);
       StepRecord rec = solver_record("feedforward", step, r, fscale);
       if (step_usable(prob, r, rec)) {
-        const Evaluation ev = evaluate(*ffpar, r.x, fpts, ff, quad);
+        const Evaluation ev = evaluate(*ffpar, r.x, fpts, ff, quad, spec.threads);
         rec.objective = ev.objective;
         rec.hinf_worst = ev.hinf_worst;
         rec.accepted = !any || ev.objective <= fbest;
