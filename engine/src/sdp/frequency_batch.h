@@ -84,10 +84,6 @@ template <int R, int Cc>
 V& part(CMat<R, Cc>& M, int k) {
   return k & 1 ? M.a[k >> 1].im : M.a[k >> 1].re;
 }
-template <int R, int Cc>
-const V& part(const CMat<R, Cc>& M, int k) {
-  return k & 1 ? M.a[k >> 1].im : M.a[k >> 1].re;
-}
 
 /// M lane l = the column-major complex matrix at src[l].
 template <int R, int Cc>
@@ -95,13 +91,6 @@ void gather(CMat<R, Cc>& M, const cd* const* src) {
   const double* s[kLanes];
   for (int l = 0; l < kLanes; ++l) s[l] = reinterpret_cast<const double*>(src[l]);
   gather_rows(2 * R * Cc, s, [&](int k) -> V& { return part(M, k); });
-}
-/// dst[l] = lane l of M for the lanes l < count.
-template <int R, int Cc>
-void scatter(const CMat<R, Cc>& M, cd* const* dst, int count) {
-  double* d[kLanes];
-  for (int l = 0; l < count; ++l) d[l] = reinterpret_cast<double*>(dst[l]);
-  scatter_rows(2 * R * Cc, d, count, [&](int k) -> const V& { return part(M, k); });
 }
 
 inline C splat(const cd& z) { return {lanes::splat(z.real()), lanes::splat(z.imag())}; }

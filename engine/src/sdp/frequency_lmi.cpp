@@ -472,25 +472,10 @@ class FrequencyKernels final : public detail::BatchKernels<cd> {
   }
   /// ptr(j)[0..n) (sized already) = the lanes' values in[0..n), for the lanes < count.
   template <typename F>
-  void scatter_real(const V* in, int n, int g0, int count, size_t p, F&& ptr) const {
-    scatter_real(in, n, consecutive(g0, count), p, ptr);
-  }
-  template <typename F>
   void scatter_real(const V* in, int n, const LaneSet& ls, size_t p, F&& ptr) const {
     double* dst[kLanes];
     for (int l = 0; l < ls.count; ++l) dst[l] = ptr(lane_block(ls, l, p));
     batch::scatter_rows(n, dst, ls.count, [&](int k) -> const V& { return in[k]; });
-  }
-  /// Lane l's matrix into ptr(j) (sized already) for the lanes < count.
-  template <int R, int Cc, typename F>
-  void scatter_at(const lanes::CMat<R, Cc>& m, int g0, int count, size_t p, F&& ptr) const {
-    scatter_at(m, consecutive(g0, count), p, ptr);
-  }
-  template <int R, int Cc, typename F>
-  void scatter_at(const lanes::CMat<R, Cc>& m, const LaneSet& ls, size_t p, F&& ptr) const {
-    cd* dst[kLanes];
-    for (int l = 0; l < ls.count; ++l) dst[l] = ptr(lane_block(ls, l, p));
-    batch::scatter(m, dst, ls.count);
   }
   /// The lanes' group vectors v[g](0..n) as lanes (n ≤ G).
   template <int G>
