@@ -140,20 +140,30 @@ inline V sqrt(const V& v) {
   return out;
 }
 
-/// P = A B (N×N lanes). Even N: 2×2 output tiles, each loaded A(i, k), B(k, j) used twice
-/// (the sums and their order per entry are those of the plain loop).
-template <int N>
-void mul(const CMat<N, N>& A, const CMat<N, N>& B, CMat<N, N>& P) {
+/// s -= a b (the entry update of mul_sub).
+inline void fms(C& s, const C& a, const C& b) {
+  s.re -= a.re * b.re - a.im * b.im;
+  s.im -= a.re * b.im + a.im * b.re;
+}
+/// P = A B (Sub: P -= A B), N×N lanes. Even N: 2×2 output tiles, each loaded A(i, k), B(k, j)
+/// used twice (the sums and their order per entry are those of the plain loop).
+template <int N, bool Sub>
+void product(const CMat<N, N>& A, const CMat<N, N>& B, CMat<N, N>& P) {
+  auto start = [&](int i, int j) { return Sub ? P(i, j) : lanes::zero(); };
+  auto update = [](C& s, const C& a, const C& b) {
+    if constexpr (Sub) fms(s, a, b);
+    else lanes::fma(s, a, b);
+  };
   if constexpr (N % 2 == 0) {
     for (int j = 0; j < N; j += 2)
       for (int i = 0; i < N; i += 2) {
-        C s00 = lanes::zero(), s10 = lanes::zero(), s01 = lanes::zero(), s11 = lanes::zero();
+        C s00 = start(i, j), s10 = start(i + 1, j), s01 = start(i, j + 1), s11 = start(i + 1, j + 1);
         for (int k = 0; k < N; ++k) {
           const C a0 = A(i, k), a1 = A(i + 1, k), b0 = B(k, j), b1 = B(k, j + 1);
-          lanes::fma(s00, a0, b0);
-          lanes::fma(s10, a1, b0);
-          lanes::fma(s01, a0, b1);
-          lanes::fma(s11, a1, b1);
+          update(s00, a0, b0);
+          update(s10, a1, b0);
+          update(s01, a0, b1);
+          update(s11, a1, b1);
         }
         P(i, j) = s00;
         P(i + 1, j) = s10;
@@ -163,44 +173,21 @@ void mul(const CMat<N, N>& A, const CMat<N, N>& B, CMat<N, N>& P) {
   } else {
     for (int j = 0; j < N; ++j)
       for (int i = 0; i < N; ++i) {
-        C s = lanes::zero();
-        for (int k = 0; k < N; ++k) lanes::fma(s, A(i, k), B(k, j));
+        C s = start(i, j);
+        for (int k = 0; k < N; ++k) update(s, A(i, k), B(k, j));
         P(i, j) = s;
       }
   }
 }
-/// s -= a b (the entry update of mul_sub).
-inline void fms(C& s, const C& a, const C& b) {
-  s.re -= a.re * b.re - a.im * b.im;
-  s.im -= a.re * b.im + a.im * b.re;
+/// P = A B (N×N lanes).
+template <int N>
+void mul(const CMat<N, N>& A, const CMat<N, N>& B, CMat<N, N>& P) {
+  product<N, false>(A, B, P);
 }
-/// D -= A B (N×N lanes; tiles as in mul).
+/// D -= A B (N×N lanes).
 template <int N>
 void mul_sub(const CMat<N, N>& A, const CMat<N, N>& B, CMat<N, N>& D) {
-  if constexpr (N % 2 == 0) {
-    for (int j = 0; j < N; j += 2)
-      for (int i = 0; i < N; i += 2) {
-        C s00 = D(i, j), s10 = D(i + 1, j), s01 = D(i, j + 1), s11 = D(i + 1, j + 1);
-        for (int k = 0; k < N; ++k) {
-          const C a0 = A(i, k), a1 = A(i + 1, k), b0 = B(k, j), b1 = B(k, j + 1);
-          fms(s00, a0, b0);
-          fms(s10, a1, b0);
-          fms(s01, a0, b1);
-          fms(s11, a1, b1);
-        }
-        D(i, j) = s00;
-        D(i + 1, j) = s10;
-        D(i, j + 1) = s01;
-        D(i + 1, j + 1) = s11;
-      }
-  } else {
-    for (int j = 0; j < N; ++j)
-      for (int i = 0; i < N; ++i) {
-        C s = D(i, j);
-        for (int k = 0; k < N; ++k) fms(s, A(i, k), B(k, j));
-        D(i, j) = s;
-      }
-  }
+  product<N, true>(A, B, D);
 }
 
 /// y = (L L^T)^-1 r lane by lane; L lower triangular, column-major n×n (L[i + n j]).
