@@ -1099,6 +1099,7 @@ class FrequencyMap final : public CoordinateMap {
     for (int ui = 0; ui < cl.count; ++ui) {
       const Unit& un = units_[cl.first + ui];
       for (size_t mn = 0; mn < un.Hm.size(); ++mn) {
+        if (un.same_as[mn] != static_cast<int>(mn)) continue;
         const int d = un.weight_col[mn];
         for (int ss = 0; ss < 4; ++ss) {
           const int s = ss / 2, s2 = ss % 2;
@@ -1118,6 +1119,7 @@ class FrequencyMap final : public CoordinateMap {
     for (int ui = 0; ui < cl.count; ++ui) {
       const Unit& un = units_[cl.first + ui];
       for (size_t mn = 0; mn < un.Hm.size(); ++mn) {
+        if (un.same_as[mn] != static_cast<int>(mn)) continue;
         const double* ad = a + hsz * static_cast<size_t>(un.weight_col[mn]);
         for (int ss = 0; ss < 4; ++ss) {
           const int s = ss / 2, s2 = ss % 2;
@@ -1158,7 +1160,8 @@ class FrequencyMap final : public CoordinateMap {
         return;
       }
       const Unit& un = units_[unit];
-      for (size_t mn = 0; mn < un.C.size(); ++mn) un.C[mn].noalias() = un.Hm[mn] * un.Gm;  // (i,i') × (c,c')
+      for (size_t mn = 0; mn < un.C.size(); ++mn)
+        if (un.same_as[mn] == static_cast<int>(mn)) un.C[mn].noalias() = un.Hm[mn] * un.Gm;  // (i,i') × (c,c')
     });
     H = Eigen::MatrixXd::Zero(ntheta_, ntheta_);
     Eigen::MatrixXd D, T;
@@ -1171,8 +1174,9 @@ class FrequencyMap final : public CoordinateMap {
         for (int i = 0; i < r_; ++i) {
           D.setZero(d1, d2);
           for (int mn = 0; mn < static_cast<int>(un.C.size()); ++mn) {
-            const Eigen::Map<const Eigen::MatrixXd, 0, Eigen::InnerStride<>> Cm(
-                un.C[mn].data() + i + r_ * i2, e1, e2, Eigen::InnerStride<>(un.C[mn].rows()));
+            const Eigen::MatrixXd& Cu = un.C[un.same_as[mn]];
+            const Eigen::Map<const Eigen::MatrixXd, 0, Eigen::InnerStride<>> Cm(Cu.data() + i + r_ * i2, e1, e2,
+                                                                              Eigen::InnerStride<>(Cu.rows()));
             T.noalias() = un.Lam1[mn / n2] * Cm;
             D.noalias() += T * un.Lam2[mn % n2].transpose();  // d1 × d2
           }
@@ -1203,6 +1207,10 @@ class FrequencyMap final : public CoordinateMap {
     Eigen::MatrixXd Gm;                     ///< 4K × e1 e2: s(β_kb[c]) s'(β_kb2[c'])
     std::vector<Eigen::MatrixXd> Lam1, Lam2;  ///< d × e lift basis of column b, b2
     std::vector<int> weight_col;            ///< per moment pair (m, n): its column w_pm w'_pn in the class's weights
+    /// Per moment pair: the first pair with the same weight column (its Hm and C are equal: the
+    /// pair (1, 0) repeats (0, 1) when b and b2 share their lift), the pair itself otherwise;
+    /// only those pairs are stored and multiplied.
+    std::vector<int> same_as;
     mutable std::vector<Eigen::MatrixXd> Hm, C;  ///< Hm: r² × 4K moment sums (transposed)
   };
   /// Lift basis of column b over the points: vec(lift_{p,b}) = Σ_m vec(Λ_m) w(p, m).
@@ -1288,7 +1296,12 @@ class FrequencyMap final : public CoordinateMap {
                 }
           un.Hm.resize(n1 * n2);
           un.C.resize(n1 * n2);
-          for (auto& h : un.Hm) h.resize(r_ * r_, 4 * K);  // transposed: contiguous writes
+          for (int mn = 0; mn < n1 * n2; ++mn) {
+            int first = 0;
+            while (un.weight_col[first] != un.weight_col[mn]) ++first;
+            un.same_as.push_back(first);
+            if (first == mn) un.Hm[mn].resize(r_ * r_, 4 * K);  // transposed: contiguous writes
+          }
           units_.push_back(std::move(un));
           ++classes_.back().count;
         }
