@@ -339,15 +339,16 @@ class FrequencyKernels final : public detail::BatchKernels<cd> {
   /// The first group of each batch (the core's batches, CoreProblem::batch_starts).
   std::vector<int> batch_starts() const { return {bstart_.begin(), bstart_.end() - 1}; }
   /// Whether a lane set is one whole batch of the lane store with shape `code` (a fused set must be).
-  bool window_stored(const LaneSet& ls, int code) const {
-    const int b = batch_of_[ls.g[0]];
-    return bstart_[b] == ls.g[0] && bstart_[b + 1] - bstart_[b] == ls.count && shape_[b] == code;
+  bool stored_batch(const LaneSet& ls, int code) const {
+    const int b = whole_batch(ls);
+    return b >= 0 && shape_[b] == code;
   }
   bool stored(int j) const override { return shape_[batch_of_[block_group_[j]]] != 0; }
   void prepare(detail::Workspace<cd>& ws) const override { ws.lanes.reserve(state_size_); }
   void read(const detail::Workspace<cd>& ws, int j, Field f, Eigen::MatrixXcd& out) const override {
-    with_state_matrix(j, f, [&](int n, int b, size_t p, int lane, int, auto&& field, auto N_, auto R_, auto Q_) {
-      const auto& H = field(state<decltype(N_)::value, decltype(R_)::value, decltype(Q_)::value>(ws, b, p));
+    const int n = blocks_[j]->size();
+    with_block_state(ws, j, [&](const auto& st, int lane, int) {
+      const auto& H = field(st, f);
       out.resize(n, n);
       int k = 0;
       for (int c = 0; c < n; ++c) {
@@ -360,8 +361,9 @@ class FrequencyKernels final : public detail::BatchKernels<cd> {
     });
   }
   void write(detail::Workspace<cd>& ws, int j, Field f, const Eigen::MatrixXcd& in) const override {
-    with_state_matrix(j, f, [&](int n, int b, size_t p, int lane, int end, auto&& field, auto N_, auto R_, auto Q_) {
-      auto& H = field(state<decltype(N_)::value, decltype(R_)::value, decltype(Q_)::value>(ws, b, p));
+    const int n = blocks_[j]->size();
+    with_block_state(ws, j, [&](auto& st, int lane, int end) {
+      auto& H = field(st, f);
       int k = 0;  // (the Hermitian part of in)
       for (int c = 0; c < n; ++c) {
         for (int l = lane; l < end; ++l) H.d[c][l] = in(c, c).real();
@@ -376,15 +378,13 @@ class FrequencyKernels final : public detail::BatchKernels<cd> {
     });
   }
   void read_local(const detail::Workspace<cd>& ws, int j, Eigen::VectorXd& l) const override {
-    with_state_matrix(j, Field::S, [&](int, int b, size_t p, int lane, int, auto&&, auto N_, auto R_, auto Q_) {
-      const auto& st = state<decltype(N_)::value, decltype(R_)::value, decltype(Q_)::value>(ws, b, p);
-      l.resize(blocks_[j]->num_local());
+    l.resize(blocks_[j]->num_local());
+    with_block_state(ws, j, [&](const auto& st, int lane, int) {
       for (Eigen::Index s = 0; s < l.size(); ++s) l(s) = st.l[s][lane];
     });
   }
   void write_local(detail::Workspace<cd>& ws, int j, const Eigen::VectorXd& l) const override {
-    with_state_matrix(j, Field::S, [&](int, int b, size_t p, int lane, int end, auto&&, auto N_, auto R_, auto Q_) {
-      auto& st = state<decltype(N_)::value, decltype(R_)::value, decltype(Q_)::value>(ws, b, p);
+    with_block_state(ws, j, [&](auto& st, int lane, int end) {
       for (Eigen::Index s = 0; s < l.size(); ++s)
         for (int ln = lane; ln < end; ++ln) st.l[s][ln] = l(s);
     });
@@ -524,8 +524,8 @@ class FrequencyKernels final : public detail::BatchKernels<cd> {
   const Data<N, R, Q>& data(int b, size_t p) const {
     return reinterpret_cast<const Data<N, R, Q>*>(data_.data() + data_off_[b])[p];
   }
-  /// Lays out the store (offsets per batch) and fills the constant data; padding lanes of the
-  /// last batch repeat the last group (so that they evolve as its copy).
+  /// Lays out the store (offsets per batch) and fills the constant data; a batch's padding lanes
+  /// repeat its last group (so that they evolve as its copy).
   void layout() {
     const int ng = static_cast<int>(groups_.size());
     const int nbatch = static_cast<int>(shape_.size());
@@ -572,50 +572,34 @@ class FrequencyKernels final : public detail::BatchKernels<cd> {
     const int b = batch_of_[g];
     return g == bstart_[b + 1] - 1 ? kLanes : g - bstart_[b] + 1;
   }
-  template <typename Fn>
-  void with_state_matrix(int j, Field f, Fn&& fn) const {
+  /// fn(st, lane, end): block j's state record, its lane, and the end of the lanes a write of
+  /// it covers (lane_end).
+  template <typename WsT, typename Fn>
+  void with_block_state(WsT& ws, int j, Fn&& fn) const {
     const int g = block_group_[j], b = batch_of_[g];
     dispatch_code(shape_[b], [&](auto n, auto r, auto q) {
-      constexpr int N = decltype(n)::value, R = decltype(r)::value, Q = decltype(q)::value;
-      using St = State<N, R, Q>;
-      batch::HMat<N> St::*m = f == Field::S ? &St::S : f == Field::Z ? &St::Z : f == Field::dS ? &St::dS
-                                 : f == Field::dZ ? &St::dZ : &St::F0;
-      fn(N, b, static_cast<size_t>(block_pos_[j]), g - bstart_[b], lane_end(g), [m](auto& st) -> auto& { return st.*m; },
-         std::integral_constant<int, N>{}, std::integral_constant<int, R>{}, std::integral_constant<int, Q>{});
+      fn(state<decltype(n)::value, decltype(r)::value, decltype(q)::value>(ws, b, static_cast<size_t>(block_pos_[j])),
+         g - bstart_[b], lane_end(g));
     });
   }
-  // ---- lane sets: the fused pass's batches ---------------------------------------------------
-  /// A lane set that is one whole batch b of the store (window_stored): its lanes past count are
-  /// the batch's padding lanes, copies of its last group, and are written back as such.
-  struct Win {
-    int g, b, count;
-  };
-  Win window(const LaneSet& ls) const { return {ls.g[0], batch_of_[ls.g[0]], ls.count}; }
-  template <int N, int R, int Q, typename T>
-  void load_state(T& out, detail::Workspace<cd>& ws, const Win& w, size_t p, T State<N, R, Q>::*f) const {
-    out = state<N, R, Q>(ws, w.b, p).*f;
+  /// The record's matrix for a Field.
+  template <typename St>
+  static auto& field(St& st, Field f) {
+    switch (f) {
+      case Field::S: return st.S;
+      case Field::Z: return st.Z;
+      case Field::dS: return st.dS;
+      case Field::dZ: return st.dZ;
+      case Field::F0: break;
+    }
+    return st.F0;
   }
-  template <int N, int R, int Q, typename T, size_t K>
-  void load_state(T (&out)[K], detail::Workspace<cd>& ws, const Win& w, size_t p, T (State<N, R, Q>::*f)[K]) const {
-    std::memcpy(static_cast<void*>(out), state<N, R, Q>(ws, w.b, p).*f, sizeof out);
+  /// The batch a lane set is, whole (the fused pass's sets are: its lanes past count are the
+  /// batch's padding lanes, copies of its last group, written back as such); -1 if it is not.
+  int whole_batch(const LaneSet& ls) const {
+    const int b = batch_of_[ls.g[0]];
+    return bstart_[b] == ls.g[0] && bstart_[b + 1] - bstart_[b] == ls.count ? b : -1;
   }
-  template <int N, int R, int Q, typename T>
-  void store_state(const T& in, detail::Workspace<cd>& ws, const Win& w, size_t p, T State<N, R, Q>::*f) const {
-    state<N, R, Q>(ws, w.b, p).*f = in;
-  }
-  template <int N, int R, int Q, typename T, size_t K>
-  void store_state(const T (&in)[K], detail::Workspace<cd>& ws, const Win& w, size_t p, T (State<N, R, Q>::*f)[K]) const {
-    std::memcpy(static_cast<void*>(state<N, R, Q>(ws, w.b, p).*f), in, sizeof in);
-  }
-  template <int N, int R, int Q>
-  void load_herm(lanes::CMat<N, N>& out, detail::Workspace<cd>& ws, const Win& w, size_t p,
-                 batch::HMat<N> State<N, R, Q>::*f) const {
-    batch::HMat<N> h;
-    load_state(h, ws, w, p, f);
-    batch::unpack(h, out);
-  }
-
-
 
   template <int N, int R, int Q>
   void residual_t(detail::Workspace<cd>& ws, int g0, int count, const double* step, std::vector<char>& ok) const {
@@ -710,17 +694,10 @@ class FrequencyKernels final : public detail::BatchKernels<cd> {
       return;
     }
     V rgv[G] = {};
-    const LaneSet ls = consecutive(g0, count);
-    const Win w = window(ls);
     for (size_t p = 0; p < first.size(); ++p) {
-      const State<N, R, Q>& st = state<N, R, Q>(ws, b, p);
-      const Data<N, R, Q>& dt = data<N, R, Q>(b, p);
+      State<N, R, Q>& st = state<N, R, Q>(ws, b, p);
       const lanes::CMat<N, N> Si = batch::unpacked(st.Sinv), Z = batch::unpacked(st.Z);
-      if (blocks_[first[p]]->num_local() == 0) {
-        predictor_rhs<N, R, Q>(ws, w, p, Si, Z, dt.K, nullptr, nullptr, rgv);
-        continue;
-      }
-      predictor_rhs<N, R, Q>(ws, w, p, Si, Z, dt.K, st.HllL, st.Hul, rgv);
+      predictor_rhs<N, R, Q>(st, *blocks_[first[p]], Si, Z, data<N, R, Q>(b, p).K, rgv);
     }
     scatter_groups(rgv, rg, gdim, g0, count);
   }
@@ -880,28 +857,24 @@ class FrequencyKernels final : public detail::BatchKernels<cd> {
         for (int r = 0; r < c; ++r) H(r, c) = H(c, r);
     }
   }
-  /// The predictor's first half for the window's blocks at position p: W = -Z - S^-1 Rp Z, gl,
-  /// rl = gl - rdl into the blocks; rgv += 𝒜*(W) - H_ul H_ll^-1 rl (L, Hul: the position's
-  /// elimination; null without local variables).
+  /// The predictor's first half for a batch position's blocks (st; b0 its first lane's block):
+  /// W = -Z - S^-1 Rp Z, gl, rl = gl - rdl into st; rgv += 𝒜*(W) - H_ul H_ll^-1 rl (with the
+  /// position's elimination st.HllL, st.Hul when it has local variables).
   template <int N, int R, int Q>
-  void predictor_rhs(detail::Workspace<cd>& ws, const Win& w, size_t p, const lanes::CMat<N, N>& Si,
-                     const lanes::CMat<N, N>& Z, const lanes::CMat<N, R>& K, const V* L, const V* Hul, V* rgv) const {
+  static void predictor_rhs(State<N, R, Q>& st, const FrequencyBlock& b0, const lanes::CMat<N, N>& Si,
+                            const lanes::CMat<N, N>& Z, const lanes::CMat<N, R>& K, V* rgv) {
     using D = batch::FrequencyDirection<N, R, Q>;
-    using St = State<N, R, Q>;
     constexpr int D2 = D::D2, NE = D::NE;
-    const FrequencyBlock& b0 = *blocks_[groups_[w.g][p]];
-    lanes::CMat<N, N> Rp, W;
-    load_herm(Rp, ws, w, p, &St::Rp);
-    V gl[NE] = {};
+    const lanes::CMat<N, N> Rp = batch::unpacked(st.Rp);
+    lanes::CMat<N, N> W;
+    V gl[NE] = {}, rl[NE];
     D::rhs_predictor(Si, Z, Rp, K, b0.extras_list(), b0.gamma(), W, rgv, gl);
-    store_state(W, ws, w, p, &St::W);
+    st.W = W;
     if (b0.num_local() == 0) return;
-    V rdl[NE], rl[NE];
-    load_state(rdl, ws, w, p, &St::rdl);
-    for (int s = 0; s < NE; ++s) rl[s] = gl[s] - rdl[s];
-    batch::subtract_local<D2, NE>(L, Hul, rl, rgv);
-    store_state(gl, ws, w, p, &St::gl);
-    store_state(rl, ws, w, p, &St::rl);
+    for (int s = 0; s < NE; ++s) rl[s] = gl[s] - st.rdl[s];
+    batch::subtract_local<D2, NE>(st.HllL, st.Hul, rl, rgv);
+    std::memcpy(static_cast<void*>(st.gl), gl, sizeof gl);
+    std::memcpy(static_cast<void*>(st.rl), rl, sizeof rl);
   }
   /// acc = the lanes' group Schur matrices (lower triangle; with the local elimination unless
   /// norms) and each block's Hul and HllL (norms: Hll at S^-1 = Z = I, into ws.blocks).
@@ -910,31 +883,31 @@ class FrequencyKernels final : public detail::BatchKernels<cd> {
   void schur_acc(detail::Workspace<cd>& ws, const LaneSet& ls, std::vector<char>& ok, bool norms,
                  typename batch::FrequencySchur<N, R, Q>::Acc& acc, std::vector<Eigen::VectorXd>* rg = nullptr) const {
     using S = batch::FrequencySchur<N, R, Q>;
-    using St = State<N, R, Q>;
     constexpr int D2 = S::D2, NE = S::NE, G = S::G;
     acc.set_zero();
     const int count = ls.count;
-    const Win w = window(ls);
+    const int b = whole_batch(ls);  // (the core's batches and plan_fused's sets are whole batches)
     const std::vector<int>& first = groups_[ls.g[0]];
     const bool gamma = blocks_[first[0]]->gamma();
     V rgv[G] = {};
     for (size_t p = 0; p < first.size(); ++p) {
+      State<N, R, Q>& st = state<N, R, Q>(ws, b, p);
       lanes::CMat<N, N> Si, Z;
       if (norms) {
         Si.set_zero();
         for (int i = 0; i < N; ++i) Si(i, i) = batch::splat(cd(1));
         Z = Si;
       } else {
-        load_herm(Si, ws, w, p, &St::Sinv);
-        load_herm(Z, ws, w, p, &St::Z);
+        batch::unpack(st.Sinv, Si);
+        batch::unpack(st.Z, Z);
       }
-      const lanes::CMat<N, R>& K = data<N, R, Q>(w.b, p).K;
+      const lanes::CMat<N, R>& K = data<N, R, Q>(b, p).K;
       const FrequencyBlock& b0 = *blocks_[first[p]];
       if (b0.num_local() == 0) {
         S::add(Si, Z, K, b0.extras_list(), gamma, acc, nullptr, nullptr);
         if (norms)  // (a reused workspace may hold another problem's)
           for (int l = 0; l < count; ++l) ws.blocks[lane_block(ls, l, p)].Hll.resize(0, 0);
-        if (rg) predictor_rhs<N, R, Q>(ws, w, p, Si, Z, K, nullptr, nullptr, rgv);
+        if (rg) predictor_rhs<N, R, Q>(st, b0, Si, Z, K, rgv);
         continue;
       }
       lanes::RMat<D2, NE> cross;
@@ -951,9 +924,9 @@ class FrequencyKernels final : public detail::BatchKernels<cd> {
       S::eliminate(Hll, cross, Y, acc, okl);
       for (int l = 0; l < count; ++l)
         if (!okl[l]) ok[lane_block(ls, l, p)] = 0;
-      store_state(cross.a, ws, w, p, &St::Hul);
-      store_state(Hll.a, ws, w, p, &St::HllL);
-      if (rg) predictor_rhs<N, R, Q>(ws, w, p, Si, Z, K, Hll.a, cross.a, rgv);
+      std::memcpy(static_cast<void*>(st.Hul), cross.a, sizeof st.Hul);
+      std::memcpy(static_cast<void*>(st.HllL), Hll.a, sizeof st.HllL);
+      if (rg) predictor_rhs<N, R, Q>(st, b0, Si, Z, K, rgv);
     }
     if (rg) scatter_groups(rgv, *rg, D2 + (gamma ? 1 : 0), ls.g[0], count);
   }
@@ -1418,7 +1391,7 @@ void plan_fused(Built& B) {
       for (int pt : map.chunk_points(c)) fb.sets.push_back(FrequencyKernels::consecutive(map.first_group(pt) + k0, count));
       fb.code = kern.shape_of(fb.sets);
       bool stored = fb.code != 0;
-      for (const FrequencyKernels::LaneSet& ls : fb.sets) stored = stored && kern.window_stored(ls, fb.code);
+      for (const FrequencyKernels::LaneSet& ls : fb.sets) stored = stored && kern.stored_batch(ls, fb.code);
       if (!stored) {
         B.fused.clear();
         return;

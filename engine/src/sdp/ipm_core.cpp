@@ -16,12 +16,10 @@
 #include <complex>
 #include <cstdint>
 #include <cstdlib>
-#include <cstring>
 #include <limits>
 #include <new>
 #include <stdexcept>
 #include <string>
-#include <thread>
 #include <type_traits>
 
 namespace fdtune::sdp {
@@ -68,13 +66,12 @@ void LaneBuffer::reserve(std::size_t n) {
   capacity_ = n;
 #ifdef MADV_HUGEPAGE
   // Transparent huge pages where the system offers them on request: at the paper's size the
-  // store is ~120 MB, 30 000 page faults of 4 KB (each ~10 µs in a VM) against ~60 of 2 MB.
+  // store is ~95 MB, ~23 000 page faults of 4 KB (each ~10 µs in a VM) against ~50 of 2 MB.
   const std::uintptr_t page = std::uintptr_t(2) << 20;
   const std::uintptr_t lo = (addr + page - 1) & ~(page - 1), hi = (addr + bytes) & ~(page - 1);
   if (hi > lo) madvise(reinterpret_cast<void*>(lo), hi - lo, MADV_HUGEPAGE);
 #endif
 }
-
 
 namespace {
 
@@ -329,8 +326,9 @@ Result run_ipm(const CoreProblem<Scalar>& prob, const Options& opt, const WarmSt
     total_n += prob.blocks[j]->size();
     max_n = std::max<double>(max_n, prob.blocks[j]->size());
   }
-  // In parallel, without the cancellation poll (every block must be sized): at the paper's size
-  // this is ~200 MB touched for the first time, and page faults cost ~10 µs each in a VM.
+  // In parallel, without the cancellation poll (every block must be sized): the per-block
+  // matrices of blocks outside the lane store, and the store's first touch (page faults cost
+  // ~10 µs each in a VM).
   parallel_for(units, threads, [&](int unit, int) {
     const auto [begin, end] = unit_groups(unit);
     for (int g = begin; g < end; ++g) {
