@@ -1,7 +1,8 @@
 // Benchmarks of the structured interior-point solver (issue 4). Prints Markdown tables for
 // BENCHMARKS.md. Usage: bench_sdp [paper|paper1|paper2] [side] [scaling] [sdpa] [sdpa_sizes] [profile]
 // (default: paper side scaling; paper1/paper2 run the paper-size step with 1 or 2 threads only;
-// profile: a short paper-size run for perf, per-iteration time printed; POINTS, FREQS change its size;
+// profile: a short paper-size run for perf, per-iteration time printed; POINTS, FREQS change its size,
+// NO_CORRECTION=1 turns the centrality correction off;
 // sdpa_sizes: sdpa on the lifted export of 15 points x 20 and x 100 frequencies)
 #include "fdtune/engine/sdp/frequency_lmi.h"
 #include "fdtune/engine/sdp/sdpa_format.h"
@@ -51,8 +52,9 @@ struct Run {
 };
 
 Run timed_solve(const FrequencyLmiProblem& p, int threads, int max_iterations = 100, bool batched = true,
-               Workspace* storage = nullptr) {
+               Workspace* storage = nullptr, bool correction = true) {
   Options o;
+  o.centrality_correction = correction;
   o.threads = threads;
   o.max_iterations = max_iterations;
   o.batched = batched;
@@ -91,11 +93,12 @@ void paper(const std::vector<int>& thread_counts) {
   std::printf("Kernels: `batched` = SIMD across samples (the default), `per block` = the block-by-block\n"
               "reference path (the baseline: session 4's kernels). Storage: `fresh` = allocated by this solve,\n"
               "`reused` = a Workspace kept from the previous solve (as a design's steps do).\n\n");
-  std::printf("| threads | kernels | storage | status | iterations | wall time (s) | time / iteration (ms) | Newton assembly+solve / it (ms) | objective | peak RSS (MB) |\n");
+  std::printf("`no correction`: Options::centrality_correction = false (the solver before session 10).\n\n");
+  std::printf("| threads | kernels | storage | status | iterations (corrections) | wall time (s) | time / iteration (ms) | Newton assembly+solve / it (ms) | objective | peak RSS (MB) |\n");
   std::printf("|---|---|---|---|---|---|---|---|---|---|\n");
   auto row = [&](int threads, const char* kernels, const char* storage, const Run& run) {
-    std::printf("| %d | %s | %s | %s | %d | %.3f | %.1f | %.1f | %.10g | %.0f |\n", threads, kernels, storage,
-                to_string(run.r.status).c_str(), run.r.iterations, run.wall, 1e3 * run.wall / std::max(1, run.r.iterations),
+    std::printf("| %d | %s | %s | %s | %d (%d) | %.3f | %.1f | %.1f | %.10g | %.0f |\n", threads, kernels, storage,
+                to_string(run.r.status).c_str(), run.r.iterations, run.r.corrections, run.wall, 1e3 * run.wall / std::max(1, run.r.iterations),
                 1e3 * run.r.newton_time_s / std::max(1, run.r.iterations), run.r.objective, peak_rss_mb());
     std::fflush(stdout);
   };
@@ -104,6 +107,7 @@ void paper(const std::vector<int>& thread_counts) {
     Workspace storage;
     row(threads, "batched", "fresh", timed_solve(inst.problem, threads, 100, true, &storage));
     row(threads, "batched", "reused", timed_solve(inst.problem, threads, 100, true, &storage));
+    row(threads, "batched, no correction", "reused", timed_solve(inst.problem, threads, 100, true, &storage, false));
   }
   std::printf("\n");
 }
@@ -237,6 +241,7 @@ int main(int argc, char** argv) {
     o.threads = threads;
     o.max_iterations = std::getenv("ITERS") ? std::atoi(std::getenv("ITERS")) : 12;
     if (std::getenv("STEP_FRACTION")) o.step_fraction = std::atof(std::getenv("STEP_FRACTION"));
+    if (std::getenv("NO_CORRECTION")) o.centrality_correction = false;
     std::vector<double> at;
     o.progress = [&](const IterationInfo& info) {
       at.push_back(info.elapsed_s);

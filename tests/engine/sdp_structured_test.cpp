@@ -234,21 +234,102 @@ TEST(SdpStructured, CongruenceScaledBlocksHaveTheSameOptimumAndFeasibleSet) {
   EXPECT_GE(worst, -1e-8);
 }
 
+// The next design iteration: a slightly different specification, started from this solution.
+// An interior-point warm start from a final (boundary) iterate is erratic instance by instance
+// (here 18-26 iterations against 25-29 cold), so the claim is over three nearby problems.
 TEST(SdpStructured, WarmStartFromPreviousSolutionNeedsFewerIterations) {
   SyntheticOptions o = opts(3, 2, 30, 3, true, true, true, true, 55);
   const SyntheticInstance inst = make_synthetic_instance(o);
   const Result cold = solve(inst.problem);
   ASSERT_EQ(cold.status, Status::Optimal) << cold.message;
-  // The next design iteration: a slightly different specification, started from this solution.
+  int sum_cold = 0, sum_warm = 0;
+  for (double gain : {1.02, 1.05, 1.10}) {
+    o.hinf_gain = gain;
+    const SyntheticInstance next = make_synthetic_instance(o);
+    const Result next_cold = solve(next.problem);
+    WarmStart w{cold.x, cold.local, cold.Z};
+    const Result next_warm = solve(next.problem, {}, &w);
+    ASSERT_EQ(next_cold.status, Status::Optimal) << next_cold.message;
+    ASSERT_EQ(next_warm.status, Status::Optimal) << next_warm.message;
+    std::printf("H-inf gain %.2f: cold %d iterations, warm %d\n", gain, next_cold.iterations, next_warm.iterations);
+    EXPECT_LE(std::abs(next_warm.objective - next_cold.objective), 1e-6 * std::max(1.0, std::abs(next_cold.objective)))
+        << "warm " << next_warm.objective << " cold " << next_cold.objective;
+    sum_cold += next_cold.iterations;
+    sum_warm += next_warm.iterations;
+  }
+  EXPECT_LT(sum_warm, sum_cold);
+}
+
+// The centrality correction changes the path, not the problem: with and without it the same
+// optimum, every block satisfied; and it must actually run on some of these instances.
+TEST(SdpStructured, CentralityCorrectionKeepsTheOptimumAndSatisfiesEveryBlock) {
+  std::vector<Case> cases = feasible_cases();
+  cases.push_back({"mimo_mixed_40", opts(3, 3, 40, 3, true, true, true, true, 77)});
+  cases.push_back({"mimo_mixed_scaled", opts(3, 3, 40, 3, true, true, true, true, 91)});
+  cases.back().options.scale_blocks = true;
+  int corrections = 0;
+  for (const Case& c : cases) {
+    SCOPED_TRACE(c.name);
+    SyntheticInstance inst = make_synthetic_instance(c.options);
+    if (!c.options.h2) inst.problem.minimize_gamma = true;
+    Options on, off;
+    off.centrality_correction = false;
+    const Result a = solve(inst.problem, on), b = solve(inst.problem, off);
+    ASSERT_EQ(a.status, Status::Optimal) << a.message;
+    ASSERT_EQ(b.status, Status::Optimal) << b.message;
+    std::printf("%-20s with correction %2d iterations (%d corrections), without %2d; optima %.12g %.12g\n", c.name.c_str(),
+                a.iterations, a.corrections, b.iterations, a.objective, b.objective);
+    EXPECT_LE(std::abs(a.objective - b.objective), 1e-6 * std::max(1.0, std::abs(b.objective)))
+        << "with " << a.objective << " without " << b.objective;
+    const std::vector<double> eig = scaled_min_eigenvalues(inst.problem, a);
+    EXPECT_GE(*std::min_element(eig.begin(), eig.end()), -1e-8) << "worst scaled min eigenvalue";
+    EXPECT_EQ(b.corrections, 0);
+    corrections += a.corrections;
+  }
+  EXPECT_GT(corrections, 0) << "no instance needed a correction: the test exercises nothing";
+}
+
+// The snapshot is an earlier iterate (relative gap and residuals ≤ snapshot_gap), returned in the
+// result's layout, and a warm start for a nearby problem that reaches that problem's optimum.
+TEST(SdpStructured, SnapshotIsAnEarlierIterateAndAWarmStartForTheNextProblem) {
+  SyntheticOptions o = opts(3, 2, 30, 3, true, true, true, true, 55);
+  const SyntheticInstance inst = make_synthetic_instance(o);
+  Options so;
+  so.snapshot_gap = 1e-1;
+  std::vector<IterationInfo> infos;
+  so.progress = [&](const IterationInfo& info) { infos.push_back(info); };
+  const Result r = solve(inst.problem, so);
+  ASSERT_EQ(r.status, Status::Optimal) << r.message;
+  ASSERT_EQ(r.snapshot.x.size(), r.x.size());
+  ASSERT_EQ(r.snapshot.local.size(), r.local.size());
+  ASSERT_EQ(r.snapshot.Z.size(), r.Z.size());
+  EXPECT_GT((r.snapshot.x - r.x).norm(), 1e-6 * (1 + r.x.norm())) << "the snapshot is the final iterate";
+  // the first reported iterate within the threshold
+  const auto first = std::find_if(infos.begin(), infos.end(), [](const IterationInfo& i) {
+    return std::max({i.gap, i.primal_residual, i.dual_residual}) <= 1e-1;
+  });
+  ASSERT_NE(first, infos.end());
+  std::printf("snapshot at iteration %d of %d (gap %.3g)\n", first->iteration, r.iterations, first->gap);
+  Options off;
+  const Result plain = solve(inst.problem, off);
+  EXPECT_TRUE(plain.snapshot.x.size() == 0) << "snapshot without snapshot_gap";
+
   o.hinf_gain = 1.05;
   const SyntheticInstance next = make_synthetic_instance(o);
   const Result next_cold = solve(next.problem);
-  WarmStart w{cold.x, cold.local, cold.Z};
+  WarmStart w{r.snapshot.x, r.snapshot.local, {}};
   const Result next_warm = solve(next.problem, {}, &w);
   ASSERT_EQ(next_cold.status, Status::Optimal) << next_cold.message;
   ASSERT_EQ(next_warm.status, Status::Optimal) << next_warm.message;
-  EXPECT_LT(next_warm.iterations, next_cold.iterations);
-  EXPECT_LE(std::abs(next_warm.objective - next_cold.objective), 1e-6 * std::max(1.0, std::abs(next_cold.objective)));
+  std::printf("next problem: cold %d iterations, from the snapshot %d\n", next_cold.iterations, next_warm.iterations);
+  EXPECT_LE(std::abs(next_warm.objective - next_cold.objective), 1e-6 * std::max(1.0, std::abs(next_cold.objective)))
+      << "from the snapshot " << next_warm.objective << " cold " << next_cold.objective;
+
+  // generic mode: the snapshot in the SDPA variables' layout
+  const SdpaExport ex = to_sdpa(make_synthetic_instance(opts(3, 2, 8, 2, true, true, true, true, 99)).problem);
+  const Result g = solve(ex.sdpa, so);
+  ASSERT_EQ(g.status, Status::Optimal) << g.message;
+  EXPECT_EQ(g.snapshot.x.size(), g.x.size());
 }
 
 TEST(SdpStructured, CancellationAndIterationLimitAreReported) {

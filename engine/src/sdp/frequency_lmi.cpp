@@ -377,6 +377,42 @@ class FrequencyKernels final : public detail::BatchKernels<cd> {
       }
     });
   }
+  void correct(detail::Workspace<cd>& ws, int j, const Eigen::MatrixXcd& Wc, Eigen::VectorXd& rgc) const override {
+    const int g = block_group_[j], b = batch_of_[g];
+    dispatch_code(shape_[b], [&](auto n, auto r, auto q) {
+      correct_t<decltype(n)::value, decltype(r)::value, decltype(q)::value>(ws, j, Wc, rgc);
+    });
+  }
+  template <int N, int R, int Q>
+  void correct_t(detail::Workspace<cd>& ws, int j, const Eigen::MatrixXcd& Wc, Eigen::VectorXd& rgc) const {
+    using D = batch::FrequencyDirection<N, R, Q>;
+    constexpr int D2 = D::D2, NE = D::NE, G = D::G;
+    const int g = block_group_[j], b = batch_of_[g];
+    const int lane = g - bstart_[b], end = lane_end(g);
+    State<N, R, Q>& st = state<N, R, Q>(ws, b, static_cast<size_t>(block_pos_[j]));
+    const FrequencyBlock& b0 = *blocks_[j];
+    const bool gamma = b0.gamma();
+    lanes::CMat<N, N> W;
+    W.set_zero();
+    for (int c = 0; c < N; ++c)
+      for (int r = 0; r < N; ++r)
+        for (int l = lane; l < end; ++l) {
+          W(r, c).re[l] = Wc(r, c).real();
+          W(r, c).im[l] = Wc(r, c).imag();
+          st.W(r, c).re[l] += Wc(r, c).real();
+          st.W(r, c).im[l] += Wc(r, c).imag();
+        }
+    V rgv[G] = {}, gl[NE] = {};
+    D::adjoint(W, data<N, R, Q>(b, static_cast<size_t>(block_pos_[j])).K, b0.extras_list(), gamma, rgv, gl);
+    if (b0.num_local() > 0) {
+      batch::subtract_local<D2, NE>(st.HllL, st.Hul, gl, rgv);
+      for (int s2 = 0; s2 < NE; ++s2)
+        for (int l = lane; l < end; ++l) st.rl[s2][l] += gl[s2][l];
+    }
+    const int gdim = D2 + (gamma ? 1 : 0);
+    rgc.resize(gdim);
+    for (int t = 0; t < gdim; ++t) rgc(t) = rgv[t][lane];
+  }
   void read_local(const detail::Workspace<cd>& ws, int j, Eigen::VectorXd& l) const override {
     l.resize(blocks_[j]->num_local());
     with_block_state(ws, j, [&](const auto& st, int lane, int) {
@@ -417,6 +453,7 @@ class FrequencyKernels final : public detail::BatchKernels<cd> {
     if (test) {
       test->failing_p->clear();
       test->failing_d->clear();
+      if (test->below) test->below->clear();
     }
     return dispatch(g0, [&](auto n, auto r, auto q) {
       back_t<decltype(n)::value, decltype(r)::value, decltype(q)::value>(ws, du, g0, count, predictor, target, test);
@@ -712,13 +749,15 @@ class FrequencyKernels final : public detail::BatchKernels<cd> {
     const int b = batch_of_[g0];
     V duv[G] = {};
     gather_groups(duv, du, gdim, g0, count);
-    thread_local std::vector<std::vector<int>> fail_p, fail_d;  // per position
+    thread_local std::vector<std::vector<int>> fail_p, fail_d, below;  // per position
     if (test) {
       fail_p.resize(first.size());
       fail_d.resize(first.size());
+      below.resize(first.size());
       for (size_t p = 0; p < first.size(); ++p) {
         fail_p[p].clear();
         fail_d[p].clear();
+        below[p].clear();
       }
     }
     // The predictor's pass with the step test (not back_steps' first batch) also prepares the
@@ -783,8 +822,23 @@ class FrequencyKernels final : public detail::BatchKernels<cd> {
         bool okp[kLanes], okd[kLanes];
         std::fill(okp, okp + kLanes, true);
         std::fill(okd, okd + kLanes, true);
-        batch::definite(S, A, test->alpha_p, okp);
-        batch::definite(Z, dZ, test->alpha_d, okd);
+        bool all = false;  // every lane definite at aspire, hence at the (smaller) alphas
+        if (test->below) {
+          batch::definite(S, A, test->aspire_p, okp);
+          batch::definite(Z, dZ, test->aspire_d, okd);
+          all = true;
+          for (int l = 0; l < count; ++l)
+            if (!okp[l] || !okd[l]) {
+              below[p].push_back(lane_block(g0, count, l, p));
+              all = false;
+            }
+          std::fill(okp, okp + kLanes, true);
+          std::fill(okd, okd + kLanes, true);
+        }
+        if (!all) {
+          batch::definite(S, A, test->alpha_p, okp);
+          batch::definite(Z, dZ, test->alpha_d, okd);
+        }
         for (int l = 0; l < count; ++l) {
           if (!okp[l]) fail_p[p].push_back(lane_block(g0, count, l, p));
           if (!okd[l]) fail_d[p].push_back(lane_block(g0, count, l, p));
@@ -799,6 +853,7 @@ class FrequencyKernels final : public detail::BatchKernels<cd> {
       for (size_t p = 0; p < first.size(); ++p) {
         test->failing_p->insert(test->failing_p->end(), fail_p[p].begin(), fail_p[p].end());
         test->failing_d->insert(test->failing_d->end(), fail_d[p].begin(), fail_d[p].end());
+        if (test->below) test->below->insert(test->below->end(), below[p].begin(), below[p].end());
       }
   }
   /// n·100 + r·10 + q if the batch's blocks all have one of the compiled shapes and every group
@@ -1584,6 +1639,7 @@ Result solve(const FrequencyLmiProblem& p, const Options& options, const WarmSta
   detail::Workspace<cd> own;
   Result r = detail::run_ipm(B.core, options, wp, options.workspace ? options.workspace->structured() : own);
   r.x = B.xp + B.N * r.x;
+  if (r.snapshot.x.size() > 0) r.snapshot.x = B.xp + B.N * r.snapshot.x;
   if (r.status == Status::Infeasible && !p.minimize_gamma) {
     FrequencyLmiProblem g = p;
     g.minimize_gamma = true;

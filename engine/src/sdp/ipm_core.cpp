@@ -228,6 +228,13 @@ void solve_hll(const PB& b, M& y) {
   b.HllL.transpose().template triangularView<Eigen::Upper>().solveInPlace(y);
 }
 
+// Centrality correction: when the shorter step is below kCorrectBelow, aspire to kCorrectBy
+// more and move the trial point's complementarity eigenvalues into [kCorrectMin, kCorrectMax]
+// times the target.
+// Not when more than max(kCorrectFew, blocks / kCorrectShare) blocks fall short: the step is then
+// short everywhere, not held back by a few blocks.
+constexpr double kCorrectBelow = 0.8, kCorrectBy = 0.2, kCorrectMin = 0.1, kCorrectMax = 10.0;
+constexpr int kCorrectFew = 64, kCorrectShare = 20;
 constexpr int kStallWindow = 5;  // iterations without progress before a run counts as stalled
 constexpr int kUnitBatches = 2;  // batches per work unit (fixed: determinism does not depend on threads)
 
@@ -488,6 +495,23 @@ Result run_ipm(const CoreProblem<Scalar>& prob, const Options& opt, const WarmSt
       b.Z += step[1] * b.dZ;
     }
   };
+  // The current iterate (x, l, Z) copied out of the workspace.
+  auto capture = [&](Eigen::VectorXd& x, std::vector<Eigen::VectorXd>& local, std::vector<Eigen::MatrixXcd>& Zs) {
+    x = ws.x;
+    local.resize(nb);
+    Zs.resize(nb);
+    for (int j = 0; j < nb; ++j) {
+      if (in_lanes[j]) {
+        Mat<Scalar> Z;
+        kern->read_local(ws, j, local[j]);
+        kern->read(ws, j, BlockField::Z, Z);
+        Zs[j] = Z.template cast<std::complex<double>>();
+        continue;
+      }
+      local[j] = ws.blocks[j].l;
+      Zs[j] = ws.blocks[j].Z.template cast<std::complex<double>>();
+    }
+  };
   for (;; ++it) {
     if (!poll()) {
       res.status = Status::Cancelled;
@@ -602,6 +626,8 @@ Result run_ipm(const CoreProblem<Scalar>& prob, const Options& opt, const WarmSt
       res.status = Status::IterationLimit;
       break;
     }
+    if (opt.snapshot_gap > 0 && res.snapshot.x.size() == 0 && std::max({gap, pres, dres}) <= opt.snapshot_gap)
+      capture(res.snapshot.x, res.snapshot.local, res.snapshot.Z);
     // Stall: in kStallWindow iterations none of the gap, the residuals still above their
     // tolerance and μ improved by 10 % on its best value (e.g. a dual step collapsed to ~1e-16
     // while the primal takes full but empty steps). Stop instead of running to the limit.
@@ -740,7 +766,8 @@ Result run_ipm(const CoreProblem<Scalar>& prob, const Options& opt, const WarmSt
     // the exact step of the block that limited the previous call (it usually limits again; its
     // batch's direction is formed first), so few blocks fail; the minimum is the exact value of
     // the limiting block, and the units (fixed) and their start do not depend on the thread count.
-    auto back_steps = [&](bool predictor, double target, double cap, double& alpha_p, double& alpha_d) {
+    auto back_steps = [&](bool predictor, double target, double cap, double& alpha_p, double& alpha_d,
+                          std::vector<int>* below = nullptr) {
       auto limit = [&](int j, bool dual, double& a) {  // the exact step of block j if it fails the test at a
         const auto& b = ws.blocks[j];
         thread_local Mat<Scalar> tA, tD;
@@ -779,25 +806,41 @@ Result run_ipm(const CoreProblem<Scalar>& prob, const Options& opt, const WarmSt
       if (limiting_d >= 0) limit(limiting_d, true, start_d);
       std::vector<double> sp(units, start_p), sd(units, start_d);
       std::vector<int> jp(units, limiting_p), jd(units, limiting_d);
+      std::vector<std::vector<int>> below_u(below ? units : 0);
+      // Correction candidates: the blocks that fail at the starting steps plus kCorrectBy /
+      // step_fraction, which bound correct's aspired steps from above (the same levels for every
+      // unit and either path, so the same candidates).
+      const double aspire_p = std::min(cap, start_p + kCorrectBy / opt.step_fraction);
+      const double aspire_d = std::min(cap, start_d + kCorrectBy / opt.step_fraction);
       for_units([&](int unit, int, int) {
         double ap_u = start_p, ad_u = start_d;
         int jp_u = limiting_p, jd_u = limiting_d;
-        std::vector<int> fail_p, fail_d;
+        std::vector<int> fail_p, fail_d, below_b;
         each_batch(unit, [&](int g0, int count) {
           // A batch tests its lanes at the batch's starting a; a lane that failed is tested again
           // at the (possibly lowered) current a before its exact step is computed.
-          const StepTest test{ap_u, ad_u, &fail_p, &fail_d};
+          const StepTest test{ap_u, ad_u, &fail_p, &fail_d, aspire_p, aspire_d, below ? &below_b : nullptr};
           if (back_batch(g0, count, predictor, target, &test)) {
             for (int j : fail_p)
               if (limit(j, false, ap_u)) jp_u = j;
             for (int j : fail_d)
               if (limit(j, true, ad_u)) jd_u = j;
+            if (below) below_u[unit].insert(below_u[unit].end(), below_b.begin(), below_b.end());
             return;
           }
           for (const bool dual : {false, true})
             for (int g = g0; g < g0 + count; ++g)
               for (int j : prob.group_blocks[g])
                 if (limit(j, dual, dual ? ad_u : ap_u)) (dual ? jd_u : jp_u) = j;
+          if (below)
+            for (int g = g0; g < g0 + count; ++g)
+              for (int j : prob.group_blocks[g]) {
+                const auto& b = ws.blocks[j];
+                with_block_ops<Scalar>(prob.blocks[j]->size(), [&](auto ops) {
+                  using Ops = decltype(ops);
+                  if (!Ops::definite_at(b.S, b.dS, aspire_p) || !Ops::definite_at(b.Z, b.dZ, aspire_d)) below_u[unit].push_back(j);
+                });
+              }
         });
         sp[unit] = ap_u;
         sd[unit] = ad_u;
@@ -806,6 +849,10 @@ Result run_ipm(const CoreProblem<Scalar>& prob, const Options& opt, const WarmSt
       });
       alpha_p = start_p;
       alpha_d = start_d;
+      if (below) {
+        below->clear();
+        for (const std::vector<int>& v : below_u) below->insert(below->end(), v.begin(), v.end());
+      }
       for (int u = 0; u < units; ++u) {
         if (sp[u] < alpha_p) {
           alpha_p = sp[u];
@@ -816,6 +863,106 @@ Result run_ipm(const CoreProblem<Scalar>& prob, const Options& opt, const WarmSt
           limiting_d = jd[u];
         }
       }
+    };
+
+    // Centrality correction (Gondzio's, for HKM): when the corrector's step is short, the few
+    // blocks that cannot take the aspired step α̃ = min(1, α + kCorrectBy) get a corrected target:
+    // at the trial point (S̃, Z̃) = (S + α̃_p dS, Z + α̃_d dZ) the eigenvalues λ of S̃ Z̃ (of
+    // L^H Z̃ L = Q Λ Q^H with S̃ = L L^H, or mirrored through Z̃'s factor when S̃ is not
+    // definite) are moved into [β_min, β_max] μ_t (μ_t the corrector's target), the change
+    // R = L Q (Λ_t − Λ) Q^H L^-1 enters as W += S^-1 R, and the direction is solved again
+    // with the same Newton matrix (its right-hand side only from those blocks) and its
+    // second half redone over all blocks. Kept if the steps' sum grows, else undone.
+    std::vector<Eigen::VectorXd> rgc;  // the correction's group right-hand sides (zero but where used)
+    auto correct = [&](double target, const std::vector<int>& cand, double& alpha_p, double& alpha_d) {
+      const double at = std::min(1.0, opt.step_fraction * alpha_p + kCorrectBy);
+      const double dt = std::min(1.0, opt.step_fraction * alpha_d + kCorrectBy);
+      const double lo = kCorrectMin * target, hi = kCorrectMax * target;
+      std::vector<Mat<Scalar>> Wc(cand.size());
+      std::vector<char> use(cand.size(), 0);
+      const int nc = static_cast<int>(cand.size());
+      parallel_for((nc + 31) / 32, threads, [&](int chunk, int) {
+        for (int c = chunk * 32; c < std::min(nc, chunk * 32 + 32); ++c) {
+          const int j = cand[static_cast<size_t>(c)];
+          Mat<Scalar> S, Z, dS, dZ;
+          if (in_lanes[j]) {
+            kern->read(ws, j, BlockField::S, S);
+            kern->read(ws, j, BlockField::Z, Z);
+            kern->read(ws, j, BlockField::dS, dS);
+            kern->read(ws, j, BlockField::dZ, dZ);
+          } else {
+            const auto& b = ws.blocks[j];
+            S = b.S, Z = b.Z, dS = b.dS, dZ = b.dZ;
+          }
+          const Mat<Scalar> St = S + at * dS, Zt = Z + dt * dZ;
+          const Eigen::LLT<Mat<Scalar>> ls(St), lz(Zt);
+          const bool sok = ls.info() == Eigen::Success, zok = lz.info() == Eigen::Success;
+          if ((sok && zok) || (!sok && !zok)) continue;  // reaches α̃, or nothing to mirror through
+          const Mat<Scalar> L = sok ? Mat<Scalar>(ls.matrixL()) : Mat<Scalar>(lz.matrixL());
+          const Eigen::SelfAdjointEigenSolver<Mat<Scalar>> es(L.adjoint() * (sok ? Zt : St) * L);
+          Eigen::VectorXd d = es.eigenvalues();
+          for (Eigen::Index i = 0; i < d.size(); ++i) {
+            const double l = d(i);
+            d(i) = std::max(std::clamp(l, lo, hi) - l, -hi);
+          }
+          const Mat<Scalar> C = es.eigenvectors() * d.asDiagonal() * es.eigenvectors().adjoint();
+          // S̃ Z̃ = L C L^-1 (L from S̃) or L^-H C L^H (L from Z̃)
+          const Mat<Scalar> R = sok ? Mat<Scalar>(L * C * L.inverse()) : Mat<Scalar>(L.adjoint().inverse() * C * L.adjoint());
+          Wc[static_cast<size_t>(c)] = S.llt().solve(R);
+          use[static_cast<size_t>(c)] = Wc[static_cast<size_t>(c)].allFinite() ? 1 : 0;
+        }
+      });
+      // (in block order, serially: blocks of one batch share its lanes)
+      if (rgc.size() != ws.rg.size()) {
+        rgc.resize(ws.rg.size());
+        for (size_t g = 0; g < rgc.size(); ++g) rgc[g] = Eigen::VectorXd::Zero(ws.rg[g].size());
+      }
+      auto apply = [&](int j, const Mat<Scalar>& W, Eigen::VectorXd* r) {
+        Eigen::VectorXd rj;
+        if (in_lanes[j]) {
+          kern->correct(ws, j, W, rj);
+        } else {
+          auto& b = ws.blocks[j];
+          b.W += W;
+          rj = Eigen::VectorXd::Zero(ws.rg[block_group[j]].size());
+          Eigen::VectorXd gl;
+          prob.blocks[j]->adjoint(W, rj, gl);
+          if (gl.size() > 0) {
+            b.rl += gl;
+            solve_hll(b, gl);
+            b.yl += gl;
+            mul_sub(rj, b.Hul, gl);
+          }
+        }
+        if (r) *r += rj;
+      };
+      int n_used = 0;
+      for (int c = 0; c < nc; ++c)
+        if (use[static_cast<size_t>(c)]) {
+          const int j = cand[static_cast<size_t>(c)];
+          apply(j, Wc[static_cast<size_t>(c)], &rgc[block_group[j]]);
+          ++n_used;
+        }
+      if (n_used == 0) return;
+      Eigen::VectorXd rhs_c;
+      map.adjoint(rgc, rhs_c, threads);
+      for (int c = 0; c < nc; ++c) rgc[block_group[cand[static_cast<size_t>(c)]]].setZero();
+      const Eigen::VectorXd dx0 = ws.dx;
+      ws.dx += ws.M_llt.solve(rhs_c);
+      map.forward(ws.dx, false, ws.du, threads);
+      double ap2 = 0, ad2 = 0;
+      back_steps(false, target, 1.0 / opt.step_fraction, ap2, ad2);
+      if (ap2 + ad2 > alpha_p + alpha_d) {
+        alpha_p = ap2;
+        alpha_d = ad2;
+        ++res.corrections;
+        return;
+      }
+      for (int c = 0; c < nc; ++c)
+        if (use[static_cast<size_t>(c)]) apply(cand[static_cast<size_t>(c)], -Wc[static_cast<size_t>(c)], nullptr);
+      ws.dx = dx0;
+      map.forward(ws.dx, false, ws.du, threads);
+      back_steps(false, target, 1.0 / opt.step_fraction, alpha_p, alpha_d);
     };
 
     direction(true, 0.0);
@@ -835,7 +982,11 @@ Result run_ipm(const CoreProblem<Scalar>& prob, const Options& opt, const WarmSt
     double sigma = std::pow(std::min(1.0, mu_aff / mu), 3);
     sigma = std::clamp(sigma, 0.0, 1.0);
     direction(false, sigma * mu);
-    back_steps(false, sigma * mu, 1.0 / opt.step_fraction, ap, ad);
+    std::vector<int> candidates;
+    back_steps(false, sigma * mu, 1.0 / opt.step_fraction, ap, ad, opt.centrality_correction ? &candidates : nullptr);
+    if (opt.centrality_correction && !cancelled && std::min(ap, ad) * opt.step_fraction < kCorrectBelow &&
+        static_cast<int>(candidates.size()) <= std::max(kCorrectFew, nb / kCorrectShare))
+      correct(sigma * mu, candidates, ap, ad);
     if (cancelled) {
       res.status = Status::Cancelled;
       break;
@@ -868,20 +1019,7 @@ Result run_ipm(const CoreProblem<Scalar>& prob, const Options& opt, const WarmSt
     }
   }
   res.iterations = it;
-  res.x = ws.x;
-  res.local.resize(nb);
-  res.Z.resize(nb);
-  for (int j = 0; j < nb; ++j) {
-    if (in_lanes[j]) {
-      Mat<Scalar> Z;
-      kern->read_local(ws, j, res.local[j]);
-      kern->read(ws, j, BlockField::Z, Z);
-      res.Z[j] = Z.template cast<std::complex<double>>();
-      continue;
-    }
-    res.local[j] = ws.blocks[j].l;
-    res.Z[j] = ws.blocks[j].Z.template cast<std::complex<double>>();
-  }
+  capture(res.x, res.local, res.Z);
   res.wall_time_s = elapsed();
   res.newton_time_s = newton_time;
   return res;

@@ -181,10 +181,15 @@ class BatchKernels {
   /// The step-length test run inside direction_back on the new direction (a Cholesky test):
   /// failing_p (failing_d) = the blocks whose S + alpha_p dS (Z + alpha_d dZ) is not positive
   /// definite, position by position, lane by lane.
+  /// With below: also the blocks whose S + aspire_p dS or Z + aspire_d dZ is not positive
+  /// definite (aspire_p ≥ alpha_p, aspire_d ≥ alpha_d), in the same order: the candidates of a
+  /// centrality correction.
   struct StepTest {
     double alpha_p = 0, alpha_d = 0;
     std::vector<int>* failing_p = nullptr;
     std::vector<int>* failing_d = nullptr;
+    double aspire_p = 0, aspire_d = 0;
+    std::vector<int>* below = nullptr;
   };
   /// Second half, from the group steps du: dl = H_ll^-1 (rl - H_lu du), dS = A + Rp and
   /// dZ = herm(W - S^-1 A Z) with A the blocks' linear part at (du, dl); for the predictor also
@@ -193,6 +198,10 @@ class BatchKernels {
   /// then hold the corrector's without the target terms); the corrector's call passes its target.
   virtual bool direction_back(Workspace<Scalar>& ws, const std::vector<Eigen::VectorXd>& du, int g0, int count,
                               bool predictor, double target, const StepTest* test) const = 0;
+  /// A centrality correction of stored block j's corrector right-hand side: W += Wc and the
+  /// local right-hand side += 𝒜_l*(Wc); rgc (its group's size) = 𝒜_u*(Wc) − H_ul H_ll^-1 𝒜_l*(Wc),
+  /// the block's part of the reduced right-hand side. Linear in Wc (−Wc undoes it).
+  virtual void correct(Workspace<Scalar>& /*ws*/, int /*j*/, const Mat<Scalar>& /*Wc*/, Eigen::VectorXd& /*rgc*/) const {}
 };
 
 template <typename Scalar>

@@ -255,10 +255,16 @@ Result solve(const SdpaProblem& p, const Options& options, const WarmStart* warm
   }
   detail::Workspace<double> own;
   Result r = detail::run_ipm(core, options, wp, options.workspace ? options.workspace->generic() : own);
-  Eigen::VectorXd x(m);
-  for (int i = 0; i < m; ++i)
-    x(i) = shared_index[i] >= 0 ? r.x(shared_index[i]) : r.local[local_block[i]](local_index[i]);
-  r.x = x;
+  auto to_sdpa = [&](WarmStart& w) {  // the SDPA variables from the core's shared and local ones
+    Eigen::VectorXd x(m);
+    for (int i = 0; i < m; ++i)
+      x(i) = shared_index[i] >= 0 ? w.x(shared_index[i]) : w.local[local_block[i]](local_index[i]);
+    w.x = x;
+  };
+  WarmStart out{r.x, r.local, {}};
+  to_sdpa(out);
+  r.x = out.x;
+  if (r.snapshot.x.size() > 0) to_sdpa(r.snapshot);
   return r;
 }
 

@@ -22,6 +22,11 @@ namespace fdtune::synthesis {
 namespace {
 using detail::Parametrization;
 constexpr double kPi = 3.14159265358979323846;
+// The feedback steps' solver snapshot (sdp::Options::snapshot_gap), the start of the next step.
+// Paper-size design, steps 2-5 together (session 10): 73 iterations from the 1e-1 snapshot, 89 from
+// 3e-2, 102 from 3e-1, 86 from the last controller's parameters alone (without the solver's
+// centrality correction: 89 from 1e-1, 108 from 1e-2 and from the parameters alone).
+constexpr double kSnapshotGap = 1e-1;
 using Clock = std::chrono::steady_clock;
 double seconds_since(Clock::time_point t0) { return std::chrono::duration<double>(Clock::now() - t0).count(); }
 
@@ -539,6 +544,7 @@ DesignResult design(const FrequencyResponseSet& frf, const DesignSpec& spec, con
   sopt.cancel = options.cancel;
   sdp::Workspace solver_storage;  // the steps' solves reuse their per-block storage
   sopt.workspace = &solver_storage;
+  sopt.snapshot_gap = kSnapshotGap;
   double best = std::numeric_limits<double>::infinity();
   VectorXd best_x;
   sdp::Result best_r;
@@ -560,13 +566,22 @@ DesignResult design(const FrequencyResponseSet& frf, const DesignSpec& spec, con
     sopt.progress = [&](const sdp::IterationInfo& info) { report("feedback", step, max_steps, &info, best); };
     // The previous solver state (local variables, dual Z) is a warm start only for the problem it
     // came from up to a weight change (DesignOptions::warm, first step). After a step K_c has
-    // moved, and that state sits on the boundary of the old feasible set: from it, steps 2-5 of the
-    // paper-size design took 28-41 iterations, from x alone 25-29.
+    // moved, and that final state sits on the boundary of the old feasible set: from it, steps
+    // 2-5 of the paper-size design took 28-41 iterations (session 6).
     sdp::WarmStart warm;
     warm.x = xc;
     if (step == 1 && resumed && resumed->x.size() == xc.size()) {
       warm.local = resumed->local;
       warm.Z = resumed->Z;
+    }
+    // Later steps start from the last accepted step's snapshot: its iterate when the relative
+    // gap and residuals first fell below kSnapshotGap, well inside the feasible set (the
+    // linearisation at its optimum keeps that iterate feasible with about the same slack). Its Z
+    // is left out: it is scaled by the old step's congruence (scale_lmi_block) and, measured on
+    // the paper-size design, the steps took more iterations with it than without.
+    if (step > 1 && best_r.snapshot.x.size() == xc.size()) {
+      warm.x = best_r.snapshot.x;
+      warm.local = best_r.snapshot.local;
     }
     const sdp::Result r = sdp::solve(prob, sopt, &warm);
     if (step == 1) res.first_step_solver_objective = r.objective;

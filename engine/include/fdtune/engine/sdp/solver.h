@@ -76,6 +76,15 @@ struct Options {
   Workspace* workspace = nullptr;      ///< reusable storage (nullptr: allocated for this solve)
   std::function<void(const IterationInfo&)> progress;  ///< called after each iteration
   const std::atomic<bool>* cancel = nullptr;           ///< polled in every work chunk
+  /// A centrality correction when the corrector's step is short (< 0.9): the blocks that limit
+  /// it get a corrected target and the direction is solved again (Gondzio's corrector for HKM;
+  /// docs/SOLVER.md). Fewer iterations at the price of one more pass over the blocks.
+  bool centrality_correction = true;
+  /// If > 0: Result::snapshot keeps the first iterate whose relative gap and residuals are all
+  /// ≤ this — a well-centred interior point, the warm start for a nearby problem (the next
+  /// convex step of a design). The final iterate sits on the boundary of the feasible set and is
+  /// a poor start for anything but the same problem.
+  double snapshot_gap = 0;
 };
 
 /// A previous solution to start from (the design iterates). Empty members are ignored.
@@ -91,10 +100,14 @@ struct Result {
   Eigen::VectorXd x;                   ///< shared variables
   std::vector<Eigen::VectorXd> local;  ///< local variables per block (empty vector if none)
   std::vector<Eigen::MatrixXcd> Z;     ///< dual matrices per block (for warm starts)
+  /// The iterate kept by Options::snapshot_gap (empty if off or never reached), in the layout of
+  /// x, local and Z above.
+  WarmStart snapshot;
   double objective = 0;                ///< primal objective c^T x (+ offset)
   double dual_objective = 0;
   double primal_residual = 0, dual_residual = 0, gap = 0;  ///< relative, as in IterationInfo
   int iterations = 0;
+  int corrections = 0;                 ///< centrality corrections kept (Options::centrality_correction)
   double wall_time_s = 0;
   double newton_time_s = 0;            ///< time spent forming and solving Newton systems
   /// Structured mode: when infeasible, the smallest γ with [γI, N; N^*, Q] ⪰ 0 (phase I);
