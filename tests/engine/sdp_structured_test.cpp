@@ -167,7 +167,8 @@ TEST(SdpStructured, OneAndTwoThreadsGiveTheSameResult) {
 
 TEST(SdpStructured, BatchedKernelsAgreeWithTheBlockByBlockPath) {
   // The SIMD batches (one lane per sample) and the per-block reference path compute the same
-  // formulas in another order: same iterations, optimum to rounding. 3×3 and SISO shapes, the
+  // formulas in another order: same iterations and corrections, optimum to rounding (x itself
+  // where the optimum is unique). 3×3 and SISO shapes, the
   // min-γ form, and a sample count that leaves a partial batch.
   for (const SyntheticOptions& o : {opts(3, 2, 21, 2, true, true, true, true, 91), opts(1, 3, 29, 4, true, true, true, true, 92)})
     for (bool gamma : {false, true}) {
@@ -180,8 +181,18 @@ TEST(SdpStructured, BatchedKernelsAgreeWithTheBlockByBlockPath) {
       ASSERT_EQ(a.status, Status::Optimal) << a.message;
       ASSERT_EQ(b.status, Status::Optimal) << b.message;
       EXPECT_EQ(a.iterations, b.iterations);
+      EXPECT_EQ(a.corrections, b.corrections);
       EXPECT_TRUE(test::CompareScalars(a.objective, b.objective, 1e-9, 1e-9));
-      EXPECT_TRUE(test::CompareMatrices(a.x, b.x, 1e-6 * (1 + b.x.norm()), test::Tolerance::Absolute));
+      if (!gamma) {
+        EXPECT_TRUE(test::CompareMatrices(a.x, b.x, 1e-6 * (1 + b.x.norm()), test::Tolerance::Absolute));
+      } else {  // min γ has a face of minimisers (only the worst frequencies bind): both on it
+        for (const Result* r : {&a, &b}) {
+          const std::vector<double> eig = scaled_min_eigenvalues(inst.problem, *r);
+          EXPECT_GE(*std::min_element(eig.begin(), eig.end()), -1e-8) << "worst scaled min eigenvalue";
+        }
+        std::printf("min-gamma, %d outputs: batched and per-block x differ by %.3g (|x| %.3g), gamma %.12g %.12g\n", o.outputs,
+                    (a.x - b.x).cwiseAbs().maxCoeff(), b.x.norm(), a.objective, b.objective);
+      }
     }
 }
 

@@ -233,7 +233,9 @@ void solve_hll(const PB& b, M& y) {
 // times the target.
 // Not when more than max(kCorrectFew, blocks / kCorrectShare) blocks fall short: the step is then
 // short everywhere, not held back by a few blocks.
-constexpr double kCorrectBelow = 0.8, kCorrectBy = 0.2, kCorrectMin = 0.1, kCorrectMax = 10.0;
+// (kCorrectBelow 0.6, 0.7, 0.8: 23, 24, 23 iterations for the paper-size step and 129, -, 125 for
+// the paper-size design; 0.6 runs the fewest extra passes.)
+constexpr double kCorrectBelow = 0.6, kCorrectBy = 0.2, kCorrectMin = 0.1, kCorrectMax = 10.0;
 constexpr int kCorrectFew = 64, kCorrectShare = 20;
 constexpr int kStallWindow = 5;  // iterations without progress before a run counts as stalled
 constexpr int kUnitBatches = 2;  // batches per work unit (fixed: determinism does not depend on threads)
