@@ -899,7 +899,7 @@ Result run_ipm(const CoreProblem<Scalar>& prob, const Options& opt, const WarmSt
           const Mat<Scalar> St = S + at * dS, Zt = Z + dt * dZ;
           const Eigen::LLT<Mat<Scalar>> ls(St), lz(Zt);
           const bool sok = ls.info() == Eigen::Success, zok = lz.info() == Eigen::Success;
-          if ((sok && zok) || (!sok && !zok)) continue;  // reaches α̃, or nothing to mirror through
+          if (sok == zok) continue;  // reaches α̃, or nothing to mirror through
           const Mat<Scalar> L = sok ? Mat<Scalar>(ls.matrixL()) : Mat<Scalar>(lz.matrixL());
           const Eigen::SelfAdjointEigenSolver<Mat<Scalar>> es(L.adjoint() * (sok ? Zt : St) * L);
           Eigen::VectorXd d = es.eigenvalues();

@@ -255,16 +255,14 @@ Result solve(const SdpaProblem& p, const Options& options, const WarmStart* warm
   }
   detail::Workspace<double> own;
   Result r = detail::run_ipm(core, options, wp, options.workspace ? options.workspace->generic() : own);
-  auto to_sdpa = [&](WarmStart& w) {  // the SDPA variables from the core's shared and local ones
+  // the SDPA variables from the core's shared and local ones
+  auto to_sdpa = [&](const Eigen::VectorXd& shared, const std::vector<Eigen::VectorXd>& local) {
     Eigen::VectorXd x(m);
-    for (int i = 0; i < m; ++i)
-      x(i) = shared_index[i] >= 0 ? w.x(shared_index[i]) : w.local[local_block[i]](local_index[i]);
-    w.x = x;
+    for (int i = 0; i < m; ++i) x(i) = shared_index[i] >= 0 ? shared(shared_index[i]) : local[local_block[i]](local_index[i]);
+    return x;
   };
-  WarmStart out{r.x, r.local, {}};
-  to_sdpa(out);
-  r.x = out.x;
-  if (r.snapshot.x.size() > 0) to_sdpa(r.snapshot);
+  r.x = to_sdpa(r.x, r.local);
+  if (r.snapshot.x.size() > 0) r.snapshot.x = to_sdpa(r.snapshot.x, r.snapshot.local);
   return r;
 }
 

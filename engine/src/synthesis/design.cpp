@@ -666,6 +666,7 @@ DesignResult design(const FrequencyResponseSet& frf, const DesignSpec& spec, con
     VectorXd fb_eq;
     ffpar->equalities(false, fA, fb_eq);
     fx = ffpar->identity_denominator();
+    sopt.snapshot_gap = 0;  // (only the feedback steps start from a snapshot)
     const Evaluation f0 = evaluate(*ffpar, fx, fpts, ff, quad, spec.threads);
     const double fscale = f0.objective > 0 && std::isfinite(f0.objective) ? 1.0 / f0.objective : 1.0;
     double fbest = f0.objective;

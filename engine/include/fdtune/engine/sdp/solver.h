@@ -76,7 +76,7 @@ struct Options {
   Workspace* workspace = nullptr;      ///< reusable storage (nullptr: allocated for this solve)
   std::function<void(const IterationInfo&)> progress;  ///< called after each iteration
   const std::atomic<bool>* cancel = nullptr;           ///< polled in every work chunk
-  /// A centrality correction when the corrector's step is short (< 0.9): the blocks that limit
+  /// A centrality correction when the corrector's step is short (< 0.6): the blocks that limit
   /// it get a corrected target and the direction is solved again (Gondzio's corrector for HKM;
   /// docs/SOLVER.md). Fewer iterations at the price of one more pass over the blocks.
   bool centrality_correction = true;
