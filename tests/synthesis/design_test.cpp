@@ -228,6 +228,13 @@ TEST(DesignSpec, RejectsBadFieldsNamingThem) {
   j["solver"]["gap_tolerance"] = 1e-9;
   EXPECT_DOUBLE_EQ(parse_design_spec(j, ts).solver_gap_tolerance, 1e-9);
   j = base_spec(1);
+  j["solver"]["intermediate_gap_tolerance"] = 1.5;
+  EXPECT_EQ(msg(j).rfind("solver.intermediate_gap_tolerance:", 0), 0u) << msg(j);
+  j = base_spec(1);
+  EXPECT_DOUBLE_EQ(parse_design_spec(j, ts).solver_intermediate_gap_tolerance, 1e-5);
+  j["solver"]["intermediate_gap_tolerance"] = 1e-4;
+  EXPECT_DOUBLE_EQ(parse_design_spec(j, ts).solver_intermediate_gap_tolerance, 1e-4);
+  j = base_spec(1);
   j["typo"] = 1;
   EXPECT_EQ(msg(j).rfind("typo:", 0), 0u) << msg(j);
   j = base_spec(1);

@@ -12,6 +12,7 @@
 #include <atomic>
 #include <cmath>
 #include <cstring>
+#include <map>
 #include <memory>
 #include <string>
 #include <vector>
@@ -30,25 +31,37 @@ namespace lanes = detail::lanes;
 /// Extra directions (top-left nz×nz Hermitian): the local Γ basis, or γ I as a coordinate.
 class FrequencyBlock final : public Block<cd> {
  public:
-  FrequencyBlock(const LmiBlock& b, int r, int q, bool gamma, int gamma_coord)
-      : nz_(b.nz), q_(q), r_(r), n_(b.nz + q), K_(b.K), F0_(b.F0), gamma_(gamma), gcoord_(gamma_coord) {
-    // Extra directions of the top-left block as their few nonzeros: the Hermitian basis of Γ
-    // (diagonal, real and imaginary off-diagonal pairs), or γ I.
+  /// The extra directions of a block's top-left nz×nz corner as their few nonzeros: the Hermitian
+  /// basis of Γ (H2: diagonal, real and imaginary off-diagonal pairs), γ I (H∞ with γ), or none.
+  /// The same for every block of a kind and size, so built once per problem and shared.
+  static std::unique_ptr<const batch::Extras> make_extras(LmiKind kind, int nz, bool gamma) {
+    auto ex = std::make_unique<batch::Extras>();
+    if (kind == LmiKind::H2) {
+      for (int a = 0; a < nz; ++a) ex->push_back({{a, a, cd(1)}});
+      for (int a = 0; a < nz; ++a)
+        for (int c = a + 1; c < nz; ++c) ex->push_back({{c, a, cd(1)}, {a, c, cd(1)}});
+      for (int a = 0; a < nz; ++a)
+        for (int c = a + 1; c < nz; ++c) ex->push_back({{c, a, cd(0, -1)}, {a, c, cd(0, 1)}});
+    } else if (gamma) {
+      std::vector<Nonzero> diag;
+      for (int a = 0; a < nz; ++a) diag.push_back({a, a, cd(1)});
+      ex->push_back(diag);
+    }
+    return ex;
+  }
+  /// extras: make_extras(b.kind, b.nz, gamma); f0: room for the n × n constant term (column-major).
+  /// The block refers to b's K and to extras, which must outlive it (the problem and Built do).
+  FrequencyBlock(const LmiBlock& b, int r, int q, bool gamma, int gamma_coord, const batch::Extras& extras, cd* f0)
+      : nz_(b.nz), q_(q), r_(r), n_(b.nz + q), K_(b.K.data()), F0_(f0), gamma_(gamma), gcoord_(gamma_coord),
+        nonzeros_(extras) {
+    Eigen::Map<Eigen::MatrixXcd> F0(f0, n_, n_);
+    F0 = b.F0;
     if (b.kind == LmiKind::H2) {
       nl_ = nz_ * nz_;
       cost_ = Eigen::VectorXd::Zero(nl_);
       cost_.head(nz_).setConstant(b.weight);
-      for (int a = 0; a < nz_; ++a) nonzeros_.push_back({{a, a, cd(1)}});
-      for (int a = 0; a < nz_; ++a)
-        for (int c = a + 1; c < nz_; ++c) nonzeros_.push_back({{c, a, cd(1)}, {a, c, cd(1)}});
-      for (int a = 0; a < nz_; ++a)
-        for (int c = a + 1; c < nz_; ++c) nonzeros_.push_back({{c, a, cd(0, -1)}, {a, c, cd(0, 1)}});
-    } else if (gamma_) {
-      std::vector<Nonzero> diag;
-      for (int a = 0; a < nz_; ++a) diag.push_back({a, a, cd(1)});
-      nonzeros_.push_back(diag);
-    } else {
-      F0_.topLeftCorner(nz_, nz_) += Eigen::MatrixXcd::Identity(nz_, nz_);
+    } else if (!gamma_) {
+      F0.topLeftCorner(nz_, nz_) += Eigen::MatrixXcd::Identity(nz_, nz_);
     }
   }
   int size() const override { return n_; }
@@ -56,14 +69,14 @@ class FrequencyBlock final : public Block<cd> {
   int rows() const { return r_; }
   int cols() const { return q_; }
   bool gamma() const { return gamma_; }
-  const cd* K_data() const { return K_.data(); }
-  const cd* F0_data() const { return F0_.data(); }
+  const cd* K_data() const { return K_; }
+  const cd* F0_data() const { return F0_; }
   const batch::Extras& extras_list() const { return nonzeros_; }
   const Eigen::VectorXd& local_cost() const override { return cost_; }
 
   void value(const Eigen::VectorXd& u, const Eigen::VectorXd& l, Eigen::MatrixXcd& F) const override {
     apply(u, l, F);
-    F += F0_;
+    F += Eigen::Map<const Eigen::MatrixXcd>(F0_, n_, n_);
   }
   void apply(const Eigen::VectorXd& du, const Eigen::VectorXd& dl, Eigen::MatrixXcd& dF) const override {
     with_dims([&](auto n, auto r, auto q) { apply_t<decltype(n)::value, decltype(r)::value, decltype(q)::value>(du, dl, dF); });
@@ -95,9 +108,9 @@ class FrequencyBlock final : public Block<cd> {
   template <int N, int R>
   auto Kmap() const {
     if constexpr (N == Eigen::Dynamic) {
-      return Eigen::Map<const CM<N, R>>(K_.data(), n_, r_);
+      return Eigen::Map<const CM<N, R>>(K_, n_, r_);
     } else {
-      return CM<N, R>(Eigen::Map<const CM<N, R>>(K_.data(), n_, r_));
+      return CM<N, R>(Eigen::Map<const CM<N, R>>(K_, n_, r_));
     }
   }
   template <int N>
@@ -246,11 +259,12 @@ class FrequencyBlock final : public Block<cd> {
   }
   int nz_, q_, r_, n_;
   int nl_ = 0;
-  Eigen::MatrixXcd K_, F0_;
+  const cd* K_;  ///< n × r, column-major (the LmiBlock's)
+  const cd* F0_;  ///< n × n, column-major (Built::f0)
   bool gamma_;
   int gcoord_;
   using Nonzero = batch::Nonzero;
-  batch::Extras nonzeros_;  ///< per extra direction: entries (row a, col c, value g)
+  const batch::Extras& nonzeros_;  ///< per extra direction: entries (row a, col c, value g)
   Eigen::VectorXd cost_;
 };
 
@@ -1418,6 +1432,8 @@ struct Built {
   std::unique_ptr<FrequencyMap> map;
   std::unique_ptr<NullSpaceMap> reduced;
   std::vector<std::unique_ptr<FrequencyBlock>> blocks;
+  std::vector<cd> f0;  ///< the blocks' constant terms, one allocation
+  std::map<std::pair<int, int>, std::unique_ptr<const batch::Extras>> extras;  ///< per (kind, nz), shared by the blocks
   std::unique_ptr<FrequencyKernels> kernels;
   /// The fused Newton assembly's batches: per chunk of the map, per 8 frequencies, one lane set
   /// per operating point of the chunk's class, and their shape code.
@@ -1478,23 +1494,43 @@ void plan_fused(Built& B) {
   };
 }
 
-void build(const FrequencyLmiProblem& p, Built& B, bool batched = false) {
+void build(const FrequencyLmiProblem& p, Built& B, bool batched = false, int threads = 1) {
   B.map = std::make_unique<FrequencyMap>(p);
   const int ntheta = B.map->num_shared();
   const int r = p.nu + p.ny, q = p.ny;
-  int g = 0;
-  for (const auto& pt : p.points)
+  // The block numbering (serial), then the blocks themselves (in parallel over the points).
+  std::vector<int> point_block;  // each point's first block
+  std::vector<size_t> f0_off{0};  // each block's constant term in B.f0
+  int nblk = 0;
+  for (const auto& pt : p.points) {
+    point_block.push_back(nblk);
     for (const auto& sample : pt.samples) {
       std::vector<int> ids;
       for (const LmiBlock& lb : sample) {
         if (p.minimize_gamma && lb.kind == LmiKind::H2) continue;
-        B.blocks.push_back(std::make_unique<FrequencyBlock>(lb, r, q, p.minimize_gamma, B.map->gamma_coord()));
-        ids.push_back(static_cast<int>(B.core.blocks.size()));
-        B.core.blocks.push_back(B.blocks.back().get());
+        auto& ex = B.extras[{static_cast<int>(lb.kind), lb.nz}];
+        if (!ex) ex = FrequencyBlock::make_extras(lb.kind, lb.nz, p.minimize_gamma);
+        ids.push_back(nblk++);
+        f0_off.push_back(f0_off.back() + static_cast<size_t>(lb.F0.size()));
       }
-      B.core.group_blocks.push_back(ids);
-      ++g;
+      B.core.group_blocks.push_back(std::move(ids));
     }
+  }
+  B.blocks.resize(static_cast<size_t>(nblk));
+  B.f0.resize(f0_off.back());
+  detail::parallel_for(static_cast<int>(p.points.size()), threads, [&](int pi, int) {
+    int j = point_block[static_cast<size_t>(pi)];
+    for (const auto& sample : p.points[static_cast<size_t>(pi)].samples)
+      for (const LmiBlock& lb : sample) {
+        if (p.minimize_gamma && lb.kind == LmiKind::H2) continue;
+        B.blocks[static_cast<size_t>(j)] = std::make_unique<FrequencyBlock>(
+            lb, r, q, p.minimize_gamma, B.map->gamma_coord(), *B.extras.at({static_cast<int>(lb.kind), lb.nz}),
+            B.f0.data() + f0_off[static_cast<size_t>(j)]);
+        ++j;
+      }
+  });
+  B.core.blocks.reserve(B.blocks.size());
+  for (const auto& blk : B.blocks) B.core.blocks.push_back(blk.get());
   if (batched) {
     std::vector<int> point_first;
     for (int pt = 0; pt < static_cast<int>(p.points.size()); ++pt) point_first.push_back(B.map->first_group(pt));
@@ -1622,7 +1658,7 @@ void validate(const FrequencyLmiProblem& p) {
 Result solve(const FrequencyLmiProblem& p, const Options& options, const WarmStart* warm) {
   validate(p);
   Built B;
-  build(p, B, options.batched);
+  build(p, B, options.batched, std::max(1, options.threads));
   WarmStart w;
   const WarmStart* wp = nullptr;
   if (warm && warm->x.size() > 0) {

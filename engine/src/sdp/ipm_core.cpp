@@ -502,17 +502,20 @@ Result run_ipm(const CoreProblem<Scalar>& prob, const Options& opt, const WarmSt
     x = ws.x;
     local.resize(nb);
     Zs.resize(nb);
-    for (int j = 0; j < nb; ++j) {
-      if (in_lanes[j]) {
-        Mat<Scalar> Z;
-        kern->read_local(ws, j, local[j]);
-        kern->read(ws, j, BlockField::Z, Z);
-        Zs[j] = Z.template cast<std::complex<double>>();
-        continue;
+    constexpr int kChunk = 256;
+    parallel_for((nb + kChunk - 1) / kChunk, threads, [&](int chunk, int) {
+      for (int j = chunk * kChunk; j < std::min(nb, (chunk + 1) * kChunk); ++j) {
+        if (in_lanes[j]) {
+          Mat<Scalar> Z;
+          kern->read_local(ws, j, local[j]);
+          kern->read(ws, j, BlockField::Z, Z);
+          Zs[j] = Z.template cast<std::complex<double>>();
+          continue;
+        }
+        local[j] = ws.blocks[j].l;
+        Zs[j] = ws.blocks[j].Z.template cast<std::complex<double>>();
       }
-      local[j] = ws.blocks[j].l;
-      Zs[j] = ws.blocks[j].Z.template cast<std::complex<double>>();
-    }
+    });
   };
   for (;; ++it) {
     if (!poll()) {

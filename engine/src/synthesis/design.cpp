@@ -583,6 +583,9 @@ DesignResult design(const FrequencyResponseSet& frf, const DesignSpec& spec, con
       warm.x = best_r.snapshot.x;
       warm.local = best_r.snapshot.local;
     }
+    // Steps before the last one are linearised again: a looser gap (DesignSpec).
+    sopt.gap_tolerance = step < max_steps ? std::max(spec.solver_gap_tolerance, spec.solver_intermediate_gap_tolerance)
+                                          : spec.solver_gap_tolerance;
     const sdp::Result r = sdp::solve(prob, sopt, &warm);
     if (step == 1) res.first_step_solver_objective = r.objective;
     StepRecord rec = solver_record("feedback", step, r, h2_scale);
@@ -667,6 +670,7 @@ DesignResult design(const FrequencyResponseSet& frf, const DesignSpec& spec, con
     ffpar->equalities(false, fA, fb_eq);
     fx = ffpar->identity_denominator();
     sopt.snapshot_gap = 0;  // (only the feedback steps start from a snapshot)
+    sopt.gap_tolerance = spec.solver_gap_tolerance;
     const Evaluation f0 = evaluate(*ffpar, fx, fpts, ff, quad, spec.threads);
     const double fscale = f0.objective > 0 && std::isfinite(f0.objective) ? 1.0 / f0.objective : 1.0;
     double fbest = f0.objective;

@@ -286,10 +286,11 @@ DesignSpec parse_design_spec(const json& j, double ts, const std::string& base_d
   s.plant_unstable_poles = get_int(j, "plant_unstable_poles", "plant_unstable_poles", 0, 0);
   if (const json* so = member(j, "solver")) {
     if (!so->is_object()) throw_invalid("solver", "expected an object, got " + type_name(*so));
-    check_keys(*so, "solver", {"max_iterations", "threads", "gap_tolerance", "feasibility_tolerance"});
+    check_keys(*so, "solver", {"max_iterations", "threads", "gap_tolerance", "intermediate_gap_tolerance", "feasibility_tolerance"});
     s.solver_max_iterations = get_int(*so, "max_iterations", "solver.max_iterations", 100, 1);
     s.threads = get_int(*so, "threads", "solver.threads", 1, 1);
     for (auto [key, dst] : {std::pair<const char*, double*>{"gap_tolerance", &s.solver_gap_tolerance},
+                            {"intermediate_gap_tolerance", &s.solver_intermediate_gap_tolerance},
                             {"feasibility_tolerance", &s.solver_feasibility_tolerance}}) {
       *dst = get_number(*so, key, std::string("solver.") + key, *dst);
       if (!(*dst > 0 && *dst < 1))
