@@ -190,22 +190,23 @@ void mul_sub(const CMat<N, N>& A, const CMat<N, N>& B, CMat<N, N>& D) {
   product<N, true>(A, B, D);
 }
 
-/// y = (L L^T)^-1 r lane by lane; L lower triangular, column-major n×n (L[i + n j]).
+/// y = (L L^T)^-1 r lane by lane; L lower triangular, column-major n×n (L[i + n j]), stored
+/// with the reciprocals 1 / L(j, j) on its diagonal (as FrequencySchur::eliminate leaves it).
 template <int NE>
 void llt_solve(const V* L, const V* r, V* y) {
   for (int s = 0; s < NE; ++s) {
     V v = r[s];
     for (int k = 0; k < s; ++k) v -= L[s + NE * k] * y[k];
-    y[s] = v / L[s + NE * s];
+    y[s] = v * L[s + NE * s];
   }
   for (int s = NE - 1; s >= 0; --s) {
     V v = y[s];
     for (int k = s + 1; k < NE; ++k) v -= L[k + NE * s] * y[k];
-    y[s] = v / L[s + NE * s];
+    y[s] = v * L[s + NE * s];
   }
 }
 
-/// rg -= H_ul H_ll^-1 r, lane by lane (L the lower Cholesky factor of H_ll, Hul the D2 × NE
+/// rg -= H_ul H_ll^-1 r, lane by lane (L the lower Cholesky factor of H_ll as llt_solve takes it, Hul the D2 × NE
 /// column-major H_ul): the local variables' elimination from a right-hand side.
 template <int D2, int NE>
 void subtract_local(const V* L, const V* Hul, const V* r, V* rg) {
@@ -365,11 +366,13 @@ struct FrequencySchur {
         }
   }
 
-  /// Local elimination: Hll = L L^T in place (lower), Y = Hll^-1 cross^T (NE × D2),
-  /// acc[:D2, :D2] -= cross Y on and below the diagonal only (the caller mirrors acc). ok[l] =
-  /// false for lanes whose Hll is not positive definite (their factor is continued with a unit
-  /// pivot so that the other lanes stay finite).
-  static void eliminate(RMat<NE, NE>& L, const RMat<D2, NE>& cross, RMat<NE, D2>& Y, Acc& acc, bool ok[kLanes]) {
+  /// Local elimination: Hll = L L^T in place (lower, with 1 / L(j, j) on the diagonal: the form
+  /// llt_solve takes), acc[:D2, :D2] -= cross Hll^-1 cross^T = C C^T with C = cross L^-T, on and
+  /// below the diagonal (the caller mirrors acc; above it, in the diagonal 4 × 4 tiles, acc is
+  /// changed too). ok[l] = false for lanes whose Hll is not positive definite (their factor is
+  /// continued with a unit pivot so that the other lanes stay finite).
+  static void eliminate(RMat<NE, NE>& L, const RMat<D2, NE>& cross, Acc& acc, bool ok[kLanes]) {
+    static_assert(D2 % 4 == 0, "the downdate works on 4 x 4 tiles");
     for (int j = 0; j < NE; ++j) {
       V d = L(j, j);
       for (int k = 0; k < j; ++k) d -= L(j, k) * L(j, k);
@@ -378,8 +381,8 @@ struct FrequencySchur {
           ok[l] = false;
           d[l] = 1.0;
         }
-      const V ljj = sqrt(d), inv = 1.0 / ljj;
-      L(j, j) = ljj;
+      const V inv = 1.0 / sqrt(d);
+      L(j, j) = inv;
       for (int i = j + 1; i < NE; ++i) {
         V v = L(i, j);
         for (int k = 0; k < j; ++k) v -= L(i, k) * L(j, k);
@@ -387,16 +390,34 @@ struct FrequencySchur {
       }
       for (int i = 0; i < j; ++i) L(i, j) = V{};
     }
-    for (int t = 0; t < D2; ++t) {
-      V r[NE], y[NE];
-      for (int s = 0; s < NE; ++s) r[s] = cross(t, s);
-      llt_solve<NE>(L.a, r, y);
-      for (int s = 0; s < NE; ++s) Y(s, t) = y[s];
-    }
-    for (int t2 = 0; t2 < D2; ++t2)
+    RMat<D2, NE> C;  // C = cross L^-T, four rows at a time (L's entries loaded once per four)
+    for (int t0 = 0; t0 < D2; t0 += 4)
       for (int s = 0; s < NE; ++s) {
-        const V y = Y(s, t2);
-        for (int t = t2; t < D2; ++t) acc(t, t2) -= cross(t, s) * y;
+        V v[4];
+        for (int i = 0; i < 4; ++i) v[i] = cross(t0 + i, s);
+        for (int k = 0; k < s; ++k) {
+          const V l = L(s, k);
+          for (int i = 0; i < 4; ++i) v[i] -= l * C(t0 + i, k);
+        }
+        for (int i = 0; i < 4; ++i) C(t0 + i, s) = v[i] * L(s, s);
+      }
+    // acc -= C C^T by 4 × 4 tiles held in registers (each acc entry read and written once).
+    for (int c0 = 0; c0 < D2; c0 += 4)
+      for (int r0 = c0; r0 < D2; r0 += 4) {
+        V t[4][4];
+        for (int j = 0; j < 4; ++j)
+          for (int i = 0; i < 4; ++i) t[j][i] = acc(r0 + i, c0 + j);
+        for (int s = 0; s < NE; ++s) {
+          V a[4], b[4];
+          for (int i = 0; i < 4; ++i) {
+            a[i] = C(r0 + i, s);
+            b[i] = C(c0 + i, s);
+          }
+          for (int j = 0; j < 4; ++j)
+            for (int i = 0; i < 4; ++i) t[j][i] -= a[i] * b[j];
+        }
+        for (int j = 0; j < 4; ++j)
+          for (int i = 0; i < 4; ++i) acc(r0 + i, c0 + j) = t[j][i];
       }
   }
 };

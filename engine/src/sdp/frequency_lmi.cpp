@@ -319,11 +319,21 @@ class FrequencyKernels final : public detail::BatchKernels<cd> {
       Acc& acc = *accp;
       for (size_t i = 0; i < sets.size(); ++i) {
         schur_acc<N, R, Q>(ws, sets[i], ok, norms, acc, norms ? nullptr : &ws.rg);
-        for (int d = 0; d < nd; ++d) {
-          const V wv = lanes::splat(w(static_cast<Eigen::Index>(i), d));
-          Acc& md = *mom[d];
+        // (by entry, every moment: acc is read once)
+        constexpr int kMaxMoments = 4;
+        for (int d0 = 0; d0 < nd; d0 += kMaxMoments) {
+          const int nm = std::min(kMaxMoments, nd - d0);
+          V wv[kMaxMoments];
+          Acc* md[kMaxMoments];
+          for (int d = 0; d < nm; ++d) {
+            wv[d] = lanes::splat(w(static_cast<Eigen::Index>(i), d0 + d));
+            md[d] = mom[d0 + d].get();
+          }
           for (int c = 0; c < D2; ++c)
-            for (int rr = c; rr < D2; ++rr) md(rr, c) += wv * acc(rr, c);
+            for (int rr = c; rr < D2; ++rr) {
+              const V a = acc(rr, c);
+              for (int d = 0; d < nm; ++d) (*md[d])(rr, c) += wv[d] * a;
+            }
         }
       }
       for (int l = 0; l < sets[0].count; ++l)
@@ -981,7 +991,6 @@ class FrequencyKernels final : public detail::BatchKernels<cd> {
       }
       lanes::RMat<D2, NE> cross;
       lanes::RMat<NE, NE> Hll;
-      lanes::RMat<NE, D2> Y;
       S::add(Si, Z, K, b0.extras_list(), false, acc, &cross, &Hll);
       if (norms) {
         for (int l = 0; l < count; ++l) ws.blocks[lane_block(ls, l, p)].Hll.resize(NE, NE);
@@ -990,7 +999,7 @@ class FrequencyKernels final : public detail::BatchKernels<cd> {
       }
       bool okl[kLanes];
       std::fill(okl, okl + kLanes, true);
-      S::eliminate(Hll, cross, Y, acc, okl);
+      S::eliminate(Hll, cross, acc, okl);
       for (int l = 0; l < count; ++l)
         if (!okl[l]) ok[lane_block(ls, l, p)] = 0;
       std::memcpy(static_cast<void*>(st.Hul), cross.a, sizeof st.Hul);
