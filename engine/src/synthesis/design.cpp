@@ -670,7 +670,6 @@ DesignResult design(const FrequencyResponseSet& frf, const DesignSpec& spec, con
     ffpar->equalities(false, fA, fb_eq);
     fx = ffpar->identity_denominator();
     sopt.snapshot_gap = 0;  // (only the feedback steps start from a snapshot)
-    sopt.gap_tolerance = spec.solver_gap_tolerance;
     const Evaluation f0 = evaluate(*ffpar, fx, fpts, ff, quad, spec.threads);
     const double fscale = f0.objective > 0 && std::isfinite(f0.objective) ? 1.0 / f0.objective : 1.0;
     double fbest = f0.objective;
@@ -682,6 +681,9 @@ DesignResult design(const FrequencyResponseSet& frf, const DesignSpec& spec, con
       sopt.progress = [&](const sdp::IterationInfo& info) { report("feedforward", step, spec.feedforward.iterations, &info, fbest); };
       sdp::WarmStart warm;
       warm.x = fx;
+      sopt.gap_tolerance = step < spec.feedforward.iterations
+                               ? std::max(spec.solver_gap_tolerance, spec.solver_intermediate_gap_tolerance)
+                               : spec.solver_gap_tolerance;
       const sdp::Result r = sdp::solve(prob, sopt, &warm);
       StepRecord rec = solver_record("feedforward", step, r, fscale);
       if (step_usable(prob, r, rec)) {

@@ -93,7 +93,7 @@ struct DesignSpec {
   /// (its steps change the objective by percent) and stops before the last, stalling digits.
   double solver_gap_tolerance = 1e-7;
   double solver_feasibility_tolerance = 1e-7;
-  /// Relative gap of the feedback steps before the last of max_iterations (at least
+  /// Relative gap of the feedback (and feedforward) steps before the last one (at least
   /// solver_gap_tolerance): K_c is linearised again at their optimum, so digits past 1e-5 buy
   /// nothing the next step keeps (paper-size design: 117 solver iterations against 129).
   double solver_intermediate_gap_tolerance = 1e-5;
