@@ -74,8 +74,12 @@ class Pool {
   }
   void loop(int id) {
     long seen = 0;
+    bool worked = false;  // only a helper of the last job spins (a pool grown by one wide call
+                          // keeps threads that narrower jobs do not use: they sleep)
     for (;;) {
-      for (int spin = 0; spin < kSpin && generation_.load(std::memory_order_acquire) == seen; ++spin) pause();
+      if (worked)
+        for (int spin = 0; spin < kSpin && generation_.load(std::memory_order_acquire) == seen; ++spin) pause();
+      worked = false;
       {
         std::unique_lock<std::mutex> lk(m_);
         wake_.wait(lk, [&] { return generation_.load(std::memory_order_acquire) != seen; });
@@ -84,6 +88,7 @@ class Pool {
         if (id >= helpers_) continue;  // (not one of this job's helpers)
       }
       work(id + 1);
+      worked = true;
       if (pending_.fetch_sub(1, std::memory_order_acq_rel) == 1) {
         std::lock_guard<std::mutex> lk(m_);  // (the caller tests pending_ under it: no lost wake-up)
         done_.notify_one();

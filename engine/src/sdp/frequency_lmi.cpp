@@ -1507,36 +1507,40 @@ void build(const FrequencyLmiProblem& p, Built& B, bool batched = false, int thr
   B.map = std::make_unique<FrequencyMap>(p);
   const int ntheta = B.map->num_shared();
   const int r = p.nu + p.ny, q = p.ny;
-  // The block numbering (serial), then the blocks themselves (in parallel over the points).
-  std::vector<int> point_block;  // each point's first block
-  std::vector<size_t> f0_off{0};  // each block's constant term in B.f0
-  int nblk = 0;
+  // The block numbering (serial: each block's source, shared extras and place in B.f0), then
+  // the blocks themselves (in parallel over the points).
+  struct Source {
+    const LmiBlock* lb;
+    const batch::Extras* extras;
+    size_t f0;
+  };
+  std::vector<Source> src;
+  std::vector<int> point_block;  // each point's first block, then the number of blocks
+  size_t f0_size = 0;
   for (const auto& pt : p.points) {
-    point_block.push_back(nblk);
+    point_block.push_back(static_cast<int>(src.size()));
     for (const auto& sample : pt.samples) {
       std::vector<int> ids;
       for (const LmiBlock& lb : sample) {
         if (p.minimize_gamma && lb.kind == LmiKind::H2) continue;
         auto& ex = B.extras[{static_cast<int>(lb.kind), lb.nz}];
         if (!ex) ex = FrequencyBlock::make_extras(lb.kind, lb.nz, p.minimize_gamma);
-        ids.push_back(nblk++);
-        f0_off.push_back(f0_off.back() + static_cast<size_t>(lb.F0.size()));
+        ids.push_back(static_cast<int>(src.size()));
+        src.push_back({&lb, ex.get(), f0_size});
+        f0_size += static_cast<size_t>(lb.F0.size());
       }
       B.core.group_blocks.push_back(std::move(ids));
     }
   }
-  B.blocks.resize(static_cast<size_t>(nblk));
-  B.f0.resize(f0_off.back());
+  point_block.push_back(static_cast<int>(src.size()));
+  B.blocks.resize(src.size());
+  B.f0.resize(f0_size);
   detail::parallel_for(static_cast<int>(p.points.size()), threads, [&](int pi, int) {
-    int j = point_block[static_cast<size_t>(pi)];
-    for (const auto& sample : p.points[static_cast<size_t>(pi)].samples)
-      for (const LmiBlock& lb : sample) {
-        if (p.minimize_gamma && lb.kind == LmiKind::H2) continue;
-        B.blocks[static_cast<size_t>(j)] = std::make_unique<FrequencyBlock>(
-            lb, r, q, p.minimize_gamma, B.map->gamma_coord(), *B.extras.at({static_cast<int>(lb.kind), lb.nz}),
-            B.f0.data() + f0_off[static_cast<size_t>(j)]);
-        ++j;
-      }
+    for (int j = point_block[static_cast<size_t>(pi)]; j < point_block[static_cast<size_t>(pi) + 1]; ++j) {
+      const Source& s = src[static_cast<size_t>(j)];
+      B.blocks[static_cast<size_t>(j)] = std::make_unique<FrequencyBlock>(*s.lb, r, q, p.minimize_gamma, B.map->gamma_coord(),
+                                                                          *s.extras, B.f0.data() + s.f0);
+    }
   });
   B.core.blocks.reserve(B.blocks.size());
   for (const auto& blk : B.blocks) B.core.blocks.push_back(blk.get());

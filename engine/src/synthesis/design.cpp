@@ -544,6 +544,10 @@ DesignResult design(const FrequencyResponseSet& frf, const DesignSpec& spec, con
   sopt.cancel = options.cancel;
   sdp::Workspace solver_storage;  // the steps' solves reuse their per-block storage
   sopt.workspace = &solver_storage;
+  // Steps before a stage's last are linearised again: a looser gap (DesignSpec).
+  auto step_gap = [&](int step, int last) {
+    return step < last ? std::max(spec.solver_gap_tolerance, spec.solver_intermediate_gap_tolerance) : spec.solver_gap_tolerance;
+  };
   sopt.snapshot_gap = kSnapshotGap;
   double best = std::numeric_limits<double>::infinity();
   VectorXd best_x;
@@ -583,9 +587,7 @@ DesignResult design(const FrequencyResponseSet& frf, const DesignSpec& spec, con
       warm.x = best_r.snapshot.x;
       warm.local = best_r.snapshot.local;
     }
-    // Steps before the last one are linearised again: a looser gap (DesignSpec).
-    sopt.gap_tolerance = step < max_steps ? std::max(spec.solver_gap_tolerance, spec.solver_intermediate_gap_tolerance)
-                                          : spec.solver_gap_tolerance;
+    sopt.gap_tolerance = step_gap(step, max_steps);
     const sdp::Result r = sdp::solve(prob, sopt, &warm);
     if (step == 1) res.first_step_solver_objective = r.objective;
     StepRecord rec = solver_record("feedback", step, r, h2_scale);
@@ -681,9 +683,7 @@ DesignResult design(const FrequencyResponseSet& frf, const DesignSpec& spec, con
       sopt.progress = [&](const sdp::IterationInfo& info) { report("feedforward", step, spec.feedforward.iterations, &info, fbest); };
       sdp::WarmStart warm;
       warm.x = fx;
-      sopt.gap_tolerance = step < spec.feedforward.iterations
-                               ? std::max(spec.solver_gap_tolerance, spec.solver_intermediate_gap_tolerance)
-                               : spec.solver_gap_tolerance;
+      sopt.gap_tolerance = step_gap(step, spec.feedforward.iterations);
       const sdp::Result r = sdp::solve(prob, sopt, &warm);
       StepRecord rec = solver_record("feedforward", step, r, fscale);
       if (step_usable(prob, r, rec)) {
