@@ -17,8 +17,11 @@ namespace {
 
 using ::testing::HasSubstr;
 
+/// A small SDPA file, one per test (ctest runs the tests as parallel processes: a shared path
+/// was rewritten under another test's reader).
 std::string tiny_file() {
-  const std::string path = (std::filesystem::temp_directory_path() / "fdtune_sdp_cli_tiny.dat-s").string();
+  const std::string name = ::testing::UnitTest::GetInstance()->current_test_info()->name();
+  const std::string path = (std::filesystem::temp_directory_path() / ("fdtune_sdp_cli_tiny_" + name + ".dat-s")).string();
   std::ofstream(path) << "\"min x1 s.t. [x1 1; 1 x2] >= 0, x2 <= 2\n2\n2\n2 -1\n1 0\n0 1 1 2 1\n0 2 1 1 -2\n"
                          "1 1 1 1 1\n2 1 2 2 1\n2 2 1 1 -1\n";
   return path;
