@@ -15,6 +15,8 @@
 #include <algorithm>
 #include <chrono>
 #include <cmath>
+#include <exception>
+#include <optional>
 #include <set>
 #include <sstream>
 
@@ -206,11 +208,17 @@ bool step_usable(const sdp::FrequencyLmiProblem& prob, const sdp::Result& r, Ste
 /// Least-squares fit of target factors U_c (per point, per sample) into the parametrisation,
 /// relative weighting per sample, subject to the equalities (KKT system).
 VectorXd fit_factors(const Parametrization& par, const std::vector<PointData>& pts, const std::vector<std::vector<MatrixXcd>>& Uc,
-                     const MatrixXd& A_eq, const VectorXd& b_eq) {
+                     const MatrixXd& A_eq, const VectorXd& b_eq, int threads) {
   const int np = par.num_params;
-  MatrixXd H = MatrixXd::Zero(np, np);
-  VectorXd g = VectorXd::Zero(np);
-  for (size_t p = 0; p < pts.size(); ++p)
+  // Normal equations per point in parallel, summed in point order (thread-count independent).
+  std::vector<MatrixXd> Hp(pts.size());
+  std::vector<VectorXd> gp(pts.size());
+  fdtune::detail::parallel_for(static_cast<int>(pts.size()), threads, [&](int pi, int) {
+    const size_t p = static_cast<size_t>(pi);
+    MatrixXd& H = Hp[p];
+    VectorXd& g = gp[p];
+    H = MatrixXd::Zero(np, np);
+    g = VectorXd::Zero(np);
     for (size_t k = 0; k < pts[p].samples.size(); ++k) {
       const MatrixXcd& U = Uc[p][k];
       const double wk = 1.0 / std::max(U.squaredNorm(), 1e-300);
@@ -225,6 +233,13 @@ VectorXd fit_factors(const Parametrization& par, const std::vector<PointData>& p
         }
       }
     }
+  });
+  MatrixXd H = MatrixXd::Zero(np, np);
+  VectorXd g = VectorXd::Zero(np);
+  for (size_t p = 0; p < pts.size(); ++p) {
+    H += Hp[p];
+    g += gp[p];
+  }
   H += 1e-12 * std::max(1.0, H.diagonal().maxCoeff()) * identity(np);
   const Eigen::Index ne = A_eq.rows();
   MatrixXd K = MatrixXd::Zero(np + ne, np + ne);
@@ -526,7 +541,7 @@ DesignResult design(const FrequencyResponseSet& frf, const DesignSpec& spec, con
         }
         Uc[p].push_back(U);
       }
-    x = fit_factors(par, pts, Uc, A_eq, b_eq);
+    x = fit_factors(par, pts, Uc, A_eq, b_eq, spec.threads);
   }
 
   // Feedback iterations (Remark 4).
@@ -653,7 +668,8 @@ DesignResult design(const FrequencyResponseSet& frf, const DesignSpec& spec, con
     std::vector<std::vector<MatrixXcd>> S(pts.size());
     const std::vector<VectorXcd> wff = weight_values(spec.feedforward.objectives, om);
     std::vector<PointData> fpts = pts;
-    for (size_t p = 0; p < pts.size(); ++p)
+    fdtune::detail::parallel_for(static_cast<int>(pts.size()), spec.threads, [&](int pi, int) {  // each point its own slots
+      const size_t p = static_cast<size_t>(pi);
       for (size_t k = 0; k < pts[p].samples.size(); ++k) {
         const MatrixXcd U = par.factors(best_x, zs[k], pts[p].sigma);
         const MatrixXcd Y = U.bottomRows(ny), Phi = Y + pts[p].samples[k].P * U.topRows(nu);
@@ -661,6 +677,7 @@ DesignResult design(const FrequencyResponseSet& frf, const DesignSpec& spec, con
         fpts[p].samples[k].W.clear();
         for (const VectorXcd& w : wff) fpts[p].samples[k].W.push_back(w(static_cast<Eigen::Index>(k)));
       }
+    });
     StageData ff;
     ff.feedforward = true;
     ff.objectives = &spec.feedforward.objectives;
@@ -781,63 +798,83 @@ DesignResult design(const FrequencyResponseSet& frf, const DesignSpec& spec, con
       for (const Margins& m : ms) v = std::min(v, m.phase_margin_deg);
       return v;
     };
-    for (size_t p = 0; p < pts.size(); ++p) {
-      PointReport pr;
-      pr.name = pts[p].name;
-      pr.scheduling_value = pts[p].value;
-      pr.sigma = pts[p].sigma;
-      pr.controller = minimal_realization(res.feedback.quotient(pts[p].sigma));
-      if (res.feedforward) pr.feedforward = minimal_realization(res.feedforward->quotient(pts[p].sigma));
-      const std::vector<MatrixXcd>& P = frf.operating_points[p].response;
-      double h2 = 0, hinf = 0;
-      std::string where;
-      point_metrics(pr.controller, pr.feedforward, P, h2, hinf, &where, &pr.check_grid, &pr.design_grid);
-      if (hinf > res.worst_hinf_check) {
-        res.worst_hinf_check = hinf;
-        res.worst_hinf_where = pr.name + "/" + where;
-      }
-      const FrequencyResponse Pf = frf.response(p);
-      const FrequencyResponse Kf = frequency_response(pr.controller, om_all);
-      FrequencyResponse L = Pf;
-      for (size_t k = 0; k < L.data.size(); ++k) L.data[k] = Pf.data[k] * Kf.data[k];
-      const PoleCount pc = count_poles(pr.controller);
-      const NyquistResult nq = nyquist_stability(L, spec.plant_unstable_poles + pc.unstable, pc.integrators);
-      pr.stable = nq.stable;
-      pr.closed_loop_unstable = nq.closed_loop_unstable;
-      pr.margins = loop_at_a_time_margins(Pf, Kf);
-      const SensitivityPeaks sp = sensitivity_peaks(Pf, Kf);
-      pr.max_sensitivity = std::pow(10.0, sp.max_sensitivity_db / 20);
-      pr.max_complementary = std::pow(10.0, sp.max_complementary_db / 20);
-      if (spec.reduction_order > 0) {
-        ReductionReport rr;
-        rr.point = pr.name;
-        rr.order_before = static_cast<int>(pr.controller.states());
-        rr.objective_before = h2;
-        rr.hinf_before = hinf;
-        rr.min_phase_margin_before = min_pm(pr.margins);
-        const PoleCount pk = count_poles(pr.controller);
-        const Eigen::Index order = std::clamp<Eigen::Index>(spec.reduction_order, pk.unstable + pk.integrators, pr.controller.states());
-        try {
-          const BalancedTruncationResult bt = balanced_truncation(pr.controller, order);
-          rr.order_after = static_cast<int>(bt.reduced.states());
-          rr.error_bound = bt.error_bound;
-          double h2r = 0, hinfr = 0;
-          point_metrics(bt.reduced, pr.feedforward, P, h2r, hinfr, nullptr, nullptr, nullptr);
-          rr.objective_after = h2r;
-          rr.hinf_after = hinfr;
-          const FrequencyResponse Kr = frequency_response(bt.reduced, om_all);
-          rr.min_phase_margin_after = min_pm(loop_at_a_time_margins(Pf, Kr));
-          FrequencyResponse Lr = Pf;
-          for (size_t k = 0; k < Lr.data.size(); ++k) Lr.data[k] = Pf.data[k] * Kr.data[k];
-          const PoleCount pr2 = count_poles(bt.reduced);
-          rr.stable_after = nyquist_stability(Lr, spec.plant_unstable_poles + pr2.unstable, pr2.integrators).stable;
-        } catch (const std::invalid_argument& e) {
-          rr.order_after = rr.order_before;
-          res.message += (res.message.empty() ? "" : "; ") + std::string("reduction at ") + pr.name + ": " + e.what();
+    // The points in parallel (each writes its own slot), merged in point order: the result does
+    // not depend on the thread count.
+    const size_t npts = pts.size();
+    std::vector<PointReport> reports(npts);
+    std::vector<std::optional<ReductionReport>> reductions(npts);
+    std::vector<std::string> notes(npts), wheres(npts);
+    std::vector<double> hinfs(npts, 0.0);
+    std::vector<std::exception_ptr> errors(npts);
+    fdtune::detail::parallel_for(static_cast<int>(npts), spec.threads, [&](int pi, int) {
+      const size_t p = static_cast<size_t>(pi);
+      try {
+        PointReport& pr = reports[p];
+        pr.name = pts[p].name;
+        pr.scheduling_value = pts[p].value;
+        pr.sigma = pts[p].sigma;
+        pr.controller = minimal_realization(res.feedback.quotient(pts[p].sigma));
+        if (res.feedforward) pr.feedforward = minimal_realization(res.feedforward->quotient(pts[p].sigma));
+        const std::vector<MatrixXcd>& P = frf.operating_points[p].response;
+        double h2 = 0, hinf = 0;
+        std::string where;
+        point_metrics(pr.controller, pr.feedforward, P, h2, hinf, &where, &pr.check_grid, &pr.design_grid);
+        hinfs[p] = hinf;
+        wheres[p] = pr.name + "/" + where;
+        const FrequencyResponse Pf = frf.response(p);
+        const FrequencyResponse Kf = frequency_response(pr.controller, om_all);
+        FrequencyResponse L = Pf;
+        for (size_t k = 0; k < L.data.size(); ++k) L.data[k] = Pf.data[k] * Kf.data[k];
+        const PoleCount pc = count_poles(pr.controller);
+        const NyquistResult nq = nyquist_stability(L, spec.plant_unstable_poles + pc.unstable, pc.integrators);
+        pr.stable = nq.stable;
+        pr.closed_loop_unstable = nq.closed_loop_unstable;
+        pr.margins = loop_at_a_time_margins(Pf, Kf);
+        const SensitivityPeaks sp = sensitivity_peaks(Pf, Kf);
+        pr.max_sensitivity = std::pow(10.0, sp.max_sensitivity_db / 20);
+        pr.max_complementary = std::pow(10.0, sp.max_complementary_db / 20);
+        if (spec.reduction_order > 0) {
+          ReductionReport rr;
+          rr.point = pr.name;
+          rr.order_before = static_cast<int>(pr.controller.states());
+          rr.objective_before = h2;
+          rr.hinf_before = hinf;
+          rr.min_phase_margin_before = min_pm(pr.margins);
+          const PoleCount pk = count_poles(pr.controller);
+          const Eigen::Index order = std::clamp<Eigen::Index>(spec.reduction_order, pk.unstable + pk.integrators, pr.controller.states());
+          try {
+            const BalancedTruncationResult bt = balanced_truncation(pr.controller, order);
+            rr.order_after = static_cast<int>(bt.reduced.states());
+            rr.error_bound = bt.error_bound;
+            double h2r = 0, hinfr = 0;
+            point_metrics(bt.reduced, pr.feedforward, P, h2r, hinfr, nullptr, nullptr, nullptr);
+            rr.objective_after = h2r;
+            rr.hinf_after = hinfr;
+            const FrequencyResponse Kr = frequency_response(bt.reduced, om_all);
+            rr.min_phase_margin_after = min_pm(loop_at_a_time_margins(Pf, Kr));
+            FrequencyResponse Lr = Pf;
+            for (size_t k = 0; k < Lr.data.size(); ++k) Lr.data[k] = Pf.data[k] * Kr.data[k];
+            const PoleCount pr2 = count_poles(bt.reduced);
+            rr.stable_after = nyquist_stability(Lr, spec.plant_unstable_poles + pr2.unstable, pr2.integrators).stable;
+          } catch (const std::invalid_argument& e) {
+            rr.order_after = rr.order_before;
+            notes[p] = std::string("reduction at ") + pr.name + ": " + e.what();
+          }
+          reductions[p] = rr;
         }
-        res.reduction.push_back(rr);
+      } catch (...) {
+        errors[p] = std::current_exception();
       }
-      res.points.push_back(std::move(pr));
+    });
+    for (size_t p = 0; p < npts; ++p) {
+      if (errors[p]) std::rethrow_exception(errors[p]);
+      if (hinfs[p] > res.worst_hinf_check) {
+        res.worst_hinf_check = hinfs[p];
+        res.worst_hinf_where = wheres[p];
+      }
+      if (!notes[p].empty()) res.message += (res.message.empty() ? "" : "; ") + notes[p];
+      if (reductions[p]) res.reduction.push_back(*reductions[p]);
+      res.points.push_back(std::move(reports[p]));
     }
   }
   res.total_time_s = seconds_since(t_start);
