@@ -437,6 +437,31 @@ class FrequencyKernels final : public detail::BatchKernels<cd> {
     rgc.resize(gdim);
     for (int t = 0; t < gdim; ++t) rgc(t) = rgv[t][lane];
   }
+  void keep_direction(detail::Workspace<cd>& ws, std::vector<double>& buf, bool save, int threads) const override {
+    buf.resize(dir_size_);
+    const int nbatch = static_cast<int>(shape_.size());
+    constexpr int kChunk = 16;  // batches per work unit
+    detail::parallel_for((nbatch + kChunk - 1) / kChunk, threads, [&](int chunk, int) {
+      for (int b = chunk * kChunk; b < std::min(nbatch, (chunk + 1) * kChunk); ++b)
+        dispatch_code(shape_[b], [&](auto n, auto r, auto q) {
+          constexpr int N = decltype(n)::value, R = decltype(r)::value, Q = decltype(q)::value;
+          using St = State<N, R, Q>;
+          double* at = buf.data() + dir_off_[b];
+          for (size_t p = 0; p < groups_[bstart_[b]].size(); ++p) {
+            St& st = state<N, R, Q>(ws, b, p);
+            auto copy = [&](auto& field) {
+              const std::size_t bytes = sizeof field;
+              if (save) std::memcpy(at, static_cast<const void*>(&field), bytes);
+              else std::memcpy(static_cast<void*>(&field), at, bytes);
+              at += bytes / sizeof(double);
+            };
+            copy(st.dS);
+            copy(st.dZ);
+            if (blocks_[groups_[bstart_[b]][p]]->num_local() > 0) copy(st.dl);
+          }
+        });
+    });
+  }
   void read_local(const detail::Workspace<cd>& ws, int j, Eigen::VectorXd& l) const override {
     l.resize(blocks_[j]->num_local());
     with_block_state(ws, j, [&](const auto& st, int lane, int) {
@@ -592,7 +617,8 @@ class FrequencyKernels final : public detail::BatchKernels<cd> {
     const int nbatch = static_cast<int>(shape_.size());
     state_off_.assign(nbatch, kNone);
     data_off_.assign(nbatch, kNone);
-    size_t soff = 0, doff = 0;
+    dir_off_.assign(nbatch, 0);
+    size_t soff = 0, doff = 0, dsize = 0;
     for (int b = 0; b < nbatch; ++b) {
       dispatch_code(shape_[b], [&](auto n, auto r, auto q) {
         constexpr int N = decltype(n)::value, R = decltype(r)::value, Q = decltype(q)::value;
@@ -600,10 +626,15 @@ class FrequencyKernels final : public detail::BatchKernels<cd> {
         state_off_[b] = soff;
         data_off_[b] = doff;
         soff += np * sizeof(State<N, R, Q>) / sizeof(double);
+        dir_off_[b] = dsize;
+        for (size_t p = 0; p < np; ++p)
+          dsize += (2 * sizeof(batch::HMat<N>) + (blocks_[groups_[bstart_[b]][p]]->num_local() > 0 ? sizeof(State<N, R, Q>::dl) : 0)) /
+                   sizeof(double);
         doff += np * sizeof(Data<N, R, Q>) / sizeof(double);
       });
     }
     state_size_ = soff;
+    dir_size_ = dsize;
     data_.reserve(std::max<size_t>(doff, 1));
     block_group_.assign(blocks_.size(), 0);
     block_pos_.assign(blocks_.size(), 0);
@@ -1014,6 +1045,8 @@ class FrequencyKernels final : public detail::BatchKernels<cd> {
   static constexpr size_t kNone = ~size_t(0);
   std::vector<size_t> state_off_, data_off_;  ///< per batch: its records' offset (doubles), kNone if unbatched
   size_t state_size_ = 0;                     ///< doubles of ws.lanes
+  std::vector<size_t> dir_off_;               ///< per batch: its directions' offset in keep_direction's buffer
+  size_t dir_size_ = 0;                       ///< doubles of that buffer
   detail::LaneBuffer data_;                   ///< the Data records
   std::vector<int> block_group_, block_pos_;
   std::vector<int> bstart_;    ///< first group of each batch, then the number of groups
@@ -1213,17 +1246,15 @@ class FrequencyMap final : public CoordinateMap {
       const Unit& un = units_[unit];
       for (size_t mn = 0; mn < un.C.size(); ++mn)
         if (un.same_as[mn] == static_cast<int>(mn)) un.C[mn].noalias() = un.Hm[mn] * un.Gm;  // (i,i') × (c,c')
-    });
-    H = Eigen::MatrixXd::Zero(ntheta_, ntheta_);
-    Eigen::MatrixXd D, T;
-    for (int unit = 0; unit < nunits; ++unit) {
-      const Unit& un = units_[unit];
+      // The unit's blocks D(i, i2) = Σ_mn Λ1_m C_mn(i, i2) Λ2_n^T (d1 × d2 each), side by side in un.D.
       const int e1 = static_cast<int>(un.Lam1[0].cols()), e2 = static_cast<int>(un.Lam2[0].cols());
       const int d1 = static_cast<int>(un.Lam1[0].rows()), d2 = static_cast<int>(un.Lam2[0].rows());
       const int n2 = static_cast<int>(un.Lam2.size());
+      un.D.setZero(d1, d2 * r_ * r_);
+      Eigen::MatrixXd T;
       for (int i2 = 0; i2 < r_; ++i2)
         for (int i = 0; i < r_; ++i) {
-          D.setZero(d1, d2);
+          auto D = un.D.middleCols(d2 * (i + r_ * i2), d2);
           for (int mn = 0; mn < static_cast<int>(un.C.size()); ++mn) {
             const Eigen::MatrixXd& Cu = un.C[un.same_as[mn]];
             const Eigen::Map<const Eigen::MatrixXd, 0, Eigen::InnerStride<>> Cm(Cu.data() + i + r_ * i2, e1, e2,
@@ -1231,6 +1262,15 @@ class FrequencyMap final : public CoordinateMap {
             T.noalias() = un.Lam1[mn / n2] * Cm;
             D.noalias() += T * un.Lam2[mn % n2].transpose();  // d1 × d2
           }
+        }
+    });
+    H = Eigen::MatrixXd::Zero(ntheta_, ntheta_);
+    for (int unit = 0; unit < nunits; ++unit) {  // (in unit order: units of several classes share entries)
+      const Unit& un = units_[unit];
+      const int d1 = static_cast<int>(un.Lam1[0].rows()), d2 = static_cast<int>(un.Lam2[0].rows());
+      for (int i2 = 0; i2 < r_; ++i2)
+        for (int i = 0; i < r_; ++i) {
+          const auto D = un.D.middleCols(d2 * (i + r_ * i2), d2);
           for (int c2 = 0; c2 < d2; ++c2)
             for (int c = 0; c < d1; ++c) {
               const int ta = off_[un.b] + i + r_ * c, tb = off_[un.b2] + i2 + r_ * c2;
@@ -1263,6 +1303,7 @@ class FrequencyMap final : public CoordinateMap {
     /// only those pairs are stored and multiplied.
     std::vector<int> same_as;
     mutable std::vector<Eigen::MatrixXd> Hm, C;  ///< Hm: r² × 4K moment sums (transposed)
+    mutable Eigen::MatrixXd D;                 ///< d1 × (d2 r²): the unit's Hessian blocks, per (i, i2)
   };
   /// Lift basis of column b over the points: vec(lift_{p,b}) = Σ_m vec(Λ_m) w(p, m).
   void lift_basis(const std::vector<int>& pts, int b, std::vector<Eigen::MatrixXd>& Lam, Eigen::MatrixXd& w) const {
@@ -1401,12 +1442,23 @@ class NullSpaceMap final : public CoordinateMap {
   void hessian(const std::vector<Eigen::MatrixXd>& Hu, Eigen::MatrixXd& H, int threads) const override {
     Eigen::MatrixXd Hx;
     in_.hessian(Hu, Hx, threads);
-    reduce(Hx, H);
+    reduce(Hx, H, threads);
   }
-  /// H = N^T Hx N: the inner map's Hessian in the null-space coordinates.
-  void reduce(const Eigen::MatrixXd& Hx, Eigen::MatrixXd& H) const {
-    const Eigen::MatrixXd HN = Hx * N_;
-    H.noalias() = N_.transpose() * HN;
+  /// H = N^T Hx N: the inner map's Hessian in the null-space coordinates (both products by fixed
+  /// column blocks in parallel: the same sums for any thread count).
+  void reduce(const Eigen::MatrixXd& Hx, Eigen::MatrixXd& H, int threads) const {
+    const Eigen::Index n = N_.cols();
+    constexpr int kParts = 8;
+    const Eigen::Index w = (n + kParts - 1) / kParts;
+    Eigen::MatrixXd HN(Hx.rows(), n);
+    H.resize(n, n);
+    for (int pass = 0; pass < 2; ++pass)
+      detail::parallel_for(kParts, threads, [&](int part, int) {
+        const Eigen::Index c0 = std::min<Eigen::Index>(n, part * w), c1 = std::min<Eigen::Index>(n, c0 + w);
+        if (c1 <= c0) return;
+        if (pass == 0) HN.middleCols(c0, c1 - c0).noalias() = Hx * N_.middleCols(c0, c1 - c0);
+        else H.middleCols(c0, c1 - c0).noalias() = N_.transpose() * HN.middleCols(c0, c1 - c0);
+      });
   }
 
  private:
@@ -1499,7 +1551,7 @@ void plan_fused(Built& B) {
     }
     Eigen::MatrixXd Hx;
     fm.hessian_from_moments(nullptr, Hx, threads);
-    b.reduced->reduce(Hx, M);
+    b.reduced->reduce(Hx, M, threads);
   };
 }
 

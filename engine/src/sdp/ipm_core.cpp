@@ -949,6 +949,18 @@ Result run_ipm(const CoreProblem<Scalar>& prob, const Options& opt, const WarmSt
           ++n_used;
         }
       if (n_used == 0) return;
+      // The direction as it is, to be copied back if the correction does not pay.
+      if (kern) kern->keep_direction(ws, ws.kept_direction, true, threads);
+      for_groups([&](int g) {
+        for (int j : prob.group_blocks[g]) {
+          if (in_lanes[j]) continue;
+          auto& b = ws.blocks[j];
+          b.kept_dS = b.dS;
+          b.kept_dZ = b.dZ;
+          b.kept_dl = b.dl;
+        }
+      });
+      const int limiting_p0 = limiting_p, limiting_d0 = limiting_d;
       Eigen::VectorXd rhs_c;
       map.adjoint(rgc, rhs_c, threads);
       for (int c = 0; c < nc; ++c) rgc[block_group[cand[static_cast<size_t>(c)]]].setZero();
@@ -967,7 +979,18 @@ Result run_ipm(const CoreProblem<Scalar>& prob, const Options& opt, const WarmSt
         if (use[static_cast<size_t>(c)]) apply(cand[static_cast<size_t>(c)], -Wc[static_cast<size_t>(c)], nullptr);
       ws.dx = dx0;
       map.forward(ws.dx, false, ws.du, threads);
-      back_steps(false, target, 1.0 / opt.step_fraction, alpha_p, alpha_d);
+      if (kern) kern->keep_direction(ws, ws.kept_direction, false, threads);
+      for_groups([&](int g) {
+        for (int j : prob.group_blocks[g]) {
+          if (in_lanes[j]) continue;
+          auto& b = ws.blocks[j];
+          b.dS.swap(b.kept_dS);
+          b.dZ.swap(b.kept_dZ);
+          b.dl.swap(b.kept_dl);
+        }
+      });
+      limiting_p = limiting_p0;  // (alpha_p, alpha_d: unchanged)
+      limiting_d = limiting_d0;
     };
 
     direction(true, 0.0);

@@ -119,6 +119,8 @@ struct Workspace {
     Mat<Scalar> S, Z, Sinv, F0, Rp, dS, dZ, dSa, dZa, W;
     Eigen::VectorXd l, dl, rdl, gl, rl, yl, gs;  // gs: 𝒜_l*(S^-1) (batched corrector, see direction_back)
     Eigen::MatrixXd Hul, Hll, HllL, HllInvHlu;  // HllL: lower Cholesky factor of Hll
+    Mat<Scalar> kept_dS, kept_dZ;  // the direction before a centrality correction (its undo)
+    Eigen::VectorXd kept_dl;
     /// The residual pass's scalars (indexed by Workspace::Sum) and the predictor's trace products
     /// tr(S dZ), tr(dS Z), tr(dS dZ) (real parts), summed by the core in a fixed order.
     std::array<double, 6> sums{};
@@ -134,6 +136,8 @@ struct Workspace {
   /// The iteration state of the blocks that BatchKernels::stored says live in it (their
   /// matrices and local vectors in `blocks` stay empty; `sums` and `aff` are still used).
   LaneBuffer lanes;
+  /// The stored blocks' direction before a centrality correction (BatchKernels::keep_direction).
+  std::vector<double> kept_direction;
 };
 
 /// Batched per-block work over kBatch consecutive groups of the same structure (SIMD across
@@ -202,6 +206,9 @@ class BatchKernels {
   /// local right-hand side += 𝒜_l*(Wc); rgc (its group's size) = 𝒜_u*(Wc) − H_ul H_ll^-1 𝒜_l*(Wc),
   /// the block's part of the reduced right-hand side. Linear in Wc (−Wc undoes it).
   virtual void correct(Workspace<Scalar>& /*ws*/, int /*j*/, const Mat<Scalar>& /*Wc*/, Eigen::VectorXd& /*rgc*/) const {}
+  /// The direction (dS, dZ, dl) of every stored block copied into buf (save) or from it back
+  /// (restore): how a centrality correction that does not pay is undone.
+  virtual void keep_direction(Workspace<Scalar>& /*ws*/, std::vector<double>& /*buf*/, bool /*save*/, int /*threads*/) const {}
 };
 
 template <typename Scalar>
