@@ -5,6 +5,10 @@
 
 #include "lanes.h"
 
+#if defined(__AVX512F__)
+#include <immintrin.h>
+#endif
+
 #include <cmath>
 #include <complex>
 #include <cstring>
@@ -131,13 +135,30 @@ HMat<N> packed(const CMat<N, N>& M) {
   return H;
 }
 
-/// Lane-wise square root.
+/// Lane-wise square root (one instruction with AVX-512; the scalar loop, element by element,
+/// otherwise: the same correctly rounded values).
 inline V sqrt(const V& v) {
+#if defined(__AVX512F__)
+  return (V)_mm512_sqrt_pd((__m512d)v);
+#else
   double r[kLanes];
   for (int l = 0; l < kLanes; ++l) r[l] = std::sqrt(v[l]);
   V out;
   std::memcpy(&out, r, sizeof r);
   return out;
+#endif
+}
+/// The lanes of a pivot d that are not > 0 (or NaN): ok[l] = false and d[l] = 1 (a unit pivot
+/// keeps the other lanes finite).
+inline void positive_or_one(V& d, bool ok[kLanes]) {
+#if defined(__AVX512F__)
+  if (_mm512_cmp_pd_mask((__m512d)d, _mm512_setzero_pd(), _CMP_GT_OQ) == 0xFF) return;
+#endif
+  for (int l = 0; l < kLanes; ++l)
+    if (!(d[l] > 0)) {
+      ok[l] = false;
+      d[l] = 1.0;
+    }
 }
 
 /// s -= a b (the entry update of mul_sub).
@@ -224,11 +245,7 @@ void cholesky_in_place(CMat<N, N>& L, V* dinv, bool ok[kLanes]) {
   for (int j = 0; j < N; ++j) {
     V d = L(j, j).re;
     for (int k = 0; k < j; ++k) d -= L(j, k).re * L(j, k).re + L(j, k).im * L(j, k).im;
-    for (int l = 0; l < kLanes; ++l)
-      if (!(d[l] > 0)) {
-        ok[l] = false;
-        d[l] = 1.0;
-      }
+    positive_or_one(d, ok);
     const V ljj = sqrt(d);
     const V inv = 1.0 / ljj;
     dinv[j] = inv;
@@ -376,11 +393,7 @@ struct FrequencySchur {
     for (int j = 0; j < NE; ++j) {
       V d = L(j, j);
       for (int k = 0; k < j; ++k) d -= L(j, k) * L(j, k);
-      for (int l = 0; l < kLanes; ++l)
-        if (!(d[l] > 0)) {
-          ok[l] = false;
-          d[l] = 1.0;
-        }
+      positive_or_one(d, ok);
       const V inv = 1.0 / sqrt(d);
       L(j, j) = inv;
       for (int i = j + 1; i < NE; ++i) {
@@ -455,6 +468,62 @@ void gram_lower(const CMat<N, N>& X, CMat<N, N>& P) {
       P(i, j) = s;
       P(j, i) = lanes::conj(s);
     }
+}
+
+/// The smallest eigenvalue and the largest eigenvalue magnitude of the lanes' Hermitian A (its
+/// full storage): cyclic Jacobi sweeps on a copy, eigenvalues only, until the off-diagonal part
+/// is below 1e-15 of the Frobenius norm in every lane (at most 16 sweeps; a 6 × 6 takes 5-7).
+/// Each rotation first turns a_pq real by a diagonal phase, then zeroes it by a real rotation.
+template <int N>
+void eigenvalue_range(const CMat<N, N>& A0, V& lmin, V& amax) {
+  CMat<N, N> A = A0;
+  const V zero{}, one = lanes::splat(1.0);
+  V fro{};
+  for (int e = 0; e < N * N; ++e) fro += A.a[e].re * A.a[e].re + A.a[e].im * A.a[e].im;
+  const V tol = 1e-30 * fro;
+  for (int sweep = 0; sweep < 16; ++sweep) {
+    V off{};
+    for (int p = 0; p < N; ++p)
+      for (int q = p + 1; q < N; ++q) off += A(q, p).re * A(q, p).re + A(q, p).im * A(q, p).im;
+    bool done = true;
+    for (int l = 0; l < kLanes; ++l) done = done && !(2 * off[l] > tol[l]);
+    if (done) break;
+    for (int p = 0; p < N - 1; ++p)
+      for (int q = p + 1; q < N; ++q) {
+        const C w = A(q, p);  // = conj(a_pq)
+        const V r2 = w.re * w.re + w.im * w.im;
+        const auto live = r2 > zero;
+        const V r = sqrt(r2);
+        const V ure = live ? w.re / r : one, uim = live ? w.im / r : zero;  // conj(a_pq / |a_pq|)
+        const V app = A(p, p).re, aqq = A(q, q).re;
+        const V theta = (aqq - app) / (2.0 * r);
+        const V at = theta < zero ? -theta : theta;
+        const V tt = (theta < zero ? -one : one) / (at + sqrt(theta * theta + one));
+        const V t = live && at < lanes::splat(1e150) ? tt : zero;
+        const V c = one / sqrt(t * t + one), sn = t * c;
+        for (int k = 0; k < N; ++k) {
+          if (k == p || k == q) continue;
+          const C x = A(k, p);
+          const C y = A(k, q) * C{ure, uim};
+          const C xn = c * x - sn * y, yn = sn * x + c * y;
+          A(k, p) = xn;
+          A(k, q) = yn;
+          A(p, k) = lanes::conj(xn);
+          A(q, k) = lanes::conj(yn);
+        }
+        A(p, p) = C{app - t * r, zero};
+        A(q, q) = C{aqq + t * r, zero};
+        A(p, q) = lanes::zero();
+        A(q, p) = lanes::zero();
+      }
+  }
+  lmin = A(0, 0).re;
+  amax = lmin < zero ? -lmin : lmin;
+  for (int i = 1; i < N; ++i) {
+    const V d = A(i, i).re, ad = d < zero ? -d : d;
+    lmin = d < lmin ? d : lmin;
+    amax = ad > amax ? ad : amax;
+  }
 }
 
 /// Re tr(A B) for Hermitian B (Σ Re A_ij conj B_ij), lane by lane.

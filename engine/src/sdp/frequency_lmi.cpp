@@ -474,6 +474,44 @@ class FrequencyKernels final : public detail::BatchKernels<cd> {
         for (int ln = lane; ln < end; ++ln) st.l[s][ln] = l(s);
     });
   }
+  bool warm_start(detail::Workspace<cd>& ws, int g0, int count, double z_factor) const override {
+    return dispatch(g0, [&](auto n, auto r, auto q) {
+      warm_start_t<decltype(n)::value, decltype(r)::value, decltype(q)::value>(ws, g0, count, z_factor);
+    });
+  }
+  template <int N, int R, int Q>
+  void warm_start_t(detail::Workspace<cd>& ws, int g0, int count, double z_factor) const {
+    using D = batch::FrequencyDirection<N, R, Q>;
+    constexpr int NE = D::NE, G = D::G;
+    const std::vector<int>& first = groups_[g0];
+    const bool gamma = blocks_[first[0]]->gamma();
+    const int b = batch_of_[g0];
+    V uv[G] = {};
+    gather_groups(uv, ws.u, D::D2 + (gamma ? 1 : 0), g0, count);
+    const V zero{}, zf = lanes::splat(z_factor);
+    for (size_t p = 0; p < first.size(); ++p) {
+      State<N, R, Q>& st = state<N, R, Q>(ws, b, p);
+      const Data<N, R, Q>& dt = data<N, R, Q>(b, p);
+      const FrequencyBlock& b0 = *blocks_[first[p]];
+      const V zero_l[NE] = {};
+      lanes::CMat<N, N> S = dt.F0;
+      D::add_linear(dt.K, b0.extras_list(), gamma, uv, b0.num_local() > 0 ? st.l : zero_l, S);  // F(u, l)
+      batch::hermitian_part(S);
+      V lmin, amax;
+      batch::eigenvalue_range(S, lmin, amax);
+      const V floor = 1e-3 * (1.0 + amax);
+      const V shift = lmin < floor ? floor - lmin : zero;
+      for (int i = 0; i < N; ++i) S(i, i).re += shift;
+      bool ok[kLanes];  // (S is definite now: its smallest eigenvalue is the floor)
+      std::fill(ok, ok + kLanes, true);
+      lanes::CMat<N, N> X, Si;
+      batch::cholesky_inverse(S, X, ok);
+      batch::gram_lower(X, Si);
+      for (int e = 0; e < N * N; ++e) Si.a[e] = zf * Si.a[e];
+      batch::pack(S, st.S);
+      batch::pack(Si, st.Z);
+    }
+  }
   bool residual(detail::Workspace<cd>& ws, int g0, int count, const double* step, std::vector<char>& ok) const override {
     return dispatch(g0, [&](auto n, auto r, auto q) {
       residual_t<decltype(n)::value, decltype(r)::value, decltype(q)::value>(ws, g0, count, step, ok);
@@ -838,10 +876,9 @@ class FrequencyKernels final : public detail::BatchKernels<cd> {
       const V zero_l[NE] = {};
       if (local) {  // dl = H_ll^-1 (rl - H_lu du)
         V rl[NE];
-        for (int s = 0; s < NE; ++s) {
-          rl[s] = st.rl[s];
-          for (int t = 0; t < D2; ++t) rl[s] -= st.Hul[t + D2 * s] * duv[t];
-        }
+        for (int s = 0; s < NE; ++s) rl[s] = st.rl[s];
+        for (int t = 0; t < D2; ++t)  // (t outside: NE independent sums, not one chain per s)
+          for (int s = 0; s < NE; ++s) rl[s] -= st.Hul[t + D2 * s] * duv[t];
         batch::llt_solve<NE>(st.HllL, rl, st.dl);
       }
       D::back(Si, Z, W, K, b0.extras_list(), gamma, duv, local ? st.dl : zero_l, A, dZ);

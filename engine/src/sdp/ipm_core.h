@@ -206,6 +206,10 @@ class BatchKernels {
   /// local right-hand side += 𝒜_l*(Wc); rgc (its group's size) = 𝒜_u*(Wc) − H_ul H_ll^-1 𝒜_l*(Wc),
   /// the block's part of the reduced right-hand side. Linear in Wc (−Wc undoes it).
   virtual void correct(Workspace<Scalar>& /*ws*/, int /*j*/, const Mat<Scalar>& /*Wc*/, Eigen::VectorXd& /*rgc*/) const {}
+  /// The warm start from given x (ws.u with the offset) and l (in the store) for groups [g0, g0 +
+  /// count): S = herm F(u, l), lifted by (floor - λ_min) I where λ_min < floor = 1e-3 (1 + max |λ|),
+  /// and Z = z_factor S^-1 (the block-by-block path's rule when no Z is given).
+  virtual bool warm_start(Workspace<Scalar>& /*ws*/, int /*g0*/, int /*count*/, double /*z_factor*/) const { return false; }
   /// The direction (dS, dZ, dl) of every stored block copied into buf (save) or from it back
   /// (restore): how a centrality correction that does not pay is undone.
   virtual void keep_direction(Workspace<Scalar>& /*ws*/, std::vector<double>& /*buf*/, bool /*save*/, int /*threads*/) const {}
