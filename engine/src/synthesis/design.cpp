@@ -95,7 +95,38 @@ MatrixXcd channel_value(const MatrixXcd& G11, const MatrixXcd& G12, const Matrix
   return Phi.transpose().partialPivLu().solve(N.transpose()).transpose();  // N Φ⁻¹
 }
 
+/// The parametrisation's coordinates a_kb = lift_b(σ_p) β_b(z_k) at every point p, sample k and
+/// column b (U_k[:, b] = Θ_b a_kb), computed once per stage: every design step evaluates the
+/// factors at every sample twice (build_problem, evaluate); Parametrization::factors would solve
+/// for β and form the lift each time. The same operations, so the same values.
+struct Coordinates {
+  std::vector<std::vector<std::vector<VectorXcd>>> a;  ///< [point][sample][column]
+  MatrixXcd factors(const Parametrization& par, const VectorXd& x, size_t p, size_t k) const {
+    MatrixXcd U(par.rows(), par.nin);
+    for (int b = 0; b < par.nin; ++b) {
+      const Eigen::Map<const MatrixXd> theta(x.data() + par.offset[b], par.rows(), par.d(b));
+      U.col(b) = theta.cast<cd>() * a[p][k][static_cast<size_t>(b)];
+    }
+    return U;
+  }
+};
+
+Coordinates coordinates_of(const Parametrization& par, const std::vector<PointData>& pts, int threads) {
+  Coordinates c;
+  c.a.resize(pts.size());
+  fdtune::detail::parallel_for(static_cast<int>(pts.size()), threads, [&](int pi, int) {
+    const size_t p = static_cast<size_t>(pi);
+    for (const Sample& s : pts[p].samples) {
+      std::vector<VectorXcd> cols;
+      for (int b = 0; b < par.nin; ++b) cols.push_back(par.coordinates(b, s.z, pts[p].sigma));
+      c.a[p].push_back(std::move(cols));
+    }
+  });
+  return c;
+}
+
 struct StageData {
+  const Coordinates* coords = nullptr;  ///< of the stage's parametrisation at its points' samples
   bool feedforward = false;
   const std::vector<Objective>* objectives = nullptr;
   int preview = 0;
@@ -117,7 +148,7 @@ Evaluation evaluate(const Parametrization& par, const VectorXd& x, const std::ve
     double jp = 0, hinf = 0;
     for (size_t k = 0; k < pts[p].samples.size(); ++k) {
       const Sample& s = pts[p].samples[k];
-      const MatrixXcd U = par.factors(x, s.z, pts[p].sigma);
+      const MatrixXcd U = st.coords->factors(par, x, p, k);
       const MatrixXcd X = U.topRows(nout), Y = U.bottomRows(par.nin);
       const MatrixXcd Phi = st.feedforward ? Y : MatrixXcd(Y + s.P * X);
       const cd delay = std::pow(s.z, -st.preview);
@@ -156,7 +187,7 @@ sdp::FrequencyLmiProblem build_problem(const Parametrization& par, const VectorX
     const size_t p = static_cast<size_t>(pi);
     for (size_t k = 0; k < pts[p].samples.size(); ++k) {
       const Sample& s = pts[p].samples[k];
-      const MatrixXcd U = par.factors(xc, s.z, pts[p].sigma);
+      const MatrixXcd U = st.coords->factors(par, xc, p, k);
       const MatrixXcd G22 = st.feedforward ? MatrixXcd::Zero(nin, nout) : MatrixXcd(-s.P);
       const MatrixXcd Phic = U.bottomRows(nin) - G22 * U.topRows(nout);
       const cd delay = std::pow(s.z, -st.preview);
@@ -545,7 +576,9 @@ DesignResult design(const FrequencyResponseSet& frf, const DesignSpec& spec, con
   }
 
   // Feedback iterations (Remark 4).
+  const Coordinates fb_coords = coordinates_of(par, pts, spec.threads);
   StageData fb;
+  fb.coords = &fb_coords;
   fb.objectives = &spec.objectives;
   const Evaluation ev0 = evaluate(par, x, pts, fb, quad, spec.threads);
   res.initial_objective = ev0.objective;
@@ -671,7 +704,7 @@ DesignResult design(const FrequencyResponseSet& frf, const DesignSpec& spec, con
     fdtune::detail::parallel_for(static_cast<int>(pts.size()), spec.threads, [&](int pi, int) {  // each point its own slots
       const size_t p = static_cast<size_t>(pi);
       for (size_t k = 0; k < pts[p].samples.size(); ++k) {
-        const MatrixXcd U = par.factors(best_x, zs[k], pts[p].sigma);
+        const MatrixXcd U = fb_coords.factors(par, best_x, p, k);
         const MatrixXcd Y = U.bottomRows(ny), Phi = Y + pts[p].samples[k].P * U.topRows(nu);
         S[p].push_back(Phi.transpose().partialPivLu().solve(Y.transpose()).transpose());  // Y Φ⁻¹
         fpts[p].samples[k].W.clear();
@@ -684,6 +717,8 @@ DesignResult design(const FrequencyResponseSet& frf, const DesignSpec& spec, con
     ff.preview = spec.feedforward.preview_horizon;
     ff.S = &S;
     ffpar = Parametrization::build(nu, ny, degree, spec.feedforward.parametrization, om, ts);
+    const Coordinates ff_coords = coordinates_of(*ffpar, fpts, spec.threads);
+    ff.coords = &ff_coords;
     MatrixXd fA;
     VectorXd fb_eq;
     ffpar->equalities(false, fA, fb_eq);
