@@ -404,6 +404,43 @@ TEST(Design, ReductionReportsBeforeAndAfter) {
   }
 }
 
+TEST(Design, SameResultWithOneAndTwoThreads) {
+  // The solver, the initial fit, the steps' set-up and evaluation and the per-point analysis run
+  // on solver.threads threads in fixed units merged in order: the result must not depend on it.
+  json j = base_spec(1);
+  j["iterations"]["max"] = 2;
+  j["reduction"] = {{"order", 8}};
+  j["solver"] = {{"threads", 1}};
+  const DesignResult one = run(j);
+  j["solver"]["threads"] = 2;
+  const DesignResult two = run(j);
+  auto near = [](double a, double b) { return a == b || std::abs(a - b) <= 1e-10 * (1 + std::abs(a)); };  // (a == b: also infinite margins)
+  EXPECT_TRUE(near(one.objective, two.objective)) << "1 thread " << one.objective << ", 2 threads " << two.objective;
+  ASSERT_EQ(one.history.size(), two.history.size());
+  for (size_t i = 0; i < one.history.size(); ++i)
+    EXPECT_EQ(one.history[i].solver_iterations, two.history[i].solver_iterations) << "step " << i;
+  EXPECT_TRUE(near(one.worst_hinf_check, two.worst_hinf_check)) << one.worst_hinf_check << " vs " << two.worst_hinf_check;
+  EXPECT_EQ(one.worst_hinf_where, two.worst_hinf_where);
+  ASSERT_EQ(one.points.size(), two.points.size());
+  for (size_t p = 0; p < one.points.size(); ++p) {
+    const PointReport &a = one.points[p], &b = two.points[p];
+    EXPECT_EQ(a.name, b.name);
+    EXPECT_EQ(a.stable, b.stable) << a.name;
+    EXPECT_TRUE(near(a.max_sensitivity, b.max_sensitivity)) << a.name << ": " << a.max_sensitivity << " vs " << b.max_sensitivity;
+    ASSERT_EQ(a.margins.size(), b.margins.size());
+    for (size_t m = 0; m < a.margins.size(); ++m)
+      EXPECT_TRUE(near(a.margins[m].phase_margin_deg, b.margins[m].phase_margin_deg))
+          << a.name << " channel " << m << ": " << a.margins[m].phase_margin_deg << " vs " << b.margins[m].phase_margin_deg;
+  }
+  ASSERT_EQ(one.reduction.size(), two.reduction.size());
+  for (size_t p = 0; p < one.reduction.size(); ++p) {
+    EXPECT_EQ(one.reduction[p].point, two.reduction[p].point);
+    EXPECT_EQ(one.reduction[p].order_after, two.reduction[p].order_after);
+    EXPECT_TRUE(near(one.reduction[p].objective_after, two.reduction[p].objective_after))
+        << one.reduction[p].objective_after << " vs " << two.reduction[p].objective_after;
+  }
+}
+
 TEST(Design, JsonRoundTripOfFactorsAndWarmStart) {
   const DesignResult& lpv = design_of(Kind::Lpv);
   const json j = to_json(lpv);
