@@ -888,6 +888,26 @@ Result run_ipm(const CoreProblem<Scalar>& prob, const Options& opt, const WarmSt
     // with the same Newton matrix (its right-hand side only from those blocks) and its
     // second half redone over all blocks. Kept if the steps' sum grows, else undone.
     std::vector<Eigen::VectorXd> rgc;  // the correction's group right-hand sides (zero but where used)
+    // The direction (dS, dZ, dl) of every block saved (save) or put back: the lane store's by the
+    // kernels, the other blocks' in their own kept_* copies.
+    auto keep_direction = [&](bool save) {
+      if (kern) kern->keep_direction(ws, ws.kept_direction, save, threads);
+      for_groups([&](int g) {
+        for (int j : prob.group_blocks[g]) {
+          if (in_lanes[j]) continue;
+          auto& b = ws.blocks[j];
+          if (save) {
+            b.kept_dS = b.dS;
+            b.kept_dZ = b.dZ;
+            b.kept_dl = b.dl;
+          } else {
+            b.dS.swap(b.kept_dS);
+            b.dZ.swap(b.kept_dZ);
+            b.dl.swap(b.kept_dl);
+          }
+        }
+      });
+    };
     auto correct = [&](double target, const std::vector<int>& cand, double& alpha_p, double& alpha_d) {
       const double at = std::min(1.0, opt.step_fraction * alpha_p + kCorrectBy);
       const double dt = std::min(1.0, opt.step_fraction * alpha_d + kCorrectBy);
@@ -958,17 +978,7 @@ Result run_ipm(const CoreProblem<Scalar>& prob, const Options& opt, const WarmSt
           ++n_used;
         }
       if (n_used == 0) return;
-      // The direction as it is, to be copied back if the correction does not pay.
-      if (kern) kern->keep_direction(ws, ws.kept_direction, true, threads);
-      for_groups([&](int g) {
-        for (int j : prob.group_blocks[g]) {
-          if (in_lanes[j]) continue;
-          auto& b = ws.blocks[j];
-          b.kept_dS = b.dS;
-          b.kept_dZ = b.dZ;
-          b.kept_dl = b.dl;
-        }
-      });
+      keep_direction(true);  // (copied back if the correction does not pay)
       const int limiting_p0 = limiting_p, limiting_d0 = limiting_d;
       Eigen::VectorXd rhs_c;
       map.adjoint(rgc, rhs_c, threads);
@@ -988,16 +998,7 @@ Result run_ipm(const CoreProblem<Scalar>& prob, const Options& opt, const WarmSt
         if (use[static_cast<size_t>(c)]) apply(cand[static_cast<size_t>(c)], -Wc[static_cast<size_t>(c)], nullptr);
       ws.dx = dx0;
       map.forward(ws.dx, false, ws.du, threads);
-      if (kern) kern->keep_direction(ws, ws.kept_direction, false, threads);
-      for_groups([&](int g) {
-        for (int j : prob.group_blocks[g]) {
-          if (in_lanes[j]) continue;
-          auto& b = ws.blocks[j];
-          b.dS.swap(b.kept_dS);
-          b.dZ.swap(b.kept_dZ);
-          b.dl.swap(b.kept_dl);
-        }
-      });
+      keep_direction(false);
       limiting_p = limiting_p0;  // (alpha_p, alpha_d: unchanged)
       limiting_d = limiting_d0;
     };

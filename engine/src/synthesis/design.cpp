@@ -101,14 +101,7 @@ MatrixXcd channel_value(const MatrixXcd& G11, const MatrixXcd& G12, const Matrix
 /// for β and form the lift each time. The same operations, so the same values.
 struct Coordinates {
   std::vector<std::vector<std::vector<VectorXcd>>> a;  ///< [point][sample][column]
-  MatrixXcd factors(const Parametrization& par, const VectorXd& x, size_t p, size_t k) const {
-    MatrixXcd U(par.rows(), par.nin);
-    for (int b = 0; b < par.nin; ++b) {
-      const Eigen::Map<const MatrixXd> theta(x.data() + par.offset[b], par.rows(), par.d(b));
-      U.col(b) = theta.cast<cd>() * a[p][k][static_cast<size_t>(b)];
-    }
-    return U;
-  }
+  MatrixXcd factors(const Parametrization& par, const VectorXd& x, size_t p, size_t k) const { return par.factors(x, a[p][k]); }
 };
 
 Coordinates coordinates_of(const Parametrization& par, const std::vector<PointData>& pts, int threads) {
@@ -835,16 +828,19 @@ DesignResult design(const FrequencyResponseSet& frf, const DesignSpec& spec, con
     };
     // The points in parallel (each writes its own slot), merged in point order: the result does
     // not depend on the thread count.
-    const size_t npts = pts.size();
-    std::vector<PointReport> reports(npts);
-    std::vector<std::optional<ReductionReport>> reductions(npts);
-    std::vector<std::string> notes(npts), wheres(npts);
-    std::vector<double> hinfs(npts, 0.0);
-    std::vector<std::exception_ptr> errors(npts);
-    fdtune::detail::parallel_for(static_cast<int>(npts), spec.threads, [&](int pi, int) {
+    struct Outcome {
+      PointReport report;
+      std::optional<ReductionReport> reduction;
+      std::string note, where;  ///< a reduction's failure; where the worst H∞ ratio is
+      double hinf = 0;
+      std::exception_ptr error;
+    };
+    std::vector<Outcome> out(pts.size());
+    fdtune::detail::parallel_for(static_cast<int>(pts.size()), spec.threads, [&](int pi, int) {
       const size_t p = static_cast<size_t>(pi);
+      Outcome& o = out[p];
       try {
-        PointReport& pr = reports[p];
+        PointReport& pr = o.report;
         pr.name = pts[p].name;
         pr.scheduling_value = pts[p].value;
         pr.sigma = pts[p].sigma;
@@ -854,8 +850,8 @@ DesignResult design(const FrequencyResponseSet& frf, const DesignSpec& spec, con
         double h2 = 0, hinf = 0;
         std::string where;
         point_metrics(pr.controller, pr.feedforward, P, h2, hinf, &where, &pr.check_grid, &pr.design_grid);
-        hinfs[p] = hinf;
-        wheres[p] = pr.name + "/" + where;
+        o.hinf = hinf;
+        o.where = pr.name + "/" + where;
         const FrequencyResponse Pf = frf.response(p);
         const FrequencyResponse Kf = frequency_response(pr.controller, om_all);
         FrequencyResponse L = Pf;
@@ -893,23 +889,23 @@ DesignResult design(const FrequencyResponseSet& frf, const DesignSpec& spec, con
             rr.stable_after = nyquist_stability(Lr, spec.plant_unstable_poles + pr2.unstable, pr2.integrators).stable;
           } catch (const std::invalid_argument& e) {
             rr.order_after = rr.order_before;
-            notes[p] = std::string("reduction at ") + pr.name + ": " + e.what();
+            o.note = std::string("reduction at ") + pr.name + ": " + e.what();
           }
-          reductions[p] = rr;
+          o.reduction = rr;
         }
       } catch (...) {
-        errors[p] = std::current_exception();
+        o.error = std::current_exception();
       }
     });
-    for (size_t p = 0; p < npts; ++p) {
-      if (errors[p]) std::rethrow_exception(errors[p]);
-      if (hinfs[p] > res.worst_hinf_check) {
-        res.worst_hinf_check = hinfs[p];
-        res.worst_hinf_where = wheres[p];
+    for (Outcome& o : out) {
+      if (o.error) std::rethrow_exception(o.error);
+      if (o.hinf > res.worst_hinf_check) {
+        res.worst_hinf_check = o.hinf;
+        res.worst_hinf_where = o.where;
       }
-      if (!notes[p].empty()) res.message += (res.message.empty() ? "" : "; ") + notes[p];
-      if (reductions[p]) res.reduction.push_back(*reductions[p]);
-      res.points.push_back(std::move(reports[p]));
+      if (!o.note.empty()) res.message += (res.message.empty() ? "" : "; ") + o.note;
+      if (o.reduction) res.reduction.push_back(*o.reduction);
+      res.points.push_back(std::move(o.report));
     }
   }
   res.total_time_s = seconds_since(t_start);

@@ -74,11 +74,16 @@ MatrixXd Parametrization::lift(int b, double sigma) const {
 }
 
 MatrixXcd Parametrization::factors(const VectorXd& x, cd z, double sigma) const {
+  std::vector<VectorXcd> a;
+  for (int b = 0; b < nin; ++b) a.push_back(coordinates(b, z, sigma));
+  return factors(x, a);
+}
+
+MatrixXcd Parametrization::factors(const VectorXd& x, const std::vector<VectorXcd>& a) const {
   MatrixXcd U(rows(), nin);
   for (int b = 0; b < nin; ++b) {
-    const VectorXcd a = coordinates(b, z, sigma);
     const Eigen::Map<const MatrixXd> theta(x.data() + offset[b], rows(), d(b));
-    U.col(b) = theta.cast<cd>() * a;
+    U.col(b) = theta.cast<cd>() * a[static_cast<size_t>(b)];
   }
   return U;
 }

@@ -28,6 +28,8 @@ struct Parametrization {
   MatrixXd lift(int b, double sigma) const;         ///< d × e
   VectorXcd coordinates(int b, cd z, double sigma) const { return lift(b, sigma) * basis(b, z); }
   MatrixXcd factors(const VectorXd& x, cd z, double sigma) const;  ///< U (r × nin)
+  /// U from given coordinates a[b] = coordinates(b, z, σ) of each column (precomputed).
+  MatrixXcd factors(const VectorXd& x, const std::vector<VectorXcd>& a) const;
   /// Equalities: Y(1) = 0 for every σ (if integral) and D2 = I.
   void equalities(bool integral, MatrixXd& A_eq, VectorXd& b_eq) const;
   /// Parameters of D2 = I, everything else 0 (F = 0 for a feedforward pair).
