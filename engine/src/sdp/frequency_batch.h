@@ -29,6 +29,7 @@ struct Nonzero {
   cd g;
 };
 using Extras = std::vector<std::vector<Nonzero>>;
+inline const Extras kNoExtras{};
 
 /// In place: the 8×8 transpose of r (r[i] lane j ↔ r[j] lane i), 24 two-source shuffles.
 inline void transpose8(V r[kLanes]) {
@@ -587,6 +588,74 @@ struct FrequencyDirection {
       }
     }
   }
+  /// H_lu du from S^-1 and Z (no stored H_ul): out[s] = Re tr(G_s S^-1 A_u Z), A_u the linear
+  /// part at (du, 0). The local directions G_s (ex) lie in the top-left NZ × NZ corner, so only
+  /// that corner of the product is formed: (NZ × N)(N × NZ) after the NZ rows of S^-1 A_u.
+  static void local_part(const CMat<N, N>& Si, const CMat<N, N>& Au, const CMat<N, N>& Z, const Extras& ex, V* out) {
+    CMat<NZ, N> P;
+    for (int j = 0; j < N; ++j)
+      for (int i = 0; i < NZ; ++i) {
+        C v = lanes::zero();
+        for (int m = 0; m < N; ++m) lanes::fma(v, Si(i, m), Au(m, j));
+        P(i, j) = v;
+      }
+    CMat<NZ, NZ> T;
+    for (int j = 0; j < NZ; ++j)
+      for (int i = 0; i < NZ; ++i) {
+        C v = lanes::zero();
+        for (int m = 0; m < N; ++m) lanes::fma(v, P(i, m), Z(m, j));
+        T(i, j) = v;
+      }
+    for (size_t s = 0; s < ex.size(); ++s) {
+      C acc = lanes::zero();
+      for (const Nonzero& e : ex[s]) lanes::fma(acc, splat(e.g * 0.5), T(e.c, e.a) + lanes::conj(T(e.a, e.c)));
+      out[s] = acc.re;
+    }
+  }
+  /// rg -= H_ul H_ll^-1 r from S^-1 and Z (no stored H_ul; L the factor of H_ll as llt_solve takes
+  /// it): with y = H_ll^-1 r and Y = Σ_s y_s G_s (top-left NZ × NZ), H_ul y = 𝒜_u*(S^-1 Y Z), of
+  /// which 𝒜_u* reads the last Q rows and columns.
+  static void subtract_local(const V* L, const CMat<N, N>& Si, const CMat<N, N>& Z, const CMat<N, R>& K,
+                             const Extras& ex, const V* r, V* rg) {
+    V y[NE];
+    llt_solve<NE>(L, r, y);
+    CMat<NZ, NZ> Y;
+    Y.set_zero();
+    for (size_t s = 0; s < ex.size(); ++s)
+      for (const Nonzero& e : ex[s]) Y(e.a, e.c) = Y(e.a, e.c) + y[s] * splat(e.g);
+    CMat<N, NZ> SY;  // S^-1[:, :NZ] Y
+    for (int j = 0; j < NZ; ++j)
+      for (int i = 0; i < N; ++i) {
+        C v = lanes::zero();
+        for (int m = 0; m < NZ; ++m) lanes::fma(v, Si(i, m), Y(m, j));
+        SY(i, j) = v;
+      }
+    CMat<Q, N> Wq;  // (S^-1 Y Z)(NZ + b, n) + conj((S^-1 Y Z)(n, NZ + b)), as adjoint's wq
+    for (int n = 0; n < N; ++n)
+      for (int b = 0; b < Q; ++b) {
+        C row = lanes::zero(), col = lanes::zero();
+        for (int m = 0; m < NZ; ++m) {
+          lanes::fma(row, SY(NZ + b, m), Z(m, n));
+          lanes::fma(col, SY(n, m), Z(m, NZ + b));
+        }
+        Wq(b, n) = row + lanes::conj(col);
+      }
+    for (int i = 0; i < R; ++i)
+      for (int b = 0; b < Q; ++b) {
+        C m = lanes::zero();
+        for (int n = 0; n < N; ++n) lanes::fma(m, Wq(b, n), K(n, i));
+        rg[i + R * b] -= m.re;
+        rg[RQ + i + R * b] += m.im;
+      }
+  }
+  /// dZ = herm(W - S^-1 A Z) for the complete linear part A.
+  static void back_of(const CMat<N, N>& Si, const CMat<N, N>& Z, const CMat<N, N>& W, const CMat<N, N>& A, CMat<N, N>& dZ) {
+    CMat<N, N> M;
+    mul(Si, A, M);
+    dZ = W;
+    mul_sub(M, Z, dZ);
+    hermitian_part(dZ);
+  }
   /// A = the linear part at (du, dl) ([0 | K dU] + its adjoint + the extras); dZ = herm(W - S^-1 A Z).
   static void back(const CMat<N, N>& Si, const CMat<N, N>& Z, const CMat<N, N>& W, const CMat<N, R>& K,
                    const Extras& ex, bool gamma, const V* du, const V* dl, CMat<N, N>& A, CMat<N, N>& dZ) {
@@ -598,9 +667,11 @@ struct FrequencyDirection {
     mul_sub(M, Z, dZ);
     hermitian_part(dZ);
   }
-  /// A += the linear part at (u, l): [0 | K U] + its adjoint + the extras (γ from u, or l).
-  static void add_linear(const CMat<N, R>& K, const Extras& ex, bool gamma, const V* u, const V* l, CMat<N, N>& A) {
-    for (int b = 0; b < Q; ++b)
+  /// A += the linear part at (u, l): [0 | K U] + its adjoint (unless !with_u) + the extras (γ
+  /// from u, or l).
+  static void add_linear(const CMat<N, R>& K, const Extras& ex, bool gamma, const V* u, const V* l, CMat<N, N>& A,
+                         bool with_u = true) {
+    for (int b = 0; b < Q && with_u; ++b)
       for (int n = 0; n < N; ++n) {
         C v = lanes::zero();
         for (int i = 0; i < R; ++i) lanes::fma(v, K(n, i), C{u[i + R * b], u[RQ + i + R * b]});

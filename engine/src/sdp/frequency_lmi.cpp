@@ -427,9 +427,10 @@ class FrequencyKernels final : public detail::BatchKernels<cd> {
           st.W(r, c).im[l] += Wc(r, c).imag();
         }
     V rgv[G] = {}, gl[NE] = {};
-    D::adjoint(W, data<N, R, Q>(b, static_cast<size_t>(block_pos_[j])).K, b0.extras_list(), gamma, rgv, gl);
+    const lanes::CMat<N, R>& K = data<N, R, Q>(b, static_cast<size_t>(block_pos_[j])).K;
+    D::adjoint(W, K, b0.extras_list(), gamma, rgv, gl);
     if (b0.num_local() > 0) {
-      batch::subtract_local<D2, NE>(st.HllL, st.Hul, gl, rgv);
+      D::subtract_local(st.HllL, batch::unpacked(st.Sinv), batch::unpacked(st.Z), K, b0.extras_list(), gl, rgv);
       for (int s2 = 0; s2 < NE; ++s2)
         for (int l = lane; l < end; ++l) st.rl[s2][l] += gl[s2][l];
     }
@@ -626,7 +627,7 @@ class FrequencyKernels final : public detail::BatchKernels<cd> {
     batch::HMat<N> S, Z, Sinv, F0, Rp, dS, dZ;  // Hermitian, packed (F0: the constant term at the map's offset)
     lanes::CMat<N, N> W;
     V l[NE], dl[NE], rdl[NE], gl[NE], rl[NE], gs[NE];
-    V Hul[D2 * NE], HllL[NE * NE];
+    V HllL[NE * NE];  // (H_ul is not stored: the kernels apply it from S^-1 and Z, SOLVER.md)
   };
   /// The blocks' constant data of one batch position (kernel-owned).
   template <int N, int R, int Q>
@@ -827,7 +828,7 @@ class FrequencyKernels final : public detail::BatchKernels<cd> {
     for (size_t p = 0; p < first.size(); ++p) {
       State<N, R, Q>& st = state<N, R, Q>(ws, b, p);
       const lanes::CMat<N, N> Si = batch::unpacked(st.Sinv), Z = batch::unpacked(st.Z);
-      predictor_rhs<N, R, Q>(st, *blocks_[first[p]], Si, Z, data<N, R, Q>(b, p).K, rgv);
+      predictor_rhs<N, R, Q>(st, *blocks_[first[p]], Si, Z, data<N, R, Q>(b, p).K, rgv, nullptr);
     }
     scatter_groups(rgv, rg, gdim, g0, count);
   }
@@ -874,14 +875,18 @@ class FrequencyKernels final : public detail::BatchKernels<cd> {
       const FrequencyBlock& b0 = *blocks_[first[p]];
       const bool local = b0.num_local() > 0;
       const V zero_l[NE] = {};
-      if (local) {  // dl = H_ll^-1 (rl - H_lu du)
+      if (local) {  // dl = H_ll^-1 (rl - H_lu du), then A = the linear part at (du, dl)
+        A.set_zero();
+        D::add_linear(K, batch::kNoExtras, gamma, duv, zero_l, A);
         V rl[NE];
-        for (int s = 0; s < NE; ++s) rl[s] = st.rl[s];
-        for (int t = 0; t < D2; ++t)  // (t outside: NE independent sums, not one chain per s)
-          for (int s = 0; s < NE; ++s) rl[s] -= st.Hul[t + D2 * s] * duv[t];
+        D::local_part(Si, A, Z, b0.extras_list(), rl);
+        for (int s = 0; s < NE; ++s) rl[s] = st.rl[s] - rl[s];
         batch::llt_solve<NE>(st.HllL, rl, st.dl);
+        D::add_linear(K, b0.extras_list(), gamma, duv, st.dl, A, false);
+        D::back_of(Si, Z, W, A, dZ);
+      } else {
+        D::back(Si, Z, W, K, b0.extras_list(), gamma, duv, zero_l, A, dZ);
       }
-      D::back(Si, Z, W, K, b0.extras_list(), gamma, duv, local ? st.dl : zero_l, A, dZ);
       {
         const lanes::CMat<N, N> Rp = batch::unpacked(st.Rp);
         for (int e = 0; e < N * N; ++e) A.a[e] = A.a[e] + Rp.a[e];  // dS = A + Rp
@@ -897,8 +902,8 @@ class FrequencyKernels final : public detail::BatchKernels<cd> {
         D::adjoint(Si, K, b0.extras_list(), gamma, rgs, gls);
         if (local) {
           for (int s2 = 0; s2 < NE; ++s2) glw[s2] = glw[s2] - st.rdl[s2];  // rl'
-          batch::subtract_local<D2, NE>(st.HllL, st.Hul, glw, rgw);
-          batch::subtract_local<D2, NE>(st.HllL, st.Hul, gls, rgs);
+          D::subtract_local(st.HllL, Si, Z, K, b0.extras_list(), glw, rgw);
+          D::subtract_local(st.HllL, Si, Z, K, b0.extras_list(), gls, rgs);
           std::memcpy(static_cast<void*>(st.rl), glw, sizeof glw);
           std::memcpy(static_cast<void*>(st.gs), gls, sizeof gls);
         }
@@ -1006,10 +1011,12 @@ class FrequencyKernels final : public detail::BatchKernels<cd> {
   }
   /// The predictor's first half for a batch position's blocks (st; b0 its first lane's block):
   /// W = -Z - S^-1 Rp Z, gl, rl = gl - rdl into st; rgv += 𝒜*(W) - H_ul H_ll^-1 rl (with the
-  /// position's elimination st.HllL, st.Hul when it has local variables).
+  /// position's factor st.HllL and H_ul = cross, or applied from S^-1 and Z without it, when it
+  /// has local variables).
   template <int N, int R, int Q>
   static void predictor_rhs(State<N, R, Q>& st, const FrequencyBlock& b0, const lanes::CMat<N, N>& Si,
-                            const lanes::CMat<N, N>& Z, const lanes::CMat<N, R>& K, V* rgv) {
+                            const lanes::CMat<N, N>& Z, const lanes::CMat<N, R>& K, V* rgv,
+                            const lanes::RMat<2 * R * Q, (N - Q) * (N - Q)>* cross) {
     using D = batch::FrequencyDirection<N, R, Q>;
     constexpr int D2 = D::D2, NE = D::NE;
     const lanes::CMat<N, N> Rp = batch::unpacked(st.Rp);
@@ -1019,7 +1026,8 @@ class FrequencyKernels final : public detail::BatchKernels<cd> {
     st.W = W;
     if (b0.num_local() == 0) return;
     for (int s = 0; s < NE; ++s) rl[s] = gl[s] - st.rdl[s];
-    batch::subtract_local<D2, NE>(st.HllL, st.Hul, rl, rgv);
+    if (cross) batch::subtract_local<D2, NE>(st.HllL, cross->a, rl, rgv);
+    else D::subtract_local(st.HllL, Si, Z, K, b0.extras_list(), rl, rgv);
     std::memcpy(static_cast<void*>(st.gl), gl, sizeof gl);
     std::memcpy(static_cast<void*>(st.rl), rl, sizeof rl);
   }
@@ -1054,7 +1062,7 @@ class FrequencyKernels final : public detail::BatchKernels<cd> {
         S::add(Si, Z, K, b0.extras_list(), gamma, acc, nullptr, nullptr);
         if (norms)  // (a reused workspace may hold another problem's)
           for (int l = 0; l < count; ++l) ws.blocks[lane_block(ls, l, p)].Hll.resize(0, 0);
-        if (rg) predictor_rhs<N, R, Q>(st, b0, Si, Z, K, rgv);
+        if (rg) predictor_rhs<N, R, Q>(st, b0, Si, Z, K, rgv, nullptr);
         continue;
       }
       lanes::RMat<D2, NE> cross;
@@ -1070,9 +1078,8 @@ class FrequencyKernels final : public detail::BatchKernels<cd> {
       S::eliminate(Hll, cross, acc, okl);
       for (int l = 0; l < count; ++l)
         if (!okl[l]) ok[lane_block(ls, l, p)] = 0;
-      std::memcpy(static_cast<void*>(st.Hul), cross.a, sizeof st.Hul);
       std::memcpy(static_cast<void*>(st.HllL), Hll.a, sizeof st.HllL);
-      if (rg) predictor_rhs<N, R, Q>(st, b0, Si, Z, K, rgv);
+      if (rg) predictor_rhs<N, R, Q>(st, b0, Si, Z, K, rgv, &cross);
     }
     if (rg) scatter_groups(rgv, *rg, D2 + (gamma ? 1 : 0), ls.g[0], count);
   }
