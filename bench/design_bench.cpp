@@ -5,6 +5,7 @@
 //          degree 1, H2 on T_yd + H-inf on T_yv, feedforward H2 on T_eyd + H-inf on T_yyd.
 //   warm:  3 operating points x 200 frequencies, order 6 (2 per output): design, change one
 //          weight (T_yv bound gain 2 -> 2.2), re-solve one feedback step from the warm start.
+#include "huge_pages.h"
 #include "fdtune/engine/synthesis/design.h"
 #include "fdtune/engine/synthesis/plant_family.h"
 #include "fdtune/engine/synthesis/spec.h"
@@ -147,6 +148,8 @@ void warm() {
 }  // namespace
 
 int main(int argc, char** argv) {
+  fdtune::use_huge_page_malloc(argv);
+  std::printf("(malloc: GLIBC_TUNABLES=%s, see cli/huge_pages.h)\n\n", std::getenv("GLIBC_TUNABLES") ? std::getenv("GLIBC_TUNABLES") : "unset");
   std::vector<std::string> a(argv + 1, argv + argc);
   if (a.empty()) a = {"paper", "warm"};
   for (size_t i = 0; i < a.size(); ++i) {
