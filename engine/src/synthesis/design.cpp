@@ -46,9 +46,15 @@ VectorXd h2_weights(const VectorXd& om, double ts) {
   return w * (ts / kPi);
 }
 
-double sigma_max(const MatrixXcd& m) {
+/// The design's per-sample matrices (plant, factors U = [X; Y], channel blocks) stay on the stack
+/// up to this size (a 3×3 plant's U is 6 × 3): the same code with heap matrices above it.
+constexpr int kSmall = 8;
+using SmallMat = Eigen::Matrix<cd, Eigen::Dynamic, Eigen::Dynamic, 0, kSmall, kSmall>;
+
+template <class M>
+double sigma_max(const M& m) {
   if (m.size() == 0) return 0;
-  return Eigen::JacobiSVD<MatrixXcd>(m).singularValues()(0);
+  return Eigen::JacobiSVD<M>(m).singularValues()(0);
 }
 
 /// Everything known about one design sample: plant, weights, the feedback reference Φc.
@@ -68,31 +74,35 @@ struct PointData {
 /// Feedback (G22 = −P): T_yd [W I, −W P], T_yv [0, W P], T_ud [0, W I].
 /// Feedforward (G22 = 0, S = Y Φ⁻¹ of the final feedback, d = z^{−N_a}):
 ///   T_eyd [W d S, −W S P], T_yyd [W d (I − S), W S P].
-void channel_blocks(const std::string& ch, cd W, const MatrixXcd& P, const MatrixXcd* S, cd delay, MatrixXcd& G11, MatrixXcd& G12) {
+template <class M, class MS>
+void channel_blocks(const std::string& ch, cd W, const M& P, const MS* S, cd delay, M& G11, M& G12) {
   const Eigen::Index ny = P.rows(), nu = P.cols();
-  const MatrixXcd I = MatrixXcd::Identity(ny, ny);
   if (ch == "T_yd") {
-    G11 = W * I;
+    G11 = W * M::Identity(ny, ny);
     G12 = -W * P;
   } else if (ch == "T_yv") {
-    G11 = MatrixXcd::Zero(ny, ny);
+    G11 = M::Zero(ny, ny);
     G12 = W * P;
   } else if (ch == "T_ud") {
-    G11 = MatrixXcd::Zero(nu, ny);
-    G12 = W * MatrixXcd::Identity(nu, nu);
+    G11 = M::Zero(nu, ny);
+    G12 = W * M::Identity(nu, nu);
   } else if (ch == "T_eyd") {
     G11 = W * delay * *S;
-    G12 = -W * (*S) * P;
+    G12.noalias() = -W * (*S) * P;
   } else {  // T_yyd
-    G11 = W * delay * (I - *S);
-    G12 = W * (*S) * P;
+    G11 = W * delay * (M::Identity(ny, ny) - *S);
+    G12.noalias() = W * (*S) * P;
   }
 }
 
 /// The closed-loop channel value T = G11 + G12 X Φ⁻¹ with Φ = Y − G22 X (Φ given).
-MatrixXcd channel_value(const MatrixXcd& G11, const MatrixXcd& G12, const MatrixXcd& X, const MatrixXcd& Phi) {
-  const MatrixXcd N = G11 * Phi + G12 * X;
-  return Phi.transpose().partialPivLu().solve(N.transpose()).transpose();  // N Φ⁻¹
+template <class M>
+M channel_value(const M& G11, const M& G12, const M& X, const M& Phi) {
+  M N;
+  N.noalias() = G11 * Phi;
+  N.noalias() += G12 * X;
+  const M PhiT = Phi.transpose(), NT = N.transpose();
+  return Eigen::PartialPivLU<M>(PhiT).solve(NT).transpose();  // N Φ⁻¹
 }
 
 /// The parametrisation's coordinates a_kb = lift_b(σ_p) β_b(z_k) at every point p, sample k and
@@ -102,6 +112,10 @@ MatrixXcd channel_value(const MatrixXcd& G11, const MatrixXcd& G12, const Matrix
 struct Coordinates {
   std::vector<std::vector<std::vector<VectorXcd>>> a;  ///< [point][sample][column]
   MatrixXcd factors(const Parametrization& par, const VectorXd& x, size_t p, size_t k) const { return par.factors(x, a[p][k]); }
+  template <class M>
+  void factors_into(const Parametrization& par, const VectorXd& x, size_t p, size_t k, M& U) const {
+    par.factors_into(x, a[p][k], U);
+  }
 };
 
 Coordinates coordinates_of(const Parametrization& par, const std::vector<PointData>& pts, int threads) {
@@ -131,29 +145,46 @@ struct Evaluation {
   double hinf_worst = 0;  ///< max over H∞ objectives, points, samples of σ̄(W T)
 };
 
+/// The objective and worst H∞ value of one point's samples (M: the per-sample matrix type).
+template <class M>
+void evaluate_point(const Parametrization& par, const VectorXd& x, const PointData& pt, size_t p, const StageData& st,
+                    const VectorXd& quad, double& jp, double& hinf) {
+  const int nout = par.nout;
+  M U, X, Y, Phi, P, S, G11, G12;
+  for (size_t k = 0; k < pt.samples.size(); ++k) {
+    const Sample& s = pt.samples[k];
+    st.coords->factors_into(par, x, p, k, U);
+    X = U.topRows(nout);
+    Y = U.bottomRows(par.nin);
+    P = s.P;
+    if (st.feedforward) {
+      Phi = Y;
+      S = (*st.S)[p][k];
+    } else {
+      Phi = Y;
+      Phi.noalias() += P * X;
+    }
+    const cd delay = std::pow(s.z, -st.preview);
+    for (size_t o = 0; o < st.objectives->size(); ++o) {
+      const Objective& ob = (*st.objectives)[o];
+      channel_blocks(ob.channel, s.W[o], P, st.feedforward ? &S : nullptr, delay, G11, G12);
+      const M T = channel_value(G11, G12, X, Phi);
+      if (ob.norm == Norm::H2) jp += quad(static_cast<Eigen::Index>(k)) * T.squaredNorm();
+      else hinf = std::max(hinf, sigma_max(T));
+    }
+  }
+}
+
 Evaluation evaluate(const Parametrization& par, const VectorXd& x, const std::vector<PointData>& pts, const StageData& st,
                     const VectorXd& quad, int threads) {
-  const int nout = par.nout;
   // Per point in parallel, summed in point order (the same value for any thread count).
   std::vector<double> jps(pts.size(), 0.0), worst(pts.size(), 0.0);
+  const bool small = par.rows() <= kSmall;
   fdtune::detail::parallel_for(static_cast<int>(pts.size()), threads, [&](int pi, int) {
     const size_t p = static_cast<size_t>(pi);
     double jp = 0, hinf = 0;
-    for (size_t k = 0; k < pts[p].samples.size(); ++k) {
-      const Sample& s = pts[p].samples[k];
-      const MatrixXcd U = st.coords->factors(par, x, p, k);
-      const MatrixXcd X = U.topRows(nout), Y = U.bottomRows(par.nin);
-      const MatrixXcd Phi = st.feedforward ? Y : MatrixXcd(Y + s.P * X);
-      const cd delay = std::pow(s.z, -st.preview);
-      for (size_t o = 0; o < st.objectives->size(); ++o) {
-        const Objective& ob = (*st.objectives)[o];
-        MatrixXcd G11, G12;
-        channel_blocks(ob.channel, s.W[o], s.P, st.feedforward ? &(*st.S)[p][k] : nullptr, delay, G11, G12);
-        const MatrixXcd T = channel_value(G11, G12, X, Phi);
-        if (ob.norm == Norm::H2) jp += quad(static_cast<Eigen::Index>(k)) * T.squaredNorm();
-        else hinf = std::max(hinf, sigma_max(T));
-      }
-    }
+    if (small) evaluate_point<SmallMat>(par, x, pts[p], p, st, quad, jp, hinf);
+    else evaluate_point<MatrixXcd>(par, x, pts[p], p, st, quad, jp, hinf);
     jps[p] = jp;
     worst[p] = hinf;
   });
@@ -165,6 +196,53 @@ Evaluation evaluate(const Parametrization& par, const VectorXd& x, const std::ve
   return ev;
 }
 
+/// One point's LMI blocks of the convex step around Φc = Φ(x_c) (M: the per-sample matrix type).
+template <class M>
+void build_point(const Parametrization& par, const VectorXd& xc, const PointData& pt, size_t p, const StageData& st,
+                 const VectorXd& quad, double h2_scale, double hinf_margin, double np,
+                 std::vector<std::vector<sdp::LmiBlock>>& samples) {
+  const int nout = par.nout, nin = par.nin;
+  M U, P, S, G22, Phic, G11, G12;
+  MatrixXcd G11d, G12d, G22d, Phicd;  // make_lmi_block's arguments (their storage reused)
+  for (size_t k = 0; k < pt.samples.size(); ++k) {
+    const Sample& s = pt.samples[k];
+    st.coords->factors_into(par, xc, p, k, U);
+    P = s.P;
+    if (st.feedforward) {
+      G22 = M::Zero(nin, nout);
+      S = (*st.S)[p][k];
+    } else {
+      G22 = -P;
+    }
+    Phic = U.bottomRows(nin);
+    Phic.noalias() -= G22 * U.topRows(nout);
+    const cd delay = std::pow(s.z, -st.preview);
+    // Every block is congruence-scaled (sdp::scale_lmi_block): Φc → 0 towards z = 1 with integral
+    // action and the quadrature weights span decades; unscaled, the iterations stall at a dual
+    // residual near 1e-5.
+    const double phic_norm = sigma_max(Phic);
+    G22d = G22;
+    Phicd = Phic;
+    std::vector<sdp::LmiBlock> blocks;
+    for (size_t o = 0; o < st.objectives->size(); ++o) {
+      const Objective& ob = (*st.objectives)[o];
+      channel_blocks(ob.channel, s.W[o], P, st.feedforward ? &S : nullptr, delay, G11, G12);
+      const bool h2 = ob.norm == Norm::H2;
+      if (!h2) {  // design margin against inter-sample peaks: σ̄(W T) ≤ 1/(1 + margin) on the samples
+        G11 *= 1.0 + hinf_margin;
+        G12 *= 1.0 + hinf_margin;
+      }
+      G11d = G11;
+      G12d = G12;
+      const double w = h2 ? quad(static_cast<Eigen::Index>(k)) * h2_scale / np : 0.0;
+      sdp::LmiBlock blk = sdp::make_lmi_block(h2 ? sdp::LmiKind::H2 : sdp::LmiKind::Hinf, G11d, G12d, G22d, Phicd, w);
+      sdp::scale_lmi_block(blk, phic_norm);
+      blocks.push_back(std::move(blk));
+    }
+    samples.push_back(std::move(blocks));
+  }
+}
+
 /// The convex step around Φc = Φ(x_c) (eq. 25/30), H2 weights scaled by `h2_scale`.
 sdp::FrequencyLmiProblem build_problem(const Parametrization& par, const VectorXd& xc, const std::vector<PointData>& pts,
                                        const StageData& st, const VectorXd& quad, double h2_scale, bool integral, double hinf_margin,
@@ -174,37 +252,12 @@ sdp::FrequencyLmiProblem build_problem(const Parametrization& par, const VectorX
   for (const Sample& s : pts.front().samples) z.push_back(s.z);
   for (const PointData& pd : pts) sig.push_back(pd.sigma);
   sdp::FrequencyLmiProblem prob = par.skeleton(z, sig);
-  const int nout = par.nout, nin = par.nin;
   const double np = static_cast<double>(pts.size());
+  const bool small = par.rows() <= kSmall;
   fdtune::detail::parallel_for(static_cast<int>(pts.size()), threads, [&](int pi, int) {  // each point its own samples
     const size_t p = static_cast<size_t>(pi);
-    for (size_t k = 0; k < pts[p].samples.size(); ++k) {
-      const Sample& s = pts[p].samples[k];
-      const MatrixXcd U = st.coords->factors(par, xc, p, k);
-      const MatrixXcd G22 = st.feedforward ? MatrixXcd::Zero(nin, nout) : MatrixXcd(-s.P);
-      const MatrixXcd Phic = U.bottomRows(nin) - G22 * U.topRows(nout);
-      const cd delay = std::pow(s.z, -st.preview);
-      // Every block is congruence-scaled (sdp::scale_lmi_block): Φc → 0 towards z = 1 with integral
-      // action and the quadrature weights span decades; unscaled, the iterations stall at a dual
-      // residual near 1e-5.
-      const double phic_norm = sigma_max(Phic);
-      std::vector<sdp::LmiBlock> blocks;
-      for (size_t o = 0; o < st.objectives->size(); ++o) {
-        const Objective& ob = (*st.objectives)[o];
-        MatrixXcd G11, G12;
-        channel_blocks(ob.channel, s.W[o], s.P, st.feedforward ? &(*st.S)[p][k] : nullptr, delay, G11, G12);
-        const bool h2 = ob.norm == Norm::H2;
-        if (!h2) {  // design margin against inter-sample peaks: σ̄(W T) ≤ 1/(1 + margin) on the samples
-          G11 *= 1.0 + hinf_margin;
-          G12 *= 1.0 + hinf_margin;
-        }
-        const double w = h2 ? quad(static_cast<Eigen::Index>(k)) * h2_scale / np : 0.0;
-        sdp::LmiBlock blk = sdp::make_lmi_block(h2 ? sdp::LmiKind::H2 : sdp::LmiKind::Hinf, G11, G12, G22, Phic, w);
-        sdp::scale_lmi_block(blk, phic_norm);
-        blocks.push_back(std::move(blk));
-      }
-      prob.points[p].samples.push_back(std::move(blocks));
-    }
+    if (small) build_point<SmallMat>(par, xc, pts[p], p, st, quad, h2_scale, hinf_margin, np, prob.points[p].samples);
+    else build_point<MatrixXcd>(par, xc, pts[p], p, st, quad, h2_scale, hinf_margin, np, prob.points[p].samples);
   });
   par.equalities(integral, prob.A_eq, prob.b_eq);
   return prob;

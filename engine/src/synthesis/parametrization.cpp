@@ -79,15 +79,6 @@ MatrixXcd Parametrization::factors(const VectorXd& x, cd z, double sigma) const 
   return factors(x, a);
 }
 
-MatrixXcd Parametrization::factors(const VectorXd& x, const std::vector<VectorXcd>& a) const {
-  MatrixXcd U(rows(), nin);
-  for (int b = 0; b < nin; ++b) {
-    const Eigen::Map<const MatrixXd> theta(x.data() + offset[b], rows(), d(b));
-    U.col(b) = theta.cast<cd>() * a[static_cast<size_t>(b)];
-  }
-  return U;
-}
-
 void Parametrization::equalities(bool integral, MatrixXd& A_eq, VectorXd& b_eq) const {
   std::vector<VectorXd> rows_a;
   std::vector<double> rows_b;

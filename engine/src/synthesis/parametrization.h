@@ -29,7 +29,30 @@ struct Parametrization {
   VectorXcd coordinates(int b, cd z, double sigma) const { return lift(b, sigma) * basis(b, z); }
   MatrixXcd factors(const VectorXd& x, cd z, double sigma) const;  ///< U (r × nin)
   /// U from given coordinates a[b] = coordinates(b, z, σ) of each column (precomputed).
-  MatrixXcd factors(const VectorXd& x, const std::vector<VectorXcd>& a) const;
+  MatrixXcd factors(const VectorXd& x, const std::vector<VectorXcd>& a) const {
+    MatrixXcd U;
+    factors_into(x, a, U);
+    return U;
+  }
+  /// The same into any complex matrix type (the design's per-sample loops use stack matrices):
+  /// U(i, b) = Σ_c Θ_b(i, c) a[b](c), real Θ times complex a without a complex copy of Θ.
+  template <class M>
+  void factors_into(const VectorXd& x, const std::vector<VectorXcd>& a, M& U) const {
+    U.resize(rows(), nin);
+    for (int b = 0; b < nin; ++b) {
+      const double* theta = x.data() + offset[b];  // rows() × d(b), column-major
+      const VectorXcd& ab = a[static_cast<size_t>(b)];
+      for (int i = 0; i < rows(); ++i) {
+        double re = 0, im = 0;
+        for (int c = 0; c < d(b); ++c) {
+          const double t = theta[i + rows() * c];
+          re += t * ab(c).real();
+          im += t * ab(c).imag();
+        }
+        U(i, b) = cd(re, im);
+      }
+    }
+  }
   /// Equalities: Y(1) = 0 for every σ (if integral) and D2 = I.
   void equalities(bool integral, MatrixXd& A_eq, VectorXd& b_eq) const;
   /// Parameters of D2 = I, everything else 0 (F = 0 for a feedforward pair).
