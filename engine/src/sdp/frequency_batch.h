@@ -123,6 +123,20 @@ void unpack(const HMat<N>& H, CMat<N, N>& M) {
     }
   }
 }
+/// Entry (i, j) of the Hermitian matrix packed in H (the value unpack gives it).
+template <int N>
+inline C entry(const HMat<N>& H, int i, int j) {
+  if (i == j) return C{H.d[i], V{}};
+  const int r = i > j ? i : j, c = i > j ? j : i;
+  const C& v = H.o[c * (2 * N - c - 1) / 2 + (r - c - 1)];  // column c's strict lower part starts there
+  return i > j ? v : lanes::conj(v);
+}
+/// A += the Hermitian matrix packed in H (the same sums as with its unpacked copy).
+template <int N>
+void add_packed(const HMat<N>& H, CMat<N, N>& A) {
+  for (int j = 0; j < N; ++j)
+    for (int i = 0; i < N; ++i) A(i, j) = A(i, j) + entry(H, i, j);
+}
 template <int N>
 CMat<N, N> unpacked(const HMat<N>& H) {
   CMat<N, N> M;
@@ -273,6 +287,16 @@ void definite(const CMat<N, N>& A, const CMat<N, N>& D, double alpha, bool ok[kL
   V dinv[N];
   cholesky_in_place(L, dinv, ok);
 }
+/// The same with A packed.
+template <int N>
+void definite(const HMat<N>& A, const CMat<N, N>& D, double alpha, bool ok[kLanes]) {
+  const V a = lanes::splat(alpha);
+  CMat<N, N> L;
+  for (int j = 0; j < N; ++j)
+    for (int i = j; i < N; ++i) L(i, j) = entry(A, i, j) + a * D(i, j);
+  V dinv[N];
+  cholesky_in_place(L, dinv, ok);
+}
 
 /// HKM Schur pieces of frequency blocks of shape (N, R, Q) (N = nz + Q; group coordinates
 /// u = [vec Re U; vec Im U] (D2 = 2 R Q), then γ at index D2).
@@ -281,7 +305,7 @@ struct FrequencySchur {
   static constexpr int NZ = N - Q, RQ = R * Q, D2 = 2 * RQ, G = D2 + 1, NE = NZ * NZ;
   using Acc = RMat<G, G>;
 
-  /// acc += the block's H_uu (and with gamma its γ row and column); with local directions
+  /// acc += the block's H_uu on and below the diagonal (and with gamma its γ row and column); with local directions
   /// (H2: the NE = nz² Hermitian basis of Γ) cross = H_ul (D2 × NE) and Hll = H_ll.
   static void add(const CMat<N, N>& Si, const CMat<N, N>& Z, const CMat<N, R>& K, const Extras& ex, bool gamma,
                   Acc& acc, RMat<D2, NE>* cross, RMat<NE, NE>* Hll) {
@@ -303,9 +327,9 @@ struct FrequencySchur {
       }
     auto P1 = [&](int b, int i) -> const C& { return TS(NZ + b, i); };
     auto P2 = [&](int b, int i) -> const C& { return TZ(NZ + b, i); };
-    CMat<R, R> R2, R4;  // K^H Z K, K^H S^-1 K
+    CMat<R, R> R2, R4;  // K^H Z K, K^H S^-1 K: Hermitian, the lower triangle formed and mirrored
     for (int ii = 0; ii < R; ++ii)
-      for (int i = 0; i < R; ++i) {
+      for (int i = ii; i < R; ++i) {
         C z = zero(), s = zero();
         for (int n = 0; n < N; ++n) {
           fma_ca(z, K(n, i), TZ(n, ii));
@@ -313,6 +337,13 @@ struct FrequencySchur {
         }
         R2(i, ii) = z;
         R4(i, ii) = s;
+        if (i != ii) {
+          R2(ii, i) = lanes::conj(z);
+          R4(ii, i) = lanes::conj(s);
+        } else {
+          R2(i, i).im = V{};
+          R4(i, i).im = V{};
+        }
       }
     // Column pair (b, bb): A(i, ii) = P2(bb,i) P1(b,ii) + P1(bb,i) P2(b,ii),
     // C(i, ii) = R1(b,bb) R2(ii,i) + R3(b,bb) R4(ii,i); real Hessian blocks as in schur_t.
@@ -325,14 +356,15 @@ struct FrequencySchur {
             fma(A, P1(bb, i), P2(b, ii));
             C Cv = r1 * R2(ii, i);
             fma(Cv, r3, R4(ii, i));
-            acc(R * b + i, R * bb + ii) += Cv.re + A.re;
-            acc(RQ + R * b + i, RQ + R * bb + ii) += Cv.re - A.re;
-            acc(RQ + R * b + i, R * bb + ii) -= Cv.im + A.im;
-            if (b != bb) {  // the (bb, b) blocks: conj(C)^T ± A^T
-              acc(R * bb + ii, R * b + i) += Cv.re + A.re;
-              acc(RQ + R * bb + ii, RQ + R * b + i) += Cv.re - A.re;
-              acc(RQ + R * bb + ii, R * b + i) -= A.im - Cv.im;
+            // Only on and below acc's diagonal (its callers read nothing above it): of the
+            // (Re, Re) and (Im, Im) blocks the (b, bb) ones for b > bb and the lower half of the
+            // diagonal ones; of the (Im, Re) blocks both (b, bb) and (bb, b).
+            if (b != bb || i >= ii) {
+              acc(R * b + i, R * bb + ii) += Cv.re + A.re;
+              acc(RQ + R * b + i, RQ + R * bb + ii) += Cv.re - A.re;
             }
+            acc(RQ + R * b + i, R * bb + ii) -= Cv.im + A.im;
+            if (b != bb) acc(RQ + R * bb + ii, R * b + i) -= A.im - Cv.im;  // conj(C)^T - A^T
           }
       }
     const int ne = static_cast<int>(ex.size());
@@ -534,6 +566,17 @@ V real_trace(const CMat<N, N>& A, const CMat<N, N>& B) {
   for (int e = 0; e < N * N; ++e) s += A.a[e].re * B.a[e].re + A.a[e].im * B.a[e].im;
   return s;
 }
+/// The same with A packed (the same sums in the same order).
+template <int N>
+V real_trace(const HMat<N>& A, const CMat<N, N>& B) {
+  V s{};
+  for (int j = 0; j < N; ++j)
+    for (int i = 0; i < N; ++i) {
+      const C a = entry(A, i, j);
+      s += a.re * B(i, j).re + a.im * B(i, j).im;
+    }
+  return s;
+}
 /// Σ |M_ij|², lane by lane.
 template <int N>
 V squared_norm(const CMat<N, N>& M) {
@@ -648,22 +691,10 @@ struct FrequencyDirection {
         rg[RQ + i + R * b] += m.im;
       }
   }
-  /// dZ = herm(W - S^-1 A Z) for the complete linear part A.
-  static void back_of(const CMat<N, N>& Si, const CMat<N, N>& Z, const CMat<N, N>& W, const CMat<N, N>& A, CMat<N, N>& dZ) {
+  /// dZ = herm(dZ - S^-1 A Z) in place (dZ holding W) for the complete linear part A.
+  static void back_into(const CMat<N, N>& Si, const CMat<N, N>& Z, const CMat<N, N>& A, CMat<N, N>& dZ) {
     CMat<N, N> M;
     mul(Si, A, M);
-    dZ = W;
-    mul_sub(M, Z, dZ);
-    hermitian_part(dZ);
-  }
-  /// A = the linear part at (du, dl) ([0 | K dU] + its adjoint + the extras); dZ = herm(W - S^-1 A Z).
-  static void back(const CMat<N, N>& Si, const CMat<N, N>& Z, const CMat<N, N>& W, const CMat<N, R>& K,
-                   const Extras& ex, bool gamma, const V* du, const V* dl, CMat<N, N>& A, CMat<N, N>& dZ) {
-    A.set_zero();
-    add_linear(K, ex, gamma, du, dl, A);
-    CMat<N, N> M;
-    mul(Si, A, M);
-    dZ = W;
     mul_sub(M, Z, dZ);
     hermitian_part(dZ);
   }

@@ -867,30 +867,29 @@ class FrequencyKernels final : public detail::BatchKernels<cd> {
       State<N, R, Q>& st = state<N, R, Q>(ws, b, p);
       const lanes::CMat<N, R>& K = data<N, R, Q>(b, p).K;
       const lanes::CMat<N, N> Si = batch::unpacked(st.Sinv), Z = batch::unpacked(st.Z);
-      lanes::CMat<N, N> A, dZ, Wc;
-      // (the corrector's W = W' + target S^-1 is not stored: back_steps may run a batch twice)
-      if (!predictor)
-        for (int e = 0; e < N * N; ++e) Wc.a[e] = st.W.a[e] + tv * Si.a[e];
-      lanes::CMat<N, N>& W = predictor ? st.W : Wc;
+      lanes::CMat<N, N> A, dZ;
+      // dZ starts as W: the predictor's, or the corrector's W' + target S^-1 (not stored:
+      // back_steps may run a batch twice).
+      if (predictor) dZ = st.W;
+      else
+        for (int e = 0; e < N * N; ++e) dZ.a[e] = st.W.a[e] + tv * Si.a[e];
+      lanes::CMat<N, N>& W = st.W;  // (prepare's W', predictor only)
       const FrequencyBlock& b0 = *blocks_[first[p]];
       const bool local = b0.num_local() > 0;
       const V zero_l[NE] = {};
+      A.set_zero();
       if (local) {  // dl = H_ll^-1 (rl - H_lu du), then A = the linear part at (du, dl)
-        A.set_zero();
         D::add_linear(K, batch::kNoExtras, gamma, duv, zero_l, A);
         V rl[NE];
         D::local_part(Si, A, Z, b0.extras_list(), rl);
         for (int s = 0; s < NE; ++s) rl[s] = st.rl[s] - rl[s];
         batch::llt_solve<NE>(st.HllL, rl, st.dl);
         D::add_linear(K, b0.extras_list(), gamma, duv, st.dl, A, false);
-        D::back_of(Si, Z, W, A, dZ);
       } else {
-        D::back(Si, Z, W, K, b0.extras_list(), gamma, duv, zero_l, A, dZ);
+        D::add_linear(K, b0.extras_list(), gamma, duv, zero_l, A);
       }
-      {
-        const lanes::CMat<N, N> Rp = batch::unpacked(st.Rp);
-        for (int e = 0; e < N * N; ++e) A.a[e] = A.a[e] + Rp.a[e];  // dS = A + Rp
-      }
+      D::back_into(Si, Z, A, dZ);
+      batch::add_packed(st.Rp, A);  // dS = A + Rp
       st.dS = batch::packed(A);
       st.dZ = batch::packed(dZ);
       if (prepare) {
@@ -909,7 +908,7 @@ class FrequencyKernels final : public detail::BatchKernels<cd> {
         }
       }
       if (!predictor && !test) continue;
-      const lanes::CMat<N, N> S = batch::unpacked(st.S);
+      const batch::HMat<N>& S = st.S;  // (read packed)
       if (predictor) {
         const V t[3] = {batch::real_trace(S, dZ), batch::real_trace(A, Z), batch::real_trace(A, dZ)};
         for (int ln = 0; ln < count; ++ln)
