@@ -5,7 +5,7 @@
 //          degree 1, H2 on T_yd + H-inf on T_yv, feedforward H2 on T_eyd + H-inf on T_yyd.
 //   warm:  3 operating points x 200 frequencies, order 6 (2 per output): design, change one
 //          weight (T_yv bound gain 2 -> 2.2), re-solve one feedback step from the warm start.
-#include "huge_pages.h"
+#include "malloc_setup.h"
 #include "fdtune/engine/synthesis/design.h"
 #include "fdtune/engine/synthesis/plant_family.h"
 #include "fdtune/engine/synthesis/spec.h"
@@ -98,7 +98,7 @@ void paper(int iterations, int frequencies) {
   print_steps(r);
   double steps = 0;
   for (const StepRecord& s : r.history) steps += s.time_s;
-  std::printf("\nstatus %s (%s); total wall time %.1f s (convex steps %.1f s, PID/fit/analysis %.1f s); goal <= 5 s: %s; load average before %s, after %s\n\n",
+  std::printf("\nstatus %s (%s); total wall time %.2f s (convex steps %.2f s, PID/fit/analysis %.2f s); goal <= 5 s: %s; load average before %s, after %s\n\n",
               to_string(r.status).c_str(), r.message.c_str(), total, steps, total - steps, total <= 5 ? "met" : "NOT met", load_before.c_str(),
               load_average().c_str());
 }
@@ -148,8 +148,8 @@ void warm() {
 }  // namespace
 
 int main(int argc, char** argv) {
-  fdtune::use_huge_page_malloc(argv);
-  std::printf("(malloc: GLIBC_TUNABLES=%s, see cli/huge_pages.h)\n\n", std::getenv("GLIBC_TUNABLES") ? std::getenv("GLIBC_TUNABLES") : "unset");
+  fdtune::configure_malloc(argv);
+  std::printf("(malloc: GLIBC_TUNABLES=%s, see cli/malloc_setup.h)\n\n", std::getenv("GLIBC_TUNABLES") ? std::getenv("GLIBC_TUNABLES") : "unset");
   std::vector<std::string> a(argv + 1, argv + argc);
   if (a.empty()) a = {"paper", "warm"};
   for (size_t i = 0; i < a.size(); ++i) {

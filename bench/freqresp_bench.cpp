@@ -1,7 +1,7 @@
 // Frequency response of 15 state-space models (3x3, order 18, discrete, Ts = 1 ms) on 500
 // log-spaced frequencies: fdtune's Hessenberg evaluator against a dense LU solve per frequency
 // (the baseline), in the same run. Prints a Markdown table for BENCHMARKS.md.
-#include "huge_pages.h"
+#include "malloc_setup.h"
 #include "fdtune/engine/lti.h"
 
 #include <algorithm>
@@ -58,7 +58,7 @@ double load_average() {
 }  // namespace
 
 int main(int, char** argv) {
-  fdtune::use_huge_page_malloc(argv);
+  fdtune::configure_malloc(argv);
   const int models = 15, order = 18, nf = 500, repeats = 21;
   const double ts = 1e-3;
   std::mt19937 rng(2024);

@@ -3,7 +3,7 @@
 // dynamics and fixed-step RK4 (the CLI default), side by side with the Simbody model at the same
 // RK4 step and with Simbody's error-controlled integrator (the baseline), and the wall time of the
 // paper's 15-point multisine campaign with the default path. Build in Release: scripts/bench.sh rig  (optional argument: "rtf" or "campaign").
-#include "huge_pages.h"
+#include "malloc_setup.h"
 #include "fdtune/models/control_loop.h"
 #include "fdtune/models/experiment.h"
 #include "fdtune/models/hilbert_reference.h"
@@ -59,7 +59,7 @@ double real_time_factor(const CylindricalArmParameters& p, Path path, double sec
 }  // namespace
 
 int main(int argc, char** argv) {
-  fdtune::use_huge_page_malloc(argv);
+  fdtune::configure_malloc(argv);
   const std::string what = argc > 1 ? argv[1] : "all";
   const CylindricalArmParameters p = load_cylindrical_arm(kModel);
   std::printf("load average at start: %.2f (2 cores)\n", load_average());

@@ -4,7 +4,7 @@
 // profile: a short paper-size run for perf, per-iteration time printed; POINTS, FREQS change its size,
 // NO_CORRECTION=1 turns the centrality correction off;
 // sdpa_sizes: sdpa on the lifted export of 15 points x 20 and x 100 frequencies)
-#include "huge_pages.h"
+#include "malloc_setup.h"
 #include "fdtune/engine/sdp/frequency_lmi.h"
 #include "fdtune/engine/sdp/sdpa_format.h"
 #include "fdtune/engine/sdp/synthetic.h"
@@ -224,8 +224,8 @@ void sdpa_sizes() {
 }  // namespace
 
 int main(int argc, char** argv) {
-  fdtune::use_huge_page_malloc(argv);
-  std::printf("(malloc: GLIBC_TUNABLES=%s, see cli/huge_pages.h)\n\n", std::getenv("GLIBC_TUNABLES") ? std::getenv("GLIBC_TUNABLES") : "unset");
+  fdtune::configure_malloc(argv);
+  std::printf("(malloc: GLIBC_TUNABLES=%s, see cli/malloc_setup.h)\n\n", std::getenv("GLIBC_TUNABLES") ? std::getenv("GLIBC_TUNABLES") : "unset");
   std::set<std::string> what(argv + 1, argv + argc);
   if (what.empty()) what = {"paper", "side", "scaling"};
   if (what.count("paper")) paper({1, 2});

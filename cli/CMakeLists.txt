@@ -9,7 +9,7 @@ add_library(cli_commands
 target_include_directories(cli_commands PUBLIC ${CMAKE_CURRENT_SOURCE_DIR})
 target_link_libraries(cli_commands PUBLIC fdtune::engine fdtune::models PRIVATE fdtune_warnings)
 
-# Header-only start-up helper of the programs (huge_pages.h), shared with bench/.
+# Header-only start-up helper of the programs (malloc_setup.h), shared with bench/.
 add_library(fdtune_startup INTERFACE)
 target_include_directories(fdtune_startup INTERFACE ${CMAKE_CURRENT_SOURCE_DIR})
 add_library(fdtune::startup ALIAS fdtune_startup)
