@@ -880,9 +880,9 @@ class FrequencyKernels final : public detail::BatchKernels<cd> {
       A.set_zero();
       if (local) {  // dl = H_ll^-1 (rl - H_lu du), then A = the linear part at (du, dl)
         D::add_linear(K, batch::kNoExtras, gamma, duv, zero_l, A);
-        V rl[NE];
-        D::local_part(Si, A, Z, b0.extras_list(), rl);
-        for (int s = 0; s < NE; ++s) rl[s] = st.rl[s] - rl[s];
+        V hl[NE], rl[NE];  // H_lu du, then rl - H_lu du
+        D::local_part(Si, A, Z, b0.extras_list(), hl);
+        for (int s = 0; s < NE; ++s) rl[s] = st.rl[s] - hl[s];
         batch::llt_solve<NE>(st.HllL, rl, st.dl);
         D::add_linear(K, b0.extras_list(), gamma, duv, st.dl, A, false);
       } else {
