@@ -799,7 +799,7 @@ class FrequencyKernels final : public detail::BatchKernels<cd> {
         }
       }
       for (int ln = 0; ln < count; ++ln) {
-        auto& out = ws.blocks[lane_block(g0, count, ln, p)].sums;
+        auto& out = ws.sums[lane_block(g0, count, ln, p)];
         for (int k = 0; k < 6; ++k) out[k] = sums[k][ln];
       }
     }
@@ -912,7 +912,7 @@ class FrequencyKernels final : public detail::BatchKernels<cd> {
       if (predictor) {
         const V t[3] = {batch::real_trace(S, dZ), batch::real_trace(A, Z), batch::real_trace(A, dZ)};
         for (int ln = 0; ln < count; ++ln)
-          for (int k = 0; k < 3; ++k) ws.blocks[lane_block(g0, count, ln, p)].aff[k] = t[k][ln];
+          for (int k = 0; k < 3; ++k) ws.aff[lane_block(g0, count, ln, p)][k] = t[k][ln];
       }
       if (test) {  // the step-length test on the fresh direction (definite)
         bool okp[kLanes], okd[kLanes];

@@ -324,6 +324,8 @@ Result run_ipm(const CoreProblem<Scalar>& prob, const Options& opt, const WarmSt
 
   // ---- allocate -------------------------------------------------------------------------
   ws.blocks.resize(nb);
+  ws.sums.assign(nb, {});
+  ws.aff.assign(nb, {});
   ws.u.resize(ng);
   ws.du.resize(ng);
   ws.gu.resize(ng);
@@ -556,12 +558,13 @@ Result run_ipm(const CoreProblem<Scalar>& prob, const Options& opt, const WarmSt
         }
         blk.adjoint(b.Z, ws.gu[g], b.gl);
         b.rdl = blk.local_cost() - b.gl;
-        b.sums[WS::kCost] = blk.local_cost().dot(b.l);
-        b.sums[WS::kF0Z] = real_trace_product(b.F0, b.Z);
-        b.sums[WS::kRp] = b.Rp.squaredNorm();
-        b.sums[WS::kRdl] = b.rdl.squaredNorm();
-        b.sums[WS::kGl] = b.gl.squaredNorm();
-        b.sums[WS::kSZ] = real_trace_product(b.S, b.Z);
+        auto& sums = ws.sums[j];
+        sums[WS::kCost] = blk.local_cost().dot(b.l);
+        sums[WS::kF0Z] = real_trace_product(b.F0, b.Z);
+        sums[WS::kRp] = b.Rp.squaredNorm();
+        sums[WS::kRdl] = b.rdl.squaredNorm();
+        sums[WS::kGl] = b.gl.squaredNorm();
+        sums[WS::kSZ] = real_trace_product(b.S, b.Z);
       }
     };
     for_units([&](int unit, int, int) {
@@ -588,7 +591,7 @@ Result run_ipm(const CoreProblem<Scalar>& prob, const Options& opt, const WarmSt
     {
       std::array<double, 6> q{};
       for (int j = 0; j < nb; ++j)
-        for (int k = 0; k < 6; ++k) q[k] += ws.blocks[j].sums[k];
+        for (int k = 0; k < 6; ++k) q[k] += ws.sums[j][k];
       pobj += q[WS::kCost];
       dobj_raw -= q[WS::kF0Z];
       rp_sq += q[WS::kRp];
@@ -762,7 +765,7 @@ Result run_ipm(const CoreProblem<Scalar>& prob, const Options& opt, const WarmSt
         b.dS += b.Rp;
         hermitian_part(b.dZ);
         if (predictor)
-          b.aff = {real_trace_product(b.S, b.dZ), real_trace_product(b.dS, b.Z), real_trace_product(b.dS, b.dZ)};
+          ws.aff[j] = {real_trace_product(b.S, b.dZ), real_trace_product(b.dS, b.Z), real_trace_product(b.dS, b.dZ)};
       }
     };
     // The batch [g0, g0 + count) of a work unit: batched (with the step test if given) or block
@@ -1009,11 +1012,15 @@ Result run_ipm(const CoreProblem<Scalar>& prob, const Options& opt, const WarmSt
     double sz_aff = 0;
     {
       for (int j = 0; j < nb; ++j) {
-        auto& b = ws.blocks[j];
-        b.dSa.swap(b.dS);  // keep the predictor (no copy: the corrector overwrites dS, dZ)
-        b.dZa.swap(b.dZ);
+        if (!in_lanes[j]) {  // (the lane store keeps no predictor copy: its corrector runs on W')
+          auto& b = ws.blocks[j];
+          b.dSa.swap(b.dS);  // keep the predictor (no copy: the corrector overwrites dS, dZ)
+          b.dZa.swap(b.dZ);
+        }
         // tr((S + a dS)(Z + d dZ)) expanded
-        sz_aff += b.sums[WS::kSZ] + adp * b.aff[0] + app * b.aff[1] + app * adp * b.aff[2];
+        const auto& sums = ws.sums[j];
+        const auto& aff = ws.aff[j];
+        sz_aff += sums[WS::kSZ] + adp * aff[0] + app * aff[1] + app * adp * aff[2];
       }
     }
     const double mu_aff = std::max(0.0, sz_aff / total_n);

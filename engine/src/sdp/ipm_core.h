@@ -121,13 +121,15 @@ struct Workspace {
     Eigen::MatrixXd Hul, Hll, HllL, HllInvHlu;  // HllL: lower Cholesky factor of Hll
     Mat<Scalar> kept_dS, kept_dZ;  // the direction before a centrality correction (its undo)
     Eigen::VectorXd kept_dl;
-    /// The residual pass's scalars (indexed by Workspace::Sum) and the predictor's trace products
-    /// tr(S dZ), tr(dS Z), tr(dS dZ) (real parts), summed by the core in a fixed order.
-    std::array<double, 6> sums{};
-    std::array<double, 3> aff{};
   };
   enum Sum { kCost, kF0Z, kRp, kRdl, kGl, kSZ };  ///< d·l, tr(F0 Z), ‖Rp‖², ‖rdl‖², ‖gl‖², tr(S Z)
   std::vector<PerBlock> blocks;
+  /// Per block: the residual pass's scalars (indexed by Sum) and the predictor's trace products
+  /// tr(S dZ), tr(dS Z), tr(dS dZ) (real parts), summed by the core in block order. Contiguous,
+  /// not in PerBlock (~650 bytes apart there: every pass then wrote, and the core's serial sums
+  /// read, one cache line per block).
+  std::vector<std::array<double, 6>> sums;
+  std::vector<std::array<double, 3>> aff;
   std::vector<Eigen::VectorXd> u, du, gu, rg, rs;  // rs: the batched corrector's target part of rg
   std::vector<Eigen::MatrixXd> Hg;
   Eigen::MatrixXd M;
