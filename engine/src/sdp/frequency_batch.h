@@ -215,6 +215,17 @@ void product(const CMat<N, N>& A, const CMat<N, N>& B, CMat<N, N>& P) {
       }
   }
 }
+/// P = A[:I, :] B[:, :J], the top-left I × J corner of A B (inner size K, the columns of A).
+template <int I, int J, int RA, int K, int CB>
+void corner_product(const CMat<RA, K>& A, const CMat<K, CB>& B, CMat<I, J>& P) {
+  static_assert(I <= RA && J <= CB, "corner larger than the product");
+  for (int j = 0; j < J; ++j)
+    for (int i = 0; i < I; ++i) {
+      C v = lanes::zero();
+      for (int m = 0; m < K; ++m) lanes::fma(v, A(i, m), B(m, j));
+      P(i, j) = v;
+    }
+}
 /// P = A B (N×N lanes).
 template <int N>
 void mul(const CMat<N, N>& A, const CMat<N, N>& B, CMat<N, N>& P) {
@@ -636,19 +647,9 @@ struct FrequencyDirection {
   /// that corner of the product is formed: (NZ × N)(N × NZ) after the NZ rows of S^-1 A_u.
   static void local_part(const CMat<N, N>& Si, const CMat<N, N>& Au, const CMat<N, N>& Z, const Extras& ex, V* out) {
     CMat<NZ, N> P;
-    for (int j = 0; j < N; ++j)
-      for (int i = 0; i < NZ; ++i) {
-        C v = lanes::zero();
-        for (int m = 0; m < N; ++m) lanes::fma(v, Si(i, m), Au(m, j));
-        P(i, j) = v;
-      }
+    corner_product(Si, Au, P);
     CMat<NZ, NZ> T;
-    for (int j = 0; j < NZ; ++j)
-      for (int i = 0; i < NZ; ++i) {
-        C v = lanes::zero();
-        for (int m = 0; m < N; ++m) lanes::fma(v, P(i, m), Z(m, j));
-        T(i, j) = v;
-      }
+    corner_product(P, Z, T);
     for (size_t s = 0; s < ex.size(); ++s) {
       C acc = lanes::zero();
       for (const Nonzero& e : ex[s]) lanes::fma(acc, splat(e.g * 0.5), T(e.c, e.a) + lanes::conj(T(e.a, e.c)));
