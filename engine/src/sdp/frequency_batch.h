@@ -29,7 +29,6 @@ struct Nonzero {
   cd g;
 };
 using Extras = std::vector<std::vector<Nonzero>>;
-inline const Extras kNoExtras{};
 
 /// In place: the 8×8 transpose of r (r[i] lane j ↔ r[j] lane i), 24 two-source shuffles.
 inline void transpose8(V r[kLanes]) {
@@ -122,6 +121,11 @@ void unpack(const HMat<N>& H, CMat<N, N>& M) {
       ++k;
     }
   }
+}
+/// Entry (i, j) of M, so that the kernels below read a full or a packed Hermitian operand alike.
+template <int N>
+inline const C& entry(const CMat<N, N>& M, int i, int j) {
+  return M(i, j);
 }
 /// Entry (i, j) of the Hermitian matrix packed in H (the value unpack gives it).
 template <int N>
@@ -287,20 +291,10 @@ void cholesky_in_place(CMat<N, N>& L, V* dinv, bool ok[kLanes]) {
   }
 }
 
-/// ok[l] = whether lane l's A + alpha D is positive definite (Hermitian A, D; a Cholesky test on
-/// the lower triangle).
-template <int N>
-void definite(const CMat<N, N>& A, const CMat<N, N>& D, double alpha, bool ok[kLanes]) {
-  const V a = lanes::splat(alpha);
-  CMat<N, N> L;
-  for (int j = 0; j < N; ++j)
-    for (int i = j; i < N; ++i) L(i, j) = A(i, j) + a * D(i, j);
-  V dinv[N];
-  cholesky_in_place(L, dinv, ok);
-}
-/// The same with A packed.
-template <int N>
-void definite(const HMat<N>& A, const CMat<N, N>& D, double alpha, bool ok[kLanes]) {
+/// ok[l] = whether lane l's A + alpha D is positive definite (Hermitian A, full or packed, and D;
+/// a Cholesky test on the lower triangle).
+template <class M, int N>
+void definite(const M& A, const CMat<N, N>& D, double alpha, bool ok[kLanes]) {
   const V a = lanes::splat(alpha);
   CMat<N, N> L;
   for (int j = 0; j < N; ++j)
@@ -570,16 +564,10 @@ void eigenvalue_range(const CMat<N, N>& A0, V& lmin, V& amax) {
   }
 }
 
-/// Re tr(A B) for Hermitian B (Σ Re A_ij conj B_ij), lane by lane.
-template <int N>
-V real_trace(const CMat<N, N>& A, const CMat<N, N>& B) {
-  V s{};
-  for (int e = 0; e < N * N; ++e) s += A.a[e].re * B.a[e].re + A.a[e].im * B.a[e].im;
-  return s;
-}
-/// The same with A packed (the same sums in the same order).
-template <int N>
-V real_trace(const HMat<N>& A, const CMat<N, N>& B) {
+/// Re tr(A B) for Hermitian B (Σ Re A_ij conj B_ij, column by column), lane by lane; A full or
+/// packed.
+template <class M, int N>
+V real_trace(const M& A, const CMat<N, N>& B) {
   V s{};
   for (int j = 0; j < N; ++j)
     for (int i = 0; i < N; ++i) {
@@ -622,16 +610,10 @@ struct FrequencyDirection {
   }
   /// rg += Re tr(E_t W) over the group coordinates; gl[s] = Re tr(G_s W) (or the γ coordinate).
   static void adjoint(const CMat<N, N>& W, const CMat<N, R>& K, const Extras& ex, bool gamma, V* rg, V* gl) {
-    for (int i = 0; i < R; ++i)
-      for (int b = 0; b < Q; ++b) {
-        C m = lanes::zero();
-        for (int n = 0; n < N; ++n) {
-          const C wq = W(NZ + b, n) + lanes::conj(W(n, NZ + b));
-          lanes::fma(m, wq, K(n, i));
-        }
-        rg[i + R * b] += m.re;
-        rg[RQ + i + R * b] -= m.im;
-      }
+    CMat<Q, N> Wq;
+    for (int n = 0; n < N; ++n)
+      for (int b = 0; b < Q; ++b) Wq(b, n) = W(NZ + b, n) + lanes::conj(W(n, NZ + b));
+    adjoint_u<false>(Wq, K, rg);
     for (size_t s = 0; s < ex.size(); ++s) {
       C acc = lanes::zero();
       for (const Nonzero& e : ex[s]) lanes::fma(acc, splat(e.g * 0.5), W(e.c, e.a) + lanes::conj(W(e.a, e.c)));
@@ -641,6 +623,23 @@ struct FrequencyDirection {
         gl[s] = acc.re;
       }
     }
+  }
+  /// rg ± 𝒜_u*(W) (Sub: minus) from Wq(b, n) = W(NZ + b, n) + conj(W(n, NZ + b)), the only parts
+  /// of W that 𝒜_u* reads.
+  template <bool Sub>
+  static void adjoint_u(const CMat<Q, N>& Wq, const CMat<N, R>& K, V* rg) {
+    for (int i = 0; i < R; ++i)
+      for (int b = 0; b < Q; ++b) {
+        C m = lanes::zero();
+        for (int n = 0; n < N; ++n) lanes::fma(m, Wq(b, n), K(n, i));
+        if constexpr (Sub) {
+          rg[i + R * b] -= m.re;
+          rg[RQ + i + R * b] += m.im;
+        } else {
+          rg[i + R * b] += m.re;
+          rg[RQ + i + R * b] -= m.im;
+        }
+      }
   }
   /// H_lu du from S^-1 and Z (no stored H_ul): out[s] = Re tr(G_s S^-1 A_u Z), A_u the linear
   /// part at (du, 0). The local directions G_s (ex) lie in the top-left NZ × NZ corner, so only
@@ -659,8 +658,8 @@ struct FrequencyDirection {
   /// rg -= H_ul H_ll^-1 r from S^-1 and Z (no stored H_ul; L the factor of H_ll as llt_solve takes
   /// it): with y = H_ll^-1 r and Y = Σ_s y_s G_s (top-left NZ × NZ), H_ul y = 𝒜_u*(S^-1 Y Z), of
   /// which 𝒜_u* reads the last Q rows and columns.
-  static void subtract_local(const V* L, const CMat<N, N>& Si, const CMat<N, N>& Z, const CMat<N, R>& K,
-                             const Extras& ex, const V* r, V* rg) {
+  static void subtract_local_from_sz(const V* L, const CMat<N, N>& Si, const CMat<N, N>& Z, const CMat<N, R>& K,
+                                     const Extras& ex, const V* r, V* rg) {
     V y[NE];
     llt_solve<NE>(L, r, y);
     CMat<NZ, NZ> Y;
@@ -684,13 +683,7 @@ struct FrequencyDirection {
         }
         Wq(b, n) = row + lanes::conj(col);
       }
-    for (int i = 0; i < R; ++i)
-      for (int b = 0; b < Q; ++b) {
-        C m = lanes::zero();
-        for (int n = 0; n < N; ++n) lanes::fma(m, Wq(b, n), K(n, i));
-        rg[i + R * b] -= m.re;
-        rg[RQ + i + R * b] += m.im;
-      }
+    adjoint_u<true>(Wq, K, rg);
   }
   /// dZ = herm(dZ - S^-1 A Z) in place (dZ holding W) for the complete linear part A.
   static void back_into(const CMat<N, N>& Si, const CMat<N, N>& Z, const CMat<N, N>& A, CMat<N, N>& dZ) {
@@ -699,22 +692,29 @@ struct FrequencyDirection {
     mul_sub(M, Z, dZ);
     hermitian_part(dZ);
   }
-  /// A += the linear part at (u, l): [0 | K U] + its adjoint (unless !with_u) + the extras (γ
-  /// from u, or l).
-  static void add_linear(const CMat<N, R>& K, const Extras& ex, bool gamma, const V* u, const V* l, CMat<N, N>& A,
-                         bool with_u = true) {
-    for (int b = 0; b < Q && with_u; ++b)
+  /// A += the linear part at (u, l): the coupling [0 | K U] + its adjoint, then the extras.
+  static void add_linear(const CMat<N, R>& K, const Extras& ex, bool gamma, const V* u, const V* l, CMat<N, N>& A) {
+    add_coupling(K, u, A);
+    add_extras(ex, gamma, u, l, A);
+  }
+  /// A += [0 | K U] + its adjoint.
+  static void add_coupling(const CMat<N, R>& K, const V* u, CMat<N, N>& A) {
+    for (int b = 0; b < Q; ++b)
       for (int n = 0; n < N; ++n) {
         C v = lanes::zero();
         for (int i = 0; i < R; ++i) lanes::fma(v, K(n, i), C{u[i + R * b], u[RQ + i + R * b]});
         A(n, NZ + b) = A(n, NZ + b) + v;
         A(NZ + b, n) = A(NZ + b, n) + lanes::conj(v);
       }
+  }
+  /// A += the extras' directions (γ from u, or l).
+  static void add_extras(const Extras& ex, bool gamma, const V* u, const V* l, CMat<N, N>& A) {
     for (size_t s = 0; s < ex.size(); ++s) {
       const V v = gamma ? u[D2] : l[s];
       for (const Nonzero& e : ex[s]) A(e.a, e.c) = A(e.a, e.c) + v * splat(e.g);
     }
   }
+
 };
 
 }  // namespace fdtune::sdp::detail::batch

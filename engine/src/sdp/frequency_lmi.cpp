@@ -430,7 +430,7 @@ class FrequencyKernels final : public detail::BatchKernels<cd> {
     const lanes::CMat<N, R>& K = data<N, R, Q>(b, static_cast<size_t>(block_pos_[j])).K;
     D::adjoint(W, K, b0.extras_list(), gamma, rgv, gl);
     if (b0.num_local() > 0) {
-      D::subtract_local(st.HllL, batch::unpacked(st.Sinv), batch::unpacked(st.Z), K, b0.extras_list(), gl, rgv);
+      D::subtract_local_from_sz(st.HllL, batch::unpacked(st.Sinv), batch::unpacked(st.Z), K, b0.extras_list(), gl, rgv);
       for (int s2 = 0; s2 < NE; ++s2)
         for (int l = lane; l < end; ++l) st.rl[s2][l] += gl[s2][l];
     }
@@ -764,7 +764,7 @@ class FrequencyKernels final : public detail::BatchKernels<cd> {
       }
       const lanes::CMat<N, N> S = batch::unpacked(st.S), Z = batch::unpacked(st.Z);
       V sums[6] = {};
-      sums[detail::Workspace<cd>::kF0Z] = batch::real_trace(batch::unpacked(st.F0), Z);
+      sums[detail::Workspace<cd>::kF0Z] = batch::real_trace(st.F0, Z);
       sums[detail::Workspace<cd>::kSZ] = batch::real_trace(S, Z);
       lanes::CMat<N, N> F = dt.F0;
       D::add_linear(K, b0.extras_list(), gamma, uv, nl > 0 ? st.l : zero_l, F);  // F = F(u, l)
@@ -879,12 +879,12 @@ class FrequencyKernels final : public detail::BatchKernels<cd> {
       const V zero_l[NE] = {};
       A.set_zero();
       if (local) {  // dl = H_ll^-1 (rl - H_lu du), then A = the linear part at (du, dl)
-        D::add_linear(K, batch::kNoExtras, gamma, duv, zero_l, A);
+        D::add_coupling(K, duv, A);
         V hl[NE], rl[NE];  // H_lu du, then rl - H_lu du
         D::local_part(Si, A, Z, b0.extras_list(), hl);
         for (int s = 0; s < NE; ++s) rl[s] = st.rl[s] - hl[s];
         batch::llt_solve<NE>(st.HllL, rl, st.dl);
-        D::add_linear(K, b0.extras_list(), gamma, duv, st.dl, A, false);
+        D::add_extras(b0.extras_list(), gamma, duv, st.dl, A);
       } else {
         D::add_linear(K, b0.extras_list(), gamma, duv, zero_l, A);
       }
@@ -901,8 +901,8 @@ class FrequencyKernels final : public detail::BatchKernels<cd> {
         D::adjoint(Si, K, b0.extras_list(), gamma, rgs, gls);
         if (local) {
           for (int s2 = 0; s2 < NE; ++s2) glw[s2] = glw[s2] - st.rdl[s2];  // rl'
-          D::subtract_local(st.HllL, Si, Z, K, b0.extras_list(), glw, rgw);
-          D::subtract_local(st.HllL, Si, Z, K, b0.extras_list(), gls, rgs);
+          D::subtract_local_from_sz(st.HllL, Si, Z, K, b0.extras_list(), glw, rgw);
+          D::subtract_local_from_sz(st.HllL, Si, Z, K, b0.extras_list(), gls, rgs);
           std::memcpy(static_cast<void*>(st.rl), glw, sizeof glw);
           std::memcpy(static_cast<void*>(st.gs), gls, sizeof gls);
         }
@@ -1026,7 +1026,7 @@ class FrequencyKernels final : public detail::BatchKernels<cd> {
     if (b0.num_local() == 0) return;
     for (int s = 0; s < NE; ++s) rl[s] = gl[s] - st.rdl[s];
     if (cross) batch::subtract_local<D2, NE>(st.HllL, cross->a, rl, rgv);
-    else D::subtract_local(st.HllL, Si, Z, K, b0.extras_list(), rl, rgv);
+    else D::subtract_local_from_sz(st.HllL, Si, Z, K, b0.extras_list(), rl, rgv);
     std::memcpy(static_cast<void*>(st.gl), gl, sizeof gl);
     std::memcpy(static_cast<void*>(st.rl), rl, sizeof rl);
   }

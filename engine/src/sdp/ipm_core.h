@@ -136,7 +136,7 @@ struct Workspace {
   Eigen::LLT<Eigen::MatrixXd> M_llt;
   Eigen::VectorXd x, dx, rd, rhs, grad;
   /// The iteration state of the blocks that BatchKernels::stored says live in it (their
-  /// matrices and local vectors in `blocks` stay empty; `sums` and `aff` are still used).
+  /// matrices and local vectors in `blocks` stay empty).
   LaneBuffer lanes;
   /// The stored blocks' direction before a centrality correction (BatchKernels::keep_direction).
   std::vector<double> kept_direction;

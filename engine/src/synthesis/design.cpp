@@ -157,13 +157,9 @@ void evaluate_point(const Parametrization& par, const VectorXd& x, const PointDa
     X = U.topRows(nout);
     Y = U.bottomRows(par.nin);
     P = s.P;
-    if (st.feedforward) {
-      Phi = Y;
-      S = (*st.S)[p][k];
-    } else {
-      Phi = Y;
-      Phi.noalias() += P * X;
-    }
+    Phi = Y;
+    if (st.feedforward) S = (*st.S)[p][k];
+    else Phi.noalias() += P * X;
     const cd delay = std::pow(s.z, -st.preview);
     for (size_t o = 0; o < st.objectives->size(); ++o) {
       const Objective& ob = (*st.objectives)[o];
