@@ -147,12 +147,6 @@ CMat<N, N> unpacked(const HMat<N>& H) {
   unpack(H, M);
   return M;
 }
-template <int N>
-HMat<N> packed(const CMat<N, N>& M) {
-  HMat<N> H;
-  pack(M, H);
-  return H;
-}
 
 /// Lane-wise square root (one instruction with AVX-512; the scalar loop, element by element,
 /// otherwise: the same correctly rounded values).
@@ -311,7 +305,10 @@ struct FrequencySchur {
   using Acc = RMat<G, G>;
 
   /// acc += the block's H_uu on and below the diagonal (and with gamma its γ row and column); with local directions
-  /// (H2: the NE = nz² Hermitian basis of Γ) cross = H_ul (D2 × NE) and Hll = H_ll.
+  /// (H2: the NE = nz² Hermitian basis of Γ) cross = H_ul (D2 × NE) and Hll = H_ll. kAssign: acc's
+  /// D2 × D2 part on and below the diagonal = H_uu instead (every entry there is written once; the
+  /// same values as += on zeros), the γ row and column still added to.
+  template <bool kAssign = false>
   static void add(const CMat<N, N>& Si, const CMat<N, N>& Z, const CMat<N, R>& K, const Extras& ex, bool gamma,
                   Acc& acc, RMat<D2, NE>* cross, RMat<NE, NE>* Hll) {
     using lanes::fma;
@@ -364,12 +361,21 @@ struct FrequencySchur {
             // Only on and below acc's diagonal (its callers read nothing above it): of the
             // (Re, Re) and (Im, Im) blocks the (b, bb) ones for b > bb and the lower half of the
             // diagonal ones; of the (Im, Re) blocks both (b, bb) and (bb, b).
-            if (b != bb || i >= ii) {
-              acc(R * b + i, R * bb + ii) += Cv.re + A.re;
-              acc(RQ + R * b + i, RQ + R * bb + ii) += Cv.re - A.re;
+            if constexpr (kAssign) {
+              if (b != bb || i >= ii) {
+                acc(R * b + i, R * bb + ii) = Cv.re + A.re;
+                acc(RQ + R * b + i, RQ + R * bb + ii) = Cv.re - A.re;
+              }
+              acc(RQ + R * b + i, R * bb + ii) = -(Cv.im + A.im);
+              if (b != bb) acc(RQ + R * bb + ii, R * b + i) = -(A.im - Cv.im);
+            } else {
+              if (b != bb || i >= ii) {
+                acc(R * b + i, R * bb + ii) += Cv.re + A.re;
+                acc(RQ + R * b + i, RQ + R * bb + ii) += Cv.re - A.re;
+              }
+              acc(RQ + R * b + i, R * bb + ii) -= Cv.im + A.im;
+              if (b != bb) acc(RQ + R * bb + ii, R * b + i) -= A.im - Cv.im;  // conj(C)^T - A^T
             }
-            acc(RQ + R * b + i, R * bb + ii) -= Cv.im + A.im;
-            if (b != bb) acc(RQ + R * bb + ii, R * b + i) -= A.im - Cv.im;  // conj(C)^T - A^T
           }
       }
     const int ne = static_cast<int>(ex.size());

@@ -341,10 +341,12 @@ class FrequencyKernels final : public detail::BatchKernels<cd> {
     });
   }
   /// Batches: kBatch consecutive samples of an operating point (point_first: each point's first
-  /// group), the last of a point's batches shorter.
+  /// group), the last of a point's batches shorter. The constant data go to `data` when given (a
+  /// workspace's buffer, reused from solve to solve; it must outlive the kernels), else to their own.
   FrequencyKernels(const std::vector<std::unique_ptr<FrequencyBlock>>& blocks,
-                   const std::vector<std::vector<int>>& group_blocks, const std::vector<int>& point_first)
-      : blocks_(blocks), groups_(group_blocks) {
+                   const std::vector<std::vector<int>>& group_blocks, const std::vector<int>& point_first,
+                   detail::LaneBuffer* data = nullptr)
+      : blocks_(blocks), groups_(group_blocks), data_(data ? *data : own_data_) {
     const int ng = static_cast<int>(groups_.size());
     for (size_t pt = 0; pt < point_first.size(); ++pt) {
       const int end = pt + 1 < point_first.size() ? point_first[pt + 1] : ng;
@@ -693,6 +695,8 @@ class FrequencyKernels final : public detail::BatchKernels<cd> {
           gather_at(d.F0, g0, count, p, [&](int j) { return blocks_[j]->F0_data(); });
           if (blocks_[groups_[g0][p]]->num_local() > 0)
             gather_real(d.cost, Dt::NE, g0, count, p, [&](int j) { return blocks_[j]->local_cost().data(); });
+          else
+            std::fill(std::begin(d.cost), std::end(d.cost), V{});  // (a reused buffer holds another problem's)
         }
       });
     }
@@ -771,13 +775,13 @@ class FrequencyKernels final : public detail::BatchKernels<cd> {
       for (int e = 0; e < N * N; ++e) F.a[e] = F.a[e] - S.a[e];
       batch::hermitian_part(F);  // Rp
       sums[detail::Workspace<cd>::kRp] = batch::squared_norm(F);
-      st.Rp = batch::packed(F);
+      batch::pack(F, st.Rp);
       bool okl[kLanes];
       std::fill(okl, okl + kLanes, true);
       lanes::CMat<N, N> X, Si;
       batch::cholesky_inverse(S, X, okl);
       batch::gram_lower(X, Si);
-      st.Sinv = batch::packed(Si);
+      batch::pack(Si, st.Sinv);
       {  // Z ≻ 0 (a Cholesky test)
         V dinv[N];
         X = Z;
@@ -890,8 +894,8 @@ class FrequencyKernels final : public detail::BatchKernels<cd> {
       }
       D::back_into(Si, Z, A, dZ);
       batch::add_packed(st.Rp, A);  // dS = A + Rp
-      st.dS = batch::packed(A);
-      st.dZ = batch::packed(dZ);
+      batch::pack(A, st.dS);
+      batch::pack(dZ, st.dZ);
       if (prepare) {
         lanes::CMat<N, N> M;
         batch::mul(Si, A, M);
@@ -1038,7 +1042,13 @@ class FrequencyKernels final : public detail::BatchKernels<cd> {
                  typename batch::FrequencySchur<N, R, Q>::Acc& acc, std::vector<Eigen::VectorXd>* rg = nullptr) const {
     using S = batch::FrequencySchur<N, R, Q>;
     constexpr int D2 = S::D2, NE = S::NE, G = S::G;
-    acc.set_zero();
+    // The first position assigns acc's D2 × D2 lower triangle (no 87 KB clear per batch); the γ
+    // row and column, and the eliminate's 4 × 4 diagonal tiles above the diagonal (which it reads
+    // and writes, nobody else reads) start at zero.
+    for (int t = 0; t < G; ++t) acc(D2, t) = acc(t, D2) = V{};
+    for (int c0 = 0; c0 < D2; c0 += 4)
+      for (int j = 1; j < 4; ++j)
+        for (int i = 0; i < j; ++i) acc(c0 + i, c0 + j) = V{};
     const int count = ls.count;
     const int b = whole_batch(ls);  // (the core's batches and plan_fused's sets are whole batches)
     const std::vector<int>& first = groups_[ls.g[0]];
@@ -1057,8 +1067,12 @@ class FrequencyKernels final : public detail::BatchKernels<cd> {
       }
       const lanes::CMat<N, R>& K = data<N, R, Q>(b, p).K;
       const FrequencyBlock& b0 = *blocks_[first[p]];
+      auto add = [&](lanes::RMat<D2, NE>* cross, lanes::RMat<NE, NE>* Hll) {
+        if (p == 0) S::template add<true>(Si, Z, K, b0.extras_list(), cross ? false : gamma, acc, cross, Hll);
+        else S::add(Si, Z, K, b0.extras_list(), cross ? false : gamma, acc, cross, Hll);
+      };
       if (b0.num_local() == 0) {
-        S::add(Si, Z, K, b0.extras_list(), gamma, acc, nullptr, nullptr);
+        add(nullptr, nullptr);
         if (norms)  // (a reused workspace may hold another problem's)
           for (int l = 0; l < count; ++l) ws.blocks[lane_block(ls, l, p)].Hll.resize(0, 0);
         if (rg) predictor_rhs<N, R, Q>(st, b0, Si, Z, K, rgv, nullptr);
@@ -1066,7 +1080,7 @@ class FrequencyKernels final : public detail::BatchKernels<cd> {
       }
       lanes::RMat<D2, NE> cross;
       lanes::RMat<NE, NE> Hll;
-      S::add(Si, Z, K, b0.extras_list(), false, acc, &cross, &Hll);
+      add(&cross, &Hll);
       if (norms) {
         for (int l = 0; l < count; ++l) ws.blocks[lane_block(ls, l, p)].Hll.resize(NE, NE);
         scatter_real(Hll.a, NE * NE, ls, p, [&](int j) { return ws.blocks[j].Hll.data(); });
@@ -1090,7 +1104,8 @@ class FrequencyKernels final : public detail::BatchKernels<cd> {
   size_t state_size_ = 0;                     ///< doubles of ws.lanes
   std::vector<size_t> dir_off_;               ///< per batch: its directions' offset in keep_direction's buffer
   size_t dir_size_ = 0;                       ///< doubles of that buffer
-  detail::LaneBuffer data_;                   ///< the Data records
+  detail::LaneBuffer own_data_;
+  detail::LaneBuffer& data_;  ///< the Data records (own_data_ or a workspace's)
   std::vector<int> block_group_, block_pos_;
   std::vector<int> bstart_;    ///< first group of each batch, then the number of groups
   std::vector<int> batch_of_;  ///< per group: its batch
@@ -1598,7 +1613,8 @@ void plan_fused(Built& B) {
   };
 }
 
-void build(const FrequencyLmiProblem& p, Built& B, bool batched = false, int threads = 1) {
+void build(const FrequencyLmiProblem& p, Built& B, bool batched = false, int threads = 1,
+           detail::LaneBuffer* kernel_data = nullptr) {
   B.map = std::make_unique<FrequencyMap>(p);
   const int ntheta = B.map->num_shared();
   const int r = p.nu + p.ny, q = p.ny;
@@ -1642,7 +1658,7 @@ void build(const FrequencyLmiProblem& p, Built& B, bool batched = false, int thr
   if (batched) {
     std::vector<int> point_first;
     for (int pt = 0; pt < static_cast<int>(p.points.size()); ++pt) point_first.push_back(B.map->first_group(pt));
-    B.kernels = std::make_unique<FrequencyKernels>(B.blocks, B.core.group_blocks, point_first);
+    B.kernels = std::make_unique<FrequencyKernels>(B.blocks, B.core.group_blocks, point_first, kernel_data);
     B.core.batch = B.kernels.get();
     B.core.batch_starts = B.kernels->batch_starts();
   }
@@ -1766,7 +1782,8 @@ void validate(const FrequencyLmiProblem& p) {
 Result solve(const FrequencyLmiProblem& p, const Options& options, const WarmStart* warm) {
   validate(p);
   Built B;
-  build(p, B, options.batched, std::max(1, options.threads));
+  build(p, B, options.batched, std::max(1, options.threads),
+        options.workspace ? &options.workspace->structured().kernel_data : nullptr);
   WarmStart w;
   const WarmStart* wp = nullptr;
   if (warm && warm->x.size() > 0) {

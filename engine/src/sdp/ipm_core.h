@@ -140,6 +140,9 @@ struct Workspace {
   LaneBuffer lanes;
   /// The stored blocks' direction before a centrality correction (BatchKernels::keep_direction).
   std::vector<double> kept_direction;
+  /// The batched kernels' constant data (K, F0, local costs in lanes), kept here between solves
+  /// so that a design's steps refill the same pages instead of faulting in fresh ones.
+  LaneBuffer kernel_data;
 };
 
 /// Batched per-block work over kBatch consecutive groups of the same structure (SIMD across
