@@ -12,6 +12,7 @@
 #include <atomic>
 #include <cmath>
 #include <cstring>
+#include <exception>
 #include <map>
 #include <memory>
 #include <string>
@@ -1724,7 +1725,7 @@ int num_params(const FrequencyLmiProblem& p) {
   return n;
 }
 
-void validate(const FrequencyLmiProblem& p) {
+void validate(const FrequencyLmiProblem& p, int threads) {
   if (p.nu <= 0 || p.ny <= 0)
     throw_invalid("nu/ny", "must be positive, got nu = " + std::to_string(p.nu) + ", ny = " + std::to_string(p.ny));
   if (static_cast<int>(p.column_params.size()) != p.ny)
@@ -1732,7 +1733,7 @@ void validate(const FrequencyLmiProblem& p) {
                                        std::to_string(p.ny));
   if (p.points.empty()) throw_invalid("points", "no operating points");
   const int r = p.nu + p.ny;
-  for (size_t pi = 0; pi < p.points.size(); ++pi) {
+  auto check_point = [&](size_t pi) {
     const auto& pt = p.points[pi];
     const std::string pf = "points[" + std::to_string(pi) + "]";
     const Eigen::Index K = static_cast<Eigen::Index>(pt.samples.size());
@@ -1770,7 +1771,18 @@ void validate(const FrequencyLmiProblem& p) {
         if (!(lb.weight >= 0) || !std::isfinite(lb.weight))
           throw_invalid(f + ".weight", "must be finite and >= 0, got " + format_number(lb.weight));
       }
-  }
+  };
+  // The points in parallel; the first point's error in point order is the one reported.
+  std::vector<std::exception_ptr> errors(p.points.size());
+  detail::parallel_for(static_cast<int>(p.points.size()), std::max(1, threads), [&](int pi, int) {
+    try {
+      check_point(static_cast<size_t>(pi));
+    } catch (...) {  // (std::invalid_argument naming the field; nothing escapes a worker thread)
+      errors[static_cast<size_t>(pi)] = std::current_exception();
+    }
+  });
+  for (const std::exception_ptr& e : errors)
+    if (e) std::rethrow_exception(e);
   const int np = num_params(p);
   if (p.A_eq.rows() > 0 && p.A_eq.cols() != np)
     throw_invalid("A_eq", "has " + std::to_string(p.A_eq.cols()) + " columns, expected " + std::to_string(np));
@@ -1780,7 +1792,7 @@ void validate(const FrequencyLmiProblem& p) {
 }
 
 Result solve(const FrequencyLmiProblem& p, const Options& options, const WarmStart* warm) {
-  validate(p);
+  validate(p, options.threads);
   Built B;
   build(p, B, options.batched, std::max(1, options.threads),
         options.workspace ? &options.workspace->structured().kernel_data : nullptr);

@@ -63,8 +63,9 @@ struct FrequencyLmiProblem {
 int num_params(const FrequencyLmiProblem& problem);
 
 /// Throws std::invalid_argument naming the field (sizes, non-finite data, non-Hermitian F0,
-/// negative weights, inconsistent equalities).
-void validate(const FrequencyLmiProblem& problem);
+/// negative weights, inconsistent equalities). The points are checked on `threads` threads; the
+/// error reported is the first in point order.
+void validate(const FrequencyLmiProblem& problem, int threads = 1);
 
 /// Solves with the structured interior-point method. Result::x holds the parameters (and γ in
 /// min-γ form); Result::local[j] the Γ of block j (blocks numbered point by point, sample by
