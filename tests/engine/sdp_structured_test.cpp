@@ -414,5 +414,26 @@ TEST(SdpStructured, BadInputThrowsNamingTheValue) {
   EXPECT_THAT(message(p), HasSubstr("weight: must be finite and >= 0, got -1"));
 }
 
+TEST(SdpStructured, BadInputOnSeveralPointsNamesTheFirstPoint) {
+  // The points are validated in parallel; the error reported is the first in point order,
+  // whatever the thread count and whichever point a thread reaches first.
+  SyntheticInstance inst = make_synthetic_instance(opts(1, 4, 5, 2, true, true, true, true, 4));
+  FrequencyLmiProblem p = inst.problem;
+  p.points[3].samples[0][0].K(0, 0) = std::numeric_limits<double>::infinity();
+  p.points[1].samples[4][1].F0(1, 0) = 2.0;
+  for (int threads : {1, 2, 4}) {
+    SCOPED_TRACE("threads " + std::to_string(threads));
+    Options o;
+    o.threads = threads;
+    try {
+      solve(p, o);
+      ADD_FAILURE() << "no exception";
+    } catch (const std::invalid_argument& e) {
+      EXPECT_THAT(std::string(e.what()), HasSubstr("points[1].samples[4][1].F0: is not Hermitian"));
+    }
+    EXPECT_THROW(validate(p, threads), std::invalid_argument);
+  }
+}
+
 }  // namespace
 }  // namespace fdtune::sdp
