@@ -314,6 +314,11 @@ struct FrequencySchur {
     using lanes::fma;
     using lanes::fma_ca;
     using lanes::zero;
+    // (a - x is a + (-x) exactly, so adding the negated terms gives the values subtracting them did)
+    auto put = [](V& entry, const V& v) {
+      if constexpr (kAssign) entry = v;
+      else entry += v;
+    };
     // TS = S^-1 K, TZ = Z K (N × R): their last Q rows are P1 = E^T S^-1 K and P2 = E^T Z K,
     // their first NZ rows the cross terms' S^-1_1: K and Z_1: K.
     CMat<N, R> TS, TZ;
@@ -361,21 +366,12 @@ struct FrequencySchur {
             // Only on and below acc's diagonal (its callers read nothing above it): of the
             // (Re, Re) and (Im, Im) blocks the (b, bb) ones for b > bb and the lower half of the
             // diagonal ones; of the (Im, Re) blocks both (b, bb) and (bb, b).
-            if constexpr (kAssign) {
-              if (b != bb || i >= ii) {
-                acc(R * b + i, R * bb + ii) = Cv.re + A.re;
-                acc(RQ + R * b + i, RQ + R * bb + ii) = Cv.re - A.re;
-              }
-              acc(RQ + R * b + i, R * bb + ii) = -(Cv.im + A.im);
-              if (b != bb) acc(RQ + R * bb + ii, R * b + i) = -(A.im - Cv.im);
-            } else {
-              if (b != bb || i >= ii) {
-                acc(R * b + i, R * bb + ii) += Cv.re + A.re;
-                acc(RQ + R * b + i, RQ + R * bb + ii) += Cv.re - A.re;
-              }
-              acc(RQ + R * b + i, R * bb + ii) -= Cv.im + A.im;
-              if (b != bb) acc(RQ + R * bb + ii, R * b + i) -= A.im - Cv.im;  // conj(C)^T - A^T
+            if (b != bb || i >= ii) {
+              put(acc(R * b + i, R * bb + ii), Cv.re + A.re);
+              put(acc(RQ + R * b + i, RQ + R * bb + ii), Cv.re - A.re);
             }
+            put(acc(RQ + R * b + i, R * bb + ii), -(Cv.im + A.im));
+            if (b != bb) put(acc(RQ + R * bb + ii, R * b + i), -(A.im - Cv.im));  // -(conj(C)^T - A^T)
           }
       }
     const int ne = static_cast<int>(ex.size());

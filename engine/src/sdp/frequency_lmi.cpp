@@ -1068,12 +1068,12 @@ class FrequencyKernels final : public detail::BatchKernels<cd> {
       }
       const lanes::CMat<N, R>& K = data<N, R, Q>(b, p).K;
       const FrequencyBlock& b0 = *blocks_[first[p]];
-      auto add = [&](lanes::RMat<D2, NE>* cross, lanes::RMat<NE, NE>* Hll) {
-        if (p == 0) S::template add<true>(Si, Z, K, b0.extras_list(), cross ? false : gamma, acc, cross, Hll);
-        else S::add(Si, Z, K, b0.extras_list(), cross ? false : gamma, acc, cross, Hll);
+      auto add = [&](bool g, lanes::RMat<D2, NE>* cross, lanes::RMat<NE, NE>* Hll) {
+        if (p == 0) S::template add<true>(Si, Z, K, b0.extras_list(), g, acc, cross, Hll);
+        else S::add(Si, Z, K, b0.extras_list(), g, acc, cross, Hll);
       };
       if (b0.num_local() == 0) {
-        add(nullptr, nullptr);
+        add(gamma, nullptr, nullptr);
         if (norms)  // (a reused workspace may hold another problem's)
           for (int l = 0; l < count; ++l) ws.blocks[lane_block(ls, l, p)].Hll.resize(0, 0);
         if (rg) predictor_rhs<N, R, Q>(st, b0, Si, Z, K, rgv, nullptr);
@@ -1081,7 +1081,7 @@ class FrequencyKernels final : public detail::BatchKernels<cd> {
       }
       lanes::RMat<D2, NE> cross;
       lanes::RMat<NE, NE> Hll;
-      add(&cross, &Hll);
+      add(false, &cross, &Hll);
       if (norms) {
         for (int l = 0; l < count; ++l) ws.blocks[lane_block(ls, l, p)].Hll.resize(NE, NE);
         scatter_real(Hll.a, NE * NE, ls, p, [&](int j) { return ws.blocks[j].Hll.data(); });

@@ -13,13 +13,13 @@
 #include "fdtune/engine/weights.h"
 
 #include <algorithm>
-#include <utility>
 #include <chrono>
 #include <cmath>
 #include <exception>
 #include <optional>
 #include <set>
 #include <sstream>
+#include <utility>
 
 namespace fdtune::synthesis {
 namespace {
@@ -53,12 +53,13 @@ constexpr int kSmall = 8;
 using SmallMat = Eigen::Matrix<cd, Eigen::Dynamic, Eigen::Dynamic, 0, kSmall, kSmall>;
 
 /// Largest singular value, as the square root of the largest eigenvalue of the smaller Gram
-/// matrix (of m scaled to entries of at most 1): 3.5× faster than a JacobiSVD for 3 × 3, and within
-/// a few units of the last digit of it (the largest eigenvalue's error is eps relative to itself).
+/// matrix (of m scaled by its largest real or imaginary part, no hypot per entry): ~3.3× faster
+/// than a JacobiSVD for 3 × 3, and within a few units of the last digit of it (the largest
+/// eigenvalue's error is eps relative to itself).
 template <class M>
 double sigma_max(const M& m) {
   if (m.size() == 0) return 0;
-  const double s = m.cwiseAbs().maxCoeff();
+  const double s = std::max(m.real().cwiseAbs().maxCoeff(), m.imag().cwiseAbs().maxCoeff());
   if (!(s > 0) || !std::isfinite(s)) return s;
   const M a = m / s;
   const M g = a.rows() < a.cols() ? M(a * a.adjoint()) : M(a.adjoint() * a);
