@@ -300,6 +300,41 @@ TEST(SdpStructured, CentralityCorrectionKeepsTheOptimumAndSatisfiesEveryBlock) {
   EXPECT_GT(corrections, 0) << "no instance needed a correction: the test exercises nothing";
 }
 
+// A looser dual residual tolerance (with a looser gap) stops earlier, but the returned x stays
+// primal feasible: every block holds and the objective is not below the tight optimum.
+TEST(SdpStructured, DualFeasibilityToleranceLoosensOnlyTheDualCertificate) {
+  SyntheticOptions o = opts(3, 3, 40, 3, true, true, true, true, 91);
+  o.scale_blocks = true;
+  const SyntheticInstance inst = make_synthetic_instance(o);
+  Options tight, gap_only, loose;
+  gap_only.gap_tolerance = loose.gap_tolerance = 1e-3;
+  loose.dual_feasibility_tolerance = 1e-3;
+  const Result a = solve(inst.problem, tight), g = solve(inst.problem, gap_only), b = solve(inst.problem, loose);
+  ASSERT_EQ(a.status, Status::Optimal) << a.message;
+  ASSERT_EQ(g.status, Status::Optimal) << g.message;
+  ASSERT_EQ(b.status, Status::Optimal) << b.message;
+  std::printf("tight %d iterations (%.12g, dual residual %.2e); gap 1e-3 %d; gap and dual residual 1e-3 %d (%.12g, primal "
+              "residual %.2e, dual residual %.2e)\n",
+              a.iterations, a.objective, a.dual_residual, g.iterations, b.iterations, b.objective, b.primal_residual, b.dual_residual);
+  EXPECT_LT(b.iterations, a.iterations);
+  EXPECT_LE(b.iterations, g.iterations);
+  EXPECT_LE(b.primal_residual, loose.feasibility_tolerance);
+  EXPECT_LE(b.dual_residual, 1e-3);
+  EXPECT_GT(b.dual_residual, tight.feasibility_tolerance) << "the loose solve did not stop early on the dual residual";
+  const std::vector<double> eig = scaled_min_eigenvalues(inst.problem, b);
+  EXPECT_GE(*std::min_element(eig.begin(), eig.end()), -1e-8) << "worst scaled min eigenvalue";
+  EXPECT_GE(b.objective, a.objective - 1e-7 * (1 + std::abs(a.objective))) << "loose " << b.objective << " tight " << a.objective;
+  EXPECT_LE(b.objective, a.objective + 1e-2 * (1 + std::abs(a.objective))) << "loose " << b.objective << " tight " << a.objective;
+  Options bad;
+  bad.dual_feasibility_tolerance = -1;
+  try {
+    (void)solve(inst.problem, bad);
+    ADD_FAILURE() << "a negative dual_feasibility_tolerance was accepted";
+  } catch (const std::invalid_argument& e) {
+    EXPECT_THAT(e.what(), HasSubstr("dual_feasibility_tolerance = -1"));
+  }
+}
+
 // The snapshot is an earlier iterate (relative gap and residuals ≤ snapshot_gap), returned in the
 // result's layout, and a warm start for a nearby problem that reaches that problem's optimum.
 TEST(SdpStructured, SnapshotIsAnEarlierIterateAndAWarmStartForTheNextProblem) {

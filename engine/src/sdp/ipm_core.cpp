@@ -273,6 +273,10 @@ Result run_ipm(const CoreProblem<Scalar>& prob, const Options& opt, const WarmSt
     const auto [b0, b1] = unit_batches(unit);
     return std::make_pair(bstart[b0], bstart[b1]);
   };
+  if (!(opt.dual_feasibility_tolerance >= 0) || !std::isfinite(opt.dual_feasibility_tolerance))
+    throw std::invalid_argument("sdp::Options::dual_feasibility_tolerance = " + std::to_string(opt.dual_feasibility_tolerance) +
+                                " (must be finite and >= 0; 0: feasibility_tolerance)");
+  const double dres_tolerance = opt.dual_feasibility_tolerance > 0 ? opt.dual_feasibility_tolerance : opt.feasibility_tolerance;
   const int threads = std::max(1, opt.threads);
   double newton_time = 0;
   std::atomic<bool> cancelled{false};
@@ -622,7 +626,7 @@ Result run_ipm(const CoreProblem<Scalar>& prob, const Options& opt, const WarmSt
       IterationInfo info{it, pobj, dobj, pres, dres, gap, mu, ap, ad, elapsed()};
       opt.progress(info);
     }
-    if (gap <= opt.gap_tolerance && pres <= opt.feasibility_tolerance && dres <= opt.feasibility_tolerance) {
+    if (gap <= opt.gap_tolerance && pres <= opt.feasibility_tolerance && dres <= dres_tolerance) {
       res.status = Status::Optimal;
       break;
     }
@@ -652,7 +656,7 @@ Result run_ipm(const CoreProblem<Scalar>& prob, const Options& opt, const WarmSt
       // (and the infeasibility certificate ratio: an infeasible run converges in that alone)
       const double cert = dobj_raw > 0 ? std::sqrt(az_sq) / dobj_raw : std::numeric_limits<double>::infinity();
       const double vals[5] = {gap, pres, dres, mu, cert};
-      const double tols[5] = {opt.gap_tolerance, opt.feasibility_tolerance, opt.feasibility_tolerance, 0.0,
+      const double tols[5] = {opt.gap_tolerance, opt.feasibility_tolerance, dres_tolerance, 0.0,
                               opt.infeasibility_tolerance};
       bool progress = it == 0;
       for (int q = 0; q < 5; ++q) {

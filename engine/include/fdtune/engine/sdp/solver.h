@@ -65,6 +65,9 @@ struct IterationInfo {
 struct Options {
   double gap_tolerance = 1e-8;         ///< relative duality gap
   double feasibility_tolerance = 1e-8; ///< relative primal and dual residuals
+  /// > 0: the relative dual residual's tolerance instead of feasibility_tolerance (the primal
+  /// one stays), for a solve whose x matters but not how tight its dual certificate is.
+  double dual_feasibility_tolerance = 0;
   double infeasibility_tolerance = 1e-8;
   int max_iterations = 100;
   double time_limit_s = 1e30;
