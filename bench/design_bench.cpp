@@ -79,7 +79,9 @@ void paper(int iterations, int frequencies) {
   PlantFamilyOptions fam;
   fam.damping = 0.05;
   const FrequencyResponseSet frf = plant_family_frf(fam, sigmas(15), frequencies);
-  const DesignSpec spec = parse_design_spec(spec_json(6, iterations, true, 2.0), frf.sample_time);
+  DesignSpec spec = parse_design_spec(spec_json(6, iterations, true, 2.0), frf.sample_time);
+  // (the spec's solver.intermediate_gap_tolerance, for comparisons with other values)
+  if (const char* v = std::getenv("BENCH_INTERMEDIATE_GAP")) spec.solver_intermediate_gap_tolerance = std::atof(v);
   DesignOptions opt;
   opt.analyse = true;
   opt.progress = [](const DesignProgress& p) {

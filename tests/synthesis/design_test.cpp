@@ -231,7 +231,7 @@ TEST(DesignSpec, RejectsBadFieldsNamingThem) {
   j["solver"]["intermediate_gap_tolerance"] = 1.5;
   EXPECT_EQ(msg(j).rfind("solver.intermediate_gap_tolerance:", 0), 0u) << msg(j);
   j = base_spec(1);
-  EXPECT_DOUBLE_EQ(parse_design_spec(j, ts).solver_intermediate_gap_tolerance, 1e-5);
+  EXPECT_DOUBLE_EQ(parse_design_spec(j, ts).solver_intermediate_gap_tolerance, 1e-3);
   j["solver"]["intermediate_gap_tolerance"] = 1e-4;
   EXPECT_DOUBLE_EQ(parse_design_spec(j, ts).solver_intermediate_gap_tolerance, 1e-4);
   j = base_spec(1);

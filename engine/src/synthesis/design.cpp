@@ -645,8 +645,13 @@ DesignResult design(const FrequencyResponseSet& frf, const DesignSpec& spec, con
   sdp::Workspace solver_storage;  // the steps' solves reuse their per-block storage
   sopt.workspace = &solver_storage;
   // Steps before a stage's last are linearised again: a looser gap (DesignSpec).
-  auto step_gap = [&](int step, int last) {
-    return step < last ? std::max(spec.solver_gap_tolerance, spec.solver_intermediate_gap_tolerance) : spec.solver_gap_tolerance;
+  // (and a dual residual to the same tolerance: the step's x is primal feasible to
+  // solver_feasibility_tolerance either way, and only its dual certificate is looser)
+  auto step_tolerances = [&](int step, int last) {
+    const bool intermediate = step < last;
+    sopt.gap_tolerance = intermediate ? std::max(spec.solver_gap_tolerance, spec.solver_intermediate_gap_tolerance) : spec.solver_gap_tolerance;
+    sopt.dual_feasibility_tolerance =
+        intermediate ? std::max(spec.solver_feasibility_tolerance, spec.solver_intermediate_gap_tolerance) : 0.0;
   };
   sopt.snapshot_gap = kSnapshotGap;
   double best = std::numeric_limits<double>::infinity();
@@ -687,7 +692,8 @@ DesignResult design(const FrequencyResponseSet& frf, const DesignSpec& spec, con
       warm.x = best_r.snapshot.x;
       warm.local = best_r.snapshot.local;
     }
-    sopt.gap_tolerance = step_gap(step, max_steps);
+    // (an exported first step is solved to the final tolerances, to be compared with other solvers)
+    step_tolerances(step == 1 && !options.export_sdpa.empty() ? max_steps : step, max_steps);
     sdp::Result r = sdp::solve(prob, sopt, &warm);
     if (step == 1) res.first_step_solver_objective = r.objective;
     StepRecord rec = solver_record("feedback", step, r, h2_scale);
@@ -787,7 +793,7 @@ DesignResult design(const FrequencyResponseSet& frf, const DesignSpec& spec, con
       sopt.progress = [&](const sdp::IterationInfo& info) { report("feedforward", step, spec.feedforward.iterations, &info, fbest); };
       sdp::WarmStart warm;
       warm.x = fx;
-      sopt.gap_tolerance = step_gap(step, spec.feedforward.iterations);
+      step_tolerances(step, spec.feedforward.iterations);
       const sdp::Result r = sdp::solve(prob, sopt, &warm);
       StepRecord rec = solver_record("feedforward", step, r, fscale);
       if (step_usable(prob, r, rec)) {

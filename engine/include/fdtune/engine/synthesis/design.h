@@ -120,7 +120,7 @@ struct DesignResult {
   int preview_horizon = 0;
   StateSpace initial_controller;     ///< K_c (PID or given)
   double initial_objective = 0;      ///< objective of the fitted K_c
-  double first_step_solver_objective = std::numeric_limits<double>::quiet_NaN();  ///< raw optimum of step 1 (the exported SDPA problem's units)
+  double first_step_solver_objective = std::numeric_limits<double>::quiet_NaN();  ///< raw optimum of step 1 (the exported SDPA problem's units; solved to the final tolerances when exported, else to the intermediate ones if more steps follow)
   double objective = 0;              ///< best feedback objective
   double feedforward_objective = 0;
   std::vector<StepRecord> history;

@@ -93,10 +93,12 @@ struct DesignSpec {
   /// (its steps change the objective by percent) and stops before the last, stalling digits.
   double solver_gap_tolerance = 1e-7;
   double solver_feasibility_tolerance = 1e-7;
-  /// Relative gap of the feedback (and feedforward) steps before the last one (at least
-  /// solver_gap_tolerance): K_c is linearised again at their optimum, so digits past 1e-5 buy
-  /// nothing the next step keeps (paper-size design: 117 solver iterations against 129).
-  double solver_intermediate_gap_tolerance = 1e-5;
+  /// Relative gap and dual residual of the feedback (and feedforward) steps before the last one
+  /// (at least solver_gap_tolerance and solver_feasibility_tolerance; the primal residual keeps
+  /// the latter, so their controllers are feasible): K_c is linearised again at their result,
+  /// which needs no tight dual certificate. Paper-size design: 106 solver iterations against 117
+  /// for 1e-5 (gap only) and 129 for 1e-7, final objective 4.5e-5 (relative) above 1e-5's.
+  double solver_intermediate_gap_tolerance = 1e-3;
 };
 
 /// Parses and validates a spec; weights are built at `sample_time` (the FRF's, > 0). A file named
