@@ -18,6 +18,7 @@
 #include <cstdio>
 #include <cstdlib>
 #include <filesystem>
+#include <fstream>
 #include <set>
 #include <string>
 #include <vector>
@@ -178,7 +179,26 @@ SdpaRun sdpa_lifted(int points, int freqs) {
   run.st = timed_solve(inst.problem, 2);
   std::string out;
   const std::string result = file + ".out";
-  run.wall = run_external("/usr/bin/sdpa -ds " + file + " -o " + result + " -pt 0", out);
+  // SDPA's default parameters but λ* = 1 (its initial point X = Y = λ* I), tolerances ε* = ε̄ =
+  // 1e-8 (relative gap, feasibility) and 200 iterations at most. From the default λ* = 100
+  // (μ0 = 1e4, objectives of order 1e6 against an optimum of ~50) sdpa stalled on the 3000-block
+  // export (noINFO after 24 iterations; sessions 7 and 15). From λ* = 1 with the default
+  // ε̄ = 1e-7 it reached pdOPT there, but the ties (opposite inequality pairs: no interior) stayed
+  // violated by ~4e-8, which put its optimum 1.8e-6 (relative) below the exact one; with ε̄ = 1e-9
+  // they held to 4e-10 (optimum 2e-8 from fdtune's), but at the paper's size that run ended
+  // noINFO (dual residual stuck at 2e-3) where ε̄ = 1e-8 ends pdFEAS within 1e-6 (session 15).
+  const std::string param = file + ".param";
+  {
+    std::ofstream pf(param);
+    pf << "200\tunsigned int maxIteration;\n1.0E-8\tdouble 0.0 < epsilonStar;\n1.0E0\tdouble 0.0 < lambdaStar;\n"
+          "2.0\tdouble 1.0 < omegaStar;\n-1.0E5\tdouble lowerBound;\n1.0E5\tdouble upperBound;\n"
+          "0.1\tdouble 0.0 <= betaStar < 1.0;\n0.2\tdouble 0.0 <= betaBar < 1.0, betaStar <= betaBar;\n"
+          "0.9\tdouble 0.0 < gammaStar < 1.0;\n1.0E-8\tdouble 0.0 < epsilonDash;\n"
+          "%+8.3e\tchar* xPrint\n%+8.3e\tchar* XPrint\n%+8.3e\tchar* YPrint\n%+10.16e\tchar* infPrint\n";
+  }
+  // One thread: its default splits the Schur assembly over threads, and its path at the paper's
+  // size then depends on the summation order (pFEAS 4e-3 off in one run, pdFEAS in another).
+  run.wall = run_external("/usr/bin/sdpa -ds " + file + " -o " + result + " -p " + param + " -numThreads 1", out);
   std::string text;
   run_external("cat " + result, text);
   // sdpa minimises c^T x like the exported file; its "objValPrimal" is that value.
@@ -192,18 +212,25 @@ SdpaRun sdpa_lifted(int points, int freqs) {
     while (e < text.size() && !std::isspace(static_cast<unsigned char>(text[e]))) ++e;
     run.phase = text.substr(a, e - a);
   }
-  std::filesystem::remove(file);
-  std::filesystem::remove(result);
+  if (std::getenv("BENCH_KEEP_FILES")) {  // for sdpa runs by hand: the file, its output, the parameters
+    std::fprintf(stderr, "kept %s, %s, %s\n", file.c_str(), result.c_str(), param.c_str());
+  } else {
+    std::filesystem::remove(file);
+    std::filesystem::remove(result);
+    std::filesystem::remove(param);
+  }
   return run;
 }
 
 void sdpa_paper() {
   const SdpaRun r = sdpa_lifted(15, 500);
-  std::printf("### Paper size against sdpa (lifted export)\n\n| solver | status | wall time (s) | ratio | primal objective | dual objective |\n|---|---|---|---|---|---|\n");
-  std::printf("| fdtune structured (2 threads) | %s | %.3f | 1 | %.10g | %.10g |\n", to_string(r.st.r.status).c_str(),
-              r.st.wall, r.st.r.objective, r.st.r.dual_objective);
-  std::printf("| sdpa 7 (lifted file) | %s | %.1f | %.0f | %.10g | %.10g |\n\n", r.phase.c_str(), r.wall,
-              r.wall / r.st.wall, r.obj, r.dobj);
+  const double ref = r.st.r.objective, scale = std::max(1.0, std::abs(ref));
+  std::printf("### Paper size against sdpa (lifted export)\n\n| solver | status | wall time (s) | ratio | primal objective | dual objective | "
+              "rel. diff to fdtune's primal (primal / dual) |\n|---|---|---|---|---|---|---|\n");
+  std::printf("| fdtune structured (2 threads) | %s | %.3f | 1 | %.10g | %.10g | 0 / %.1e |\n", to_string(r.st.r.status).c_str(),
+              r.st.wall, r.st.r.objective, r.st.r.dual_objective, std::abs(r.st.r.dual_objective - ref) / scale);
+  std::printf("| sdpa 7 (lifted file) | %s | %.1f | %.0f | %.10g | %.10g | %.1e / %.1e |\n\n", r.phase.c_str(), r.wall,
+              r.wall / r.st.wall, r.obj, r.dobj, std::abs(r.obj - ref) / scale, std::abs(r.dobj - ref) / scale);
 }
 
 /// Where sdpa stops reaching the optimum on the lifted export: 15 points, 20 and 100 frequencies.
