@@ -644,9 +644,8 @@ DesignResult design(const FrequencyResponseSet& frf, const DesignSpec& spec, con
   sopt.cancel = options.cancel;
   sdp::Workspace solver_storage;  // the steps' solves reuse their per-block storage
   sopt.workspace = &solver_storage;
-  // Steps before a stage's last are linearised again: a looser gap (DesignSpec).
-  // (and a dual residual to the same tolerance: the step's x is primal feasible to
-  // solver_feasibility_tolerance either way, and only its dual certificate is looser)
+  // Steps before a stage's last are linearised again: a looser gap and dual residual
+  // (DesignSpec); their x stays primal feasible to solver_feasibility_tolerance.
   auto step_tolerances = [&](int step, int last) {
     const bool intermediate = step < last;
     sopt.gap_tolerance = intermediate ? std::max(spec.solver_gap_tolerance, spec.solver_intermediate_gap_tolerance) : spec.solver_gap_tolerance;
