@@ -186,7 +186,7 @@ SdpaRun sdpa_lifted(int points, int freqs) {
   // ε̄ = 1e-7 it reached pdOPT there, but the ties (opposite inequality pairs: no interior) stayed
   // violated by ~4e-8, which put its optimum 1.8e-6 (relative) below the exact one; with ε̄ = 1e-9
   // they held to 4e-10 (optimum 2e-8 from fdtune's), but at the paper's size that run ended
-  // noINFO (dual residual stuck at 2e-3) where ε̄ = 1e-8 ends pdFEAS within 1e-6 (session 15).
+  // noINFO (dual residual stuck at 2e-3) where ε̄ = 1e-8 ends pdOPT 1.5e-6 below (session 15).
   const std::string param = file + ".param";
   {
     std::ofstream pf(param);
@@ -196,8 +196,8 @@ SdpaRun sdpa_lifted(int points, int freqs) {
           "0.9\tdouble 0.0 < gammaStar < 1.0;\n1.0E-8\tdouble 0.0 < epsilonDash;\n"
           "%+8.3e\tchar* xPrint\n%+8.3e\tchar* XPrint\n%+8.3e\tchar* YPrint\n%+10.16e\tchar* infPrint\n";
   }
-  // One thread: its default splits the Schur assembly over threads, and its path at the paper's
-  // size then depends on the summation order (pFEAS 4e-3 off in one run, pdFEAS in another).
+  // One thread: with its default thread count the paper-size run ended pFEAS 4e-3 off, where
+  // one thread reached the optimum (its multithreaded Schur assembly sums in another order).
   run.wall = run_external("/usr/bin/sdpa -ds " + file + " -o " + result + " -p " + param + " -numThreads 1", out);
   std::string text;
   run_external("cat " + result, text);
