@@ -341,6 +341,19 @@ class FrequencyKernels final : public detail::BatchKernels<cd> {
         out(l, [&](int d, int row, int col) { return row >= col ? (*mom[d])(row, col)[l] : (*mom[d])(col, row)[l]; });
     });
   }
+  /// What the batched kernels read of a batch position's blocks (the same in every group of a
+  /// batched batch, classify), copied into one small array: reading it through the group's block
+  /// list and the block object cost two cache misses per position and pass at the paper's size.
+  struct Head {
+    int nl = 0;
+    bool gam = false;
+    const batch::Extras* ex = nullptr;
+    int num_local() const { return nl; }
+    bool gamma() const { return gam; }
+    const batch::Extras& extras_list() const { return *ex; }
+  };
+  const Head& head(int b, size_t p) const { return heads_[static_cast<size_t>(head_off_[b]) + p]; }
+  int positions(int b) const { return head_off_[b + 1] - head_off_[b]; }
   /// Batches: kBatch consecutive samples of an operating point (point_first: each point's first
   /// group), the last of a point's batches shorter. The constant data go to `data` when given (a
   /// workspace's buffer, reused from solve to solve; it must outlive the kernels), else to their own.
@@ -360,7 +373,10 @@ class FrequencyKernels final : public detail::BatchKernels<cd> {
     for (size_t b = 0; b + 1 < bstart_.size(); ++b) {
       for (int g = bstart_[b]; g < bstart_[b + 1]; ++g) batch_of_[g] = static_cast<int>(b);
       shape_.push_back(classify(bstart_[b], bstart_[b + 1] - bstart_[b]));
+      head_off_.push_back(static_cast<int>(heads_.size()));
+      for (int j : groups_[bstart_[b]]) heads_.push_back({blocks_[j]->num_local(), blocks_[j]->gamma(), &blocks_[j]->extras_list()});
     }
+    head_off_.push_back(static_cast<int>(heads_.size()));
     layout();
   }
   /// The first group of each batch (the core's batches, CoreProblem::batch_starts).
@@ -487,16 +503,16 @@ class FrequencyKernels final : public detail::BatchKernels<cd> {
   void warm_start_t(detail::Workspace<cd>& ws, int g0, int count, double z_factor) const {
     using D = batch::FrequencyDirection<N, R, Q>;
     constexpr int NE = D::NE, G = D::G;
-    const std::vector<int>& first = groups_[g0];
-    const bool gamma = blocks_[first[0]]->gamma();
+    const int npos = positions(batch_of_[g0]);
+    const bool gamma = head(batch_of_[g0], 0).gamma();
     const int b = batch_of_[g0];
     V uv[G] = {};
     gather_groups(uv, ws.u, D::D2 + (gamma ? 1 : 0), g0, count);
     const V zero{}, zf = lanes::splat(z_factor);
-    for (size_t p = 0; p < first.size(); ++p) {
+    for (size_t p = 0; p < static_cast<size_t>(npos); ++p) {
       State<N, R, Q>& st = state<N, R, Q>(ws, b, p);
       const Data<N, R, Q>& dt = data<N, R, Q>(b, p);
-      const FrequencyBlock& b0 = *blocks_[first[p]];
+      const Head& b0 = head(b, p);
       const V zero_l[NE] = {};
       lanes::CMat<N, N> S = dt.F0;
       D::add_linear(dt.K, b0.extras_list(), gamma, uv, b0.num_local() > 0 ? st.l : zero_l, S);  // F(u, l)
@@ -741,17 +757,17 @@ class FrequencyKernels final : public detail::BatchKernels<cd> {
   void residual_t(detail::Workspace<cd>& ws, int g0, int count, const double* step, std::vector<char>& ok) const {
     using D = batch::FrequencyDirection<N, R, Q>;
     constexpr int D2 = D::D2, NE = D::NE, G = D::G;
-    const std::vector<int>& first = groups_[g0];
-    const bool gamma = blocks_[first[0]]->gamma();
+    const int npos = positions(batch_of_[g0]);
+    const bool gamma = head(batch_of_[g0], 0).gamma();
     const int gdim = D2 + (gamma ? 1 : 0);
     const int b = batch_of_[g0];
     V uv[G] = {}, guv[G] = {};
     gather_groups(uv, ws.u, gdim, g0, count);
-    for (size_t p = 0; p < first.size(); ++p) {
+    for (size_t p = 0; p < static_cast<size_t>(npos); ++p) {
       State<N, R, Q>& st = state<N, R, Q>(ws, b, p);
       const Data<N, R, Q>& dt = data<N, R, Q>(b, p);
       const lanes::CMat<N, R>& K = dt.K;
-      const FrequencyBlock& b0 = *blocks_[first[p]];
+      const Head& b0 = head(b, p);
       const int nl = b0.num_local();
       const V zero_l[NE] = {};
       if (step) {  // the last iteration's update (packed: the same operations on the lower triangle)
@@ -815,25 +831,25 @@ class FrequencyKernels final : public detail::BatchKernels<cd> {
              double target) const {
     using D = batch::FrequencyDirection<N, R, Q>;
     constexpr int D2 = D::D2, NE = D::NE, G = D::G;
-    const std::vector<int>& first = groups_[g0];
-    const bool gamma = blocks_[first[0]]->gamma();
+    const int npos = positions(batch_of_[g0]);
+    const bool gamma = head(batch_of_[g0], 0).gamma();
     const int gdim = D2 + (gamma ? 1 : 0);
     const int b = batch_of_[g0];
     if (!predictor) {  // back_t prepared all but the target's terms (rs, gs)
       for (int g = g0; g < g0 + count; ++g) rg[g] += target * ws.rs[g];
       const V tv = lanes::splat(target);
-      for (size_t p = 0; p < first.size(); ++p) {
-        if (blocks_[first[p]]->num_local() == 0) continue;
+      for (size_t p = 0; p < static_cast<size_t>(npos); ++p) {
+        if (head(b, p).num_local() == 0) continue;
         State<N, R, Q>& st = state<N, R, Q>(ws, b, p);
         for (int s = 0; s < NE; ++s) st.rl[s] = st.rl[s] + tv * st.gs[s];
       }
       return;
     }
     V rgv[G] = {};
-    for (size_t p = 0; p < first.size(); ++p) {
+    for (size_t p = 0; p < static_cast<size_t>(npos); ++p) {
       State<N, R, Q>& st = state<N, R, Q>(ws, b, p);
       const lanes::CMat<N, N> Si = batch::unpacked(st.Sinv), Z = batch::unpacked(st.Z);
-      predictor_rhs<N, R, Q>(st, *blocks_[first[p]], Si, Z, data<N, R, Q>(b, p).K, rgv, nullptr);
+      predictor_rhs<N, R, Q>(st, head(b, p), Si, Z, data<N, R, Q>(b, p).K, rgv, nullptr);
     }
     scatter_groups(rgv, rg, gdim, g0, count);
   }
@@ -842,18 +858,18 @@ class FrequencyKernels final : public detail::BatchKernels<cd> {
               bool predictor, double target, const StepTest* test) const {
     using D = batch::FrequencyDirection<N, R, Q>;
     constexpr int D2 = D::D2, NE = D::NE, G = D::G;
-    const std::vector<int>& first = groups_[g0];
-    const bool gamma = blocks_[first[0]]->gamma();
+    const int npos = positions(batch_of_[g0]);
+    const bool gamma = head(batch_of_[g0], 0).gamma();
     const int gdim = D2 + (gamma ? 1 : 0);
     const int b = batch_of_[g0];
     V duv[G] = {};
     gather_groups(duv, du, gdim, g0, count);
     thread_local std::vector<std::vector<int>> fail_p, fail_d, below;  // per position
     if (test) {
-      fail_p.resize(first.size());
-      fail_d.resize(first.size());
-      below.resize(first.size());
-      for (size_t p = 0; p < first.size(); ++p) {
+      fail_p.resize(npos);
+      fail_d.resize(npos);
+      below.resize(npos);
+      for (size_t p = 0; p < static_cast<size_t>(npos); ++p) {
         fail_p[p].clear();
         fail_d[p].clear();
         below[p].clear();
@@ -867,7 +883,7 @@ class FrequencyKernels final : public detail::BatchKernels<cd> {
     const bool prepare = predictor && test;
     V rgw[G] = {}, rgs[G] = {};
     const V tv = lanes::splat(target);
-    for (size_t p = 0; p < first.size(); ++p) {
+    for (size_t p = 0; p < static_cast<size_t>(npos); ++p) {
       // The products write locals only (A, dZ, M), so they do not alias the store they read.
       State<N, R, Q>& st = state<N, R, Q>(ws, b, p);
       const lanes::CMat<N, R>& K = data<N, R, Q>(b, p).K;
@@ -879,7 +895,7 @@ class FrequencyKernels final : public detail::BatchKernels<cd> {
       else
         for (int e = 0; e < N * N; ++e) dZ.a[e] = st.W.a[e] + tv * Si.a[e];
       lanes::CMat<N, N>& W = st.W;  // (prepare's W', predictor only)
-      const FrequencyBlock& b0 = *blocks_[first[p]];
+      const Head& b0 = head(b, p);
       const bool local = b0.num_local() > 0;
       const V zero_l[NE] = {};
       A.set_zero();
@@ -951,7 +967,7 @@ class FrequencyKernels final : public detail::BatchKernels<cd> {
       scatter_groups(rgs, ws.rs, gdim, g0, count);
     }
     if (test)  // position by position, lane by lane (StepTest's order)
-      for (size_t p = 0; p < first.size(); ++p) {
+      for (size_t p = 0; p < static_cast<size_t>(npos); ++p) {
         test->failing_p->insert(test->failing_p->end(), fail_p[p].begin(), fail_p[p].end());
         test->failing_d->insert(test->failing_d->end(), fail_d[p].begin(), fail_d[p].end());
         if (test->below) test->below->insert(test->below->end(), below[p].begin(), below[p].end());
@@ -1018,7 +1034,7 @@ class FrequencyKernels final : public detail::BatchKernels<cd> {
   /// position's factor st.HllL and H_ul = cross, or applied from S^-1 and Z without it, when it
   /// has local variables).
   template <int N, int R, int Q>
-  static void predictor_rhs(State<N, R, Q>& st, const FrequencyBlock& b0, const lanes::CMat<N, N>& Si,
+  static void predictor_rhs(State<N, R, Q>& st, const Head& b0, const lanes::CMat<N, N>& Si,
                             const lanes::CMat<N, N>& Z, const lanes::CMat<N, R>& K, V* rgv,
                             const lanes::RMat<2 * R * Q, (N - Q) * (N - Q)>* cross) {
     using D = batch::FrequencyDirection<N, R, Q>;
@@ -1052,10 +1068,10 @@ class FrequencyKernels final : public detail::BatchKernels<cd> {
         for (int i = 0; i < j; ++i) acc(c0 + i, c0 + j) = V{};
     const int count = ls.count;
     const int b = whole_batch(ls);  // (the core's batches and plan_fused's sets are whole batches)
-    const std::vector<int>& first = groups_[ls.g[0]];
-    const bool gamma = blocks_[first[0]]->gamma();
+    const int npos = positions(b);
+    const bool gamma = head(b, 0).gamma();
     V rgv[G] = {};
-    for (size_t p = 0; p < first.size(); ++p) {
+    for (size_t p = 0; p < static_cast<size_t>(npos); ++p) {
       State<N, R, Q>& st = state<N, R, Q>(ws, b, p);
       lanes::CMat<N, N> Si, Z;
       if (norms) {
@@ -1067,7 +1083,7 @@ class FrequencyKernels final : public detail::BatchKernels<cd> {
         batch::unpack(st.Z, Z);
       }
       const lanes::CMat<N, R>& K = data<N, R, Q>(b, p).K;
-      const FrequencyBlock& b0 = *blocks_[first[p]];
+      const Head& b0 = head(b, p);
       auto add = [&](bool g, lanes::RMat<D2, NE>* cross, lanes::RMat<NE, NE>* Hll) {
         if (p == 0) S::template add<true>(Si, Z, K, b0.extras_list(), g, acc, cross, Hll);
         else S::add(Si, Z, K, b0.extras_list(), g, acc, cross, Hll);
@@ -1099,6 +1115,8 @@ class FrequencyKernels final : public detail::BatchKernels<cd> {
   }
   const std::vector<std::unique_ptr<FrequencyBlock>>& blocks_;
   const std::vector<std::vector<int>>& groups_;
+  std::vector<Head> heads_;    ///< per batch and position (head_off_)
+  std::vector<int> head_off_;  ///< per batch: its first entry of heads_, then their number
   std::vector<int> shape_;  ///< per batch: its shape code, 0 if it runs block by block
   static constexpr size_t kNone = ~size_t(0);
   std::vector<size_t> state_off_, data_off_;  ///< per batch: its records' offset (doubles), kNone if unbatched
@@ -1241,12 +1259,12 @@ class FrequencyMap final : public CoordinateMap {
     const ClassUnits& cl = classes_[chunks_[c].cls];
     for (int ui = 0; ui < cl.count; ++ui) {
       const Unit& un = units_[cl.first + ui];
-      for (size_t mn = 0; mn < un.Hm.size(); ++mn) {
+      for (size_t mn = 0; mn < un.same_as.size(); ++mn) {
         if (un.same_as[mn] != static_cast<int>(mn)) continue;
         const int d = un.weight_col[mn];
         for (int ss = 0; ss < 4; ++ss) {
           const int s = ss / 2, s2 = ss % 2;
-          double* out = un.Hm[mn].col(4 * k + ss).data();
+          double* out = un.Hm.col(4 * k + ss).data() + static_cast<size_t>(un.slot[mn]) * r_ * r_;
           for (int i2 = 0; i2 < r_; ++i2)
             for (int i = 0; i < r_; ++i) out[i + r_ * i2] = get(d, s * rq + r_ * un.b + i, s2 * rq + i2 + r_ * un.b2);
         }
@@ -1261,12 +1279,12 @@ class FrequencyMap final : public CoordinateMap {
     const ClassUnits& cl = classes_[chunks_[c].cls];
     for (int ui = 0; ui < cl.count; ++ui) {
       const Unit& un = units_[cl.first + ui];
-      for (size_t mn = 0; mn < un.Hm.size(); ++mn) {
+      for (size_t mn = 0; mn < un.same_as.size(); ++mn) {
         if (un.same_as[mn] != static_cast<int>(mn)) continue;
         const double* ad = a + hsz * static_cast<size_t>(un.weight_col[mn]);
         for (int ss = 0; ss < 4; ++ss) {
           const int s = ss / 2, s2 = ss % 2;
-          double* out = un.Hm[mn].col(4 * k + ss).data();
+          double* out = un.Hm.col(4 * k + ss).data() + static_cast<size_t>(un.slot[mn]) * r_ * r_;
           for (int i2 = 0; i2 < r_; ++i2)
             std::copy_n(ad + (s * rq + r_ * un.b) + static_cast<size_t>(ld) * (s2 * rq + i2 + r_ * un.b2), r_, out + r_ * i2);
         }
@@ -1303,8 +1321,7 @@ class FrequencyMap final : public CoordinateMap {
         return;
       }
       const Unit& un = units_[unit];
-      for (size_t mn = 0; mn < un.C.size(); ++mn)
-        if (un.same_as[mn] == static_cast<int>(mn)) un.C[mn].noalias() = un.Hm[mn] * un.Gm;  // (i,i') × (c,c')
+      un.C.noalias() = un.Hm * un.Gm;  // (slot, i, i') × (c, c'): the distinct pairs in one GEMM
       // The unit's blocks D(i, i2) = Σ_mn Λ1_m C_mn(i, i2) Λ2_n^T (d1 × d2 each), side by side in un.D.
       const int e1 = static_cast<int>(un.Lam1[0].cols()), e2 = static_cast<int>(un.Lam2[0].cols());
       const int d1 = static_cast<int>(un.Lam1[0].rows()), d2 = static_cast<int>(un.Lam2[0].rows());
@@ -1314,10 +1331,10 @@ class FrequencyMap final : public CoordinateMap {
       for (int i2 = 0; i2 < r_; ++i2)
         for (int i = 0; i < r_; ++i) {
           auto D = un.D.middleCols(d2 * (i + r_ * i2), d2);
-          for (int mn = 0; mn < static_cast<int>(un.C.size()); ++mn) {
-            const Eigen::MatrixXd& Cu = un.C[un.same_as[mn]];
-            const Eigen::Map<const Eigen::MatrixXd, 0, Eigen::InnerStride<>> Cm(Cu.data() + i + r_ * i2, e1, e2,
-                                                                              Eigen::InnerStride<>(Cu.rows()));
+          for (int mn = 0; mn < static_cast<int>(un.slot.size()); ++mn) {
+            const Eigen::MatrixXd& Cu = un.C;
+            const Eigen::Map<const Eigen::MatrixXd, 0, Eigen::InnerStride<>> Cm(
+                Cu.data() + static_cast<size_t>(un.slot[mn]) * r_ * r_ + i + r_ * i2, e1, e2, Eigen::InnerStride<>(Cu.rows()));
             T.noalias() = un.Lam1[mn / n2] * Cm;
             D.noalias() += T * un.Lam2[mn % n2].transpose();  // d1 × d2
           }
@@ -1361,7 +1378,10 @@ class FrequencyMap final : public CoordinateMap {
     /// pair (1, 0) repeats (0, 1) when b and b2 share their lift), the pair itself otherwise;
     /// only those pairs are stored and multiplied.
     std::vector<int> same_as;
-    mutable std::vector<Eigen::MatrixXd> Hm, C;  ///< Hm: r² × 4K moment sums (transposed)
+    std::vector<int> slot;  ///< per moment pair: its stored pair's rows (slot·r² …) in Hm and C
+    /// Hm: the stored pairs' r² × 4K moment sums (transposed) stacked, so C = Hm Gm is one GEMM
+    /// per unit (Gm packed once, fewer edge rows than r² = 36 per GEMM).
+    mutable Eigen::MatrixXd Hm, C;
     mutable Eigen::MatrixXd D;                 ///< d1 × (d2 r²): the unit's Hessian blocks, per (i, i2)
   };
   /// Lift basis of column b over the points: vec(lift_{p,b}) = Σ_m vec(Λ_m) w(p, m).
@@ -1445,14 +1465,14 @@ class FrequencyMap final : public CoordinateMap {
                     un.Gm(4 * k + 2 * s + s2, c + e1 * c2) = v1 * v2;
                   }
                 }
-          un.Hm.resize(n1 * n2);
-          un.C.resize(n1 * n2);
+          int slots = 0;
           for (int mn = 0; mn < n1 * n2; ++mn) {
             int first = 0;
             while (un.weight_col[first] != un.weight_col[mn]) ++first;
             un.same_as.push_back(first);
-            if (first == mn) un.Hm[mn].resize(r_ * r_, 4 * K);  // transposed: contiguous writes
+            un.slot.push_back(first == mn ? slots++ : un.slot[static_cast<size_t>(first)]);
           }
+          un.Hm.resize(static_cast<Eigen::Index>(slots) * r_ * r_, 4 * K);  // transposed: contiguous writes
           units_.push_back(std::move(un));
           ++classes_.back().count;
         }
