@@ -1259,12 +1259,12 @@ class FrequencyMap final : public CoordinateMap {
     const ClassUnits& cl = classes_[chunks_[c].cls];
     for (int ui = 0; ui < cl.count; ++ui) {
       const Unit& un = units_[cl.first + ui];
-      for (size_t mn = 0; mn < un.same_as.size(); ++mn) {
+      for (size_t mn = 0; mn < un.Hm.size(); ++mn) {
         if (un.same_as[mn] != static_cast<int>(mn)) continue;
         const int d = un.weight_col[mn];
         for (int ss = 0; ss < 4; ++ss) {
           const int s = ss / 2, s2 = ss % 2;
-          double* out = un.Hm.col(4 * k + ss).data() + static_cast<size_t>(un.slot[mn]) * r_ * r_;
+          double* out = un.Hm[mn].col(4 * k + ss).data();
           for (int i2 = 0; i2 < r_; ++i2)
             for (int i = 0; i < r_; ++i) out[i + r_ * i2] = get(d, s * rq + r_ * un.b + i, s2 * rq + i2 + r_ * un.b2);
         }
@@ -1279,12 +1279,12 @@ class FrequencyMap final : public CoordinateMap {
     const ClassUnits& cl = classes_[chunks_[c].cls];
     for (int ui = 0; ui < cl.count; ++ui) {
       const Unit& un = units_[cl.first + ui];
-      for (size_t mn = 0; mn < un.same_as.size(); ++mn) {
+      for (size_t mn = 0; mn < un.Hm.size(); ++mn) {
         if (un.same_as[mn] != static_cast<int>(mn)) continue;
         const double* ad = a + hsz * static_cast<size_t>(un.weight_col[mn]);
         for (int ss = 0; ss < 4; ++ss) {
           const int s = ss / 2, s2 = ss % 2;
-          double* out = un.Hm.col(4 * k + ss).data() + static_cast<size_t>(un.slot[mn]) * r_ * r_;
+          double* out = un.Hm[mn].col(4 * k + ss).data();
           for (int i2 = 0; i2 < r_; ++i2)
             std::copy_n(ad + (s * rq + r_ * un.b) + static_cast<size_t>(ld) * (s2 * rq + i2 + r_ * un.b2), r_, out + r_ * i2);
         }
@@ -1321,7 +1321,8 @@ class FrequencyMap final : public CoordinateMap {
         return;
       }
       const Unit& un = units_[unit];
-      un.C.noalias() = un.Hm * un.Gm;  // (slot, i, i') × (c, c'): the distinct pairs in one GEMM
+      for (size_t mn = 0; mn < un.C.size(); ++mn)
+        if (un.same_as[mn] == static_cast<int>(mn)) un.C[mn].noalias() = un.Hm[mn] * un.Gm;  // (i,i') × (c,c')
       // The unit's blocks D(i, i2) = Σ_mn Λ1_m C_mn(i, i2) Λ2_n^T (d1 × d2 each), side by side in un.D.
       const int e1 = static_cast<int>(un.Lam1[0].cols()), e2 = static_cast<int>(un.Lam2[0].cols());
       const int d1 = static_cast<int>(un.Lam1[0].rows()), d2 = static_cast<int>(un.Lam2[0].rows());
@@ -1331,10 +1332,10 @@ class FrequencyMap final : public CoordinateMap {
       for (int i2 = 0; i2 < r_; ++i2)
         for (int i = 0; i < r_; ++i) {
           auto D = un.D.middleCols(d2 * (i + r_ * i2), d2);
-          for (int mn = 0; mn < static_cast<int>(un.slot.size()); ++mn) {
-            const Eigen::MatrixXd& Cu = un.C;
-            const Eigen::Map<const Eigen::MatrixXd, 0, Eigen::InnerStride<>> Cm(
-                Cu.data() + static_cast<size_t>(un.slot[mn]) * r_ * r_ + i + r_ * i2, e1, e2, Eigen::InnerStride<>(Cu.rows()));
+          for (int mn = 0; mn < static_cast<int>(un.C.size()); ++mn) {
+            const Eigen::MatrixXd& Cu = un.C[un.same_as[mn]];
+            const Eigen::Map<const Eigen::MatrixXd, 0, Eigen::InnerStride<>> Cm(Cu.data() + i + r_ * i2, e1, e2,
+                                                                              Eigen::InnerStride<>(Cu.rows()));
             T.noalias() = un.Lam1[mn / n2] * Cm;
             D.noalias() += T * un.Lam2[mn % n2].transpose();  // d1 × d2
           }
@@ -1378,10 +1379,7 @@ class FrequencyMap final : public CoordinateMap {
     /// pair (1, 0) repeats (0, 1) when b and b2 share their lift), the pair itself otherwise;
     /// only those pairs are stored and multiplied.
     std::vector<int> same_as;
-    std::vector<int> slot;  ///< per moment pair: its stored pair's rows (slot·r² …) in Hm and C
-    /// Hm: the stored pairs' r² × 4K moment sums (transposed) stacked, so C = Hm Gm is one GEMM
-    /// per unit (Gm packed once, fewer edge rows than r² = 36 per GEMM).
-    mutable Eigen::MatrixXd Hm, C;
+    mutable std::vector<Eigen::MatrixXd> Hm, C;  ///< Hm: r² × 4K moment sums (transposed)
     mutable Eigen::MatrixXd D;                 ///< d1 × (d2 r²): the unit's Hessian blocks, per (i, i2)
   };
   /// Lift basis of column b over the points: vec(lift_{p,b}) = Σ_m vec(Λ_m) w(p, m).
@@ -1465,14 +1463,14 @@ class FrequencyMap final : public CoordinateMap {
                     un.Gm(4 * k + 2 * s + s2, c + e1 * c2) = v1 * v2;
                   }
                 }
-          int slots = 0;
+          un.Hm.resize(n1 * n2);
+          un.C.resize(n1 * n2);
           for (int mn = 0; mn < n1 * n2; ++mn) {
             int first = 0;
             while (un.weight_col[first] != un.weight_col[mn]) ++first;
             un.same_as.push_back(first);
-            un.slot.push_back(first == mn ? slots++ : un.slot[static_cast<size_t>(first)]);
+            if (first == mn) un.Hm[mn].resize(r_ * r_, 4 * K);  // transposed: contiguous writes
           }
-          un.Hm.resize(static_cast<Eigen::Index>(slots) * r_ * r_, 4 * K);  // transposed: contiguous writes
           units_.push_back(std::move(un));
           ++classes_.back().count;
         }
