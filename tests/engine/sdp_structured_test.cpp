@@ -422,6 +422,48 @@ TEST(SdpStructured, TimeLimitReturnsTheUpdatedIterate) {
   EXPECT_EQ(dl, 0.0) << "largest difference of a block's local variables";
 }
 
+// A cancellation can land inside the pass that applies the last update (with the fused Newton
+// assembly the residual pass runs inside it, batch by batch); the epilogue completes the update,
+// so wherever it lands the result is the iterate of a run stopped by the iteration limit after
+// as many iterations. 3×3, three points of 200 samples: a pass takes a few ms; the cancelling
+// thread fires after 2, 5, … 80 ms, so some of the runs stop in the middle of one (an epilogue
+// that updated the fused pass's batches again failed this test in 1 of 3 runs with 6 delays).
+TEST(SdpStructured, CancellationAtAnyMomentReturnsAConsistentIterate) {
+  const SyntheticInstance inst = make_synthetic_instance(opts(3, 3, 200, 3, true, true, true, true, 7));
+  int checked = 0;
+  for (int delay_ms = 2; delay_ms <= 80; delay_ms += 3) {
+    std::atomic<bool> cancel{false};
+    Options o;
+    o.threads = 2;
+    o.cancel = &cancel;
+    std::thread canceller([&] {
+      std::this_thread::sleep_for(std::chrono::milliseconds(delay_ms));
+      cancel.store(true);
+    });
+    const Result r = solve(inst.problem, o);
+    canceller.join();
+    if (r.status != Status::Cancelled || r.iterations == 0) continue;  // (done first, or stopped in the set-up)
+    Options lim;
+    lim.threads = 2;
+    lim.max_iterations = r.iterations;
+    const Result ref = solve(inst.problem, lim);
+    ASSERT_EQ(ref.status, Status::IterationLimit);
+    ASSERT_EQ(ref.iterations, r.iterations);
+    ASSERT_EQ(r.Z.size(), ref.Z.size());
+    double dx = (r.x - ref.x).cwiseAbs().maxCoeff(), dz = 0, dl = 0;
+    for (size_t j = 0; j < r.Z.size(); ++j) {
+      dz = std::max(dz, (r.Z[j] - ref.Z[j]).cwiseAbs().maxCoeff());
+      if (r.local[j].size() > 0) dl = std::max(dl, (r.local[j] - ref.local[j]).cwiseAbs().maxCoeff());
+    }
+    EXPECT_EQ(dx, 0.0) << "cancelled after " << delay_ms << " ms, iteration " << r.iterations;
+    EXPECT_EQ(dz, 0.0) << "largest difference of a block's Z, cancelled after " << delay_ms << " ms";
+    EXPECT_EQ(dl, 0.0) << "largest difference of a block's local variables, cancelled after " << delay_ms << " ms";
+    ++checked;
+  }
+  std::printf("%d runs cancelled during their iterations: x, Z and local variables as after as many iterations\n", checked);
+  EXPECT_GE(checked, 1) << "no run was cancelled during its iterations";
+}
+
 TEST(SdpStructured, BadInputThrowsNamingTheValue) {
   SyntheticInstance inst = make_synthetic_instance(opts(1, 1, 5, 2, false, true, true, true, 3));
   auto message = [](const FrequencyLmiProblem& p) {

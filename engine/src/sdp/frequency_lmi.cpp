@@ -303,7 +303,7 @@ class FrequencyKernels final : public detail::BatchKernels<cd> {
   /// Min-γ problems are not handled (their γ row is not in A_d).
   template <typename Out>
   void weighted_schur(detail::Workspace<cd>& ws, int code, const std::vector<LaneSet>& sets, const Eigen::MatrixXd& w,
-                      std::vector<char>& ok, bool norms, Out&& out) const {
+                      std::vector<char>& ok, bool norms, Out&& out, const detail::FusedResidual* residual = nullptr) const {
     dispatch_code(code, [&](auto n, auto r, auto q) {
       constexpr int N = decltype(n)::value, R = decltype(r)::value, Q = decltype(q)::value;
       using S = batch::FrequencySchur<N, R, Q>;
@@ -319,6 +319,10 @@ class FrequencyKernels final : public detail::BatchKernels<cd> {
           for (int rr = c; rr < D2; ++rr) (*mom[d])(rr, c) = V{};
       Acc& acc = *accp;
       for (size_t i = 0; i < sets.size(); ++i) {
+        if (residual) {  // (sets are whole batches of the store: stored_batch)
+          residual_t<N, R, Q>(ws, sets[i].g[0], sets[i].count, residual->step, *residual->ok);
+          (*residual->done)[static_cast<size_t>(batch_of_[sets[i].g[0]])] = 1;
+        }
         schur_acc<N, R, Q>(ws, sets[i], ok, norms, acc, norms ? nullptr : &ws.rg);
         // (by entry, every moment: acc is read once)
         constexpr int kMaxMoments = 4;
@@ -1609,7 +1613,7 @@ void plan_fused(Built& B) {
     }
   Built* bp = &B;
   B.core.assemble = [bp](detail::Workspace<cd>& ws, std::vector<char>& hll_ok, Eigen::MatrixXd& M, int threads,
-                         const std::function<bool()>& poll, bool norms) {
+                         const std::function<bool()>& poll, bool norms, const detail::FusedResidual* residual) {
     const Built& b = *bp;
     const FrequencyMap& fm = *b.map;
     std::atomic<bool> stop{false};
@@ -1620,7 +1624,7 @@ void plan_fused(Built& B) {
       }
       for (const Built::FusedBatch& fb : b.fused[static_cast<size_t>(c)])
         b.kernels->weighted_schur(ws, fb.code, fb.sets, fm.chunk_weights(c), hll_ok, norms,
-                                  [&](int l, auto&& get) { fm.store_moments(c, fb.k0 + l, get); });
+                                  [&](int l, auto&& get) { fm.store_moments(c, fb.k0 + l, get); }, norms ? nullptr : residual);
     });
     if (stop.load()) {  // the core sees the cancellation; M stays sized for its reads
       M.setZero(b.N.cols(), b.N.cols());

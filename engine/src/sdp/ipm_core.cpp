@@ -237,7 +237,8 @@ void solve_hll(const PB& b, M& y) {
 // the paper-size design; 0.6 runs the fewest extra passes.)
 constexpr double kCorrectBelow = 0.6, kCorrectBy = 0.2, kCorrectMin = 0.1, kCorrectMax = 10.0;
 constexpr int kCorrectFew = 64, kCorrectShare = 20;
-constexpr int kStallWindow = 5;  // iterations without progress before a run counts as stalled
+constexpr int kStallWindow = 5;
+constexpr double kFuseNear = 30;  // (the gap falls ~10× per iteration near the end)  // iterations without progress before a run counts as stalled
 constexpr int kUnitBatches = 2;  // batches per work unit (fixed: determinism does not depend on threads)
 
 }  // namespace
@@ -397,7 +398,7 @@ Result run_ipm(const CoreProblem<Scalar>& prob, const Options& opt, const WarmSt
   double max_ratio = 0, max_fi = 0;
   if (prob.assemble) {
     std::vector<char> unused(nb, 1);
-    prob.assemble(ws, unused, ws.M, threads, poll, true);
+    prob.assemble(ws, unused, ws.M, threads, poll, true, nullptr);
   } else {
     for_batches([&](int g0, int count) { return prob.batch && prob.batch->norms(ws, ws.Hg, g0, count); },
                 [&](int g) {
@@ -500,10 +501,11 @@ Result run_ipm(const CoreProblem<Scalar>& prob, const Options& opt, const WarmSt
   double ap = 0, ad = 0;
   int limiting_p = -1, limiting_d = -1;  // the blocks that limited the last primal and dual steps
   // The update S += α_p dS, Z += α_d dZ, l += α_p dl of an iteration is applied by the next
-  // residual pass (one pass over the blocks fewer); `updated` marks the work units it has done.
+  // residual pass (one pass over the blocks fewer; with a fused assembly that pass is part of it);
+  // `updated` marks the batches it has done.
   bool pending = false;
   double step[2] = {0, 0};
-  std::vector<char> updated(static_cast<size_t>(units), 0);
+  std::vector<char> updated(static_cast<size_t>(nbatches), 0);
   auto update_group = [&](int g) {
     for (int j : prob.group_blocks[g]) {
       auto& b = ws.blocks[j];
@@ -571,13 +573,33 @@ Result run_ipm(const CoreProblem<Scalar>& prob, const Options& opt, const WarmSt
         sums[WS::kSZ] = real_trace_product(b.S, b.Z);
       }
     };
-    for_units([&](int unit, int, int) {
-      each_batch(unit, [&](int g0, int count) {
-        if (prob.batch && prob.batch->residual(ws, g0, count, pending ? step : nullptr, chol_ok)) return;
-        for (int g = g0; g < g0 + count; ++g) residual_group(g);
+    // With a fused Newton assembly the residual pass runs inside it, batch by batch, right before
+    // the batch's Schur pieces (which then find S^-1 and Z in cache). Not when the last iterate
+    // was within kFuseNear of every tolerance: this one may stop, and its matrix would be wasted
+    // (a pass like this one); the two ways give the same values.
+    std::vector<char> hll_ok(nb, 1);
+    const bool fused = static_cast<bool>(prob.assemble);
+    const bool near = it > 0 && res.gap <= kFuseNear * opt.gap_tolerance &&
+                      res.primal_residual <= kFuseNear * opt.feasibility_tolerance &&
+                      res.dual_residual <= kFuseNear * dres_tolerance;
+    bool assembled = false;
+    double fused_time = 0;
+    if (fused && !near) {
+      assembled = true;
+      const auto tf = Clock::now();
+      const FusedResidual fr{pending ? step : nullptr, &chol_ok, &updated};
+      prob.assemble(ws, hll_ok, ws.M, threads, poll, false, &fr);
+      fused_time = std::chrono::duration<double>(Clock::now() - tf).count();
+    } else {
+      for_units([&](int unit, int, int) {
+        each_batch(unit, [&](int g0, int count) {
+          if (prob.batch && prob.batch->residual(ws, g0, count, pending ? step : nullptr, chol_ok)) return;
+          for (int g = g0; g < g0 + count; ++g) residual_group(g);
+        });
+        const auto [b0, b1] = unit_batches(unit);
+        std::fill(updated.begin() + b0, updated.begin() + b1, 1);
       });
-      updated[unit] = 1;
-    });
+    }
     if (cancelled) {
       res.status = Status::Cancelled;
       break;
@@ -675,11 +697,9 @@ Result run_ipm(const CoreProblem<Scalar>& prob, const Options& opt, const WarmSt
 
     // ---- Newton matrix ----------------------------------------------------------------------
     const auto tn = Clock::now();
-    std::vector<char> hll_ok(nb, 1);
-    const bool fused = static_cast<bool>(prob.assemble);
-    if (fused)
-      prob.assemble(ws, hll_ok, ws.M, threads, poll, false);
-    else
+    newton_time += fused_time;
+    if (fused && !assembled) prob.assemble(ws, hll_ok, ws.M, threads, poll, false, nullptr);
+    if (!fused)
       for_batches([&](int g0, int count) { return prob.batch && prob.batch->schur(ws, ws.Hg, g0, count, hll_ok); },
                 [&](int g) {
           ws.Hg[g].setZero();
@@ -1059,12 +1079,11 @@ Result run_ipm(const CoreProblem<Scalar>& prob, const Options& opt, const WarmSt
   }
   if (pending) {  // the loop stopped before the residual pass had applied the last update
     std::vector<char> unused(static_cast<size_t>(nb), 1);
-    for (int unit = 0; unit < units; ++unit) {
-      if (updated[static_cast<size_t>(unit)]) continue;
-      each_batch(unit, [&](int g0, int count) {
-        if (kern && kern->residual(ws, g0, count, step, unused)) return;  // (its residuals unused)
-        for (int g = g0; g < g0 + count; ++g) update_group(g);
-      });
+    for (int i = 0; i < nbatches; ++i) {
+      if (updated[static_cast<size_t>(i)]) continue;
+      const int g0 = bstart[i], count = bstart[i + 1] - bstart[i];
+      if (kern && kern->residual(ws, g0, count, step, unused)) continue;  // (its residuals unused)
+      for (int g = g0; g < g0 + count; ++g) update_group(g);
     }
   }
   res.iterations = it;

@@ -72,6 +72,13 @@ class BatchKernels;
 template <typename Scalar>
 struct Workspace;
 
+/// The residual pass run inside a fused Newton assembly (CoreProblem::assemble).
+struct FusedResidual {
+  const double* step = nullptr;       ///< the last iteration's (α_p, α_d) to apply first, or null
+  std::vector<char>* ok = nullptr;    ///< per block: 0 where the Cholesky of S or Z failed
+  std::vector<char>* done = nullptr;  ///< per batch (CoreProblem::batch_starts): set to 1 when done
+};
+
 template <typename Scalar>
 struct CoreProblem {
   const CoordinateMap* map = nullptr;
@@ -89,8 +96,12 @@ struct CoreProblem {
   /// with predictor, into ws.rg); with norms, the start rule's pass (BatchKernels::norms) the
   /// same way. When set, it covers every group and ws.Hg stays unsized; otherwise the core runs
   /// the schur (norms) pass and CoordinateMap::hessian.
+  /// With `residual` (not with norms): each batch's residual pass (BatchKernels::residual with
+  /// residual->step, its Cholesky failures into residual->ok) runs in the same pass, right before
+  /// that batch's Schur pieces, which then read S^-1 and Z while they are in cache;
+  /// residual->done[batch] = 1 for each batch it has done.
   std::function<void(Workspace<Scalar>& ws, std::vector<char>& hll_ok, Eigen::MatrixXd& M, int threads,
-                     const std::function<bool()>& poll, bool norms)>
+                     const std::function<bool()>& poll, bool norms, const FusedResidual* residual)>
       assemble;
 };
 
