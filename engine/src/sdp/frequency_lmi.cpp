@@ -1289,8 +1289,13 @@ class FrequencyMap final : public CoordinateMap {
         for (int ss = 0; ss < 4; ++ss) {
           const int s = ss / 2, s2 = ss % 2;
           double* out = un.Hm[mn].col(4 * k + ss).data();
-          for (int i2 = 0; i2 < r_; ++i2)
-            std::copy_n(ad + (s * rq + r_ * un.b) + static_cast<size_t>(ld) * (s2 * rq + i2 + r_ * un.b2), r_, out + r_ * i2);
+          for (int i2 = 0; i2 < r_; ++i2) {
+            const double* src = ad + (s * rq + r_ * un.b) + static_cast<size_t>(ld) * (s2 * rq + i2 + r_ * un.b2);
+            if (r_ == 6)  // (3×3 plants: an inline copy; std::copy_n called memmove for 48 bytes, ~3 % of a step)
+              Eigen::Map<Eigen::Matrix<double, 6, 1>>(out + r_ * i2) = Eigen::Map<const Eigen::Matrix<double, 6, 1>>(src);
+            else
+              std::copy_n(src, r_, out + r_ * i2);
+          }
         }
       }
     }
