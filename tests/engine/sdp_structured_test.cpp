@@ -393,6 +393,19 @@ TEST(SdpStructured, CancellationAndIterationLimitAreReported) {
   EXPECT_EQ(calls, 2);
 }
 
+/// Largest entry differences of two results' dual matrices and local variables (block by block).
+struct StateDifference {
+  double Z = 0, local = 0;
+};
+StateDifference state_difference(const Result& a, const Result& b) {
+  StateDifference d;
+  for (size_t j = 0; j < a.Z.size(); ++j) {
+    d.Z = std::max(d.Z, (a.Z[j] - b.Z[j]).cwiseAbs().maxCoeff());
+    if (a.local[j].size() > 0) d.local = std::max(d.local, (a.local[j] - b.local[j]).cwiseAbs().maxCoeff());
+  }
+  return d;
+}
+
 // A run stopped by the time limit leaves the last update to the epilogue (the residual pass that
 // would apply it does not run): its result must be the iterate of a run stopped by the iteration
 // limit after as many updates. 3×3, two points of 20 samples (batches of 8, 8 and 4 per point).
@@ -413,13 +426,9 @@ TEST(SdpStructured, TimeLimitReturnsTheUpdatedIterate) {
   EXPECT_LE((by_time.x - by_iterations.x).cwiseAbs().maxCoeff(), 0.0) << by_time.x.transpose() << "\n"
                                                                        << by_iterations.x.transpose();
   ASSERT_EQ(by_time.Z.size(), by_iterations.Z.size());
-  double dz = 0, dl = 0;
-  for (size_t j = 0; j < by_time.Z.size(); ++j) {
-    dz = std::max(dz, (by_time.Z[j] - by_iterations.Z[j]).cwiseAbs().maxCoeff());
-    if (by_time.local[j].size() > 0) dl = std::max(dl, (by_time.local[j] - by_iterations.local[j]).cwiseAbs().maxCoeff());
-  }
-  EXPECT_EQ(dz, 0.0) << "largest difference of a block's Z";
-  EXPECT_EQ(dl, 0.0) << "largest difference of a block's local variables";
+  const StateDifference d = state_difference(by_time, by_iterations);
+  EXPECT_EQ(d.Z, 0.0) << "largest difference of a block's Z";
+  EXPECT_EQ(d.local, 0.0) << "largest difference of a block's local variables";
 }
 
 // A cancellation can land inside the pass that applies the last update (with the fused Newton
@@ -450,14 +459,10 @@ TEST(SdpStructured, CancellationAtAnyMomentReturnsAConsistentIterate) {
     ASSERT_EQ(ref.status, Status::IterationLimit);
     ASSERT_EQ(ref.iterations, r.iterations);
     ASSERT_EQ(r.Z.size(), ref.Z.size());
-    double dx = (r.x - ref.x).cwiseAbs().maxCoeff(), dz = 0, dl = 0;
-    for (size_t j = 0; j < r.Z.size(); ++j) {
-      dz = std::max(dz, (r.Z[j] - ref.Z[j]).cwiseAbs().maxCoeff());
-      if (r.local[j].size() > 0) dl = std::max(dl, (r.local[j] - ref.local[j]).cwiseAbs().maxCoeff());
-    }
-    EXPECT_EQ(dx, 0.0) << "cancelled after " << delay_ms << " ms, iteration " << r.iterations;
-    EXPECT_EQ(dz, 0.0) << "largest difference of a block's Z, cancelled after " << delay_ms << " ms";
-    EXPECT_EQ(dl, 0.0) << "largest difference of a block's local variables, cancelled after " << delay_ms << " ms";
+    const StateDifference d = state_difference(r, ref);
+    EXPECT_EQ((r.x - ref.x).cwiseAbs().maxCoeff(), 0.0) << "cancelled after " << delay_ms << " ms, iteration " << r.iterations;
+    EXPECT_EQ(d.Z, 0.0) << "largest difference of a block's Z, cancelled after " << delay_ms << " ms";
+    EXPECT_EQ(d.local, 0.0) << "largest difference of a block's local variables, cancelled after " << delay_ms << " ms";
     ++checked;
   }
   std::printf("%d runs cancelled during their iterations: x, Z and local variables as after as many iterations\n", checked);

@@ -357,7 +357,7 @@ class FrequencyKernels final : public detail::BatchKernels<cd> {
     const batch::Extras& extras_list() const { return *ex; }
   };
   const Head& head(int b, size_t p) const { return heads_[static_cast<size_t>(head_off_[b]) + p]; }
-  int positions(int b) const { return head_off_[b + 1] - head_off_[b]; }
+  size_t positions(int b) const { return static_cast<size_t>(head_off_[b + 1] - head_off_[b]); }
   /// Batches: kBatch consecutive samples of an operating point (point_first: each point's first
   /// group), the last of a point's batches shorter. The constant data go to `data` when given (a
   /// workspace's buffer, reused from solve to solve; it must outlive the kernels), else to their own.
@@ -507,13 +507,13 @@ class FrequencyKernels final : public detail::BatchKernels<cd> {
   void warm_start_t(detail::Workspace<cd>& ws, int g0, int count, double z_factor) const {
     using D = batch::FrequencyDirection<N, R, Q>;
     constexpr int NE = D::NE, G = D::G;
-    const int npos = positions(batch_of_[g0]);
-    const bool gamma = head(batch_of_[g0], 0).gamma();
     const int b = batch_of_[g0];
+    const size_t npos = positions(b);
+    const bool gamma = head(b, 0).gamma();
     V uv[G] = {};
     gather_groups(uv, ws.u, D::D2 + (gamma ? 1 : 0), g0, count);
     const V zero{}, zf = lanes::splat(z_factor);
-    for (size_t p = 0; p < static_cast<size_t>(npos); ++p) {
+    for (size_t p = 0; p < npos; ++p) {
       State<N, R, Q>& st = state<N, R, Q>(ws, b, p);
       const Data<N, R, Q>& dt = data<N, R, Q>(b, p);
       const Head& b0 = head(b, p);
@@ -761,13 +761,13 @@ class FrequencyKernels final : public detail::BatchKernels<cd> {
   void residual_t(detail::Workspace<cd>& ws, int g0, int count, const double* step, std::vector<char>& ok) const {
     using D = batch::FrequencyDirection<N, R, Q>;
     constexpr int D2 = D::D2, NE = D::NE, G = D::G;
-    const int npos = positions(batch_of_[g0]);
-    const bool gamma = head(batch_of_[g0], 0).gamma();
-    const int gdim = D2 + (gamma ? 1 : 0);
     const int b = batch_of_[g0];
+    const size_t npos = positions(b);
+    const bool gamma = head(b, 0).gamma();
+    const int gdim = D2 + (gamma ? 1 : 0);
     V uv[G] = {}, guv[G] = {};
     gather_groups(uv, ws.u, gdim, g0, count);
-    for (size_t p = 0; p < static_cast<size_t>(npos); ++p) {
+    for (size_t p = 0; p < npos; ++p) {
       State<N, R, Q>& st = state<N, R, Q>(ws, b, p);
       const Data<N, R, Q>& dt = data<N, R, Q>(b, p);
       const lanes::CMat<N, R>& K = dt.K;
@@ -835,14 +835,14 @@ class FrequencyKernels final : public detail::BatchKernels<cd> {
              double target) const {
     using D = batch::FrequencyDirection<N, R, Q>;
     constexpr int D2 = D::D2, NE = D::NE, G = D::G;
-    const int npos = positions(batch_of_[g0]);
-    const bool gamma = head(batch_of_[g0], 0).gamma();
-    const int gdim = D2 + (gamma ? 1 : 0);
     const int b = batch_of_[g0];
+    const size_t npos = positions(b);
+    const bool gamma = head(b, 0).gamma();
+    const int gdim = D2 + (gamma ? 1 : 0);
     if (!predictor) {  // back_t prepared all but the target's terms (rs, gs)
       for (int g = g0; g < g0 + count; ++g) rg[g] += target * ws.rs[g];
       const V tv = lanes::splat(target);
-      for (size_t p = 0; p < static_cast<size_t>(npos); ++p) {
+      for (size_t p = 0; p < npos; ++p) {
         if (head(b, p).num_local() == 0) continue;
         State<N, R, Q>& st = state<N, R, Q>(ws, b, p);
         for (int s = 0; s < NE; ++s) st.rl[s] = st.rl[s] + tv * st.gs[s];
@@ -850,7 +850,7 @@ class FrequencyKernels final : public detail::BatchKernels<cd> {
       return;
     }
     V rgv[G] = {};
-    for (size_t p = 0; p < static_cast<size_t>(npos); ++p) {
+    for (size_t p = 0; p < npos; ++p) {
       State<N, R, Q>& st = state<N, R, Q>(ws, b, p);
       const lanes::CMat<N, N> Si = batch::unpacked(st.Sinv), Z = batch::unpacked(st.Z);
       predictor_rhs<N, R, Q>(st, head(b, p), Si, Z, data<N, R, Q>(b, p).K, rgv, nullptr);
@@ -862,10 +862,10 @@ class FrequencyKernels final : public detail::BatchKernels<cd> {
               bool predictor, double target, const StepTest* test) const {
     using D = batch::FrequencyDirection<N, R, Q>;
     constexpr int D2 = D::D2, NE = D::NE, G = D::G;
-    const int npos = positions(batch_of_[g0]);
-    const bool gamma = head(batch_of_[g0], 0).gamma();
-    const int gdim = D2 + (gamma ? 1 : 0);
     const int b = batch_of_[g0];
+    const size_t npos = positions(b);
+    const bool gamma = head(b, 0).gamma();
+    const int gdim = D2 + (gamma ? 1 : 0);
     V duv[G] = {};
     gather_groups(duv, du, gdim, g0, count);
     thread_local std::vector<std::vector<int>> fail_p, fail_d, below;  // per position
@@ -873,7 +873,7 @@ class FrequencyKernels final : public detail::BatchKernels<cd> {
       fail_p.resize(npos);
       fail_d.resize(npos);
       below.resize(npos);
-      for (size_t p = 0; p < static_cast<size_t>(npos); ++p) {
+      for (size_t p = 0; p < npos; ++p) {
         fail_p[p].clear();
         fail_d[p].clear();
         below[p].clear();
@@ -887,7 +887,7 @@ class FrequencyKernels final : public detail::BatchKernels<cd> {
     const bool prepare = predictor && test;
     V rgw[G] = {}, rgs[G] = {};
     const V tv = lanes::splat(target);
-    for (size_t p = 0; p < static_cast<size_t>(npos); ++p) {
+    for (size_t p = 0; p < npos; ++p) {
       // The products write locals only (A, dZ, M), so they do not alias the store they read.
       State<N, R, Q>& st = state<N, R, Q>(ws, b, p);
       const lanes::CMat<N, R>& K = data<N, R, Q>(b, p).K;
@@ -971,7 +971,7 @@ class FrequencyKernels final : public detail::BatchKernels<cd> {
       scatter_groups(rgs, ws.rs, gdim, g0, count);
     }
     if (test)  // position by position, lane by lane (StepTest's order)
-      for (size_t p = 0; p < static_cast<size_t>(npos); ++p) {
+      for (size_t p = 0; p < npos; ++p) {
         test->failing_p->insert(test->failing_p->end(), fail_p[p].begin(), fail_p[p].end());
         test->failing_d->insert(test->failing_d->end(), fail_d[p].begin(), fail_d[p].end());
         if (test->below) test->below->insert(test->below->end(), below[p].begin(), below[p].end());
@@ -1072,10 +1072,10 @@ class FrequencyKernels final : public detail::BatchKernels<cd> {
         for (int i = 0; i < j; ++i) acc(c0 + i, c0 + j) = V{};
     const int count = ls.count;
     const int b = whole_batch(ls);  // (the core's batches and plan_fused's sets are whole batches)
-    const int npos = positions(b);
+    const size_t npos = positions(b);
     const bool gamma = head(b, 0).gamma();
     V rgv[G] = {};
-    for (size_t p = 0; p < static_cast<size_t>(npos); ++p) {
+    for (size_t p = 0; p < npos; ++p) {
       State<N, R, Q>& st = state<N, R, Q>(ws, b, p);
       lanes::CMat<N, N> Si, Z;
       if (norms) {

@@ -237,8 +237,8 @@ void solve_hll(const PB& b, M& y) {
 // the paper-size design; 0.6 runs the fewest extra passes.)
 constexpr double kCorrectBelow = 0.6, kCorrectBy = 0.2, kCorrectMin = 0.1, kCorrectMax = 10.0;
 constexpr int kCorrectFew = 64, kCorrectShare = 20;
-constexpr int kStallWindow = 5;
-constexpr double kFuseNear = 30;  // (the gap falls ~10× per iteration near the end)  // iterations without progress before a run counts as stalled
+constexpr int kStallWindow = 5;  // iterations without progress before a run counts as stalled
+constexpr double kFuseNear = 30;  // residual pass alone within this factor of the tolerances (the gap falls ~10× per iteration near the end)
 constexpr int kUnitBatches = 2;  // batches per work unit (fixed: determinism does not depend on threads)
 
 }  // namespace
@@ -582,10 +582,9 @@ Result run_ipm(const CoreProblem<Scalar>& prob, const Options& opt, const WarmSt
     const bool near = it > 0 && res.gap <= kFuseNear * opt.gap_tolerance &&
                       res.primal_residual <= kFuseNear * opt.feasibility_tolerance &&
                       res.dual_residual <= kFuseNear * dres_tolerance;
-    bool assembled = false;
+    const bool fuse_residual = fused && !near;
     double fused_time = 0;
-    if (fused && !near) {
-      assembled = true;
+    if (fuse_residual) {
       const auto tf = Clock::now();
       const FusedResidual fr{pending ? step : nullptr, &chol_ok, &updated};
       prob.assemble(ws, hll_ok, ws.M, threads, poll, false, &fr);
@@ -698,7 +697,7 @@ Result run_ipm(const CoreProblem<Scalar>& prob, const Options& opt, const WarmSt
     // ---- Newton matrix ----------------------------------------------------------------------
     const auto tn = Clock::now();
     newton_time += fused_time;
-    if (fused && !assembled) prob.assemble(ws, hll_ok, ws.M, threads, poll, false, nullptr);
+    if (fused && !fuse_residual) prob.assemble(ws, hll_ok, ws.M, threads, poll, false, nullptr);
     if (!fused)
       for_batches([&](int g0, int count) { return prob.batch && prob.batch->schur(ws, ws.Hg, g0, count, hll_ok); },
                 [&](int g) {
