@@ -19,6 +19,7 @@
 #include <filesystem>
 #include <fstream>
 #include <iterator>
+#include <random>
 #include <string>
 #include <thread>
 
@@ -151,6 +152,61 @@ TEST(SdpStructured, LiftedExportHasTheSameOptimumInCsdpAndSdpa) {
         << "structured " << r.objective << " sdpa (lifted) " << obj;
     std::filesystem::remove(out);
   }
+  std::filesystem::remove(file);
+}
+
+// Points on different frequency grids (and so with different basis values) are separate classes
+// of the coordinate map, which forms U_k = Θ a_kb per class and chunk of frequencies. The
+// controller factors must be the parametrisation's values on every grid, and the solve must agree
+// with csdp and with the generic mode on the exported file (whose coefficients come from the
+// map's forward, so this checks its adjoint and Hessian against it).
+TEST(SdpStructured, PointsOnDifferentGridsGiveTheParametrisationAndTheOptimum) {
+  SyntheticInstance inst = make_synthetic_instance(opts(3, 3, 20, 2, true, true, true, true, 4321));
+  FrequencyLmiProblem& p = inst.problem;
+  auto& pt = p.points[1];  // its last 13 of the 20 frequencies: not a multiple of the 8 SIMD lanes either
+  pt.samples.erase(pt.samples.begin(), pt.samples.begin() + 7);
+  for (auto& B : pt.basis) B = B.bottomRows(13).eval();
+  std::mt19937 rng(17);
+  std::normal_distribution<double> nd;
+  Eigen::VectorXd x(num_params(p));
+  for (Eigen::Index i = 0; i < x.size(); ++i) x(i) = nd(rng);
+  const std::vector<Eigen::MatrixXcd> U = controller_factors(p, x);
+  const int r = p.nu + p.ny;
+  size_t k_all = 0;
+  double worst = 0;
+  for (const auto& point : p.points)
+    for (size_t k = 0; k < point.samples.size(); ++k, ++k_all) {
+      ASSERT_LT(k_all, U.size());
+      int off = 0;
+      for (int b = 0; b < p.ny; ++b) {
+        const Eigen::Map<const Eigen::MatrixXd> Th(x.data() + off, r, p.column_params[b]);
+        off += r * p.column_params[b];
+        const Eigen::VectorXcd direct = Th.cast<std::complex<double>>() *
+                                        (point.lift[b].cast<std::complex<double>>() * point.basis[b].row(k).transpose());
+        worst = std::max(worst, (U[k_all].col(b) - direct).norm() / (1 + direct.norm()));
+      }
+    }
+  EXPECT_EQ(k_all, U.size());
+  EXPECT_LE(worst, 1e-13) << "largest relative difference of U_k from Θ lift β";
+
+  const Result res = solve(p);
+  ASSERT_EQ(res.status, Status::Optimal) << res.message;
+  double worst_eig = 1;
+  for (double v : scaled_min_eigenvalues(p, res)) worst_eig = std::min(worst_eig, v);
+  EXPECT_GE(worst_eig, -1e-8) << "worst scaled min eigenvalue";
+  const SdpaExport ex = to_sdpa(p);
+  const Result g = solve(ex.sdpa);
+  ASSERT_EQ(g.status, Status::Optimal) << g.message;
+  EXPECT_LE(std::abs(res.objective - g.objective), 1e-7 * std::max(1.0, std::abs(g.objective)))
+      << "structured " << res.objective << " generic " << g.objective;
+  if (!test::csdp_available()) GTEST_SKIP() << "csdp not installed (/usr/bin/csdp): the csdp comparison skipped";
+  const std::string file = temp_file("two_grids");
+  write_sdpa_file(file, ex.sdpa);
+  const test::CsdpResult cs = test::run_csdp(file);
+  ASSERT_EQ(cs.return_code, 0) << cs.output.substr(0, 2000);
+  const double csdp_obj = cs.objective + ex.sdpa.objective_offset;
+  EXPECT_LE(std::abs(res.objective - csdp_obj), 1e-6 * std::max(1.0, std::abs(csdp_obj)))
+      << "structured " << res.objective << " csdp " << csdp_obj;
   std::filesystem::remove(file);
 }
 

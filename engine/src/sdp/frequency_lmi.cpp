@@ -1153,9 +1153,6 @@ class FrequencyMap final : public CoordinateMap {
     for (const auto& pt : p.points) {
       first_.push_back(g);
       g += static_cast<int>(pt.samples.size());
-      std::vector<Eigen::MatrixXcd> A;
-      for (int b = 0; b < q_; ++b) A.push_back(pt.basis[b] * pt.lift[b].transpose());  // K_p × d_b
-      a_.push_back(std::move(A));
     }
     ngroups_ = g;
     build_units();
@@ -1165,53 +1162,114 @@ class FrequencyMap final : public CoordinateMap {
   int group_dim(int) const override { return gdim_; }
   int gamma_coord() const { return 2 * r_ * q_; }
 
+  // forward and adjoint use a_kb = lift_{p,b} β_kb: Θ_b a_kb = (Θ_b lift_{p,b}) β_kb, with the
+  // small r × e products T_pb = Θ_b lift_{p,b} formed once per call, and the basis values β_kb
+  // of a class of points (the same for all of them) read once per chunk of frequencies for all
+  // its points, 8 frequencies at a time in SIMD lanes (the groups' vectors go in and out by 8 × 8
+  // transposes). Before session 17 they streamed the K_p × d_b values a_kb of every point (4.7 MB
+  // at the paper's size) in every call, through Eigen GEMMs of 6-row operands: ~10 % of a step.
   void forward(const Eigen::VectorXd& x, bool, std::vector<Eigen::VectorXd>& u, int threads) const override {
+    using lanes::V;
+    constexpr int L = lanes::kLanes;
     u.resize(ngroups_);
-    const int rq = r_ * q_;
-    detail::parallel_for(static_cast<int>(p_.points.size()), threads, [&](int pi, int) {
-      const int K = static_cast<int>(p_.points[pi].samples.size());
-      for (int k = 0; k < K; ++k) u[first_[pi] + k].resize(gdim_);
+    const int rq = r_ * q_, np = static_cast<int>(p_.points.size());
+    std::vector<double> tt(static_cast<size_t>(np) * tsize_);  // per point and column: T_pb (r × e)
+    for (int pi = 0; pi < np; ++pi)
       for (int b = 0; b < q_; ++b) {
-        const int d = p_.column_params[b];
-        const Eigen::Map<const Eigen::MatrixXd> Th(x.data() + off_[b], r_, d);
-        const Eigen::MatrixXcd Ub = a_[pi][b] * Th.transpose();  // K × r (row k = U_k[:, b]^T)
-        for (int k = 0; k < K; ++k) {
-          Eigen::VectorXd& uk = u[first_[pi] + k];
-          for (int i = 0; i < r_; ++i) {
-            uk(i + r_ * b) = Ub(k, i).real();
-            uk(rq + i + r_ * b) = Ub(k, i).imag();
-          }
-        }
+        const Eigen::Map<const Eigen::MatrixXd> Th(x.data() + off_[b], r_, p_.column_params[b]);
+        Eigen::Map<Eigen::MatrixXd>(tt.data() + pi * tsize_ + toff_[b], r_, p_.points[pi].lift[b].cols()).noalias() =
+            Th * p_.points[pi].lift[b];
       }
-      if (gamma_)
-        for (int k = 0; k < K; ++k) u[first_[pi] + k](gamma_coord()) = x(ntheta_ - 1);
+    detail::parallel_for(static_cast<int>(chunks_.size()), threads, [&](int c, int) {
+      const Chunk& ch = chunks_[c];
+      const BasisValues& bv = basis_[ch.cls];
+      thread_local std::vector<V> out;
+      out.resize(static_cast<size_t>(gdim_));
+      for (int pi : chunk_points(c))
+        for (int k0 = ch.k0; k0 < ch.k1; k0 += L) {
+          const int count = std::min(L, ch.k1 - k0);
+          for (int b = 0; b < q_; ++b) {
+            const double* t = tt.data() + pi * tsize_ + toff_[b];
+            V* ore = out.data() + r_ * b;
+            V* oim = out.data() + rq + r_ * b;
+            for (int i = 0; i < r_; ++i) ore[i] = oim[i] = V{};
+            for (int e = 0; e < bv.re[b].cols(); ++e) {
+              const V br = bv.lanes(bv.re[b], k0, e), bi = bv.lanes(bv.im[b], k0, e);
+              for (int i = 0; i < r_; ++i) {
+                const V ti = lanes::splat(t[e * r_ + i]);
+                ore[i] += ti * br;
+                oim[i] += ti * bi;
+              }
+            }
+          }
+          if (gamma_) out[gamma_coord()] = lanes::splat(x(ntheta_ - 1));
+          double* dst[L];
+          for (int l = 0; l < count; ++l) {
+            Eigen::VectorXd& uk = u[first_[pi] + k0 + l];
+            uk.resize(gdim_);
+            dst[l] = uk.data();
+          }
+          batch::scatter_rows(gdim_, dst, count, [&](int row) -> const V& { return out[static_cast<size_t>(row)]; });
+        }
     });
   }
   void adjoint(const std::vector<Eigen::VectorXd>& gu, Eigen::VectorXd& g, int threads) const override {
-    const int np = static_cast<int>(p_.points.size());
-    std::vector<Eigen::VectorXd> part(np);
-    const int rq = r_ * q_;
-    detail::parallel_for(np, threads, [&](int pi, int) {
-      Eigen::VectorXd& out = part[pi];
-      out = Eigen::VectorXd::Zero(ntheta_);
-      const int K = static_cast<int>(p_.points[pi].samples.size());
-      for (int b = 0; b < q_; ++b) {
-        const int d = p_.column_params[b];
-        Eigen::MatrixXd Gre(r_, K), Gim(r_, K);
-        for (int k = 0; k < K; ++k)
-          for (int i = 0; i < r_; ++i) {
-            Gre(i, k) = gu[first_[pi] + k](i + r_ * b);
-            Gim(i, k) = gu[first_[pi] + k](rq + i + r_ * b);
+    using lanes::V;
+    constexpr int L = lanes::kLanes;
+    const int rq = r_ * q_, np = static_cast<int>(p_.points.size()), nc = static_cast<int>(chunks_.size());
+    // Per chunk and point of its class: G_pb = Σ_k (gre_k Re β_kb^T + gim_k Im β_kb^T) (r × e), and
+    // the chunk's γ sum; summed over the chunks in order (the same bits for any thread count).
+    std::vector<double> gt(static_cast<size_t>(nc) * np * tsize_, 0.0), ggam(static_cast<size_t>(nc), 0.0);
+    detail::parallel_for(nc, threads, [&](int c, int) {
+      const Chunk& ch = chunks_[c];
+      const BasisValues& bv = basis_[ch.cls];
+      thread_local std::vector<V> in, acc;
+      in.resize(static_cast<size_t>(gdim_));
+      acc.resize(static_cast<size_t>(tsize_));
+      for (int pi : chunk_points(c)) {
+        std::fill(acc.begin(), acc.end(), V{});
+        V gam{};
+        for (int k0 = ch.k0; k0 < ch.k1; k0 += L) {
+          const int count = std::min(L, ch.k1 - k0);
+          const double* src[L];
+          for (int l = 0; l < L; ++l) src[l] = gu[first_[pi] + k0 + std::min(l, count - 1)].data();
+          batch::gather_rows(gdim_, src, [&](int row) -> V& { return in[static_cast<size_t>(row)]; });
+          if (count < L)  // (lanes past count repeat the last frequency: zero them)
+            for (int row = 0; row < gdim_; ++row)
+              for (int l = count; l < L; ++l) in[static_cast<size_t>(row)][l] = 0;
+          for (int b = 0; b < q_; ++b) {
+            V* t = acc.data() + toff_[b];
+            const V* gre = in.data() + r_ * b;
+            const V* gim = in.data() + rq + r_ * b;
+            for (int e = 0; e < bv.re[b].cols(); ++e) {
+              const V br = bv.lanes(bv.re[b], k0, e), bi = bv.lanes(bv.im[b], k0, e);
+              for (int i = 0; i < r_; ++i) t[e * r_ + i] += br * gre[i] + bi * gim[i];
+            }
           }
-        Eigen::Map<Eigen::MatrixXd> T(out.data() + off_[b], r_, d);
-        T.noalias() += Gre * a_[pi][b].real();
-        T.noalias() += Gim * a_[pi][b].imag();
+          if (gamma_) gam += in[static_cast<size_t>(gamma_coord())];
+        }
+        double* gp = gt.data() + (static_cast<size_t>(c) * np + pi) * tsize_;
+        for (int j = 0; j < tsize_; ++j) {
+          double sum = 0;
+          for (int l = 0; l < L; ++l) sum += acc[static_cast<size_t>(j)][l];
+          gp[j] = sum;
+        }
+        if (gamma_)
+          for (int l = 0; l < L; ++l) ggam[c] += gam[l];
       }
-      if (gamma_)
-        for (int k = 0; k < K; ++k) out(ntheta_ - 1) += gu[first_[pi] + k](gamma_coord());
     });
     g = Eigen::VectorXd::Zero(ntheta_);
-    for (int pi = 0; pi < np; ++pi) g += part[pi];
+    Eigen::MatrixXd G;
+    for (int pi = 0; pi < np; ++pi)
+      for (int b = 0; b < q_; ++b) {
+        const Eigen::Index e = p_.points[pi].lift[b].cols();
+        G.setZero(r_, e);
+        for (int c = 0; c < nc; ++c)
+          G += Eigen::Map<const Eigen::MatrixXd>(gt.data() + (static_cast<size_t>(c) * np + pi) * tsize_ + toff_[b], r_, e);
+        Eigen::Map<Eigen::MatrixXd>(g.data() + off_[b], r_, p_.column_params[b]).noalias() += G * p_.points[pi].lift[b].transpose();
+      }
+    if (gamma_)
+      for (int c = 0; c < nc; ++c) g(ntheta_ - 1) += ggam[c];
   }
   void hessian(const std::vector<Eigen::MatrixXd>& Hu, Eigen::MatrixXd& H, int threads) const override {
     // Pass 1, over (class, frequency chunk): the moment sums Hm of every unit of the class,
@@ -1322,8 +1380,9 @@ class FrequencyMap final : public CoordinateMap {
               Gim(i, k) = (*Hu)[first_[pi] + k](gamma_coord(), rq + i + r_ * b);
             }
           Eigen::Map<Eigen::MatrixXd> T(row.data() + off_[b], r_, d);
-          T.noalias() += Gre * a_[pi][b].real();
-          T.noalias() += Gim * a_[pi][b].imag();
+          const Eigen::MatrixXcd A = p_.points[pi].basis[b] * p_.points[pi].lift[b].transpose();  // K × d
+          T.noalias() += Gre * A.real();
+          T.noalias() += Gim * A.imag();
         }
         for (int k = 0; k < K; ++k) row(ntheta_ - 1) += (*Hu)[first_[pi] + k](gamma_coord(), gamma_coord());
         gam[pi] = row;
@@ -1427,9 +1486,33 @@ class FrequencyMap final : public CoordinateMap {
       }
       if (!placed) classes.push_back({pi});
     }
+    e_.clear();
+    toff_.clear();
+    tsize_ = 0;
+    for (int b = 0; b < q_; ++b) {
+      int e = 0;  // (the largest e_b of the points: a point's T_pb are stored with this stride)
+      for (const auto& pt : p_.points) e = std::max(e, static_cast<int>(pt.basis[b].cols()));
+      e_.push_back(e);
+      toff_.push_back(tsize_);
+      tsize_ += e_[b] * r_;
+    }
     for (const auto& cl : classes) {
       const int cls = static_cast<int>(classes_.size());
       classes_.push_back({static_cast<int>(units_.size()), 0, {}});
+      BasisValues bv;
+      for (int b = 0; b < q_; ++b) {
+        const Eigen::MatrixXcd& B = p_.points[cl[0]].basis[b];
+        const Eigen::Index K = B.rows(), Kp = (K + lanes::kLanes - 1) / lanes::kLanes * lanes::kLanes;
+        Eigen::MatrixXd re(Kp, B.cols()), im(Kp, B.cols());
+        for (Eigen::Index k = 0; k < Kp; ++k) {
+          const Eigen::Index ks = std::min(k, K - 1);
+          re.row(k) = B.row(ks).real();
+          im.row(k) = B.row(ks).imag();
+        }
+        bv.re.push_back(std::move(re));
+        bv.im.push_back(std::move(im));
+      }
+      basis_.push_back(std::move(bv));
       const int Kc = static_cast<int>(p_.points[cl[0]].samples.size());
       constexpr int kFrequencies = 32;  // per chunk (fixed: the decomposition does not depend on threads)
       for (int k0 = 0; k0 < Kc; k0 += kFrequencies) chunks_.push_back({cls, k0, std::min(Kc, k0 + kFrequencies)});
@@ -1502,7 +1585,20 @@ class FrequencyMap final : public CoordinateMap {
   int r_ = 0, q_ = 0, ntheta_ = 0, gdim_ = 0, ngroups_ = 0;
   bool gamma_ = false;
   std::vector<int> off_, first_;
-  std::vector<std::vector<Eigen::MatrixXcd>> a_;
+  /// A class's basis values: per column b, Re and Im of β_kb (K × e_b, row k), padded to a
+  /// multiple of kLanes rows by repeating the last.
+  struct BasisValues {
+    std::vector<Eigen::MatrixXd> re, im;
+    /// Lanes l: entry (k0 + l, e) of m.
+    static lanes::V lanes(const Eigen::MatrixXd& m, int k0, int e) {
+      lanes::V v;
+      std::memcpy(&v, m.data() + k0 + m.rows() * e, sizeof v);
+      return v;
+    }
+  };
+  std::vector<BasisValues> basis_;  ///< per class
+  std::vector<int> e_, toff_;       ///< per column: the largest e_b, and T_pb's offset in a point's tsize_ doubles
+  int tsize_ = 0;
   std::vector<Unit> units_;
 };
 
