@@ -1606,7 +1606,30 @@ class FrequencyMap final : public CoordinateMap {
 class NullSpaceMap final : public CoordinateMap {
  public:
   NullSpaceMap(const CoordinateMap& inner, Eigen::MatrixXd N, Eigen::VectorXd xp)
-      : in_(inner), N_(std::move(N)), xp_(std::move(xp)) {}
+      : in_(inner), N_(std::move(N)), xp_(std::move(xp)) {
+    // N's unit columns (parameters no equality touches keep their coordinate: a column e_i) and
+    // the rest, with the rows where the rest is nonzero.
+    std::vector<char> row_used(static_cast<size_t>(N_.rows()), 0);
+    for (Eigen::Index c = 0; c < N_.cols(); ++c) {
+      Eigen::Index nz = 0, at = -1;
+      for (Eigen::Index r = 0; r < N_.rows(); ++r)
+        if (N_(r, c) != 0) {
+          ++nz;
+          at = r;
+        }
+      if (nz == 1 && N_(at, c) == 1.0) {
+        unit_cols_.push_back(static_cast<int>(c));
+        unit_rows_.push_back(static_cast<int>(at));
+      } else {
+        dense_cols_.push_back(static_cast<int>(c));
+        for (Eigen::Index r = 0; r < N_.rows(); ++r)
+          if (N_(r, c) != 0) row_used[static_cast<size_t>(r)] = 1;
+      }
+    }
+    for (Eigen::Index r = 0; r < N_.rows(); ++r)
+      if (row_used[static_cast<size_t>(r)]) dense_rows_.push_back(static_cast<int>(r));
+    Nd_ = N_(dense_rows_, dense_cols_);
+  }
   int num_shared() const override { return static_cast<int>(N_.cols()); }
   int num_groups() const override { return in_.num_groups(); }
   int group_dim(int g) const override { return in_.group_dim(g); }
@@ -1626,27 +1649,41 @@ class NullSpaceMap final : public CoordinateMap {
     in_.hessian(Hu, Hx, threads);
     reduce(Hx, H, threads);
   }
-  /// H = N^T Hx N: the inner map's Hessian in the null-space coordinates (both products by fixed
-  /// column blocks in parallel: the same sums for any thread count).
+  /// H = N^T Hx N: the inner map's Hessian in the null-space coordinates. N's unit columns select
+  /// rows and columns of Hx; only its other columns (Nd_, on the rows they touch) enter products:
+  /// at the paper's size 117 of 234 rows and 99 of 216 columns, 4.4x fewer multiply-adds than
+  /// the two dense products (session 17). Both by fixed column blocks in parallel: the same
+  /// sums for any thread count.
   void reduce(const Eigen::MatrixXd& Hx, Eigen::MatrixXd& H, int threads) const {
-    const Eigen::Index n = N_.cols();
+    const Eigen::Index n = N_.cols(), nd = static_cast<Eigen::Index>(dense_cols_.size());
     constexpr int kParts = 8;
-    const Eigen::Index w = (n + kParts - 1) / kParts;
-    Eigen::MatrixXd HN(Hx.rows(), n);
+    Eigen::MatrixXd HN(Hx.rows(), n);  // Hx N
     H.resize(n, n);
-    for (int pass = 0; pass < 2; ++pass)
-      detail::parallel_for(kParts, threads, [&](int part, int) {
-        const Eigen::Index c0 = std::min<Eigen::Index>(n, part * w), c1 = std::min<Eigen::Index>(n, c0 + w);
-        if (c1 <= c0) return;
-        if (pass == 0) HN.middleCols(c0, c1 - c0).noalias() = Hx * N_.middleCols(c0, c1 - c0);
-        else H.middleCols(c0, c1 - c0).noalias() = N_.transpose() * HN.middleCols(c0, c1 - c0);
-      });
+    const Eigen::MatrixXd HxS = Hx(Eigen::placeholders::all, dense_rows_);
+    for (size_t t = 0; t < unit_cols_.size(); ++t) HN.col(unit_cols_[t]) = Hx.col(unit_rows_[t]);
+    Eigen::MatrixXd HNd(Hx.rows(), nd), NdHN(nd, n);
+    const Eigen::Index w = (std::max(nd, n) + kParts - 1) / kParts;
+    detail::parallel_for(kParts, threads, [&](int part, int) {
+      const Eigen::Index c0 = std::min<Eigen::Index>(nd, part * w), c1 = std::min<Eigen::Index>(nd, c0 + w);
+      if (c1 > c0) HNd.middleCols(c0, c1 - c0).noalias() = HxS * Nd_.middleCols(c0, c1 - c0);
+    });
+    for (Eigen::Index t = 0; t < nd; ++t) HN.col(dense_cols_[t]) = HNd.col(t);
+    const Eigen::MatrixXd HNS = HN(dense_rows_, Eigen::placeholders::all);
+    detail::parallel_for(kParts, threads, [&](int part, int) {
+      const Eigen::Index c0 = std::min<Eigen::Index>(n, part * w), c1 = std::min<Eigen::Index>(n, c0 + w);
+      if (c1 > c0) NdHN.middleCols(c0, c1 - c0).noalias() = Nd_.transpose() * HNS.middleCols(c0, c1 - c0);
+    });
+    for (size_t t = 0; t < unit_cols_.size(); ++t) H.row(unit_cols_[t]) = HN.row(unit_rows_[t]);
+    for (Eigen::Index t = 0; t < nd; ++t) H.row(dense_cols_[t]) = NdHN.row(t);
   }
 
  private:
   const CoordinateMap& in_;
   Eigen::MatrixXd N_;
   Eigen::VectorXd xp_;
+  std::vector<int> unit_cols_, unit_rows_;  ///< N's columns e_i (column, i)
+  std::vector<int> dense_cols_, dense_rows_;  ///< N's other columns, and the rows where they are nonzero
+  Eigen::MatrixXd Nd_;                      ///< N(dense_rows_, dense_cols_)
 };
 
 /// Null space of the equalities (with γ appended when present).
