@@ -301,9 +301,11 @@ class FrequencyKernels final : public detail::BatchKernels<cd> {
   /// predictor) into ws.rg and the blocks (each set must be consecutive groups). With norms: at
   /// S^-1 = Z = I without the elimination and without the predictor (BatchKernels::norms).
   /// Min-γ problems are not handled (their γ row is not in A_d).
-  template <typename Out>
+  /// With residual->gradient: adj(i, gv, count) gets set i's 𝒜_u*(Z) lanes (instead of ws.gu);
+  /// with residual->predictor_rhs: adj(sets.size() + i, ...) its predictor lanes (instead of ws.rg).
+  template <typename Out, typename Adj>
   void weighted_schur(detail::Workspace<cd>& ws, int code, const std::vector<LaneSet>& sets, const Eigen::MatrixXd& w,
-                      std::vector<char>& ok, bool norms, Out&& out, const detail::FusedResidual* residual = nullptr) const {
+                      std::vector<char>& ok, bool norms, Out&& out, const detail::FusedResidual* residual, Adj&& adj) const {
     dispatch_code(code, [&](auto n, auto r, auto q) {
       constexpr int N = decltype(n)::value, R = decltype(r)::value, Q = decltype(q)::value;
       using S = batch::FrequencySchur<N, R, Q>;
@@ -320,10 +322,22 @@ class FrequencyKernels final : public detail::BatchKernels<cd> {
       Acc& acc = *accp;
       for (size_t i = 0; i < sets.size(); ++i) {
         if (residual) {  // (sets are whole batches of the store: stored_batch)
-          residual_t<N, R, Q>(ws, sets[i].g[0], sets[i].count, residual->step, *residual->ok);
+          if (residual->gradient) {
+            V guv[batch::FrequencyDirection<N, R, Q>::G];
+            residual_t<N, R, Q>(ws, sets[i].g[0], sets[i].count, residual->step, *residual->ok, guv);
+            adj(i, static_cast<const V*>(guv), sets[i].count);
+          } else {
+            residual_t<N, R, Q>(ws, sets[i].g[0], sets[i].count, residual->step, *residual->ok);
+          }
           (*residual->done)[static_cast<size_t>(batch_of_[sets[i].g[0]])] = 1;
         }
-        schur_acc<N, R, Q>(ws, sets[i], ok, norms, acc, norms ? nullptr : &ws.rg);
+        if (residual && residual->predictor_rhs && !norms) {
+          V rgv[batch::FrequencyDirection<N, R, Q>::G];
+          schur_acc<N, R, Q>(ws, sets[i], ok, norms, acc, &ws.rg, rgv);
+          adj(i + sets.size(), static_cast<const V*>(rgv), sets[i].count);
+        } else {
+          schur_acc<N, R, Q>(ws, sets[i], ok, norms, acc, norms ? nullptr : &ws.rg);
+        }
         // (by entry, every moment: acc is read once)
         constexpr int kMaxMoments = 4;
         for (int d0 = 0; d0 < nd; d0 += kMaxMoments) {
@@ -758,7 +772,9 @@ class FrequencyKernels final : public detail::BatchKernels<cd> {
   }
 
   template <int N, int R, int Q>
-  void residual_t(detail::Workspace<cd>& ws, int g0, int count, const double* step, std::vector<char>& ok) const {
+  /// With guv_out (G lanes): the batch's 𝒜_u*(Z) lanes go there instead of into ws.gu.
+  void residual_t(detail::Workspace<cd>& ws, int g0, int count, const double* step, std::vector<char>& ok,
+                  V* guv_out = nullptr) const {
     using D = batch::FrequencyDirection<N, R, Q>;
     constexpr int D2 = D::D2, NE = D::NE, G = D::G;
     const int b = batch_of_[g0];
@@ -828,7 +844,8 @@ class FrequencyKernels final : public detail::BatchKernels<cd> {
         for (int k = 0; k < 6; ++k) out[k] = sums[k][ln];
       }
     }
-    scatter_groups(guv, ws.gu, gdim, g0, count);
+    if (guv_out) std::copy(std::begin(guv), std::end(guv), guv_out);
+    else scatter_groups(guv, ws.gu, gdim, g0, count);
   }
   template <int N, int R, int Q>
   void rhs_t(detail::Workspace<cd>& ws, std::vector<Eigen::VectorXd>& rg, int g0, int count, bool predictor,
@@ -1059,8 +1076,10 @@ class FrequencyKernels final : public detail::BatchKernels<cd> {
   /// norms) and each block's Hul and HllL (norms: Hll at S^-1 = Z = I, into ws.blocks).
   /// With rg: also the predictor's first half (rhs_t's, same formulas) into rg and the blocks.
   template <int N, int R, int Q>
+  /// With rgv_out (and rg): the predictor's lanes go there instead of into rg.
   void schur_acc(detail::Workspace<cd>& ws, const LaneSet& ls, std::vector<char>& ok, bool norms,
-                 typename batch::FrequencySchur<N, R, Q>::Acc& acc, std::vector<Eigen::VectorXd>* rg = nullptr) const {
+                 typename batch::FrequencySchur<N, R, Q>::Acc& acc, std::vector<Eigen::VectorXd>* rg = nullptr,
+                 V* rgv_out = nullptr) const {
     using S = batch::FrequencySchur<N, R, Q>;
     constexpr int D2 = S::D2, NE = S::NE, G = S::G;
     // The first position assigns acc's D2 × D2 lower triangle (no 87 KB clear per batch); the γ
@@ -1115,7 +1134,8 @@ class FrequencyKernels final : public detail::BatchKernels<cd> {
       std::memcpy(static_cast<void*>(st.HllL), Hll.a, sizeof st.HllL);
       if (rg) predictor_rhs<N, R, Q>(st, b0, Si, Z, K, rgv, &cross);
     }
-    if (rg) scatter_groups(rgv, *rg, D2 + (gamma ? 1 : 0), ls.g[0], count);
+    if (rg && rgv_out) std::copy(std::begin(rgv), std::end(rgv), rgv_out);
+    else if (rg) scatter_groups(rgv, *rg, D2 + (gamma ? 1 : 0), ls.g[0], count);
   }
   const std::vector<std::unique_ptr<FrequencyBlock>>& blocks_;
   const std::vector<std::vector<int>>& groups_;
@@ -1216,13 +1236,10 @@ class FrequencyMap final : public CoordinateMap {
   void adjoint(const std::vector<Eigen::VectorXd>& gu, Eigen::VectorXd& g, int threads) const override {
     using lanes::V;
     constexpr int L = lanes::kLanes;
-    const int rq = r_ * q_, np = static_cast<int>(p_.points.size()), nc = static_cast<int>(chunks_.size());
-    // Per chunk and point of its class: G_pb = Σ_k (gre_k Re β_kb^T + gim_k Im β_kb^T) (r × e), and
-    // the chunk's γ sum; summed over the chunks in order (the same bits for any thread count).
-    std::vector<double> gt(static_cast<size_t>(nc) * np * tsize_, 0.0), ggam(static_cast<size_t>(nc), 0.0);
+    const int np = static_cast<int>(p_.points.size()), nc = static_cast<int>(chunks_.size());
+    std::vector<double> gt(partials_size(), 0.0), ggam(static_cast<size_t>(nc), 0.0);
     detail::parallel_for(nc, threads, [&](int c, int) {
       const Chunk& ch = chunks_[c];
-      const BasisValues& bv = basis_[ch.cls];
       thread_local std::vector<V> in, acc;
       in.resize(static_cast<size_t>(gdim_));
       acc.resize(static_cast<size_t>(tsize_));
@@ -1234,30 +1251,65 @@ class FrequencyMap final : public CoordinateMap {
           const double* src[L];
           for (int l = 0; l < L; ++l) src[l] = gu[first_[pi] + k0 + std::min(l, count - 1)].data();
           batch::gather_rows(gdim_, src, [&](int row) -> V& { return in[static_cast<size_t>(row)]; });
-          if (count < L)  // (lanes past count repeat the last frequency: zero them)
-            for (int row = 0; row < gdim_; ++row)
-              for (int l = count; l < L; ++l) in[static_cast<size_t>(row)][l] = 0;
-          for (int b = 0; b < q_; ++b) {
-            V* t = acc.data() + toff_[b];
-            const V* gre = in.data() + r_ * b;
-            const V* gim = in.data() + rq + r_ * b;
-            for (int e = 0; e < bv.re[b].cols(); ++e) {
-              const V br = bv.lanes(bv.re[b], k0, e), bi = bv.lanes(bv.im[b], k0, e);
-              for (int i = 0; i < r_; ++i) t[e * r_ + i] += br * gre[i] + bi * gim[i];
-            }
+          adjoint_batch(c, k0, count, in.data(), acc.data());
+          if (gamma_) {
+            V gv = in[static_cast<size_t>(gamma_coord())];
+            for (int l = count; l < L; ++l) gv[l] = 0;
+            gam += gv;
           }
-          if (gamma_) gam += in[static_cast<size_t>(gamma_coord())];
         }
-        double* gp = gt.data() + (static_cast<size_t>(c) * np + pi) * tsize_;
-        for (int j = 0; j < tsize_; ++j) {
-          double sum = 0;
-          for (int l = 0; l < L; ++l) sum += acc[static_cast<size_t>(j)][l];
-          gp[j] = sum;
-        }
+        adjoint_partial(acc.data(), gt.data() + partial_offset(c, pi));
         if (gamma_)
           for (int l = 0; l < L; ++l) ggam[c] += gam[l];
       }
     });
+    (void)np;
+    adjoint_finish(gt, g);
+    if (gamma_)
+      for (int c = 0; c < nc; ++c) g(ntheta_ - 1) += ggam[c];
+  }
+  // The adjoint in three steps, so that a pass that forms the groups' parts in lanes (the fused
+  // Newton assembly's residual) can feed it without writing them out: per chunk c and point of
+  // its class, adjoint_batch accumulates the batch at frequencies [k0, k0 + count) (gv: the lanes'
+  // group parts, rows i + r b and rq + i + r b) into acc (tsize_ lanes: G_pb per column b), in
+  // ascending k0; adjoint_partial sums acc's lanes into the chunk's partial (partial_offset);
+  // adjoint_finish adds the partials over the chunks in order and applies the lifts.
+  size_t partials_size() const { return chunks_.size() * p_.points.size() * static_cast<size_t>(tsize_); }
+  size_t partial_offset(int c, int pi) const {
+    return (static_cast<size_t>(c) * p_.points.size() + static_cast<size_t>(pi)) * static_cast<size_t>(tsize_);
+  }
+  int partial_lanes() const { return tsize_; }
+  void adjoint_batch(int c, int k0, int count, const lanes::V* gv, lanes::V* acc) const {
+    using lanes::V;
+    const BasisValues& bv = basis_[chunks_[c].cls];
+    const int rq = r_ * q_;
+    V mask;
+    for (int l = 0; l < lanes::kLanes; ++l) mask[l] = l < count ? 1.0 : 0.0;  // (lanes past count: padding)
+    for (int b = 0; b < q_; ++b) {
+      V* t = acc + toff_[b];
+      for (int i0 = 0; i0 < r_; i0 += kMaxR) {  // (rows in blocks of kMaxR: the masked parts on the stack)
+        const int ni = std::min(kMaxR, r_ - i0);
+        V gre[kMaxR], gim[kMaxR];
+        for (int i = 0; i < ni; ++i) {
+          gre[i] = gv[r_ * b + i0 + i] * mask;
+          gim[i] = gv[rq + r_ * b + i0 + i] * mask;
+        }
+        for (int e = 0; e < bv.re[b].cols(); ++e) {
+          const V br = bv.lanes(bv.re[b], k0, e), bi = bv.lanes(bv.im[b], k0, e);
+          for (int i = 0; i < ni; ++i) t[e * r_ + i0 + i] += br * gre[i] + bi * gim[i];
+        }
+      }
+    }
+  }
+  void adjoint_partial(const lanes::V* acc, double* gp) const {
+    for (int j = 0; j < tsize_; ++j) {
+      double sum = 0;
+      for (int l = 0; l < lanes::kLanes; ++l) sum += acc[j][l];
+      gp[j] = sum;
+    }
+  }
+  void adjoint_finish(const std::vector<double>& gt, Eigen::VectorXd& g) const {
+    const int np = static_cast<int>(p_.points.size()), nc = static_cast<int>(chunks_.size());
     g = Eigen::VectorXd::Zero(ntheta_);
     Eigen::MatrixXd G;
     for (int pi = 0; pi < np; ++pi)
@@ -1265,11 +1317,10 @@ class FrequencyMap final : public CoordinateMap {
         const Eigen::Index e = p_.points[pi].lift[b].cols();
         G.setZero(r_, e);
         for (int c = 0; c < nc; ++c)
-          G += Eigen::Map<const Eigen::MatrixXd>(gt.data() + (static_cast<size_t>(c) * np + pi) * tsize_ + toff_[b], r_, e);
+          if (chunks_[c].cls == point_class_[pi])
+            G += Eigen::Map<const Eigen::MatrixXd>(gt.data() + partial_offset(c, pi) + toff_[b], r_, e);
         Eigen::Map<Eigen::MatrixXd>(g.data() + off_[b], r_, p_.column_params[b]).noalias() += G * p_.points[pi].lift[b].transpose();
       }
-    if (gamma_)
-      for (int c = 0; c < nc; ++c) g(ntheta_ - 1) += ggam[c];
   }
   void hessian(const std::vector<Eigen::MatrixXd>& Hu, Eigen::MatrixXd& H, int threads) const override {
     // Pass 1, over (class, frequency chunk): the moment sums Hm of every unit of the class,
@@ -1496,8 +1547,10 @@ class FrequencyMap final : public CoordinateMap {
       toff_.push_back(tsize_);
       tsize_ += e_[b] * r_;
     }
+    point_class_.assign(p_.points.size(), 0);
     for (const auto& cl : classes) {
       const int cls = static_cast<int>(classes_.size());
+      for (int pi : cl) point_class_[static_cast<size_t>(pi)] = cls;
       classes_.push_back({static_cast<int>(units_.size()), 0, {}});
       BasisValues bv;
       for (int b = 0; b < q_; ++b) {
@@ -1597,6 +1650,8 @@ class FrequencyMap final : public CoordinateMap {
     }
   };
   std::vector<BasisValues> basis_;  ///< per class
+  std::vector<int> point_class_;    ///< per point: its class
+  static constexpr int kMaxR = 16;  ///< adjoint_batch's row block
   std::vector<int> e_, toff_;       ///< per column: the largest e_b, and T_pb's offset in a point's tsize_ doubles
   int tsize_ = 0;
   std::vector<Unit> units_;
@@ -1642,8 +1697,10 @@ class NullSpaceMap final : public CoordinateMap {
   void adjoint(const std::vector<Eigen::VectorXd>& gu, Eigen::VectorXd& g, int threads) const override {
     Eigen::VectorXd gx;
     in_.adjoint(gu, gx, threads);
-    g = N_.transpose() * gx;
+    shared_adjoint(gx, g);
   }
+  /// g = N^T gx (the inner map's adjoint gx to the null-space coordinates).
+  void shared_adjoint(const Eigen::VectorXd& gx, Eigen::VectorXd& g) const { g = N_.transpose() * gx; }
   void hessian(const std::vector<Eigen::MatrixXd>& Hu, Eigen::MatrixXd& H, int threads) const override {
     Eigen::MatrixXd Hx;
     in_.hessian(Hu, Hx, threads);
@@ -1722,6 +1779,7 @@ struct Built {
     std::vector<FrequencyKernels::LaneSet> sets;
   };
   std::vector<std::vector<FusedBatch>> fused;
+  mutable std::vector<double> partials, partials_rhs;  ///< the fused pass's adjoint partials (FrequencyMap::partial_offset)
   detail::CoreProblem<cd> core;
   Eigen::MatrixXd N;
   Eigen::VectorXd xp, c_theta;
@@ -1755,18 +1813,43 @@ void plan_fused(Built& B) {
     const Built& b = *bp;
     const FrequencyMap& fm = *b.map;
     std::atomic<bool> stop{false};
+    // With residual->gradient, the residual's 𝒜_u*(Z) lanes go straight into the map's adjoint
+    // (per chunk and point, in ascending frequencies: adjoint()'s sums, bit for bit).
+    const bool grad = !norms && residual && residual->gradient, prhs = !norms && residual && residual->predictor_rhs;
+    if (grad) b.partials.assign(fm.partials_size(), 0.0);
+    if (prhs) b.partials_rhs.assign(fm.partials_size(), 0.0);
     detail::parallel_for(static_cast<int>(b.fused.size()), threads, [&](int c, int) {
       if (stop.load(std::memory_order_relaxed) || !poll()) {
         stop.store(true);
         return;
       }
+      const std::vector<int>& pts = fm.chunk_points(c);
+      const size_t T = static_cast<size_t>(fm.partial_lanes());
+      thread_local std::vector<lanes::V> acc;  // per point of the chunk: 𝒜*(Z)'s, then the predictor's
+      if (grad || prhs) acc.assign(2 * pts.size() * T, lanes::V{});
       for (const Built::FusedBatch& fb : b.fused[static_cast<size_t>(c)])
         b.kernels->weighted_schur(ws, fb.code, fb.sets, fm.chunk_weights(c), hll_ok, norms,
-                                  [&](int l, auto&& get) { fm.store_moments(c, fb.k0 + l, get); }, norms ? nullptr : residual);
+                                  [&](int l, auto&& get) { fm.store_moments(c, fb.k0 + l, get); }, norms ? nullptr : residual,
+                                  [&](size_t i, const lanes::V* gv, int count) { fm.adjoint_batch(c, fb.k0, count, gv, acc.data() + i * T); });
+      for (size_t i = 0; i < pts.size(); ++i) {
+        if (grad) fm.adjoint_partial(acc.data() + i * T, b.partials.data() + fm.partial_offset(c, pts[i]));
+        if (prhs) fm.adjoint_partial(acc.data() + (pts.size() + i) * T, b.partials_rhs.data() + fm.partial_offset(c, pts[i]));
+      }
     });
     if (stop.load()) {  // the core sees the cancellation; M stays sized for its reads
       M.setZero(b.N.cols(), b.N.cols());
       return;
+    }
+    if (grad || prhs) {
+      Eigen::VectorXd gx;
+      if (grad) {
+        fm.adjoint_finish(b.partials, gx);
+        b.reduced->shared_adjoint(gx, *residual->gradient);
+      }
+      if (prhs) {
+        fm.adjoint_finish(b.partials_rhs, gx);
+        b.reduced->shared_adjoint(gx, *residual->predictor_rhs);
+      }
     }
     Eigen::MatrixXd Hx;
     fm.hessian_from_moments(nullptr, Hx, threads);

@@ -586,7 +586,7 @@ Result run_ipm(const CoreProblem<Scalar>& prob, const Options& opt, const WarmSt
     double fused_time = 0;
     if (fuse_residual) {
       const auto tf = Clock::now();
-      const FusedResidual fr{pending ? step : nullptr, &chol_ok, &updated};
+      const FusedResidual fr{pending ? step : nullptr, &chol_ok, &updated, &ws.grad, &ws.rhs_fused};
       prob.assemble(ws, hll_ok, ws.M, threads, poll, false, &fr);
       fused_time = std::chrono::duration<double>(Clock::now() - tf).count();
     } else {
@@ -609,7 +609,7 @@ Result run_ipm(const CoreProblem<Scalar>& prob, const Options& opt, const WarmSt
       res.message = "iterate left the cone (Cholesky of S or Z failed)";
       break;
     }
-    map.adjoint(ws.gu, ws.grad, threads);  // 𝒜*(Z), shared part
+    if (!fuse_residual) map.adjoint(ws.gu, ws.grad, threads);  // 𝒜*(Z), shared part (the fused pass forms it)
     ws.rd = prob.c - ws.grad;
     double pobj = prob.c.dot(ws.x) + prob.offset, dobj_raw = 0, rp_sq = 0, rd_sq = ws.rd.squaredNorm(), sz = 0;
     double az_sq = ws.grad.squaredNorm();
@@ -766,7 +766,8 @@ Result run_ipm(const CoreProblem<Scalar>& prob, const Options& opt, const WarmSt
           }
         }
       });
-      map.adjoint(ws.rg, ws.rhs, threads);
+      if (predictor && fuse_residual) ws.rhs = ws.rhs_fused;  // (the fused pass formed it)
+      else map.adjoint(ws.rg, ws.rhs, threads);
       ws.rhs -= ws.rd;
       ws.dx = m > 0 ? Eigen::VectorXd(ws.M_llt.solve(ws.rhs)) : Eigen::VectorXd();
       map.forward(ws.dx, false, ws.du, threads);

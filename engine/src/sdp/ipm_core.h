@@ -77,6 +77,13 @@ struct FusedResidual {
   const double* step = nullptr;       ///< the last iteration's (α_p, α_d) to apply first, or null
   std::vector<char>* ok = nullptr;    ///< per block: 0 where the Cholesky of S or Z failed
   std::vector<char>* done = nullptr;  ///< per batch (CoreProblem::batch_starts): set to 1 when done
+  /// When set: the shared part of 𝒜*(Z) (what map->adjoint of Workspace::gu gives), formed in the
+  /// pass from the lanes; Workspace::gu is then not written.
+  Eigen::VectorXd* gradient = nullptr;
+  /// When set: the shared part of the predictor's 𝒜*(W) with the local elimination (what
+  /// map->adjoint of Workspace::rg gives after the pass), formed from the lanes; Workspace::rg
+  /// is then not written.
+  Eigen::VectorXd* predictor_rhs = nullptr;
 };
 
 template <typename Scalar>
@@ -146,6 +153,7 @@ struct Workspace {
   Eigen::MatrixXd M;
   Eigen::LLT<Eigen::MatrixXd> M_llt;
   Eigen::VectorXd x, dx, rd, rhs, grad;
+  Eigen::VectorXd rhs_fused;  ///< the predictor's adjoint formed by a fused assembly (FusedResidual::predictor_rhs)
   /// The iteration state of the blocks that BatchKernels::stored says live in it (their
   /// matrices and local vectors in `blocks` stay empty).
   LaneBuffer lanes;
