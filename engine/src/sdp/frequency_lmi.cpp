@@ -303,9 +303,11 @@ class FrequencyKernels final : public detail::BatchKernels<cd> {
   /// Min-γ problems are not handled (their γ row is not in A_d).
   /// With residual->gradient: adj(i, gv, count) gets set i's 𝒜_u*(Z) lanes (instead of ws.gu);
   /// with residual->predictor_rhs: adj(sets.size() + i, ...) its predictor lanes (instead of ws.rg).
-  template <typename Out, typename Adj>
+  /// With residual->x (and residual->gradient): fwd(i, uv) forms set i's u lanes (instead of ws.u).
+  template <typename Out, typename Adj, typename Fwd>
   void weighted_schur(detail::Workspace<cd>& ws, int code, const std::vector<LaneSet>& sets, const Eigen::MatrixXd& w,
-                      std::vector<char>& ok, bool norms, Out&& out, const detail::FusedResidual* residual, Adj&& adj) const {
+                      std::vector<char>& ok, bool norms, Out&& out, const detail::FusedResidual* residual, Adj&& adj,
+                      Fwd&& fwd) const {
     dispatch_code(code, [&](auto n, auto r, auto q) {
       constexpr int N = decltype(n)::value, R = decltype(r)::value, Q = decltype(q)::value;
       using S = batch::FrequencySchur<N, R, Q>;
@@ -323,8 +325,10 @@ class FrequencyKernels final : public detail::BatchKernels<cd> {
       for (size_t i = 0; i < sets.size(); ++i) {
         if (residual) {  // (sets are whole batches of the store: stored_batch)
           if (residual->gradient) {
-            V guv[batch::FrequencyDirection<N, R, Q>::G];
-            residual_t<N, R, Q>(ws, sets[i].g[0], sets[i].count, residual->step, *residual->ok, guv);
+            constexpr int G = batch::FrequencyDirection<N, R, Q>::G;
+            V guv[G], uv[G] = {};
+            if (residual->x) fwd(i, uv);
+            residual_t<N, R, Q>(ws, sets[i].g[0], sets[i].count, residual->step, *residual->ok, guv, residual->x ? uv : nullptr);
             adj(i, static_cast<const V*>(guv), sets[i].count);
           } else {
             residual_t<N, R, Q>(ws, sets[i].g[0], sets[i].count, residual->step, *residual->ok);
@@ -774,7 +778,7 @@ class FrequencyKernels final : public detail::BatchKernels<cd> {
   template <int N, int R, int Q>
   /// With guv_out (G lanes): the batch's 𝒜_u*(Z) lanes go there instead of into ws.gu.
   void residual_t(detail::Workspace<cd>& ws, int g0, int count, const double* step, std::vector<char>& ok,
-                  V* guv_out = nullptr) const {
+                  V* guv_out = nullptr, const V* uv_in = nullptr) const {
     using D = batch::FrequencyDirection<N, R, Q>;
     constexpr int D2 = D::D2, NE = D::NE, G = D::G;
     const int b = batch_of_[g0];
@@ -782,7 +786,8 @@ class FrequencyKernels final : public detail::BatchKernels<cd> {
     const bool gamma = head(b, 0).gamma();
     const int gdim = D2 + (gamma ? 1 : 0);
     V uv[G] = {}, guv[G] = {};
-    gather_groups(uv, ws.u, gdim, g0, count);
+    if (uv_in) std::copy(uv_in, uv_in + G, uv);
+    else gather_groups(uv, ws.u, gdim, g0, count);
     for (size_t p = 0; p < npos; ++p) {
       State<N, R, Q>& st = state<N, R, Q>(ws, b, p);
       const Data<N, R, Q>& dt = data<N, R, Q>(b, p);
@@ -1192,36 +1197,16 @@ class FrequencyMap final : public CoordinateMap {
     using lanes::V;
     constexpr int L = lanes::kLanes;
     u.resize(ngroups_);
-    const int rq = r_ * q_, np = static_cast<int>(p_.points.size());
-    std::vector<double> tt(static_cast<size_t>(np) * tsize_);  // per point and column: T_pb (r × e)
-    for (int pi = 0; pi < np; ++pi)
-      for (int b = 0; b < q_; ++b) {
-        const Eigen::Map<const Eigen::MatrixXd> Th(x.data() + off_[b], r_, p_.column_params[b]);
-        Eigen::Map<Eigen::MatrixXd>(tt.data() + pi * tsize_ + toff_[b], r_, p_.points[pi].lift[b].cols()).noalias() =
-            Th * p_.points[pi].lift[b];
-      }
+    std::vector<double> tt;
+    lift_params(x, tt);
     detail::parallel_for(static_cast<int>(chunks_.size()), threads, [&](int c, int) {
       const Chunk& ch = chunks_[c];
-      const BasisValues& bv = basis_[ch.cls];
       thread_local std::vector<V> out;
       out.resize(static_cast<size_t>(gdim_));
       for (int pi : chunk_points(c))
         for (int k0 = ch.k0; k0 < ch.k1; k0 += L) {
           const int count = std::min(L, ch.k1 - k0);
-          for (int b = 0; b < q_; ++b) {
-            const double* t = tt.data() + pi * tsize_ + toff_[b];
-            V* ore = out.data() + r_ * b;
-            V* oim = out.data() + rq + r_ * b;
-            for (int i = 0; i < r_; ++i) ore[i] = oim[i] = V{};
-            for (int e = 0; e < bv.re[b].cols(); ++e) {
-              const V br = bv.lanes(bv.re[b], k0, e), bi = bv.lanes(bv.im[b], k0, e);
-              for (int i = 0; i < r_; ++i) {
-                const V ti = lanes::splat(t[e * r_ + i]);
-                ore[i] += ti * br;
-                oim[i] += ti * bi;
-              }
-            }
-          }
+          forward_batch(c, pi, k0, tt, out.data());
           if (gamma_) out[gamma_coord()] = lanes::splat(x(ntheta_ - 1));
           double* dst[L];
           for (int l = 0; l < count; ++l) {
@@ -1232,6 +1217,39 @@ class FrequencyMap final : public CoordinateMap {
           batch::scatter_rows(gdim_, dst, count, [&](int row) -> const V& { return out[static_cast<size_t>(row)]; });
         }
     });
+  }
+  /// forward in two steps, so that a pass that works on lanes (the fused Newton assembly's
+  /// residual) can form the batches' u itself: tt = T_pb per point and column (r × e each, at
+  /// point pi's tsize_ doubles), then the lanes' u at frequencies k0 … k0 + 7 of point pi in chunk
+  /// c (out: rows i + r b, rq + i + r b; lanes past the point's last frequency repeat it).
+  void lift_params(const Eigen::VectorXd& x, std::vector<double>& tt) const {
+    const int np = static_cast<int>(p_.points.size());
+    tt.resize(static_cast<size_t>(np) * tsize_);
+    for (int pi = 0; pi < np; ++pi)
+      for (int b = 0; b < q_; ++b) {
+        const Eigen::Map<const Eigen::MatrixXd> Th(x.data() + off_[b], r_, p_.column_params[b]);
+        Eigen::Map<Eigen::MatrixXd>(tt.data() + pi * tsize_ + toff_[b], r_, p_.points[pi].lift[b].cols()).noalias() =
+            Th * p_.points[pi].lift[b];
+      }
+  }
+  void forward_batch(int c, int pi, int k0, const std::vector<double>& tt, lanes::V* out) const {
+    using lanes::V;
+    const BasisValues& bv = basis_[chunks_[c].cls];
+    const int rq = r_ * q_;
+    for (int b = 0; b < q_; ++b) {
+      const double* t = tt.data() + pi * tsize_ + toff_[b];
+      V* ore = out + r_ * b;
+      V* oim = out + rq + r_ * b;
+      for (int i = 0; i < r_; ++i) ore[i] = oim[i] = V{};
+      for (int e = 0; e < bv.re[b].cols(); ++e) {
+        const V br = bv.lanes(bv.re[b], k0, e), bi = bv.lanes(bv.im[b], k0, e);
+        for (int i = 0; i < r_; ++i) {
+          const V ti = lanes::splat(t[e * r_ + i]);
+          ore[i] += ti * br;
+          oim[i] += ti * bi;
+        }
+      }
+    }
   }
   void adjoint(const std::vector<Eigen::VectorXd>& gu, Eigen::VectorXd& g, int threads) const override {
     using lanes::V;
@@ -1690,9 +1708,14 @@ class NullSpaceMap final : public CoordinateMap {
   int group_dim(int g) const override { return in_.group_dim(g); }
   void forward(const Eigen::VectorXd& z, bool with_offset, std::vector<Eigen::VectorXd>& u,
                int threads) const override {
-    Eigen::VectorXd x = N_ * z;
-    if (with_offset) x += xp_;
+    Eigen::VectorXd x;
+    shared_forward(z, with_offset, x);
     in_.forward(x, with_offset, u, threads);
+  }
+  /// x = N z (+ x_p): the inner map's parameters.
+  void shared_forward(const Eigen::VectorXd& z, bool with_offset, Eigen::VectorXd& x) const {
+    x = N_ * z;
+    if (with_offset) x += xp_;
   }
   void adjoint(const std::vector<Eigen::VectorXd>& gu, Eigen::VectorXd& g, int threads) const override {
     Eigen::VectorXd gx;
@@ -1780,6 +1803,7 @@ struct Built {
   };
   std::vector<std::vector<FusedBatch>> fused;
   mutable std::vector<double> partials, partials_rhs;  ///< the fused pass's adjoint partials (FrequencyMap::partial_offset)
+  mutable std::vector<double> lifted;                  ///< its forward's T_pb (FrequencyMap::lift_params)
   detail::CoreProblem<cd> core;
   Eigen::MatrixXd N;
   Eigen::VectorXd xp, c_theta;
@@ -1818,6 +1842,12 @@ void plan_fused(Built& B) {
     const bool grad = !norms && residual && residual->gradient, prhs = !norms && residual && residual->predictor_rhs;
     if (grad) b.partials.assign(fm.partials_size(), 0.0);
     if (prhs) b.partials_rhs.assign(fm.partials_size(), 0.0);
+    const bool fwd = grad && residual->x;
+    if (fwd) {
+      Eigen::VectorXd theta;
+      b.reduced->shared_forward(*residual->x, true, theta);
+      fm.lift_params(theta, b.lifted);
+    }
     detail::parallel_for(static_cast<int>(b.fused.size()), threads, [&](int c, int) {
       if (stop.load(std::memory_order_relaxed) || !poll()) {
         stop.store(true);
@@ -1830,7 +1860,8 @@ void plan_fused(Built& B) {
       for (const Built::FusedBatch& fb : b.fused[static_cast<size_t>(c)])
         b.kernels->weighted_schur(ws, fb.code, fb.sets, fm.chunk_weights(c), hll_ok, norms,
                                   [&](int l, auto&& get) { fm.store_moments(c, fb.k0 + l, get); }, norms ? nullptr : residual,
-                                  [&](size_t i, const lanes::V* gv, int count) { fm.adjoint_batch(c, fb.k0, count, gv, acc.data() + i * T); });
+                                  [&](size_t i, const lanes::V* gv, int count) { fm.adjoint_batch(c, fb.k0, count, gv, acc.data() + i * T); },
+                                  [&](size_t i, lanes::V* uv) { fm.forward_batch(c, pts[i], fb.k0, b.lifted, uv); });
       for (size_t i = 0; i < pts.size(); ++i) {
         if (grad) fm.adjoint_partial(acc.data() + i * T, b.partials.data() + fm.partial_offset(c, pts[i]));
         if (prhs) fm.adjoint_partial(acc.data() + (pts.size() + i) * T, b.partials_rhs.data() + fm.partial_offset(c, pts[i]));

@@ -544,7 +544,6 @@ Result run_ipm(const CoreProblem<Scalar>& prob, const Options& opt, const WarmSt
       break;
     }
     // ---- residuals and objectives ---------------------------------------------------------
-    map.forward(ws.x, true, ws.u, threads);
     std::vector<char> chol_ok(nb, 1);
     // (with the last iteration's update of S, Z and l, applied block by block in the same pass)
     auto residual_group = [&](int g) {
@@ -586,10 +585,11 @@ Result run_ipm(const CoreProblem<Scalar>& prob, const Options& opt, const WarmSt
     double fused_time = 0;
     if (fuse_residual) {
       const auto tf = Clock::now();
-      const FusedResidual fr{pending ? step : nullptr, &chol_ok, &updated, &ws.grad, &ws.rhs_fused};
+      const FusedResidual fr{pending ? step : nullptr, &chol_ok, &updated, &ws.grad, &ws.rhs_fused, &ws.x};
       prob.assemble(ws, hll_ok, ws.M, threads, poll, false, &fr);
       fused_time = std::chrono::duration<double>(Clock::now() - tf).count();
     } else {
+      map.forward(ws.x, true, ws.u, threads);
       for_units([&](int unit, int, int) {
         each_batch(unit, [&](int g0, int count) {
           if (prob.batch && prob.batch->residual(ws, g0, count, pending ? step : nullptr, chol_ok)) return;
@@ -1079,6 +1079,7 @@ Result run_ipm(const CoreProblem<Scalar>& prob, const Options& opt, const WarmSt
   }
   if (pending) {  // the loop stopped before the residual pass had applied the last update
     std::vector<char> unused(static_cast<size_t>(nb), 1);
+    map.forward(ws.x, true, ws.u, threads);  // (the fused pass forms u without writing ws.u)
     for (int i = 0; i < nbatches; ++i) {
       if (updated[static_cast<size_t>(i)]) continue;
       const int g0 = bstart[i], count = bstart[i + 1] - bstart[i];

@@ -84,6 +84,9 @@ struct FusedResidual {
   /// map->adjoint of Workspace::rg gives after the pass), formed from the lanes; Workspace::rg
   /// is then not written.
   Eigen::VectorXd* predictor_rhs = nullptr;
+  /// When set (with gradient): the shared variables of the residual; the pass forms the groups'
+  /// coordinates from them (map->forward with offset) instead of reading Workspace::u.
+  const Eigen::VectorXd* x = nullptr;
 };
 
 template <typename Scalar>
