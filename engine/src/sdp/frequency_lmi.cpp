@@ -386,10 +386,16 @@ class FrequencyKernels final : public detail::BatchKernels<cd> {
     const int ng = static_cast<int>(groups_.size());
     for (size_t pt = 0; pt < point_first.size(); ++pt) {
       const int end = pt + 1 < point_first.size() ? point_first[pt + 1] : ng;
-      for (int g0 = point_first[pt]; g0 < end; g0 += kBatch) bstart_.push_back(g0);
+      for (int g0 = point_first[pt]; g0 < end; g0 += kBatch) {
+        bstart_.push_back(g0);
+        bpoint_.push_back({static_cast<int>(pt), g0 - point_first[pt]});
+      }
     }
-    if (bstart_.empty() || bstart_[0] != 0)  // (no points: every kBatch groups)
+    if (bstart_.empty() || bstart_[0] != 0) {  // (no points: every kBatch groups)
+      bstart_.clear();
+      bpoint_.clear();
       for (int g0 = 0; g0 < ng; g0 += kBatch) bstart_.push_back(g0);
+    }
     bstart_.push_back(ng);
     batch_of_.assign(static_cast<size_t>(ng), 0);
     for (size_t b = 0; b + 1 < bstart_.size(); ++b) {
@@ -401,6 +407,10 @@ class FrequencyKernels final : public detail::BatchKernels<cd> {
     head_off_.push_back(static_cast<int>(heads_.size()));
     layout();
   }
+  /// From now on back_t forms its du lanes with fn(point, first frequency, out) (every batch must
+  /// be batched, on points) instead of reading them from du.
+  void set_direction_map(std::function<void(int, int, lanes::V*)> fn) { direction_map_ = std::move(fn); }
+  bool on_points() const { return bpoint_.size() + 1 == bstart_.size(); }
   /// The first group of each batch (the core's batches, CoreProblem::batch_starts).
   std::vector<int> batch_starts() const { return {bstart_.begin(), bstart_.end() - 1}; }
   /// Whether a lane set is one whole batch of the lane store with shape `code` (a fused set must be).
@@ -889,7 +899,8 @@ class FrequencyKernels final : public detail::BatchKernels<cd> {
     const bool gamma = head(b, 0).gamma();
     const int gdim = D2 + (gamma ? 1 : 0);
     V duv[G] = {};
-    gather_groups(duv, du, gdim, g0, count);
+    if (direction_map_) direction_map_(bpoint_[static_cast<size_t>(b)].first, bpoint_[static_cast<size_t>(b)].second, duv);
+    else gather_groups(duv, du, gdim, g0, count);
     thread_local std::vector<std::vector<int>> fail_p, fail_d, below;  // per position
     if (test) {
       fail_p.resize(npos);
@@ -1156,6 +1167,10 @@ class FrequencyKernels final : public detail::BatchKernels<cd> {
   detail::LaneBuffer& data_;  ///< the Data records (own_data_ or a workspace's)
   std::vector<int> block_group_, block_pos_;
   std::vector<int> bstart_;    ///< first group of each batch, then the number of groups
+  std::vector<std::pair<int, int>> bpoint_;  ///< per batch: its point and first frequency (empty without points)
+  /// When set (set_direction_map): forms a batch's du lanes (point, first frequency, out), which
+  /// back_t then does not gather from du.
+  std::function<void(int, int, lanes::V*)> direction_map_;
   std::vector<int> batch_of_;  ///< per group: its batch
 };
 
@@ -1233,8 +1248,12 @@ class FrequencyMap final : public CoordinateMap {
       }
   }
   void forward_batch(int c, int pi, int k0, const std::vector<double>& tt, lanes::V* out) const {
+    forward_point(pi, k0, tt, out, chunks_[c].cls);
+  }
+  /// forward_batch by point (its class unless given).
+  void forward_point(int pi, int k0, const std::vector<double>& tt, lanes::V* out, int cls = -1) const {
     using lanes::V;
-    const BasisValues& bv = basis_[chunks_[c].cls];
+    const BasisValues& bv = basis_[cls >= 0 ? cls : point_class_[static_cast<size_t>(pi)]];
     const int rq = r_ * q_;
     for (int b = 0; b < q_; ++b) {
       const double* t = tt.data() + pi * tsize_ + toff_[b];
@@ -1804,6 +1823,7 @@ struct Built {
   std::vector<std::vector<FusedBatch>> fused;
   mutable std::vector<double> partials, partials_rhs;  ///< the fused pass's adjoint partials (FrequencyMap::partial_offset)
   mutable std::vector<double> lifted;                  ///< its forward's T_pb (FrequencyMap::lift_params)
+  std::vector<double> lifted_dx;                       ///< the direction's T_pb (CoreProblem::forward_direction)
   detail::CoreProblem<cd> core;
   Eigen::MatrixXd N;
   Eigen::VectorXd xp, c_theta;
@@ -1832,6 +1852,14 @@ void plan_fused(Built& B) {
       B.fused[static_cast<size_t>(c)].push_back(std::move(fb));
     }
   Built* bp = &B;
+  if (kern.on_points()) {  // the back substitutions form du from dx in lanes
+    B.kernels->set_direction_map([bp](int pi, int k0, lanes::V* out) { bp->map->forward_point(pi, k0, bp->lifted_dx, out); });
+    B.core.forward_direction = [bp](const Eigen::VectorXd& dz) {
+      Eigen::VectorXd theta;
+      bp->reduced->shared_forward(dz, false, theta);
+      bp->map->lift_params(theta, bp->lifted_dx);
+    };
+  }
   B.core.assemble = [bp](detail::Workspace<cd>& ws, std::vector<char>& hll_ok, Eigen::MatrixXd& M, int threads,
                          const std::function<bool()>& poll, bool norms, const detail::FusedResidual* residual) {
     const Built& b = *bp;

@@ -534,6 +534,11 @@ Result run_ipm(const CoreProblem<Scalar>& prob, const Options& opt, const WarmSt
       }
     });
   };
+  // du from dx for the back substitutions (the kernels' own when the problem has them).
+  auto forward_dx = [&] {
+    if (prob.forward_direction) prob.forward_direction(ws.dx);
+    else map.forward(ws.dx, false, ws.du, threads);
+  };
   for (;; ++it) {
     if (!poll()) {
       res.status = Status::Cancelled;
@@ -770,7 +775,7 @@ Result run_ipm(const CoreProblem<Scalar>& prob, const Options& opt, const WarmSt
       else map.adjoint(ws.rg, ws.rhs, threads);
       ws.rhs -= ws.rd;
       ws.dx = m > 0 ? Eigen::VectorXd(ws.M_llt.solve(ws.rhs)) : Eigen::VectorXd();
-      map.forward(ws.dx, false, ws.du, threads);
+      forward_dx();
     };
     // The second half of the direction for group g, block by block (dl, dS, dZ; aff).
     auto back_group = [&](int g, bool predictor) {
@@ -1012,7 +1017,7 @@ Result run_ipm(const CoreProblem<Scalar>& prob, const Options& opt, const WarmSt
       for (int c = 0; c < nc; ++c) rgc[block_group[cand[static_cast<size_t>(c)]]].setZero();
       const Eigen::VectorXd dx0 = ws.dx;
       ws.dx += ws.M_llt.solve(rhs_c);
-      map.forward(ws.dx, false, ws.du, threads);
+      forward_dx();
       double ap2 = 0, ad2 = 0;
       back_steps(false, target, 1.0 / opt.step_fraction, ap2, ad2);
       if (ap2 + ad2 > alpha_p + alpha_d) {
@@ -1024,7 +1029,7 @@ Result run_ipm(const CoreProblem<Scalar>& prob, const Options& opt, const WarmSt
       for (int c = 0; c < nc; ++c)
         if (use[static_cast<size_t>(c)]) apply(cand[static_cast<size_t>(c)], -Wc[static_cast<size_t>(c)], nullptr);
       ws.dx = dx0;
-      map.forward(ws.dx, false, ws.du, threads);
+      forward_dx();
       keep_direction(false);
       limiting_p = limiting_p0;  // (alpha_p, alpha_d: unchanged)
       limiting_d = limiting_d0;

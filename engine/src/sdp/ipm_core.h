@@ -113,6 +113,10 @@ struct CoreProblem {
   std::function<void(Workspace<Scalar>& ws, std::vector<char>& hll_ok, Eigen::MatrixXd& M, int threads,
                      const std::function<bool()>& poll, bool norms, const FusedResidual* residual)>
       assemble;
+  /// Optional: takes the place of map->forward(dx, false, Workspace::du) for the direction's back
+  /// substitution, when the batched kernels form their groups' du from dx themselves (every
+  /// group batched; Workspace::du is then not written).
+  std::function<void(const Eigen::VectorXd& dx)> forward_direction;
 };
 
 /// A 64-byte aligned buffer of doubles that keeps its capacity (the batched kernels' lane store).
