@@ -386,6 +386,7 @@ class FrequencyKernels final : public detail::BatchKernels<cd> {
     const int ng = static_cast<int>(groups_.size());
     for (size_t pt = 0; pt < point_first.size(); ++pt) {
       const int end = pt + 1 < point_first.size() ? point_first[pt + 1] : ng;
+      point_batch0_.push_back(static_cast<int>(bstart_.size()));
       for (int g0 = point_first[pt]; g0 < end; g0 += kBatch) {
         bstart_.push_back(g0);
         bpoint_.push_back({static_cast<int>(pt), g0 - point_first[pt]});
@@ -409,7 +410,21 @@ class FrequencyKernels final : public detail::BatchKernels<cd> {
   }
   /// From now on back_t forms its du lanes with fn(point, first frequency, out) (every batch must
   /// be batched, on points) instead of reading them from du.
-  void set_direction_map(std::function<void(int, int, lanes::V*)> fn) { direction_map_ = std::move(fn); }
+  void set_direction_map(std::function<void(int, int, lanes::V*)> fn) {
+    direction_map_ = std::move(fn);
+    prep_lanes_.resize(2 * kMaxG * shape_.size());
+  }
+  /// With a direction map: the corrector's group right-hand sides rg' + target rs of the batch of
+  /// point pi at frequencies k0 … (the predictor's back_t kept rg' and rs in lanes), into gv.
+  void corrector_lanes(int pi, int k0, double target, lanes::V* gv) const {
+    const int b = point_batch0_[static_cast<size_t>(pi)] + k0 / kBatch;
+    const V* keep = prep_lanes_.data() + static_cast<size_t>(b) * 2 * kMaxG;
+    dispatch_code(shape_[b], [&](auto n, auto r, auto q) {
+      constexpr int D2 = batch::FrequencyDirection<decltype(n)::value, decltype(r)::value, decltype(q)::value>::D2;
+      const V tv = lanes::splat(target);
+      for (int t = 0; t < D2; ++t) gv[t] = keep[t] + tv * keep[kMaxG + t];  // (no γ: direction maps come with fused passes)
+    });
+  }
   bool on_points() const { return bpoint_.size() + 1 == bstart_.size(); }
   /// The first group of each batch (the core's batches, CoreProblem::batch_starts).
   std::vector<int> batch_starts() const { return {bstart_.begin(), bstart_.end() - 1}; }
@@ -872,7 +887,8 @@ class FrequencyKernels final : public detail::BatchKernels<cd> {
     const bool gamma = head(b, 0).gamma();
     const int gdim = D2 + (gamma ? 1 : 0);
     if (!predictor) {  // back_t prepared all but the target's terms (rs, gs)
-      for (int g = g0; g < g0 + count; ++g) rg[g] += target * ws.rs[g];
+      if (!direction_map_)  // (else corrector_lanes forms rg' + target rs in lanes)
+        for (int g = g0; g < g0 + count; ++g) rg[g] += target * ws.rs[g];
       const V tv = lanes::splat(target);
       for (size_t p = 0; p < npos; ++p) {
         if (head(b, p).num_local() == 0) continue;
@@ -999,7 +1015,11 @@ class FrequencyKernels final : public detail::BatchKernels<cd> {
         }
       }
     }
-    if (prepare) {
+    if (prepare && direction_map_) {  // (kept in lanes for the corrector's right-hand side: corrector_lanes)
+      V* keep = prep_lanes_.data() + static_cast<size_t>(b) * 2 * kMaxG;
+      std::copy(std::begin(rgw), std::end(rgw), keep);
+      std::copy(std::begin(rgs), std::end(rgs), keep + kMaxG);
+    } else if (prepare) {
       scatter_groups(rgw, ws.rg, gdim, g0, count);
       scatter_groups(rgs, ws.rs, gdim, g0, count);
     }
@@ -1171,6 +1191,9 @@ class FrequencyKernels final : public detail::BatchKernels<cd> {
   /// When set (set_direction_map): forms a batch's du lanes (point, first frequency, out), which
   /// back_t then does not gather from du.
   std::function<void(int, int, lanes::V*)> direction_map_;
+  static constexpr int kMaxG = 2 * 6 * 3 + 1;  ///< the largest batched shape's group dimension (663)
+  mutable std::vector<V> prep_lanes_;         ///< per batch: rg' and rs lanes (kMaxG each)
+  std::vector<int> point_batch0_;             ///< per point: its first batch
   std::vector<int> batch_of_;  ///< per group: its batch
 };
 
@@ -1304,6 +1327,28 @@ class FrequencyMap final : public CoordinateMap {
     adjoint_finish(gt, g);
     if (gamma_)
       for (int c = 0; c < nc; ++c) g(ntheta_ - 1) += ggam[c];
+  }
+  /// The adjoint of the groups' parts that src(pi, k0, gv) forms in lanes (instead of gathering
+  /// them from the groups' vectors): the same sums as adjoint's (no γ coordinate).
+  void adjoint_lanes(const std::function<void(int, int, lanes::V*)>& src, Eigen::VectorXd& g, int threads) const {
+    using lanes::V;
+    constexpr int L = lanes::kLanes;
+    std::vector<double> gt(partials_size(), 0.0);
+    detail::parallel_for(static_cast<int>(chunks_.size()), threads, [&](int c, int) {
+      const Chunk& ch = chunks_[c];
+      thread_local std::vector<V> in, acc;
+      in.resize(static_cast<size_t>(gdim_));
+      acc.resize(static_cast<size_t>(tsize_));
+      for (int pi : chunk_points(c)) {
+        std::fill(acc.begin(), acc.end(), V{});
+        for (int k0 = ch.k0; k0 < ch.k1; k0 += L) {
+          src(pi, k0, in.data());
+          adjoint_batch(c, k0, std::min(L, ch.k1 - k0), in.data(), acc.data());
+        }
+        adjoint_partial(acc.data(), gt.data() + partial_offset(c, pi));
+      }
+    });
+    adjoint_finish(gt, g);
   }
   // The adjoint in three steps, so that a pass that forms the groups' parts in lanes (the fused
   // Newton assembly's residual) can feed it without writing them out: per chunk c and point of
@@ -1854,6 +1899,12 @@ void plan_fused(Built& B) {
   Built* bp = &B;
   if (kern.on_points()) {  // the back substitutions form du from dx in lanes
     B.kernels->set_direction_map([bp](int pi, int k0, lanes::V* out) { bp->map->forward_point(pi, k0, bp->lifted_dx, out); });
+    B.core.corrector_rhs = [bp](double target, Eigen::VectorXd& rhs, int threads) {
+      Eigen::VectorXd gx;
+      bp->map->adjoint_lanes([bp, target](int pi, int k0, lanes::V* gv) { bp->kernels->corrector_lanes(pi, k0, target, gv); }, gx,
+                             threads);
+      bp->reduced->shared_adjoint(gx, rhs);
+    };
     B.core.forward_direction = [bp](const Eigen::VectorXd& dz) {
       Eigen::VectorXd theta;
       bp->reduced->shared_forward(dz, false, theta);

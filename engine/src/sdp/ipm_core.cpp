@@ -772,6 +772,7 @@ Result run_ipm(const CoreProblem<Scalar>& prob, const Options& opt, const WarmSt
         }
       });
       if (predictor && fuse_residual) ws.rhs = ws.rhs_fused;  // (the fused pass formed it)
+      else if (!predictor && prob.corrector_rhs) prob.corrector_rhs(target, ws.rhs, threads);
       else map.adjoint(ws.rg, ws.rhs, threads);
       ws.rhs -= ws.rd;
       ws.dx = m > 0 ? Eigen::VectorXd(ws.M_llt.solve(ws.rhs)) : Eigen::VectorXd();

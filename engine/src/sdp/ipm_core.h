@@ -117,6 +117,10 @@ struct CoreProblem {
   /// substitution, when the batched kernels form their groups' du from dx themselves (every
   /// group batched; Workspace::du is then not written).
   std::function<void(const Eigen::VectorXd& dx)> forward_direction;
+  /// Optional, with forward_direction: the corrector's shared right-hand side (what map->adjoint
+  /// of Workspace::rg gives after the corrector's direction_rhs with `target`), from the lanes
+  /// the predictor's back substitution kept (Workspace::rg, rs are then not written).
+  std::function<void(double target, Eigen::VectorXd& rhs, int threads)> corrector_rhs;
 };
 
 /// A 64-byte aligned buffer of doubles that keeps its capacity (the batched kernels' lane store).
