@@ -67,6 +67,18 @@ std::string temp_file(const std::string& name) {
   return (std::filesystem::temp_directory_path() / ("fdtune_sdp_struct_" + name + ".dat-s")).string();
 }
 
+/// csdp on the exported file agrees with the structured optimum to 1e-6 relative (csdp installed).
+void expect_csdp_optimum(const std::string& name, const SdpaExport& ex, double objective) {
+  const std::string file = temp_file(name);
+  write_sdpa_file(file, ex.sdpa);
+  const test::CsdpResult cs = test::run_csdp(file);
+  ASSERT_EQ(cs.return_code, 0) << cs.output.substr(0, 2000);
+  const double csdp_obj = cs.objective + ex.sdpa.objective_offset;
+  EXPECT_LE(std::abs(objective - csdp_obj), 1e-6 * std::max(1.0, std::abs(csdp_obj)))
+      << "structured " << objective << " csdp " << csdp_obj;
+  std::filesystem::remove(file);
+}
+
 TEST(SdpStructured, SeededInstancesAgreeWithCsdpAndSatisfyEveryBlock) {
   const bool have_csdp = test::csdp_available();
   for (const Case& c : feasible_cases()) {
@@ -88,15 +100,7 @@ TEST(SdpStructured, SeededInstancesAgreeWithCsdpAndSatisfyEveryBlock) {
       EXPECT_LE(res.norm(), 1e-10 * (1 + r.x.norm()));
     }
     const SdpaExport ex = to_sdpa(inst.problem);
-    if (!have_csdp) continue;
-    const std::string file = temp_file(c.name);
-    write_sdpa_file(file, ex.sdpa);
-    const test::CsdpResult cs = test::run_csdp(file);
-    ASSERT_EQ(cs.return_code, 0) << cs.output.substr(0, 2000);
-    const double csdp_obj = cs.objective + ex.sdpa.objective_offset;
-    EXPECT_LE(std::abs(r.objective - csdp_obj), 1e-6 * std::max(1.0, std::abs(csdp_obj)))
-        << "structured " << r.objective << " csdp " << csdp_obj;
-    std::filesystem::remove(file);
+    if (have_csdp) expect_csdp_optimum(c.name, ex, r.objective);
   }
   if (!have_csdp) GTEST_SKIP() << "csdp not installed (/usr/bin/csdp): structured checks ran, csdp comparison skipped";
 }
@@ -200,14 +204,7 @@ TEST(SdpStructured, PointsOnDifferentGridsGiveTheParametrisationAndTheOptimum) {
   EXPECT_LE(std::abs(res.objective - g.objective), 1e-7 * std::max(1.0, std::abs(g.objective)))
       << "structured " << res.objective << " generic " << g.objective;
   if (!test::csdp_available()) GTEST_SKIP() << "csdp not installed (/usr/bin/csdp): the csdp comparison skipped";
-  const std::string file = temp_file("two_grids");
-  write_sdpa_file(file, ex.sdpa);
-  const test::CsdpResult cs = test::run_csdp(file);
-  ASSERT_EQ(cs.return_code, 0) << cs.output.substr(0, 2000);
-  const double csdp_obj = cs.objective + ex.sdpa.objective_offset;
-  EXPECT_LE(std::abs(res.objective - csdp_obj), 1e-6 * std::max(1.0, std::abs(csdp_obj)))
-      << "structured " << res.objective << " csdp " << csdp_obj;
-  std::filesystem::remove(file);
+  expect_csdp_optimum("two_grids", ex, res.objective);
 }
 
 TEST(SdpStructured, OneAndTwoThreadsGiveTheSameResult) {

@@ -1294,9 +1294,23 @@ class FrequencyMap final : public CoordinateMap {
     }
   }
   void adjoint(const std::vector<Eigen::VectorXd>& gu, Eigen::VectorXd& g, int threads) const override {
+    constexpr int L = lanes::kLanes;
+    adjoint_lanes(
+        [&](int pi, int k0, lanes::V* gv) {
+          const int count = std::min(L, static_cast<int>(p_.points[pi].samples.size()) - k0);
+          const double* src[L];
+          for (int l = 0; l < L; ++l) src[l] = gu[first_[pi] + k0 + std::min(l, count - 1)].data();
+          batch::gather_rows(gdim_, src, [&](int row) -> lanes::V& { return gv[row]; });
+        },
+        g, threads);
+  }
+  /// The adjoint of the groups' parts that src(pi, k0, gv) forms in lanes (gdim_ rows; adjoint
+  /// gathers them from the groups' vectors, the corrector's right-hand side forms them from the
+  /// lanes the predictor kept).
+  void adjoint_lanes(const std::function<void(int, int, lanes::V*)>& src, Eigen::VectorXd& g, int threads) const {
     using lanes::V;
     constexpr int L = lanes::kLanes;
-    const int np = static_cast<int>(p_.points.size()), nc = static_cast<int>(chunks_.size());
+    const int nc = static_cast<int>(chunks_.size());
     std::vector<double> gt(partials_size(), 0.0), ggam(static_cast<size_t>(nc), 0.0);
     detail::parallel_for(nc, threads, [&](int c, int) {
       const Chunk& ch = chunks_[c];
@@ -1308,9 +1322,7 @@ class FrequencyMap final : public CoordinateMap {
         V gam{};
         for (int k0 = ch.k0; k0 < ch.k1; k0 += L) {
           const int count = std::min(L, ch.k1 - k0);
-          const double* src[L];
-          for (int l = 0; l < L; ++l) src[l] = gu[first_[pi] + k0 + std::min(l, count - 1)].data();
-          batch::gather_rows(gdim_, src, [&](int row) -> V& { return in[static_cast<size_t>(row)]; });
+          src(pi, k0, in.data());
           adjoint_batch(c, k0, count, in.data(), acc.data());
           if (gamma_) {
             V gv = in[static_cast<size_t>(gamma_coord())];
@@ -1323,32 +1335,9 @@ class FrequencyMap final : public CoordinateMap {
           for (int l = 0; l < L; ++l) ggam[c] += gam[l];
       }
     });
-    (void)np;
     adjoint_finish(gt, g);
     if (gamma_)
       for (int c = 0; c < nc; ++c) g(ntheta_ - 1) += ggam[c];
-  }
-  /// The adjoint of the groups' parts that src(pi, k0, gv) forms in lanes (instead of gathering
-  /// them from the groups' vectors): the same sums as adjoint's (no γ coordinate).
-  void adjoint_lanes(const std::function<void(int, int, lanes::V*)>& src, Eigen::VectorXd& g, int threads) const {
-    using lanes::V;
-    constexpr int L = lanes::kLanes;
-    std::vector<double> gt(partials_size(), 0.0);
-    detail::parallel_for(static_cast<int>(chunks_.size()), threads, [&](int c, int) {
-      const Chunk& ch = chunks_[c];
-      thread_local std::vector<V> in, acc;
-      in.resize(static_cast<size_t>(gdim_));
-      acc.resize(static_cast<size_t>(tsize_));
-      for (int pi : chunk_points(c)) {
-        std::fill(acc.begin(), acc.end(), V{});
-        for (int k0 = ch.k0; k0 < ch.k1; k0 += L) {
-          src(pi, k0, in.data());
-          adjoint_batch(c, k0, std::min(L, ch.k1 - k0), in.data(), acc.data());
-        }
-        adjoint_partial(acc.data(), gt.data() + partial_offset(c, pi));
-      }
-    });
-    adjoint_finish(gt, g);
   }
   // The adjoint in three steps, so that a pass that forms the groups' parts in lanes (the fused
   // Newton assembly's residual) can feed it without writing them out: per chunk c and point of
