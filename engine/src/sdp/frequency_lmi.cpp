@@ -1792,7 +1792,7 @@ class NullSpaceMap final : public CoordinateMap {
     constexpr int kParts = 8;
     Eigen::MatrixXd HN(Hx.rows(), n);  // Hx N
     H.resize(n, n);
-    const Eigen::MatrixXd HxS = Hx(Eigen::placeholders::all, dense_rows_);
+    const Eigen::MatrixXd HxS = Hx(Eigen::all, dense_rows_);
     for (size_t t = 0; t < unit_cols_.size(); ++t) HN.col(unit_cols_[t]) = Hx.col(unit_rows_[t]);
     Eigen::MatrixXd HNd(Hx.rows(), nd), NdHN(nd, n);
     const Eigen::Index w = (std::max(nd, n) + kParts - 1) / kParts;
@@ -1801,7 +1801,7 @@ class NullSpaceMap final : public CoordinateMap {
       if (c1 > c0) HNd.middleCols(c0, c1 - c0).noalias() = HxS * Nd_.middleCols(c0, c1 - c0);
     });
     for (Eigen::Index t = 0; t < nd; ++t) HN.col(dense_cols_[t]) = HNd.col(t);
-    const Eigen::MatrixXd HNS = HN(dense_rows_, Eigen::placeholders::all);
+    const Eigen::MatrixXd HNS = HN(dense_rows_, Eigen::all);
     detail::parallel_for(kParts, threads, [&](int part, int) {
       const Eigen::Index c0 = std::min<Eigen::Index>(n, part * w), c1 = std::min<Eigen::Index>(n, c0 + w);
       if (c1 > c0) NdHN.middleCols(c0, c1 - c0).noalias() = Nd_.transpose() * HNS.middleCols(c0, c1 - c0);
