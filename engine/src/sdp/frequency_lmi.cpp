@@ -301,9 +301,8 @@ class FrequencyKernels final : public detail::BatchKernels<cd> {
   /// predictor) into ws.rg and the blocks (each set must be consecutive groups). With norms: at
   /// S^-1 = Z = I without the elimination and without the predictor (BatchKernels::norms).
   /// Min-γ problems are not handled (their γ row is not in A_d).
-  /// With residual->gradient: adj(i, gv, count) gets set i's 𝒜_u*(Z) lanes (instead of ws.gu);
-  /// with residual->predictor_rhs: adj(sets.size() + i, ...) its predictor lanes (instead of ws.rg).
-  /// With residual->x (and residual->gradient): fwd(i, uv) forms set i's u lanes (instead of ws.u).
+  /// With residual: fwd(i, uv) forms set i's u lanes (instead of ws.u), and adj(i, gv, count) gets
+  /// its 𝒜_u*(Z) lanes, adj(sets.size() + i, ...) its predictor lanes (instead of ws.gu, ws.rg).
   template <typename Out, typename Adj, typename Fwd>
   void weighted_schur(detail::Workspace<cd>& ws, int code, const std::vector<LaneSet>& sets, const Eigen::MatrixXd& w,
                       std::vector<char>& ok, bool norms, Out&& out, const detail::FusedResidual* residual, Adj&& adj,
@@ -323,20 +322,13 @@ class FrequencyKernels final : public detail::BatchKernels<cd> {
           for (int rr = c; rr < D2; ++rr) (*mom[d])(rr, c) = V{};
       Acc& acc = *accp;
       for (size_t i = 0; i < sets.size(); ++i) {
-        if (residual) {  // (sets are whole batches of the store: stored_batch)
-          if (residual->gradient) {
-            constexpr int G = batch::FrequencyDirection<N, R, Q>::G;
-            V guv[G], uv[G] = {};
-            if (residual->x) fwd(i, uv);
-            residual_t<N, R, Q>(ws, sets[i].g[0], sets[i].count, residual->step, *residual->ok, guv, residual->x ? uv : nullptr);
-            adj(i, static_cast<const V*>(guv), sets[i].count);
-          } else {
-            residual_t<N, R, Q>(ws, sets[i].g[0], sets[i].count, residual->step, *residual->ok);
-          }
+        if (residual) {  // (sets are whole batches of the store: stored_batch; never with norms)
+          constexpr int G = batch::FrequencyDirection<N, R, Q>::G;
+          V uv[G] = {}, guv[G], rgv[G];
+          fwd(i, uv);
+          residual_t<N, R, Q>(ws, sets[i].g[0], sets[i].count, residual->step, *residual->ok, guv, uv);
+          adj(i, static_cast<const V*>(guv), sets[i].count);
           (*residual->done)[static_cast<size_t>(batch_of_[sets[i].g[0]])] = 1;
-        }
-        if (residual && residual->predictor_rhs && !norms) {
-          V rgv[batch::FrequencyDirection<N, R, Q>::G];
           schur_acc<N, R, Q>(ws, sets[i], ok, norms, acc, &ws.rg, rgv);
           adj(i + sets.size(), static_cast<const V*>(rgv), sets[i].count);
         } else {
@@ -1191,7 +1183,7 @@ class FrequencyKernels final : public detail::BatchKernels<cd> {
   /// When set (set_direction_map): forms a batch's du lanes (point, first frequency, out), which
   /// back_t then does not gather from du.
   std::function<void(int, int, lanes::V*)> direction_map_;
-  static constexpr int kMaxG = 2 * 6 * 3 + 1;  ///< the largest batched shape's group dimension (663)
+  static constexpr int kMaxG = batch::FrequencyDirection<6, 6, 3>::G;  ///< the largest compiled shape's (663) group dimension
   mutable std::vector<V> prep_lanes_;         ///< per batch: rg' and rs lanes (kMaxG each)
   std::vector<int> point_batch0_;             ///< per point: its first batch
   std::vector<int> batch_of_;  ///< per group: its batch
@@ -1244,7 +1236,7 @@ class FrequencyMap final : public CoordinateMap {
       for (int pi : chunk_points(c))
         for (int k0 = ch.k0; k0 < ch.k1; k0 += L) {
           const int count = std::min(L, ch.k1 - k0);
-          forward_batch(c, pi, k0, tt, out.data());
+          forward_point(pi, k0, tt, out.data());
           if (gamma_) out[gamma_coord()] = lanes::splat(x(ntheta_ - 1));
           double* dst[L];
           for (int l = 0; l < count; ++l) {
@@ -1257,9 +1249,9 @@ class FrequencyMap final : public CoordinateMap {
     });
   }
   /// forward in two steps, so that a pass that works on lanes (the fused Newton assembly's
-  /// residual) can form the batches' u itself: tt = T_pb per point and column (r × e each, at
-  /// point pi's tsize_ doubles), then the lanes' u at frequencies k0 … k0 + 7 of point pi in chunk
-  /// c (out: rows i + r b, rq + i + r b; lanes past the point's last frequency repeat it).
+  /// residual, the back substitutions) can form the batches' u itself: tt = T_pb per point and
+  /// column (r × e each, at point pi's tsize_ doubles), then the lanes' u at frequencies k0 … k0 + 7
+  /// of point pi (out: rows i + r b, rq + i + r b; lanes past the point's last frequency repeat it).
   void lift_params(const Eigen::VectorXd& x, std::vector<double>& tt) const {
     const int np = static_cast<int>(p_.points.size());
     tt.resize(static_cast<size_t>(np) * tsize_);
@@ -1270,13 +1262,9 @@ class FrequencyMap final : public CoordinateMap {
             Th * p_.points[pi].lift[b];
       }
   }
-  void forward_batch(int c, int pi, int k0, const std::vector<double>& tt, lanes::V* out) const {
-    forward_point(pi, k0, tt, out, chunks_[c].cls);
-  }
-  /// forward_batch by point (its class unless given).
-  void forward_point(int pi, int k0, const std::vector<double>& tt, lanes::V* out, int cls = -1) const {
+  void forward_point(int pi, int k0, const std::vector<double>& tt, lanes::V* out) const {
     using lanes::V;
-    const BasisValues& bv = basis_[cls >= 0 ? cls : point_class_[static_cast<size_t>(pi)]];
+    const BasisValues& bv = basis_[point_class_[static_cast<size_t>(pi)]];
     const int rq = r_ * q_;
     for (int b = 0; b < q_; ++b) {
       const double* t = tt.data() + pi * tsize_ + toff_[b];
@@ -1502,9 +1490,8 @@ class FrequencyMap final : public CoordinateMap {
               Gim(i, k) = (*Hu)[first_[pi] + k](gamma_coord(), rq + i + r_ * b);
             }
           Eigen::Map<Eigen::MatrixXd> T(row.data() + off_[b], r_, d);
-          const Eigen::MatrixXcd A = p_.points[pi].basis[b] * p_.points[pi].lift[b].transpose();  // K × d
-          T.noalias() += Gre * A.real();
-          T.noalias() += Gim * A.imag();
+          const BasisValues& bv = basis_[point_class_[static_cast<size_t>(pi)]];  // Re a_kb = lift Re β_kb
+          T.noalias() += (Gre * bv.re[b].topRows(K) + Gim * bv.im[b].topRows(K)) * p_.points[pi].lift[b].transpose();
         }
         for (int k = 0; k < K; ++k) row(ntheta_ - 1) += (*Hu)[first_[pi] + k](gamma_coord(), gamma_coord());
         gam[pi] = row;
@@ -1608,15 +1595,13 @@ class FrequencyMap final : public CoordinateMap {
       }
       if (!placed) classes.push_back({pi});
     }
-    e_.clear();
     toff_.clear();
     tsize_ = 0;
     for (int b = 0; b < q_; ++b) {
       int e = 0;  // (the largest e_b of the points: a point's T_pb are stored with this stride)
       for (const auto& pt : p_.points) e = std::max(e, static_cast<int>(pt.basis[b].cols()));
-      e_.push_back(e);
       toff_.push_back(tsize_);
-      tsize_ += e_[b] * r_;
+      tsize_ += e * r_;
     }
     point_class_.assign(p_.points.size(), 0);
     for (const auto& cl : classes) {
@@ -1723,7 +1708,7 @@ class FrequencyMap final : public CoordinateMap {
   std::vector<BasisValues> basis_;  ///< per class
   std::vector<int> point_class_;    ///< per point: its class
   static constexpr int kMaxR = 16;  ///< adjoint_batch's row block
-  std::vector<int> e_, toff_;       ///< per column: the largest e_b, and T_pb's offset in a point's tsize_ doubles
+  std::vector<int> toff_;           ///< per column: T_pb's offset in a point's tsize_ doubles (r × the largest e_b)
   int tsize_ = 0;
   std::vector<Unit> units_;
 };
@@ -1784,8 +1769,8 @@ class NullSpaceMap final : public CoordinateMap {
   }
   /// H = N^T Hx N: the inner map's Hessian in the null-space coordinates. N's unit columns select
   /// rows and columns of Hx; only its other columns (Nd_, on the rows they touch) enter products:
-  /// at the paper's size 117 of 234 rows and 99 of 216 columns, 4.4x fewer multiply-adds than
-  /// the two dense products (session 17). Both by fixed column blocks in parallel: the same
+  /// at the paper's size 126 of 234 rows and 108 of 216 columns, 6.1 instead of 22.7 M
+  /// multiply-adds (session 17). Both by fixed column blocks in parallel: the same
   /// sums for any thread count.
   void reduce(const Eigen::MatrixXd& Hx, Eigen::MatrixXd& H, int threads) const {
     const Eigen::Index n = N_.cols(), nd = static_cast<Eigen::Index>(dense_cols_.size());
@@ -1905,13 +1890,13 @@ void plan_fused(Built& B) {
     const Built& b = *bp;
     const FrequencyMap& fm = *b.map;
     std::atomic<bool> stop{false};
-    // With residual->gradient, the residual's 𝒜_u*(Z) lanes go straight into the map's adjoint
-    // (per chunk and point, in ascending frequencies: adjoint()'s sums, bit for bit).
-    const bool grad = !norms && residual && residual->gradient, prhs = !norms && residual && residual->predictor_rhs;
-    if (grad) b.partials.assign(fm.partials_size(), 0.0);
-    if (prhs) b.partials_rhs.assign(fm.partials_size(), 0.0);
-    const bool fwd = grad && residual->x;
-    if (fwd) {
+    // With the residual, its u comes from x in lanes, and its 𝒜_u*(Z) and predictor lanes go
+    // straight into the map's adjoint (per chunk and point, in ascending frequencies: adjoint()'s
+    // sums, bit for bit).
+    const bool fused = !norms && residual;
+    if (fused) {
+      b.partials.assign(fm.partials_size(), 0.0);
+      b.partials_rhs.assign(fm.partials_size(), 0.0);
       Eigen::VectorXd theta;
       b.reduced->shared_forward(*residual->x, true, theta);
       fm.lift_params(theta, b.lifted);
@@ -1924,31 +1909,28 @@ void plan_fused(Built& B) {
       const std::vector<int>& pts = fm.chunk_points(c);
       const size_t T = static_cast<size_t>(fm.partial_lanes());
       thread_local std::vector<lanes::V> acc;  // per point of the chunk: 𝒜*(Z)'s, then the predictor's
-      if (grad || prhs) acc.assign(2 * pts.size() * T, lanes::V{});
+      if (fused) acc.assign(2 * pts.size() * T, lanes::V{});
       for (const Built::FusedBatch& fb : b.fused[static_cast<size_t>(c)])
         b.kernels->weighted_schur(ws, fb.code, fb.sets, fm.chunk_weights(c), hll_ok, norms,
                                   [&](int l, auto&& get) { fm.store_moments(c, fb.k0 + l, get); }, norms ? nullptr : residual,
                                   [&](size_t i, const lanes::V* gv, int count) { fm.adjoint_batch(c, fb.k0, count, gv, acc.data() + i * T); },
-                                  [&](size_t i, lanes::V* uv) { fm.forward_batch(c, pts[i], fb.k0, b.lifted, uv); });
-      for (size_t i = 0; i < pts.size(); ++i) {
-        if (grad) fm.adjoint_partial(acc.data() + i * T, b.partials.data() + fm.partial_offset(c, pts[i]));
-        if (prhs) fm.adjoint_partial(acc.data() + (pts.size() + i) * T, b.partials_rhs.data() + fm.partial_offset(c, pts[i]));
-      }
+                                  [&](size_t i, lanes::V* uv) { fm.forward_point(pts[i], fb.k0, b.lifted, uv); });
+      if (fused)
+        for (size_t i = 0; i < pts.size(); ++i) {
+          fm.adjoint_partial(acc.data() + i * T, b.partials.data() + fm.partial_offset(c, pts[i]));
+          fm.adjoint_partial(acc.data() + (pts.size() + i) * T, b.partials_rhs.data() + fm.partial_offset(c, pts[i]));
+        }
     });
     if (stop.load()) {  // the core sees the cancellation; M stays sized for its reads
       M.setZero(b.N.cols(), b.N.cols());
       return;
     }
-    if (grad || prhs) {
+    if (fused) {
       Eigen::VectorXd gx;
-      if (grad) {
-        fm.adjoint_finish(b.partials, gx);
-        b.reduced->shared_adjoint(gx, *residual->gradient);
-      }
-      if (prhs) {
-        fm.adjoint_finish(b.partials_rhs, gx);
-        b.reduced->shared_adjoint(gx, *residual->predictor_rhs);
-      }
+      fm.adjoint_finish(b.partials, gx);
+      b.reduced->shared_adjoint(gx, *residual->gradient);
+      fm.adjoint_finish(b.partials_rhs, gx);
+      b.reduced->shared_adjoint(gx, *residual->predictor_rhs);
     }
     Eigen::MatrixXd Hx;
     fm.hessian_from_moments(nullptr, Hx, threads);

@@ -72,21 +72,18 @@ class BatchKernels;
 template <typename Scalar>
 struct Workspace;
 
-/// The residual pass run inside a fused Newton assembly (CoreProblem::assemble).
+/// The residual pass run inside a fused Newton assembly (CoreProblem::assemble). The pass forms
+/// the groups' coordinates, 𝒜*(Z) and the predictor's right-hand side in lanes, without
+/// Workspace::u, gu and rg.
 struct FusedResidual {
   const double* step = nullptr;       ///< the last iteration's (α_p, α_d) to apply first, or null
   std::vector<char>* ok = nullptr;    ///< per block: 0 where the Cholesky of S or Z failed
   std::vector<char>* done = nullptr;  ///< per batch (CoreProblem::batch_starts): set to 1 when done
-  /// When set: the shared part of 𝒜*(Z) (what map->adjoint of Workspace::gu gives), formed in the
-  /// pass from the lanes; Workspace::gu is then not written.
-  Eigen::VectorXd* gradient = nullptr;
-  /// When set: the shared part of the predictor's 𝒜*(W) with the local elimination (what
-  /// map->adjoint of Workspace::rg gives after the pass), formed from the lanes; Workspace::rg
-  /// is then not written.
+  Eigen::VectorXd* gradient = nullptr;  ///< out: the shared part of 𝒜*(Z) (map->adjoint of the groups' parts)
+  /// out: the shared part of the predictor's 𝒜*(W) with the local elimination (what map->adjoint
+  /// of Workspace::rg would give).
   Eigen::VectorXd* predictor_rhs = nullptr;
-  /// When set (with gradient): the shared variables of the residual; the pass forms the groups'
-  /// coordinates from them (map->forward with offset) instead of reading Workspace::u.
-  const Eigen::VectorXd* x = nullptr;
+  const Eigen::VectorXd* x = nullptr;  ///< the shared variables (the groups' coordinates: map->forward with offset)
 };
 
 template <typename Scalar>
