@@ -1,7 +1,7 @@
 // Benchmarks of the structured interior-point solver (issue 4). Prints Markdown tables for
 // BENCHMARKS.md. Usage: bench_sdp [paper|paper1|paper2] [side] [scaling] [sdpa] [sdpa_sizes] [profile]
 // (default: paper side scaling; paper1/paper2 run the paper-size step with 1 or 2 threads only;
-// profile: a short paper-size run for perf, per-iteration time printed; POINTS, FREQS change its size,
+// profile: a short paper-size run for perf, per-iteration time printed (TIMES=1: each iteration's); POINTS, FREQS change its size,
 // NO_CORRECTION=1 turns the centrality correction off;
 // sdpa_sizes: sdpa on the lifted export of 15 points x 20 and x 100 frequencies)
 #include "malloc_setup.h"
@@ -282,6 +282,10 @@ int main(int argc, char** argv) {
     };
     const double t = now();
     const Result r = solve(inst.problem, o);
+    if (std::getenv("TIMES")) std::printf("solve started at %.6f s (steady clock: CLOCK_MONOTONIC, for perf --time)\n", t);
+    if (std::getenv("TIMES"))
+      for (size_t i = 0; i < at.size(); ++i)
+        std::printf("time %3zu  %.4f s  %5.1f ms\n", i + 1, at[i], 1e3 * (at[i] - (i ? at[i - 1] : 0.0)));
     std::printf("profile (%d threads): %s after %d iterations, %.3f s, Newton %.3f s; first iteration done at %.3f s,"
                 " then %.1f ms per iteration\n", threads, to_string(r.status).c_str(), r.iterations, now() - t, r.newton_time_s,
                 at.empty() ? 0.0 : at.front(),

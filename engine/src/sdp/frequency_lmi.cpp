@@ -312,43 +312,65 @@ class FrequencyKernels final : public detail::BatchKernels<cd> {
       using S = batch::FrequencySchur<N, R, Q>;
       constexpr int D2 = S::D2;
       using Acc = typename S::Acc;
-      thread_local std::unique_ptr<Acc> accp;
-      thread_local std::vector<std::unique_ptr<Acc>> mom;
-      if (!accp) accp = std::make_unique<Acc>();
+      // The sets' matrices are summed kSets at a time (each moment entry read and written once per
+      // kSets sets, in the same order of additions): the moment sums' read-modify-writes of L2
+      // were most of this pass's memory traffic.
+      constexpr int kSets = 3;
+      thread_local std::vector<std::unique_ptr<Acc>> accs, mom;
+      while (static_cast<int>(accs.size()) < kSets) accs.push_back(std::make_unique<Acc>());
       const int nd = static_cast<int>(w.cols());
       while (static_cast<int>(mom.size()) < nd) mom.push_back(std::make_unique<Acc>());
       for (int d = 0; d < nd; ++d)
         for (int c = 0; c < D2; ++c)
           for (int rr = c; rr < D2; ++rr) (*mom[d])(rr, c) = V{};
-      Acc& acc = *accp;
-      for (size_t i = 0; i < sets.size(); ++i) {
-        if (residual) {  // (sets are whole batches of the store: stored_batch; never with norms)
-          constexpr int G = batch::FrequencyDirection<N, R, Q>::G;
-          V uv[G] = {}, guv[G], rgv[G];
-          fwd(i, uv);
-          residual_t<N, R, Q>(ws, sets[i].g[0], sets[i].count, residual->step, *residual->ok, guv, uv);
-          adj(i, static_cast<const V*>(guv), sets[i].count);
-          (*residual->done)[static_cast<size_t>(batch_of_[sets[i].g[0]])] = 1;
-          schur_acc<N, R, Q>(ws, sets[i], ok, norms, acc, &ws.rg, rgv);
-          adj(i + sets.size(), static_cast<const V*>(rgv), sets[i].count);
-        } else {
-          schur_acc<N, R, Q>(ws, sets[i], ok, norms, acc, norms ? nullptr : &ws.rg);
+      const size_t nsets = sets.size();
+      for (size_t i0 = 0; i0 < nsets; i0 += kSets) {
+        const int ns = static_cast<int>(std::min<size_t>(kSets, nsets - i0));
+        for (int j = 0; j < ns; ++j) {
+          const size_t i = i0 + static_cast<size_t>(j);
+          Acc& acc = *accs[static_cast<size_t>(j)];
+          if (residual) {  // (sets are whole batches of the store: stored_batch; never with norms)
+            constexpr int G = batch::FrequencyDirection<N, R, Q>::G;
+            V uv[G] = {}, guv[G], rgv[G];
+            fwd(i, uv);
+            residual_t<N, R, Q>(ws, sets[i].g[0], sets[i].count, residual->step, *residual->ok, guv, uv);
+            adj(i, static_cast<const V*>(guv), sets[i].count);
+            (*residual->done)[static_cast<size_t>(batch_of_[sets[i].g[0]])] = 1;
+            schur_acc<N, R, Q>(ws, sets[i], ok, norms, acc, &ws.rg, rgv);
+            adj(i + nsets, static_cast<const V*>(rgv), sets[i].count);
+          } else {
+            schur_acc<N, R, Q>(ws, sets[i], ok, norms, acc, norms ? nullptr : &ws.rg);
+          }
         }
-        // (by entry, every moment: acc is read once)
+        // (by entry, every moment: each acc is read once)
         constexpr int kMaxMoments = 4;
         for (int d0 = 0; d0 < nd; d0 += kMaxMoments) {
           const int nm = std::min(kMaxMoments, nd - d0);
-          V wv[kMaxMoments];
+          V wv[kSets][kMaxMoments];
           Acc* md[kMaxMoments];
           for (int d = 0; d < nm; ++d) {
-            wv[d] = lanes::splat(w(static_cast<Eigen::Index>(i), d0 + d));
+            for (int j = 0; j < ns; ++j) wv[j][d] = lanes::splat(w(static_cast<Eigen::Index>(i0) + j, d0 + d));
             md[d] = mom[d0 + d].get();
           }
-          for (int c = 0; c < D2; ++c)
-            for (int rr = c; rr < D2; ++rr) {
-              const V a = acc(rr, c);
-              for (int d = 0; d < nm; ++d) (*md[d])(rr, c) += wv[d] * a;
-            }
+          const auto sum = [&](auto nsc) {
+            constexpr int NS = decltype(nsc)::value;
+            const Acc* ap[NS];
+            for (int j = 0; j < NS; ++j) ap[j] = accs[static_cast<size_t>(j)].get();
+            for (int c = 0; c < D2; ++c)
+              for (int rr = c; rr < D2; ++rr) {
+                V a[NS];
+                for (int j = 0; j < NS; ++j) a[j] = (*ap[j])(rr, c);
+                for (int d = 0; d < nm; ++d) {
+                  V m = (*md[d])(rr, c);
+                  for (int j = 0; j < NS; ++j) m += wv[j][d] * a[j];
+                  (*md[d])(rr, c) = m;
+                }
+              }
+          };
+          static_assert(kSets == 3);
+          if (ns == 3) sum(std::integral_constant<int, 3>{});
+          else if (ns == 2) sum(std::integral_constant<int, 2>{});
+          else sum(std::integral_constant<int, 1>{});
         }
       }
       for (int l = 0; l < sets[0].count; ++l)
@@ -1499,7 +1521,7 @@ class FrequencyMap final : public CoordinateMap {
       }
       const Unit& un = units_[unit];
       for (size_t mn = 0; mn < un.C.size(); ++mn)
-        if (un.same_as[mn] == static_cast<int>(mn)) un.C[mn].noalias() = un.Hm[mn] * un.Gm;  // (i,i') × (c,c')
+        if (un.same_as[mn] == static_cast<int>(mn)) moment_product(un, un.Hm[mn], un.C[mn]);  // (i,i') × (c,c')
       // The unit's blocks D(i, i2) = Σ_mn Λ1_m C_mn(i, i2) Λ2_n^T (d1 × d2 each), side by side in un.D.
       const int e1 = static_cast<int>(un.Lam1[0].cols()), e2 = static_cast<int>(un.Lam2[0].cols());
       const int d1 = static_cast<int>(un.Lam1[0].rows()), d2 = static_cast<int>(un.Lam2[0].rows());
@@ -1541,6 +1563,7 @@ class FrequencyMap final : public CoordinateMap {
     }
   }
 
+
  private:
   /// Hessian work unit: a column pair (b ≤ b2) over points that share their basis values.
   /// Their lifts are expanded as lift_{p,b} = Σ_m w_pm Λ_m (rank of the lifts, 2 for affine
@@ -1550,6 +1573,11 @@ class FrequencyMap final : public CoordinateMap {
     int b = 0, b2 = 0;
     std::vector<int> points;
     Eigen::MatrixXd Gm;                     ///< 4K × e1 e2: s(β_kb[c]) s'(β_kb2[c'])
+    /// The same factors for moment_product (when e1, e2 ≤ 8; else empty): b1s[(2k + s) e1 + c] =
+    /// s(β_kb[c]), b2v[2k + s'] = s'(β_kb2[·]) in lanes (zero past e2).
+    int e1 = 0, e2 = 0;
+    std::vector<double> b1s;
+    std::vector<lanes::V> b2v;
     std::vector<Eigen::MatrixXd> Lam1, Lam2;  ///< d × e lift basis of column b, b2
     std::vector<int> weight_col;            ///< per moment pair (m, n): its column w_pm w'_pn in the class's weights
     /// Per moment pair: the first pair with the same weight column (its Hm and C are equal: the
@@ -1559,6 +1587,70 @@ class FrequencyMap final : public CoordinateMap {
     mutable std::vector<Eigen::MatrixXd> Hm, C;  ///< Hm: r² × 4K moment sums (transposed)
     mutable Eigen::MatrixXd D;                 ///< d1 × (d2 r²): the unit's Hessian blocks, per (i, i2)
   };
+  /// C = Hm Gm (r² × e1 e2) for a unit, with Gm's rows s(β_kb[c]) s'(β_kb2[c']) used as the
+  /// Khatri-Rao product they are: per frequency k and part s, T = Σ_s' Hm(·, 4k+2s+s') β'_s'(k, ·)
+  /// (a lane per c', e2 ≤ 8), then C(·, c, ·) += β_s(k, c) T: 35 % fewer multiply-adds than the
+  /// GEMM and register tiles (Eigen's GEMM ran at ~22 GFMA/s on these 36 × 2000 × 49 shapes).
+  /// Other sizes use the GEMM.
+  void moment_product(const Unit& un, const Eigen::MatrixXd& Hm, Eigen::MatrixXd& C) const {
+    const int e1 = un.e1, e2 = un.e2;
+    if (un.b1s.empty()) {
+      C.noalias() = Hm * un.Gm;
+      return;
+    }
+    const int rr = static_cast<int>(Hm.rows()), K = static_cast<int>(Hm.cols()) / 4;
+    thread_local std::vector<lanes::V> acc;
+    acc.assign(static_cast<size_t>(rr) * static_cast<size_t>(e1), lanes::V{});
+    dispatch_e1(e1, [&](auto e1c) {
+      constexpr int E1 = decltype(e1c)::value;
+      constexpr int kTile = 3, kFreqs = 32;  // rows per register tile (3 × E1 ≤ 24 accumulators); frequencies per L1 block
+      for (int k0 = 0; k0 < K; k0 += kFreqs) {
+        const int k1 = std::min(K, k0 + kFreqs);
+        int i0 = 0;
+        for (; i0 + kTile <= rr; i0 += kTile) moment_tile<kTile, E1>(Hm.data(), rr, i0, k0, k1, un.b1s.data(), un.b2v.data(), acc.data());
+        for (; i0 < rr; ++i0) moment_tile<1, E1>(Hm.data(), rr, i0, k0, k1, un.b1s.data(), un.b2v.data(), acc.data());
+      }
+    });
+    C.resize(rr, e1 * e2);
+    for (int c2 = 0; c2 < e2; ++c2)
+      for (int c = 0; c < e1; ++c)
+        for (int i = 0; i < rr; ++i) C(i, c + e1 * c2) = acc[static_cast<size_t>(i) * static_cast<size_t>(e1) + static_cast<size_t>(c)][c2];
+  }
+  template <int TI, int E1>
+  static void moment_tile(const double* hm, int rr, int i0, int k0, int k1, const double* b1s, const lanes::V* b2v, lanes::V* acc) {
+    using V = lanes::V;
+    V a[TI][E1];
+    for (int t = 0; t < TI; ++t)
+      for (int c = 0; c < E1; ++c) a[t][c] = acc[(i0 + t) * E1 + c];
+    for (int k = k0; k < k1; ++k) {
+      const V u0 = b2v[2 * k], u1 = b2v[2 * k + 1];
+      for (int s = 0; s < 2; ++s) {
+        const double* h = hm + static_cast<size_t>(4 * k + 2 * s) * static_cast<size_t>(rr) + i0;
+        V t[TI];
+        for (int q = 0; q < TI; ++q) t[q] = lanes::splat(h[q]) * u0 + lanes::splat(h[rr + q]) * u1;
+        const double* bb = b1s + (2 * k + s) * E1;
+        for (int c = 0; c < E1; ++c) {
+          const V bc = lanes::splat(bb[c]);
+          for (int q = 0; q < TI; ++q) a[q][c] += bc * t[q];
+        }
+      }
+    }
+    for (int t = 0; t < TI; ++t)
+      for (int c = 0; c < E1; ++c) acc[(i0 + t) * E1 + c] = a[t][c];
+  }
+  template <typename Fn>
+  static void dispatch_e1(int e1, Fn&& fn) {
+    switch (e1) {
+      case 1: fn(std::integral_constant<int, 1>{}); return;
+      case 2: fn(std::integral_constant<int, 2>{}); return;
+      case 3: fn(std::integral_constant<int, 3>{}); return;
+      case 4: fn(std::integral_constant<int, 4>{}); return;
+      case 5: fn(std::integral_constant<int, 5>{}); return;
+      case 6: fn(std::integral_constant<int, 6>{}); return;
+      case 7: fn(std::integral_constant<int, 7>{}); return;
+      default: fn(std::integral_constant<int, 8>{}); return;
+    }
+  }
   /// Lift basis of column b over the points: vec(lift_{p,b}) = Σ_m vec(Λ_m) w(p, m).
   void lift_basis(const std::vector<int>& pts, int b, std::vector<Eigen::MatrixXd>& Lam, Eigen::MatrixXd& w) const {
     const Eigen::MatrixXd& L0 = p_.points[pts[0]].lift[b];
@@ -1653,6 +1745,17 @@ class FrequencyMap final : public CoordinateMap {
           const Eigen::MatrixXcd& B2 = pt.basis[b2];
           const int K = static_cast<int>(pt.samples.size());
           const int e1 = static_cast<int>(B1.cols()), e2 = static_cast<int>(B2.cols());
+          un.e1 = e1;
+          un.e2 = e2;
+          if (e1 <= lanes::kLanes && e2 <= lanes::kLanes) {
+            un.b1s.resize(static_cast<size_t>(2 * K * e1));
+            un.b2v.assign(static_cast<size_t>(2 * K), lanes::V{});
+            for (int k = 0; k < K; ++k)
+              for (int s = 0; s < 2; ++s) {
+                for (int c = 0; c < e1; ++c) un.b1s[static_cast<size_t>((2 * k + s) * e1 + c)] = s == 0 ? B1(k, c).real() : B1(k, c).imag();
+                for (int c2 = 0; c2 < e2; ++c2) un.b2v[static_cast<size_t>(2 * k + s)][c2] = s == 0 ? B2(k, c2).real() : B2(k, c2).imag();
+              }
+          }
           un.Gm.resize(4 * K, e1 * e2);
           for (int k = 0; k < K; ++k)
             for (int s = 0; s < 2; ++s)

@@ -13,7 +13,11 @@ namespace fdtune::sdp::detail::lanes {
 constexpr int kLanes = 8;
 typedef double V __attribute__((vector_size(kLanes * sizeof(double))));
 
-inline V splat(double s) { return V{} + s; }
+/// s in every lane (a broadcast: `V{} + s` compiled to an add of zero before each broadcast).
+inline V splat(double s) {
+  static_assert(kLanes == 8);
+  return V{s, s, s, s, s, s, s, s};
+}
 
 /// A complex number per lane.
 struct C {
