@@ -264,7 +264,7 @@ int main(int argc, char** argv) {
   if (what.count("sdpa_sizes")) sdpa_sizes();
   if (what.count("profile")) {
     // A short paper-size run to profile (perf): THREADS (default 1), ITERS (default 12), VERBOSE,
-    // STEP_FRACTION.
+    // STEP_FRACTION, WARM_HEAP (a short solve first).
     const SyntheticInstance inst = make_synthetic_instance(paper_options(std::getenv("POINTS") ? std::atoi(std::getenv("POINTS")) : 15, std::getenv("FREQS") ? std::atoi(std::getenv("FREQS")) : 500));
     const int threads = std::getenv("THREADS") ? std::atoi(std::getenv("THREADS")) : 1;
     Options o;
@@ -272,6 +272,11 @@ int main(int argc, char** argv) {
     o.max_iterations = std::getenv("ITERS") ? std::atoi(std::getenv("ITERS")) : 12;
     if (std::getenv("STEP_FRACTION")) o.step_fraction = std::atof(std::getenv("STEP_FRACTION"));
     if (std::getenv("NO_CORRECTION")) o.centrality_correction = false;
+    if (std::getenv("WARM_HEAP")) {  // one solve first, so that this one runs in a used heap (as the table's rows after the first)
+      Options w = o;
+      w.max_iterations = 3;
+      (void)solve(inst.problem, w);
+    }
     std::vector<double> at;
     o.progress = [&](const IterationInfo& info) {
       at.push_back(info.elapsed_s);

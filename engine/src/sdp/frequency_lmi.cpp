@@ -395,7 +395,7 @@ class FrequencyKernels final : public detail::BatchKernels<cd> {
   /// workspace's buffer, reused from solve to solve; it must outlive the kernels), else to their own.
   FrequencyKernels(const std::vector<std::unique_ptr<FrequencyBlock>>& blocks,
                    const std::vector<std::vector<int>>& group_blocks, const std::vector<int>& point_first,
-                   detail::LaneBuffer* data = nullptr)
+                   detail::LaneBuffer* data = nullptr, int threads = 1)
       : blocks_(blocks), groups_(group_blocks), data_(data ? *data : own_data_) {
     const int ng = static_cast<int>(groups_.size());
     for (size_t pt = 0; pt < point_first.size(); ++pt) {
@@ -420,7 +420,7 @@ class FrequencyKernels final : public detail::BatchKernels<cd> {
       for (int j : groups_[bstart_[b]]) heads_.push_back({blocks_[j]->num_local(), blocks_[j]->gamma(), &blocks_[j]->extras_list()});
     }
     head_off_.push_back(static_cast<int>(heads_.size()));
-    layout();
+    layout(threads);
   }
   /// From now on back_t forms its du lanes with fn(point, first frequency, out) (every batch must
   /// be batched, on points) instead of reading them from du.
@@ -731,7 +731,7 @@ class FrequencyKernels final : public detail::BatchKernels<cd> {
   }
   /// Lays out the store (offsets per batch) and fills the constant data; a batch's padding lanes
   /// repeat its last group (so that they evolve as its copy).
-  void layout() {
+  void layout(int threads) {
     const int ng = static_cast<int>(groups_.size());
     const int nbatch = static_cast<int>(shape_.size());
     state_off_.assign(nbatch, kNone);
@@ -762,22 +762,26 @@ class FrequencyKernels final : public detail::BatchKernels<cd> {
         block_group_[groups_[g][p]] = g;
         block_pos_[groups_[g][p]] = static_cast<int>(p);
       }
-    for (int b = 0; b < nbatch; ++b) {
-      dispatch_code(shape_[b], [&](auto n, auto r, auto q) {
-        constexpr int N = decltype(n)::value, R = decltype(r)::value, Q = decltype(q)::value;
-        using Dt = Data<N, R, Q>;
-        const int g0 = bstart_[b], count = bstart_[b + 1] - g0;
-        for (size_t p = 0; p < groups_[g0].size(); ++p) {
-          Dt& d = const_cast<Dt&>(data<N, R, Q>(b, p));
-          gather_at(d.K, g0, count, p, [&](int j) { return blocks_[j]->K_data(); });
-          gather_at(d.F0, g0, count, p, [&](int j) { return blocks_[j]->F0_data(); });
-          if (blocks_[groups_[g0][p]]->num_local() > 0)
-            gather_real(d.cost, Dt::NE, g0, count, p, [&](int j) { return blocks_[j]->local_cost().data(); });
-          else
-            std::fill(std::begin(d.cost), std::end(d.cost), V{});  // (a reused buffer holds another problem's)
-        }
-      });
-    }
+    // The constant data in lanes, in parallel (18 MB at the paper's size: the first touch of a
+    // fresh buffer's pages was most of the kernels' set-up).
+    constexpr int kChunk = 32;  // batches per work unit
+    detail::parallel_for((nbatch + kChunk - 1) / kChunk, threads, [&](int chunk, int) {
+      for (int b = chunk * kChunk; b < std::min(nbatch, (chunk + 1) * kChunk); ++b)
+        dispatch_code(shape_[b], [&](auto n, auto r, auto q) {
+          constexpr int N = decltype(n)::value, R = decltype(r)::value, Q = decltype(q)::value;
+          using Dt = Data<N, R, Q>;
+          const int g0 = bstart_[b], count = bstart_[b + 1] - g0;
+          for (size_t p = 0; p < groups_[g0].size(); ++p) {
+            Dt& d = const_cast<Dt&>(data<N, R, Q>(b, p));
+            gather_at(d.K, g0, count, p, [&](int j) { return blocks_[j]->K_data(); });
+            gather_at(d.F0, g0, count, p, [&](int j) { return blocks_[j]->F0_data(); });
+            if (blocks_[groups_[g0][p]]->num_local() > 0)
+              gather_real(d.cost, Dt::NE, g0, count, p, [&](int j) { return blocks_[j]->local_cost().data(); });
+            else
+              std::fill(std::begin(d.cost), std::end(d.cost), V{});  // (a reused buffer holds another problem's)
+          }
+        });
+    });
   }
   /// The lanes a write of group g's lane touches: its own, and the padding lanes after it when
   /// g is the last group of its batch.
@@ -2086,7 +2090,7 @@ void build(const FrequencyLmiProblem& p, Built& B, bool batched = false, int thr
   if (batched) {
     std::vector<int> point_first;
     for (int pt = 0; pt < static_cast<int>(p.points.size()); ++pt) point_first.push_back(B.map->first_group(pt));
-    B.kernels = std::make_unique<FrequencyKernels>(B.blocks, B.core.group_blocks, point_first, kernel_data);
+    B.kernels = std::make_unique<FrequencyKernels>(B.blocks, B.core.group_blocks, point_first, kernel_data, threads);
     B.core.batch = B.kernels.get();
     B.core.batch_starts = B.kernels->batch_starts();
   }

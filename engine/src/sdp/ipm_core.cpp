@@ -239,7 +239,7 @@ constexpr double kCorrectBelow = 0.6, kCorrectBy = 0.2, kCorrectMin = 0.1, kCorr
 constexpr int kCorrectFew = 64, kCorrectShare = 20;
 constexpr int kStallWindow = 5;  // iterations without progress before a run counts as stalled
 constexpr double kFuseNear = 30;  // residual pass alone within this factor of the tolerances (the gap falls ~10× per iteration near the end)
-constexpr int kUnitBatches = 2;  // batches per work unit (fixed: determinism does not depend on threads)
+constexpr int kUnitBatches = 4;  // batches per work unit (fixed: determinism does not depend on threads)
 
 }  // namespace
 
@@ -523,10 +523,14 @@ Result run_ipm(const CoreProblem<Scalar>& prob, const Options& opt, const WarmSt
     parallel_for((nb + kChunk - 1) / kChunk, threads, [&](int chunk, int) {
       for (int j = chunk * kChunk; j < std::min(nb, (chunk + 1) * kChunk); ++j) {
         if (in_lanes[j]) {
-          Mat<Scalar> Z;
           kern->read_local(ws, j, local[j]);
-          kern->read(ws, j, BlockField::Z, Z);
-          Zs[j] = Z.template cast<std::complex<double>>();
+          if constexpr (std::is_same_v<Scalar, std::complex<double>>) {
+            kern->read(ws, j, BlockField::Z, Zs[j]);  // (no temporary: 15 000 blocks at the paper's size)
+          } else {
+            Mat<Scalar> Z;
+            kern->read(ws, j, BlockField::Z, Z);
+            Zs[j] = Z.template cast<std::complex<double>>();
+          }
           continue;
         }
         local[j] = ws.blocks[j].l;
