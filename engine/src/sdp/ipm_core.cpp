@@ -500,6 +500,8 @@ Result run_ipm(const CoreProblem<Scalar>& prob, const Options& opt, const WarmSt
   int last_progress = 0;
   double ap = 0, ad = 0;
   int limiting_p = -1, limiting_d = -1;  // the blocks that limited the last primal and dual steps
+  int exact_steps[2] = {-1, -1};           // exact steps the last predictor's / corrector's test computed (-1: none yet)
+  int kind_limiting[2][2] = {{-1, -1}, {-1, -1}};  // the blocks that limited the last predictor's / corrector's steps (primal, dual)
   // The update S += α_p dS, Z += α_d dZ, l += α_p dl of an iteration is applied by the next
   // residual pass (one pass over the blocks fewer; with a fused assembly that pass is part of it);
   // `updated` marks the batches it has done.
@@ -814,11 +816,14 @@ Result run_ipm(const CoreProblem<Scalar>& prob, const Options& opt, const WarmSt
     // min(cap, largest step to the boundary) over the blocks. A block whose S + a dS passes a
     // Cholesky test cannot lower the minimum below a (S + α dS ≻ 0 on [0, a] by convexity), so
     // only blocks that fail it get the exact eigenvalue computation. Every work unit starts at
-    // the exact step of the block that limited the previous call (it usually limits again; its
-    // batch's direction is formed first), so few blocks fail; the minimum is the exact value of
-    // the limiting block, and the units (fixed) and their start do not depend on the thread count.
+    // the smallest exact step of the blocks that limited the previous call and the previous call
+    // of the same kind (they usually limit again; their batches' directions are formed first),
+    // or of a pilot sample when that start did poorly last time, so few blocks fail; the minimum
+    // is the exact value of the limiting block, and the units (fixed) and their start do not
+    // depend on the thread count.
     auto back_steps = [&](bool predictor, double target, double cap, double& alpha_p, double& alpha_d,
                           std::vector<int>* below = nullptr) {
+      std::atomic<int> n_exact{0};
       auto limit = [&](int j, bool dual, double& a) {  // the exact step of block j if it fails the test at a
         const auto& b = ws.blocks[j];
         thread_local Mat<Scalar> tA, tD;
@@ -832,6 +837,7 @@ Result run_ipm(const CoreProblem<Scalar>& prob, const Options& opt, const WarmSt
         with_block_ops<Scalar>(prob.blocks[j]->size(), [&](auto ops) {
           using Ops = decltype(ops);
           if (Ops::definite_at(A, D, a)) return;
+          n_exact.fetch_add(1, std::memory_order_relaxed);
           const double e = Ops::max_step(A, D);
           if (e < a) {
             a = e;
@@ -840,29 +846,63 @@ Result run_ipm(const CoreProblem<Scalar>& prob, const Options& opt, const WarmSt
         });
         return lowered;
       };
-      auto batch_of = [&](int j) {  // the batch (g0, count) that holds block j
+      std::vector<int> formed;  // the batches whose direction is formed before the pass
+      auto form = [&](int j) {
         const int i = group_batch[block_group[j]];
-        return std::make_pair(bstart[i], bstart[i + 1] - bstart[i]);
+        if (std::find(formed.begin(), formed.end(), i) != formed.end()) return;
+        formed.push_back(i);
+        back_batch(bstart[i], bstart[i + 1] - bstart[i], predictor, target, nullptr);
       };
-      if (limiting_p >= 0) {
-        const auto [g0, count] = batch_of(limiting_p);
-        back_batch(g0, count, predictor, target, nullptr);
-      }
-      if (limiting_d >= 0 && (limiting_p < 0 || batch_of(limiting_d) != batch_of(limiting_p))) {
-        const auto [g0, count] = batch_of(limiting_d);
-        back_batch(g0, count, predictor, target, nullptr);
-      }
+      if (limiting_p >= 0) form(limiting_p);
+      if (limiting_d >= 0) form(limiting_d);
       double start_p = cap, start_d = cap;
       if (limiting_p >= 0) limit(limiting_p, false, start_p);
       if (limiting_d >= 0) limit(limiting_d, true, start_d);
-      std::vector<double> sp(units, start_p), sd(units, start_d);
-      std::vector<int> jp(units, limiting_p), jd(units, limiting_d);
-      std::vector<std::vector<int>> below_u(below ? units : 0);
       // Correction candidates: the blocks that fail at the starting steps plus kCorrectBy /
       // step_fraction, which bound correct's aspired steps from above (the same levels for every
       // unit and either path, so the same candidates).
       const double aspire_p = std::min(cap, start_p + kCorrectBy / opt.step_fraction);
       const double aspire_d = std::min(cap, start_d + kCorrectBy / opt.step_fraction);
+      const int kind = predictor ? 0 : 1;
+      // The blocks that limited the last test of the same kind (the corrector's often differ from
+      // the predictor's) lower the start when they are below it.
+      for (const bool dual : {false, true}) {
+        const int j = kind_limiting[kind][dual ? 1 : 0];
+        if (j < 0 || j == (dual ? limiting_d : limiting_p)) continue;
+        form(j);
+        if (limit(j, dual, dual ? start_d : start_p)) (dual ? limiting_d : limiting_p) = j;
+      }
+      // A pilot when the previous limiting block is a poor start (none yet, or the last such test
+      // computed more exact steps than there are units: each unit then finds its own minimum
+      // first): the exact steps of kPilot batches spread over the problem, in parallel, their
+      // minimum the units' start. The minimum over all blocks is the same, so are the iterates.
+      constexpr int kPilot = 32;  // batches (at most a quarter of them)
+      const int npilot = std::min(kPilot, nbatches / 4);
+      if ((limiting_p < 0 || exact_steps[kind] < 0 || exact_steps[kind] > units) && npilot >= 2) {
+        std::vector<double> pp(npilot, start_p), pd(npilot, start_d);
+        std::vector<int> qp(npilot, limiting_p), qd(npilot, limiting_d);
+        parallel_for(npilot, threads, [&](int s, int) {
+          const int i = static_cast<int>((static_cast<long long>(2 * s + 1) * nbatches) / (2 * npilot));
+          back_batch(bstart[i], bstart[i + 1] - bstart[i], predictor, target, nullptr);  // (no test: the pass redoes it)
+          for (const bool dual : {false, true})
+            for (int g = bstart[i]; g < bstart[i + 1]; ++g)
+              for (int j : prob.group_blocks[g])
+                if (limit(j, dual, dual ? pd[s] : pp[s])) (dual ? qd[s] : qp[s]) = j;
+        });
+        for (int t = 0; t < npilot; ++t) {
+          if (pp[t] < start_p) {
+            start_p = pp[t];
+            limiting_p = qp[t];
+          }
+          if (pd[t] < start_d) {
+            start_d = pd[t];
+            limiting_d = qd[t];
+          }
+        }
+      }
+      std::vector<double> sp(units, start_p), sd(units, start_d);
+      std::vector<int> jp(units, limiting_p), jd(units, limiting_d);
+      std::vector<std::vector<int>> below_u(below ? units : 0);
       for_units([&](int unit, int, int) {
         double ap_u = start_p, ad_u = start_d;
         int jp_u = limiting_p, jd_u = limiting_d;
@@ -898,6 +938,7 @@ Result run_ipm(const CoreProblem<Scalar>& prob, const Options& opt, const WarmSt
         jp[unit] = jp_u;
         jd[unit] = jd_u;
       });
+      exact_steps[kind] = n_exact.load();
       alpha_p = start_p;
       alpha_d = start_d;
       if (below) {
@@ -914,6 +955,8 @@ Result run_ipm(const CoreProblem<Scalar>& prob, const Options& opt, const WarmSt
           limiting_d = jd[u];
         }
       }
+      kind_limiting[kind][0] = limiting_p;
+      kind_limiting[kind][1] = limiting_d;
     };
 
     // Centrality correction (Gondzio's, for HKM): when the corrector's step is short, the few
