@@ -593,6 +593,43 @@ class FrequencyKernels final : public detail::BatchKernels<cd> {
       batch::pack(Si, st.Z);
     }
   }
+  bool constant_terms(detail::Workspace<cd>& ws, int g0, int count, double* f0_sq) const override {
+    return dispatch(g0, [&](auto n, auto r, auto q) {
+      constexpr int N = decltype(n)::value, R = decltype(r)::value, Q = decltype(q)::value;
+      using D = batch::FrequencyDirection<N, R, Q>;
+      constexpr int NE = D::NE, G = D::G;
+      const int b = batch_of_[g0];
+      const bool gamma = head(b, 0).gamma();
+      V uv[G] = {};
+      gather_groups(uv, ws.u, D::D2 + (gamma ? 1 : 0), g0, count);
+      for (size_t p = 0; p < positions(b); ++p) {
+        State<N, R, Q>& st = state<N, R, Q>(ws, b, p);
+        const Data<N, R, Q>& dt = data<N, R, Q>(b, p);
+        const V zero_l[NE] = {};
+        lanes::CMat<N, N> F = dt.F0;
+        D::add_linear(dt.K, head(b, p).extras_list(), gamma, uv, zero_l, F);  // F(u, 0)
+        batch::hermitian_part(F);
+        const V sq = batch::squared_norm(F);
+        for (int l = 0; l < count; ++l) f0_sq[lane_block(g0, count, l, p)] = sq[l];
+        batch::pack(F, st.F0);
+      }
+    });
+  }
+  bool cold_start(detail::Workspace<cd>& ws, int g0, int count, double s, double z) const override {
+    return dispatch(g0, [&](auto n, auto r, auto q) {
+      constexpr int N = decltype(n)::value, R = decltype(r)::value, Q = decltype(q)::value;
+      const int b = batch_of_[g0];
+      const V sv = lanes::splat(s), zv = lanes::splat(z);
+      for (size_t p = 0; p < positions(b); ++p) {
+        State<N, R, Q>& st = state<N, R, Q>(ws, b, p);
+        for (int i = 0; i < N; ++i) {
+          st.S.d[i] = sv;
+          st.Z.d[i] = zv;
+        }
+        for (int k = 0; k < N * (N - 1) / 2; ++k) st.S.o[k] = st.Z.o[k] = lanes::zero();
+      }
+    });
+  }
   bool residual(detail::Workspace<cd>& ws, int g0, int count, const double* step, std::vector<char>& ok) const override {
     return dispatch(g0, [&](auto n, auto r, auto q) {
       residual_t<decltype(n)::value, decltype(r)::value, decltype(q)::value>(ws, g0, count, step, ok);

@@ -380,7 +380,8 @@ Result run_ipm(const CoreProblem<Scalar>& prob, const Options& opt, const WarmSt
   map.forward(Eigen::VectorXd::Zero(m), true, ws.u, threads);
   double norm_f0_sq = 0, norm_c_sq = prob.c.squaredNorm();
   std::vector<double> f0_sq(static_cast<size_t>(nb), 0.0);
-  for_groups([&](int g) {
+  for_batches([&](int g0, int count) { return kern && kern->constant_terms(ws, g0, count, f0_sq.data()); },
+              [&](int g) {
     for (int j : prob.group_blocks[g]) {
       thread_local Mat<Scalar> F;
       Mat<Scalar>& F0 = in_lanes[j] ? F : ws.blocks[j].F0;
@@ -447,6 +448,12 @@ Result run_ipm(const CoreProblem<Scalar>& prob, const Options& opt, const WarmSt
       const auto [b0, b1] = unit_batches(unit);
       for (int i = b0; i < b1; ++i)
         started[static_cast<size_t>(i)] = kern->warm_start(ws, bstart[i], bstart[i + 1] - bstart[i], s_scale * z_scale * 1e-4) ? 1 : 0;
+    });
+  if (kern && !warm_x)
+    for_units([&](int unit, int, int) {
+      const auto [b0, b1] = unit_batches(unit);
+      for (int i = b0; i < b1; ++i)
+        started[static_cast<size_t>(i)] = kern->cold_start(ws, bstart[i], bstart[i + 1] - bstart[i], s_scale, z_scale) ? 1 : 0;
     });
   for_groups([&](int g) {
     if (started[static_cast<size_t>(group_batch[g])]) return;

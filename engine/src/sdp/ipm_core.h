@@ -242,6 +242,11 @@ class BatchKernels {
   /// count): S = herm F(u, l), lifted by (floor - λ_min) I where λ_min < floor = 1e-3 (1 + max |λ|),
   /// and Z = z_factor S^-1 (the block-by-block path's rule when no Z is given).
   virtual bool warm_start(Workspace<Scalar>& /*ws*/, int /*g0*/, int /*count*/, double /*z_factor*/) const { return false; }
+  /// The constant terms F(u, 0) at ws.u (the map's offset) of groups [g0, g0 + count) into the
+  /// store, and each block's ‖F(u, 0)‖² into f0_sq (indexed by block).
+  virtual bool constant_terms(Workspace<Scalar>& /*ws*/, int /*g0*/, int /*count*/, double* /*f0_sq*/) const { return false; }
+  /// The cold start S = s I, Z = z I of groups [g0, g0 + count).
+  virtual bool cold_start(Workspace<Scalar>& /*ws*/, int /*g0*/, int /*count*/, double /*s*/, double /*z*/) const { return false; }
   /// The direction (dS, dZ, dl) of every stored block copied into buf (save) or from it back
   /// (restore): how a centrality correction that does not pay is undone.
   virtual void keep_direction(Workspace<Scalar>& /*ws*/, std::vector<double>& /*buf*/, bool /*save*/, int /*threads*/) const {}
