@@ -1449,7 +1449,7 @@ class FrequencyMap final : public CoordinateMap {
     // frequency by frequency. The class's distinct point weights w_d (the units' coefficient
     // columns; 4 for affine LPV) give full weighted sums A_d = Σ_p w_d(p) H_pk, contiguous
     // (vectorised) axpys that read each Hk once; the units copy their entries out of them.
-    // Pass 2 (hessian_from_moments), over units: C = Hm^T Gm as one GEMM per moment pair.
+    // Pass 2 (hessian_from_moments), over units: C = Hm Gm per moment pair (moment_product).
     const int nchunks = static_cast<int>(chunks_.size());
     detail::parallel_for(nchunks, threads, [&](int chunk, int) {
       const Chunk& ch = chunks_[chunk];
