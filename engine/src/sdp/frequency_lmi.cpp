@@ -520,27 +520,22 @@ class FrequencyKernels final : public detail::BatchKernels<cd> {
   }
   void keep_direction(detail::Workspace<cd>& ws, std::vector<double>& buf, bool save, int threads) const override {
     buf.resize(dir_size_);
-    const int nbatch = static_cast<int>(shape_.size());
-    constexpr int kChunk = 16;  // batches per work unit
-    detail::parallel_for((nbatch + kChunk - 1) / kChunk, threads, [&](int chunk, int) {
-      for (int b = chunk * kChunk; b < std::min(nbatch, (chunk + 1) * kChunk); ++b)
-        dispatch_code(shape_[b], [&](auto n, auto r, auto q) {
-          constexpr int N = decltype(n)::value, R = decltype(r)::value, Q = decltype(q)::value;
-          using St = State<N, R, Q>;
-          double* at = buf.data() + dir_off_[b];
-          for (size_t p = 0; p < groups_[bstart_[b]].size(); ++p) {
-            St& st = state<N, R, Q>(ws, b, p);
-            auto copy = [&](auto& field) {
-              const std::size_t bytes = sizeof field;
-              if (save) std::memcpy(at, static_cast<const void*>(&field), bytes);
-              else std::memcpy(static_cast<void*>(&field), at, bytes);
-              at += bytes / sizeof(double);
-            };
-            copy(st.dS);
-            copy(st.dZ);
-            if (blocks_[groups_[bstart_[b]][p]]->num_local() > 0) copy(st.dl);
-          }
-        });
+    each_batch_parallel(threads, 16, [&](int b, auto n, auto r, auto q) {
+      constexpr int N = decltype(n)::value, R = decltype(r)::value, Q = decltype(q)::value;
+      using St = State<N, R, Q>;
+      double* at = buf.data() + dir_off_[b];
+      for (size_t p = 0; p < groups_[bstart_[b]].size(); ++p) {
+        St& st = state<N, R, Q>(ws, b, p);
+        auto copy = [&](auto& field) {
+          const std::size_t bytes = sizeof field;
+          if (save) std::memcpy(at, static_cast<const void*>(&field), bytes);
+          else std::memcpy(static_cast<void*>(&field), at, bytes);
+          at += bytes / sizeof(double);
+        };
+        copy(st.dS);
+        copy(st.dZ);
+        if (blocks_[groups_[bstart_[b]][p]]->num_local() > 0) copy(st.dl);
+      }
     });
   }
   void read_local(const detail::Workspace<cd>& ws, int j, Eigen::VectorXd& l) const override {
@@ -615,7 +610,7 @@ class FrequencyKernels final : public detail::BatchKernels<cd> {
       }
     });
   }
-  bool cold_start(detail::Workspace<cd>& ws, int g0, int count, double s, double z) const override {
+  bool cold_start(detail::Workspace<cd>& ws, int g0, int /*count*/, double s, double z) const override {
     return dispatch(g0, [&](auto n, auto r, auto q) {
       constexpr int N = decltype(n)::value, R = decltype(r)::value, Q = decltype(q)::value;
       const int b = batch_of_[g0];
@@ -801,23 +796,29 @@ class FrequencyKernels final : public detail::BatchKernels<cd> {
       }
     // The constant data in lanes, in parallel (18 MB at the paper's size: the first touch of a
     // fresh buffer's pages was most of the kernels' set-up).
-    constexpr int kChunk = 32;  // batches per work unit
-    detail::parallel_for((nbatch + kChunk - 1) / kChunk, threads, [&](int chunk, int) {
-      for (int b = chunk * kChunk; b < std::min(nbatch, (chunk + 1) * kChunk); ++b)
-        dispatch_code(shape_[b], [&](auto n, auto r, auto q) {
-          constexpr int N = decltype(n)::value, R = decltype(r)::value, Q = decltype(q)::value;
-          using Dt = Data<N, R, Q>;
-          const int g0 = bstart_[b], count = bstart_[b + 1] - g0;
-          for (size_t p = 0; p < groups_[g0].size(); ++p) {
-            Dt& d = const_cast<Dt&>(data<N, R, Q>(b, p));
-            gather_at(d.K, g0, count, p, [&](int j) { return blocks_[j]->K_data(); });
-            gather_at(d.F0, g0, count, p, [&](int j) { return blocks_[j]->F0_data(); });
-            if (blocks_[groups_[g0][p]]->num_local() > 0)
-              gather_real(d.cost, Dt::NE, g0, count, p, [&](int j) { return blocks_[j]->local_cost().data(); });
-            else
-              std::fill(std::begin(d.cost), std::end(d.cost), V{});  // (a reused buffer holds another problem's)
-          }
-        });
+    each_batch_parallel(threads, 32, [&](int b, auto n, auto r, auto q) {
+      constexpr int N = decltype(n)::value, R = decltype(r)::value, Q = decltype(q)::value;
+      using Dt = Data<N, R, Q>;
+      const int g0 = bstart_[b], count = bstart_[b + 1] - g0;
+      for (size_t p = 0; p < groups_[g0].size(); ++p) {
+        Dt& d = const_cast<Dt&>(data<N, R, Q>(b, p));
+        gather_at(d.K, g0, count, p, [&](int j) { return blocks_[j]->K_data(); });
+        gather_at(d.F0, g0, count, p, [&](int j) { return blocks_[j]->F0_data(); });
+        if (blocks_[groups_[g0][p]]->num_local() > 0)
+          gather_real(d.cost, Dt::NE, g0, count, p, [&](int j) { return blocks_[j]->local_cost().data(); });
+        else
+          std::fill(std::begin(d.cost), std::end(d.cost), V{});  // (a reused buffer holds another problem's)
+      }
+    });
+  }
+  /// fn(b, n, r, q) for every batch b of a compiled shape (n, r, q as dispatch_code gives them),
+  /// in parallel work units of `chunk` batches.
+  template <typename Fn>
+  void each_batch_parallel(int threads, int chunk, Fn&& fn) const {
+    const int nbatch = static_cast<int>(shape_.size());
+    detail::parallel_for((nbatch + chunk - 1) / chunk, threads, [&](int c, int) {
+      for (int b = c * chunk; b < std::min(nbatch, (c + 1) * chunk); ++b)
+        dispatch_code(shape_[b], [&](auto n, auto r, auto q) { fn(b, n, r, q); });
     });
   }
   /// The lanes a write of group g's lane touches: its own, and the padding lanes after it when

@@ -863,6 +863,20 @@ Result run_ipm(const CoreProblem<Scalar>& prob, const Options& opt, const WarmSt
       if (limiting_p >= 0) form(limiting_p);
       if (limiting_d >= 0) form(limiting_d);
       double start_p = cap, start_d = cap;
+      // The smallest of the steps ap[t], ad[t] below start_p, start_d, and their blocks jp[t], jd[t].
+      auto take_min = [&](const std::vector<double>& ap_t, const std::vector<int>& jp_t, const std::vector<double>& ad_t,
+                          const std::vector<int>& jd_t) {
+        for (size_t t = 0; t < ap_t.size(); ++t) {
+          if (ap_t[t] < start_p) {
+            start_p = ap_t[t];
+            limiting_p = jp_t[t];
+          }
+          if (ad_t[t] < start_d) {
+            start_d = ad_t[t];
+            limiting_d = jd_t[t];
+          }
+        }
+      };
       if (limiting_p >= 0) limit(limiting_p, false, start_p);
       if (limiting_d >= 0) limit(limiting_d, true, start_d);
       // Correction candidates: the blocks that fail at the starting steps plus kCorrectBy /
@@ -896,16 +910,7 @@ Result run_ipm(const CoreProblem<Scalar>& prob, const Options& opt, const WarmSt
               for (int j : prob.group_blocks[g])
                 if (limit(j, dual, dual ? pd[s] : pp[s])) (dual ? qd[s] : qp[s]) = j;
         });
-        for (int t = 0; t < npilot; ++t) {
-          if (pp[t] < start_p) {
-            start_p = pp[t];
-            limiting_p = qp[t];
-          }
-          if (pd[t] < start_d) {
-            start_d = pd[t];
-            limiting_d = qd[t];
-          }
-        }
+        take_min(pp, qp, pd, qd);
       }
       std::vector<double> sp(units, start_p), sd(units, start_d);
       std::vector<int> jp(units, limiting_p), jd(units, limiting_d);
@@ -946,22 +951,13 @@ Result run_ipm(const CoreProblem<Scalar>& prob, const Options& opt, const WarmSt
         jd[unit] = jd_u;
       });
       exact_steps[kind] = n_exact.load();
-      alpha_p = start_p;
-      alpha_d = start_d;
       if (below) {
         below->clear();
         for (const std::vector<int>& v : below_u) below->insert(below->end(), v.begin(), v.end());
       }
-      for (int u = 0; u < units; ++u) {
-        if (sp[u] < alpha_p) {
-          alpha_p = sp[u];
-          limiting_p = jp[u];
-        }
-        if (sd[u] < alpha_d) {
-          alpha_d = sd[u];
-          limiting_d = jd[u];
-        }
-      }
+      take_min(sp, jp, sd, jd);
+      alpha_p = start_p;
+      alpha_d = start_d;
       kind_limiting[kind][0] = limiting_p;
       kind_limiting[kind][1] = limiting_d;
     };
