@@ -287,10 +287,11 @@ int main(int argc, char** argv) {
     };
     const double t = now();
     const Result r = solve(inst.problem, o);
-    if (std::getenv("TIMES")) std::printf("solve started at %.6f s (steady clock: CLOCK_MONOTONIC, for perf --time)\n", t);
-    if (std::getenv("TIMES"))
+    if (std::getenv("TIMES")) {  // each iteration's end and length, and the start for perf --time (steady clock: CLOCK_MONOTONIC)
+      std::printf("solve started at %.6f s\n", t);
       for (size_t i = 0; i < at.size(); ++i)
         std::printf("time %3zu  %.4f s  %5.1f ms\n", i + 1, at[i], 1e3 * (at[i] - (i ? at[i - 1] : 0.0)));
+    }
     std::printf("profile (%d threads): %s after %d iterations, %.3f s, Newton %.3f s; first iteration done at %.3f s,"
                 " then %.1f ms per iteration\n", threads, to_string(r.status).c_str(), r.iterations, now() - t, r.newton_time_s,
                 at.empty() ? 0.0 : at.front(),

@@ -1614,7 +1614,7 @@ class FrequencyMap final : public CoordinateMap {
   struct Unit {
     int b = 0, b2 = 0;
     std::vector<int> points;
-    Eigen::MatrixXd Gm;                     ///< 4K × e1 e2: s(β_kb[c]) s'(β_kb2[c'])
+    Eigen::MatrixXd Gm;                     ///< 4K × e1 e2: s(β_kb[c]) s'(β_kb2[c']) (only when b1s is empty)
     /// The same factors for moment_product (when e1, e2 ≤ 8; else empty): b1s[(2k + s) e1 + c] =
     /// s(β_kb[c]), b2v[2k + s'] = s'(β_kb2[·]) in lanes (zero past e2).
     int e1 = 0, e2 = 0;
@@ -1797,18 +1797,19 @@ class FrequencyMap final : public CoordinateMap {
                 for (int c = 0; c < e1; ++c) un.b1s[static_cast<size_t>((2 * k + s) * e1 + c)] = s == 0 ? B1(k, c).real() : B1(k, c).imag();
                 for (int c2 = 0; c2 < e2; ++c2) un.b2v[static_cast<size_t>(2 * k + s)][c2] = s == 0 ? B2(k, c2).real() : B2(k, c2).imag();
               }
-          }
-          un.Gm.resize(4 * K, e1 * e2);
-          for (int k = 0; k < K; ++k)
-            for (int s = 0; s < 2; ++s)
-              for (int s2 = 0; s2 < 2; ++s2)
-                for (int c2 = 0; c2 < e2; ++c2) {
-                  const double v2 = s2 == 0 ? B2(k, c2).real() : B2(k, c2).imag();
-                  for (int c = 0; c < e1; ++c) {
-                    const double v1 = s == 0 ? B1(k, c).real() : B1(k, c).imag();
-                    un.Gm(4 * k + 2 * s + s2, c + e1 * c2) = v1 * v2;
+          } else {  // (the GEMM's operand, only for the shapes moment_product does not tile)
+            un.Gm.resize(4 * K, e1 * e2);
+            for (int k = 0; k < K; ++k)
+              for (int s = 0; s < 2; ++s)
+                for (int s2 = 0; s2 < 2; ++s2)
+                  for (int c2 = 0; c2 < e2; ++c2) {
+                    const double v2 = s2 == 0 ? B2(k, c2).real() : B2(k, c2).imag();
+                    for (int c = 0; c < e1; ++c) {
+                      const double v1 = s == 0 ? B1(k, c).real() : B1(k, c).imag();
+                      un.Gm(4 * k + 2 * s + s2, c + e1 * c2) = v1 * v2;
+                    }
                   }
-                }
+          }
           un.Hm.resize(n1 * n2);
           un.C.resize(n1 * n2);
           for (int mn = 0; mn < n1 * n2; ++mn) {

@@ -441,19 +441,16 @@ Result run_ipm(const CoreProblem<Scalar>& prob, const Options& opt, const WarmSt
   // ---- starting point ---------------------------------------------------------------------
   const bool warm_x = warm && warm->x.size() == m;
   map.forward(ws.x, true, ws.u, threads);
-  // The batches the kernels start (warm x without warm Z: their rule in lanes), then the rest.
+  // The batches the kernels start (cold, or warm x without warm Z: the rules in lanes), then the rest.
   std::vector<char> started(static_cast<size_t>(nbatches), 0);
-  if (kern && warm_x && warm->Z.empty())
+  if (kern && (!warm_x || warm->Z.empty()))
     for_units([&](int unit, int, int) {
       const auto [b0, b1] = unit_batches(unit);
-      for (int i = b0; i < b1; ++i)
-        started[static_cast<size_t>(i)] = kern->warm_start(ws, bstart[i], bstart[i + 1] - bstart[i], s_scale * z_scale * 1e-4) ? 1 : 0;
-    });
-  if (kern && !warm_x)
-    for_units([&](int unit, int, int) {
-      const auto [b0, b1] = unit_batches(unit);
-      for (int i = b0; i < b1; ++i)
-        started[static_cast<size_t>(i)] = kern->cold_start(ws, bstart[i], bstart[i + 1] - bstart[i], s_scale, z_scale) ? 1 : 0;
+      for (int i = b0; i < b1; ++i) {
+        const int g0 = bstart[i], count = bstart[i + 1] - bstart[i];
+        started[static_cast<size_t>(i)] =
+            (warm_x ? kern->warm_start(ws, g0, count, s_scale * z_scale * 1e-4) : kern->cold_start(ws, g0, count, s_scale, z_scale)) ? 1 : 0;
+      }
     });
   for_groups([&](int g) {
     if (started[static_cast<size_t>(group_batch[g])]) return;
