@@ -109,6 +109,18 @@ void pack(const CMat<N, N>& M, HMat<N>& H) {
     for (int i = j + 1; i < N; ++i) H.o[k++] = M(i, j);
   }
 }
+/// pack with non-temporal stores (lanes::stream).
+template <int N>
+void pack_stream(const CMat<N, N>& M, HMat<N>& H) {
+  int k = 0;
+  for (int j = 0; j < N; ++j) {
+    lanes::stream(H.d[j], M(j, j).re);
+    for (int i = j + 1; i < N; ++i, ++k) {
+      lanes::stream(H.o[k].re, M(i, j).re);
+      lanes::stream(H.o[k].im, M(i, j).im);
+    }
+  }
+}
 /// M = the Hermitian matrix packed in H.
 template <int N>
 void unpack(const HMat<N>& H, CMat<N, N>& M) {
@@ -235,19 +247,27 @@ void mul_sub(const CMat<N, N>& A, const CMat<N, N>& B, CMat<N, N>& D) {
   product<N, true>(A, B, D);
 }
 
-/// y = (L L^T)^-1 r lane by lane; L lower triangular, column-major n×n (L[i + n j]), stored
-/// with the reciprocals 1 / L(j, j) on its diagonal (as FrequencySchur::eliminate leaves it).
+/// Index of entry (i, j), i ≥ j, of an n×n lower triangle packed column by column.
+constexpr int lower_index(int n, int i, int j) { return j * n - j * (j - 1) / 2 + (i - j); }
+/// P = L's lower triangle packed column by column (n (n + 1) / 2 lanes; L column-major n×n).
+template <int NE>
+void pack_lower(const V* L, V* P) {
+  for (int j = 0; j < NE; ++j)
+    for (int i = j; i < NE; ++i) P[lower_index(NE, i, j)] = L[i + NE * j];
+}
+/// y = (L L^T)^-1 r lane by lane; L lower triangular, packed by pack_lower, with the reciprocals
+/// 1 / L(j, j) on its diagonal (as FrequencySchur::eliminate leaves it).
 template <int NE>
 void llt_solve(const V* L, const V* r, V* y) {
   for (int s = 0; s < NE; ++s) {
     V v = r[s];
-    for (int k = 0; k < s; ++k) v -= L[s + NE * k] * y[k];
-    y[s] = v * L[s + NE * s];
+    for (int k = 0; k < s; ++k) v -= L[lower_index(NE, s, k)] * y[k];
+    y[s] = v * L[lower_index(NE, s, s)];
   }
   for (int s = NE - 1; s >= 0; --s) {
     V v = y[s];
-    for (int k = s + 1; k < NE; ++k) v -= L[k + NE * s] * y[k];
-    y[s] = v * L[s + NE * s];
+    for (int k = s + 1; k < NE; ++k) v -= L[lower_index(NE, k, s)] * y[k];
+    y[s] = v * L[lower_index(NE, s, s)];
   }
 }
 

@@ -333,10 +333,13 @@ class FrequencyKernels final : public detail::BatchKernels<cd> {
             constexpr int G = batch::FrequencyDirection<N, R, Q>::G;
             V uv[G] = {}, guv[G], rgv[G];
             fwd(i, uv);
-            residual_t<N, R, Q>(ws, sets[i].g[0], sets[i].count, residual->step, *residual->ok, guv, uv);
+            thread_local std::vector<Hand<N>> hand;
+            const size_t np = positions(batch_of_[sets[i].g[0]]);
+            if (hand.size() < np) hand.resize(np);
+            residual_t<N, R, Q>(ws, sets[i].g[0], sets[i].count, residual->step, *residual->ok, guv, uv, hand.data());
             adj(i, static_cast<const V*>(guv), sets[i].count);
             (*residual->done)[static_cast<size_t>(batch_of_[sets[i].g[0]])] = 1;
-            schur_acc<N, R, Q>(ws, sets[i], ok, norms, acc, &ws.rg, rgv);
+            schur_acc<N, R, Q>(ws, sets[i], ok, norms, acc, &ws.rg, rgv, hand.data());
             adj(i + nsets, static_cast<const V*>(rgv), sets[i].count);
           } else {
             schur_acc<N, R, Q>(ws, sets[i], ok, norms, acc, norms ? nullptr : &ws.rg);
@@ -739,7 +742,14 @@ class FrequencyKernels final : public detail::BatchKernels<cd> {
     batch::HMat<N> S, Z, Sinv, F0, Rp, dS, dZ;  // Hermitian, packed (F0: the constant term at the map's offset)
     lanes::CMat<N, N> W;
     V l[NE], dl[NE], rdl[NE], gl[NE], rl[NE], gs[NE];
-    V HllL[NE * NE];  // (H_ul is not stored: the kernels apply it from S^-1 and Z, SOLVER.md)
+    V HllL[NE * (NE + 1) / 2];  // packed lower (batch::pack_lower); H_ul is not stored: the kernels apply it from S^-1 and Z (SOLVER.md)
+  };
+  /// What residual_t hands to schur_acc for one batch position (per thread, in cache).
+  template <int N>
+  struct Hand {
+    lanes::CMat<N, N> Si;
+    batch::HMat<N> Rp;
+    static_assert(sizeof(batch::HMat<N>) == N * N * sizeof(V));  // (streamed as N² lanes)
   };
   /// The blocks' constant data of one batch position (kernel-owned).
   template <int N, int R, int Q>
@@ -858,8 +868,10 @@ class FrequencyKernels final : public detail::BatchKernels<cd> {
 
   template <int N, int R, int Q>
   /// With guv_out (G lanes): the batch's 𝒜_u*(Z) lanes go there instead of into ws.gu.
+  /// With hand (npos entries): each position's S^-1 and Rp also go there, and to the store by
+  /// streaming stores (the caller's schur_acc reads them from hand).
   void residual_t(detail::Workspace<cd>& ws, int g0, int count, const double* step, std::vector<char>& ok,
-                  V* guv_out = nullptr, const V* uv_in = nullptr) const {
+                  V* guv_out = nullptr, const V* uv_in = nullptr, Hand<N>* hand = nullptr) const {
     using D = batch::FrequencyDirection<N, R, Q>;
     constexpr int D2 = D::D2, NE = D::NE, G = D::G;
     const int b = batch_of_[g0];
@@ -898,13 +910,20 @@ class FrequencyKernels final : public detail::BatchKernels<cd> {
       for (int e = 0; e < N * N; ++e) F.a[e] = F.a[e] - S.a[e];
       batch::hermitian_part(F);  // Rp
       sums[detail::Workspace<cd>::kRp] = batch::squared_norm(F);
-      batch::pack(F, st.Rp);
       bool okl[kLanes];
       std::fill(okl, okl + kLanes, true);
       lanes::CMat<N, N> X, Si;
       batch::cholesky_inverse(S, X, okl);
       batch::gram_lower(X, Si);
-      batch::pack(Si, st.Sinv);
+      if (hand) {
+        batch::pack(F, hand[p].Rp);
+        lanes::stream_n(&st.Rp.d[0], &hand[p].Rp.d[0], N * N);
+        hand[p].Si = Si;
+        batch::pack_stream(Si, st.Sinv);
+      } else {
+        batch::pack(F, st.Rp);
+        batch::pack(Si, st.Sinv);
+      }
       {  // Z ≻ 0 (a Cholesky test)
         V dinv[N];
         X = Z;
@@ -930,6 +949,7 @@ class FrequencyKernels final : public detail::BatchKernels<cd> {
         for (int k = 0; k < 6; ++k) out[k] = sums[k][ln];
       }
     }
+    if (hand) lanes::fence();
     if (guv_out) std::copy(std::begin(guv), std::end(guv), guv_out);
     else scatter_groups(guv, ws.gu, gdim, g0, count);
   }
@@ -959,6 +979,7 @@ class FrequencyKernels final : public detail::BatchKernels<cd> {
       const lanes::CMat<N, N> Si = batch::unpacked(st.Sinv), Z = batch::unpacked(st.Z);
       predictor_rhs<N, R, Q>(st, head(b, p), Si, Z, data<N, R, Q>(b, p).K, rgv, nullptr);
     }
+    lanes::fence();
     scatter_groups(rgv, rg, gdim, g0, count);
   }
   template <int N, int R, int Q>
@@ -1013,15 +1034,17 @@ class FrequencyKernels final : public detail::BatchKernels<cd> {
         V hl[NE], rl[NE];  // H_lu du, then rl - H_lu du
         D::local_part(Si, A, Z, b0.extras_list(), hl);
         for (int s = 0; s < NE; ++s) rl[s] = st.rl[s] - hl[s];
-        batch::llt_solve<NE>(st.HllL, rl, st.dl);
-        D::add_extras(b0.extras_list(), gamma, duv, st.dl, A);
+        V dl[NE];
+        batch::llt_solve<NE>(st.HllL, rl, dl);
+        lanes::stream_n(st.dl, dl, NE);
+        D::add_extras(b0.extras_list(), gamma, duv, dl, A);
       } else {
         D::add_linear(K, b0.extras_list(), gamma, duv, zero_l, A);
       }
       D::back_into(Si, Z, A, dZ);
       batch::add_packed(st.Rp, A);  // dS = A + Rp
-      batch::pack(A, st.dS);
-      batch::pack(dZ, st.dZ);
+      batch::pack_stream(A, st.dS);
+      batch::pack_stream(dZ, st.dZ);
       if (prepare) {
         lanes::CMat<N, N> M;
         batch::mul(Si, A, M);
@@ -1033,8 +1056,8 @@ class FrequencyKernels final : public detail::BatchKernels<cd> {
           for (int s2 = 0; s2 < NE; ++s2) glw[s2] = glw[s2] - st.rdl[s2];  // rl'
           D::subtract_local_from_sz(st.HllL, Si, Z, K, b0.extras_list(), glw, rgw);
           D::subtract_local_from_sz(st.HllL, Si, Z, K, b0.extras_list(), gls, rgs);
-          std::memcpy(static_cast<void*>(st.rl), glw, sizeof glw);
-          std::memcpy(static_cast<void*>(st.gs), gls, sizeof gls);
+          lanes::stream_n(st.rl, glw, NE);
+          lanes::stream_n(st.gs, gls, NE);
         }
       }
       if (!predictor && !test) continue;
@@ -1071,6 +1094,7 @@ class FrequencyKernels final : public detail::BatchKernels<cd> {
         }
       }
     }
+    lanes::fence();
     if (prepare && direction_map_) {  // (kept in lanes for the corrector's right-hand side: corrector_lanes)
       V* keep = prep_lanes_.data() + static_cast<size_t>(b) * 2 * kMaxG;
       std::copy(std::begin(rgw), std::end(rgw), keep);
@@ -1147,22 +1171,26 @@ class FrequencyKernels final : public detail::BatchKernels<cd> {
   /// position's factor st.HllL and H_ul = cross, or applied from S^-1 and Z without it, when it
   /// has local variables).
   template <int N, int R, int Q>
+  /// hll: H_ll's factor if not st.HllL (the same values, not yet read back from the store).
   static void predictor_rhs(State<N, R, Q>& st, const Head& b0, const lanes::CMat<N, N>& Si,
                             const lanes::CMat<N, N>& Z, const lanes::CMat<N, R>& K, V* rgv,
-                            const lanes::RMat<2 * R * Q, (N - Q) * (N - Q)>* cross) {
+                            const lanes::RMat<2 * R * Q, (N - Q) * (N - Q)>* cross, const V* hll = nullptr,
+                            const batch::HMat<N>* rp = nullptr) {
     using D = batch::FrequencyDirection<N, R, Q>;
     constexpr int D2 = D::D2, NE = D::NE;
-    const lanes::CMat<N, N> Rp = batch::unpacked(st.Rp);
+    const lanes::CMat<N, N> Rp = batch::unpacked(rp ? *rp : st.Rp);
     lanes::CMat<N, N> W;
     V gl[NE] = {}, rl[NE];
     D::rhs_predictor(Si, Z, Rp, K, b0.extras_list(), b0.gamma(), W, rgv, gl);
-    st.W = W;
+    static_assert(sizeof W == 2 * N * N * sizeof(V));
+    lanes::stream_n(&st.W.a[0].re, &W.a[0].re, 2 * N * N);
     if (b0.num_local() == 0) return;
     for (int s = 0; s < NE; ++s) rl[s] = gl[s] - st.rdl[s];
-    if (cross) batch::subtract_local<D2, NE>(st.HllL, cross->a, rl, rgv);
-    else D::subtract_local_from_sz(st.HllL, Si, Z, K, b0.extras_list(), rl, rgv);
-    std::memcpy(static_cast<void*>(st.gl), gl, sizeof gl);
-    std::memcpy(static_cast<void*>(st.rl), rl, sizeof rl);
+    if (!hll) hll = st.HllL;
+    if (cross) batch::subtract_local<D2, NE>(hll, cross->a, rl, rgv);
+    else D::subtract_local_from_sz(hll, Si, Z, K, b0.extras_list(), rl, rgv);
+    lanes::stream_n(st.gl, gl, NE);
+    lanes::stream_n(st.rl, rl, NE);
   }
   /// acc = the lanes' group Schur matrices (lower triangle; with the local elimination unless
   /// norms) and each block's Hul and HllL (norms: Hll at S^-1 = Z = I, into ws.blocks).
@@ -1171,7 +1199,7 @@ class FrequencyKernels final : public detail::BatchKernels<cd> {
   /// With rgv_out (and rg): the predictor's lanes go there instead of into rg.
   void schur_acc(detail::Workspace<cd>& ws, const LaneSet& ls, std::vector<char>& ok, bool norms,
                  typename batch::FrequencySchur<N, R, Q>::Acc& acc, std::vector<Eigen::VectorXd>* rg = nullptr,
-                 V* rgv_out = nullptr) const {
+                 V* rgv_out = nullptr, const Hand<N>* hand = nullptr) const {
     using S = batch::FrequencySchur<N, R, Q>;
     constexpr int D2 = S::D2, NE = S::NE, G = S::G;
     // The first position assigns acc's D2 × D2 lower triangle (no 87 KB clear per batch); the γ
@@ -1194,7 +1222,8 @@ class FrequencyKernels final : public detail::BatchKernels<cd> {
         for (int i = 0; i < N; ++i) Si(i, i) = batch::splat(cd(1));
         Z = Si;
       } else {
-        batch::unpack(st.Sinv, Si);
+        if (hand) Si = hand[p].Si;
+        else batch::unpack(st.Sinv, Si);
         batch::unpack(st.Z, Z);
       }
       const lanes::CMat<N, R>& K = data<N, R, Q>(b, p).K;
@@ -1207,7 +1236,7 @@ class FrequencyKernels final : public detail::BatchKernels<cd> {
         add(gamma, nullptr, nullptr);
         if (norms)  // (a reused workspace may hold another problem's)
           for (int l = 0; l < count; ++l) ws.blocks[lane_block(ls, l, p)].Hll.resize(0, 0);
-        if (rg) predictor_rhs<N, R, Q>(st, b0, Si, Z, K, rgv, nullptr);
+        if (rg) predictor_rhs<N, R, Q>(st, b0, Si, Z, K, rgv, nullptr, nullptr, hand ? &hand[p].Rp : nullptr);
         continue;
       }
       lanes::RMat<D2, NE> cross;
@@ -1223,9 +1252,12 @@ class FrequencyKernels final : public detail::BatchKernels<cd> {
       S::eliminate(Hll, cross, acc, okl);
       for (int l = 0; l < count; ++l)
         if (!okl[l]) ok[lane_block(ls, l, p)] = 0;
-      std::memcpy(static_cast<void*>(st.HllL), Hll.a, sizeof st.HllL);
-      if (rg) predictor_rhs<N, R, Q>(st, b0, Si, Z, K, rgv, &cross);
+      V hp[NE * (NE + 1) / 2];
+      batch::pack_lower<NE>(Hll.a, hp);
+      lanes::stream_n(st.HllL, hp, NE * (NE + 1) / 2);
+      if (rg) predictor_rhs<N, R, Q>(st, b0, Si, Z, K, rgv, &cross, hp, hand ? &hand[p].Rp : nullptr);
     }
+    lanes::fence();
     if (rg && rgv_out) std::copy(std::begin(rgv), std::end(rgv), rgv_out);
     else if (rg) scatter_groups(rgv, *rg, D2 + (gamma ? 1 : 0), ls.g[0], count);
   }

@@ -8,6 +8,10 @@
 // inline and internal to the solver, so the ABI note does not apply (left ignored for includers).
 #pragma GCC diagnostic ignored "-Wpsabi"
 
+#if defined(__AVX512F__)
+#include <immintrin.h>
+#endif
+
 namespace fdtune::sdp::detail::lanes {
 
 constexpr int kLanes = 8;
@@ -17,6 +21,25 @@ typedef double V __attribute__((vector_size(kLanes * sizeof(double))));
 inline V splat(double s) {
   static_assert(kLanes == 8);
   return V{s, s, s, s, s, s, s, s};
+}
+
+/// dst = v without reading dst's cache line first (a non-temporal store; for records the pass
+/// writes and does not read again: the next read is a later pass's). Call fence() before the
+/// records are handed to another thread.
+inline void stream(V& dst, const V& v) {
+#if defined(__AVX512F__)
+  _mm512_stream_pd(reinterpret_cast<double*>(&dst), static_cast<__m512d>(v));
+#else
+  dst = v;
+#endif
+}
+inline void stream_n(V* dst, const V* src, int n) {
+  for (int i = 0; i < n; ++i) stream(dst[i], src[i]);
+}
+inline void fence() {
+#if defined(__x86_64__) || defined(__i386__)
+  __builtin_ia32_sfence();
+#endif
 }
 
 /// A complex number per lane.
