@@ -424,6 +424,7 @@ class FrequencyKernels final : public detail::BatchKernels<cd> {
     }
     head_off_.push_back(static_cast<int>(heads_.size()));
     layout(threads);
+    u0_lanes_.resize(kMaxG * shape_.size());
   }
   /// From now on back_t forms its du lanes with fn(point, first frequency, out) (every batch must
   /// be batched, on points) instead of reading them from du.
@@ -573,7 +574,8 @@ class FrequencyKernels final : public detail::BatchKernels<cd> {
       const Data<N, R, Q>& dt = data<N, R, Q>(b, p);
       const Head& b0 = head(b, p);
       const V zero_l[NE] = {};
-      lanes::CMat<N, N> S = dt.F0;
+      lanes::CMat<N, N> S;
+      gather_at(S, g0, count, p, [&](int j) { return blocks_[j]->F0_data(); });
       D::add_linear(dt.K, b0.extras_list(), gamma, uv, b0.num_local() > 0 ? st.l : zero_l, S);  // F(u, l)
       batch::hermitian_part(S);
       V lmin, amax;
@@ -600,12 +602,14 @@ class FrequencyKernels final : public detail::BatchKernels<cd> {
       const bool gamma = head(b, 0).gamma();
       V uv[G] = {};
       gather_groups(uv, ws.u, D::D2 + (gamma ? 1 : 0), g0, count);
+      std::copy(std::begin(uv), std::end(uv), u0_lanes_.data() + static_cast<size_t>(b) * kMaxG);
       for (size_t p = 0; p < positions(b); ++p) {
         State<N, R, Q>& st = state<N, R, Q>(ws, b, p);
         const Data<N, R, Q>& dt = data<N, R, Q>(b, p);
         const V zero_l[NE] = {};
-        lanes::CMat<N, N> F = dt.F0;
-        D::add_linear(dt.K, head(b, p).extras_list(), gamma, uv, zero_l, F);  // F(u, 0)
+        lanes::CMat<N, N> F;  // (the blocks' F0: read once per solve, not kept in lanes)
+        gather_at(F, g0, count, p, [&](int j) { return blocks_[j]->F0_data(); });
+        D::add_linear(dt.K, head(b, p).extras_list(), gamma, uv, zero_l, F);  // F(u0, 0)
         batch::hermitian_part(F);
         const V sq = batch::squared_norm(F);
         for (int l = 0; l < count; ++l) f0_sq[lane_block(g0, count, l, p)] = sq[l];
@@ -756,7 +760,6 @@ class FrequencyKernels final : public detail::BatchKernels<cd> {
   struct Data {
     static constexpr int NE = (N - Q) * (N - Q);
     lanes::CMat<N, R> K;
-    lanes::CMat<N, N> F0;
     V cost[NE];
   };
   template <int N, int R, int Q>
@@ -804,7 +807,7 @@ class FrequencyKernels final : public detail::BatchKernels<cd> {
         block_group_[groups_[g][p]] = g;
         block_pos_[groups_[g][p]] = static_cast<int>(p);
       }
-    // The constant data in lanes, in parallel (18 MB at the paper's size: the first touch of a
+    // The constant data in lanes, in parallel (10 MB at the paper's size: the first touch of a
     // fresh buffer's pages was most of the kernels' set-up).
     each_batch_parallel(threads, 32, [&](int b, auto n, auto r, auto q) {
       constexpr int N = decltype(n)::value, R = decltype(r)::value, Q = decltype(q)::value;
@@ -813,7 +816,6 @@ class FrequencyKernels final : public detail::BatchKernels<cd> {
       for (size_t p = 0; p < groups_[g0].size(); ++p) {
         Dt& d = const_cast<Dt&>(data<N, R, Q>(b, p));
         gather_at(d.K, g0, count, p, [&](int j) { return blocks_[j]->K_data(); });
-        gather_at(d.F0, g0, count, p, [&](int j) { return blocks_[j]->F0_data(); });
         if (blocks_[groups_[g0][p]]->num_local() > 0)
           gather_real(d.cost, Dt::NE, g0, count, p, [&](int j) { return blocks_[j]->local_cost().data(); });
         else
@@ -881,6 +883,10 @@ class FrequencyKernels final : public detail::BatchKernels<cd> {
     V uv[G] = {}, guv[G] = {};
     if (uv_in) std::copy(uv_in, uv_in + G, uv);
     else gather_groups(uv, ws.u, gdim, g0, count);
+    // F(u, l) = F(u0, 0) + the linear part at (u - u0, l): the packed st.F0, not the constant
+    // data's full F0 (half the bytes, and st.F0 is read for the trace anyway).
+    const V* u0 = u0_lanes_.data() + static_cast<size_t>(b) * kMaxG;
+    for (int t = 0; t < gdim; ++t) uv[t] = uv[t] - u0[t];
     for (size_t p = 0; p < npos; ++p) {
       State<N, R, Q>& st = state<N, R, Q>(ws, b, p);
       const Data<N, R, Q>& dt = data<N, R, Q>(b, p);
@@ -905,7 +911,8 @@ class FrequencyKernels final : public detail::BatchKernels<cd> {
       V sums[6] = {};
       sums[detail::Workspace<cd>::kF0Z] = batch::real_trace(st.F0, Z);
       sums[detail::Workspace<cd>::kSZ] = batch::real_trace(S, Z);
-      lanes::CMat<N, N> F = dt.F0;
+      lanes::CMat<N, N> F;
+      batch::unpack(st.F0, F);
       D::add_linear(K, b0.extras_list(), gamma, uv, nl > 0 ? st.l : zero_l, F);  // F = F(u, l)
       for (int e = 0; e < N * N; ++e) F.a[e] = F.a[e] - S.a[e];
       batch::hermitian_part(F);  // Rp
@@ -1281,6 +1288,7 @@ class FrequencyKernels final : public detail::BatchKernels<cd> {
   std::function<void(int, int, lanes::V*)> direction_map_;
   static constexpr int kMaxG = batch::FrequencyDirection<6, 6, 3>::G;  ///< the largest compiled shape's (663) group dimension
   mutable std::vector<V> prep_lanes_;         ///< per batch: rg' and rs lanes (kMaxG each)
+  mutable std::vector<V> u0_lanes_;           ///< per batch: u at x = 0 (kMaxG lanes; constant_terms)
   std::vector<int> point_batch0_;             ///< per point: its first batch
   std::vector<int> batch_of_;  ///< per group: its batch
 };
