@@ -745,7 +745,7 @@ class FrequencyKernels final : public detail::BatchKernels<cd> {
     static constexpr int NZ = N - Q, NE = NZ * NZ, D2 = 2 * R * Q;
     batch::HMat<N> S, Z, Sinv, F0, Rp, dS, dZ;  // Hermitian, packed (F0: the constant term at the map's offset)
     lanes::CMat<N, N> W;
-    V l[NE], dl[NE], rdl[NE], gl[NE], rl[NE], gs[NE];
+    V l[NE], dl[NE], rdl[NE], rl[NE], gs[NE];
     V HllL[NE * (NE + 1) / 2];  // packed lower (batch::pack_lower); H_ul is not stored: the kernels apply it from S^-1 and Z (SOLVER.md)
   };
   /// What residual_t hands to schur_acc for one batch position (per thread, in cache).
@@ -947,7 +947,6 @@ class FrequencyKernels final : public detail::BatchKernels<cd> {
           rdl -= gl[s];
           sums[detail::Workspace<cd>::kRdl] += rdl * rdl;
           sums[detail::Workspace<cd>::kGl] += gl[s] * gl[s];
-          st.gl[s] = gl[s];
           st.rdl[s] = rdl;
         }
       }
@@ -1174,11 +1173,11 @@ class FrequencyKernels final : public detail::BatchKernels<cd> {
     }
   }
   /// The predictor's first half for a batch position's blocks (st; b0 its first lane's block):
-  /// W = -Z - S^-1 Rp Z, gl, rl = gl - rdl into st; rgv += 𝒜*(W) - H_ul H_ll^-1 rl (with the
-  /// position's factor st.HllL and H_ul = cross, or applied from S^-1 and Z without it, when it
-  /// has local variables).
+  /// W = -Z - S^-1 Rp Z and rl = gl - rdl (gl = 𝒜_l*(W)) into st; rgv += 𝒜*(W) - H_ul H_ll^-1 rl
+  /// (with the position's factor st.HllL and H_ul = cross, or applied from S^-1 and Z without it,
+  /// when it has local variables). hll, rp: H_ll's factor and Rp if not st's (the same values, not
+  /// yet read back from the store).
   template <int N, int R, int Q>
-  /// hll: H_ll's factor if not st.HllL (the same values, not yet read back from the store).
   static void predictor_rhs(State<N, R, Q>& st, const Head& b0, const lanes::CMat<N, N>& Si,
                             const lanes::CMat<N, N>& Z, const lanes::CMat<N, R>& K, V* rgv,
                             const lanes::RMat<2 * R * Q, (N - Q) * (N - Q)>* cross, const V* hll = nullptr,
@@ -1196,7 +1195,6 @@ class FrequencyKernels final : public detail::BatchKernels<cd> {
     if (!hll) hll = st.HllL;
     if (cross) batch::subtract_local<D2, NE>(hll, cross->a, rl, rgv);
     else D::subtract_local_from_sz(hll, Si, Z, K, b0.extras_list(), rl, rgv);
-    lanes::stream_n(st.gl, gl, NE);
     lanes::stream_n(st.rl, rl, NE);
   }
   /// acc = the lanes' group Schur matrices (lower triangle; with the local elimination unless
