@@ -1239,17 +1239,26 @@ class FrequencyKernels final : public detail::BatchKernels<cd> {
       };
       if (b0.num_local() == 0) {
         add(gamma, nullptr, nullptr);
-        if (norms)  // (a reused workspace may hold another problem's)
-          for (int l = 0; l < count; ++l) ws.blocks[lane_block(ls, l, p)].Hll.resize(0, 0);
+        if (norms)
+          for (int l = 0; l < count; ++l) ws.local_norms[static_cast<size_t>(lane_block(ls, l, p))] = {0.0, 0.0};
         if (rg) predictor_rhs<N, R, Q>(st, b0, Si, Z, K, rgv, nullptr, nullptr, hand ? &hand[p].Rp : nullptr);
         continue;
       }
       lanes::RMat<D2, NE> cross;
       lanes::RMat<NE, NE> Hll;
       add(false, &cross, &Hll);
-      if (norms) {
-        for (int l = 0; l < count; ++l) ws.blocks[lane_block(ls, l, p)].Hll.resize(NE, NE);
-        scatter_real(Hll.a, NE * NE, ls, p, [&](int j) { return ws.blocks[j].Hll.data(); });
+      if (norms) {  // (the start rule's terms, as the core forms them from Hll)
+        const V* cost = data<N, R, Q>(b, p).cost;
+        V fmax{}, rmax{};
+        for (int s = 0; s < NE; ++s) {
+          const V h = Hll(s, s);
+          const V fi = batch::sqrt(h > V{} ? h : V{});
+          const V c = cost[s] < V{} ? -cost[s] : cost[s];
+          const V ratio = (1.0 + c) / (1.0 + fi);
+          fmax = fi > fmax ? fi : fmax;
+          rmax = ratio > rmax ? ratio : rmax;
+        }
+        for (int l = 0; l < count; ++l) ws.local_norms[static_cast<size_t>(lane_block(ls, l, p))] = {fmax[l], rmax[l]};
         continue;
       }
       bool okl[kLanes];

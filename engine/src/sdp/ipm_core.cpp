@@ -397,6 +397,7 @@ Result run_ipm(const CoreProblem<Scalar>& prob, const Options& opt, const WarmSt
   const double norm_f0 = std::sqrt(norm_f0_sq), norm_c = std::sqrt(norm_c_sq);
   // ||F_i|| of every variable from the Schur form with S^-1 = Z = I (CSDP's starting rule).
   double max_ratio = 0, max_fi = 0;
+  ws.local_norms.assign(static_cast<size_t>(nb), {-1.0, -1.0});
   if (prob.assemble) {
     std::vector<char> unused(nb, 1);
     prob.assemble(ws, unused, ws.M, threads, poll, true, nullptr);
@@ -421,6 +422,11 @@ Result run_ipm(const CoreProblem<Scalar>& prob, const Options& opt, const WarmSt
       max_ratio = std::max(max_ratio, (1 + std::abs(prob.c(i))) / (1 + fi));
     }
     for (int j = 0; j < nb; ++j) {
+      if (const auto& ln = ws.local_norms[static_cast<size_t>(j)]; ln[0] >= 0) {
+        max_fi = std::max(max_fi, ln[0]);
+        max_ratio = std::max(max_ratio, ln[1]);
+        continue;
+      }
       const auto& b = ws.blocks[j];
       // (a cancelled pass leaves blocks unsized; the result is then discarded)
       const Eigen::Index nl = std::min<Eigen::Index>(b.Hll.rows(), prob.blocks[j]->num_local());

@@ -156,6 +156,10 @@ struct Workspace {
   /// read, one cache line per block).
   std::vector<std::array<double, 6>> sums;
   std::vector<std::array<double, 3>> aff;
+  /// Per block, from a norms pass of the batched kernels: max_s sqrt(H_ll(s, s)) and
+  /// max_s (1 + |c_s|) / (1 + sqrt(H_ll(s, s))) over its local directions s (0 and 0 without
+  /// any; -1: not set, then the core reads blocks[j].Hll).
+  std::vector<std::array<double, 2>> local_norms;
   std::vector<Eigen::VectorXd> u, du, gu, rg, rs;  // rs: the batched corrector's target part of rg
   std::vector<Eigen::MatrixXd> Hg;
   Eigen::MatrixXd M;
@@ -206,7 +210,8 @@ class BatchKernels {
   virtual bool schur(Workspace<Scalar>& ws, std::vector<Eigen::MatrixXd>& Hg, int g0, int count,
                      std::vector<char>& ok) const = 0;
   /// Groups [g0, g0 + count): Hg[g] = Σ_j H_uu and each block's Hll at S^-1 = Z = I (no
-  /// elimination; the norms ‖F_i‖² of the start rule are their diagonals).
+  /// elimination; the norms ‖F_i‖² of the start rule are their diagonals). Kernels may give
+  /// ws.local_norms instead of Hll.
   virtual bool norms(Workspace<Scalar>& ws, std::vector<Eigen::MatrixXd>& Hg, int g0, int count) const = 0;
   /// First half of a direction: per block W = target S^-1 - Z - S^-1 Rp Z [- S^-1 dSa dZa unless
   /// predictor], gl, rl = gl - rdl; rg[g] = Σ_j (𝒜_j*(W) - H_ul H_ll^-1 rl). The
