@@ -399,7 +399,7 @@ class FrequencyKernels final : public detail::BatchKernels<cd> {
   FrequencyKernels(const std::vector<std::unique_ptr<FrequencyBlock>>& blocks,
                    const std::vector<std::vector<int>>& group_blocks, const std::vector<int>& point_first,
                    detail::LaneBuffer* data = nullptr, int threads = 1)
-      : blocks_(blocks), groups_(group_blocks), data_(data ? *data : own_data_) {
+      : blocks_(blocks), groups_(group_blocks), data_(data ? *data : own_data_), threads_(std::max(1, threads)) {
     const int ng = static_cast<int>(groups_.size());
     for (size_t pt = 0; pt < point_first.size(); ++pt) {
       const int end = pt + 1 < point_first.size() ? point_first[pt + 1] : ng;
@@ -452,7 +452,7 @@ class FrequencyKernels final : public detail::BatchKernels<cd> {
     return b >= 0 && shape_[b] == code;
   }
   bool stored(int j) const override { return shape_[batch_of_[block_group_[j]]] != 0; }
-  void prepare(detail::Workspace<cd>& ws) const override { ws.lanes.reserve(state_size_); }
+  void prepare(detail::Workspace<cd>& ws) const override { ws.lanes.reserve(state_size_, threads_); }
   void read(const detail::Workspace<cd>& ws, int j, Field f, Eigen::MatrixXcd& out) const override {
     const int n = blocks_[j]->size();
     with_block_state(ws, j, [&](const auto& st, int lane, int) {
@@ -1287,6 +1287,7 @@ class FrequencyKernels final : public detail::BatchKernels<cd> {
   size_t dir_size_ = 0;                       ///< doubles of that buffer
   detail::LaneBuffer own_data_;
   detail::LaneBuffer& data_;  ///< the Data records (own_data_ or a workspace's)
+  int threads_ = 1;           ///< the solve's threads (zeroing a recycled store)
   std::vector<int> block_group_, block_pos_;
   std::vector<int> bstart_;    ///< first group of each batch, then the number of groups
   std::vector<std::pair<int, int>> bpoint_;  ///< per batch: its point and first frequency (empty without points)

@@ -16,7 +16,9 @@
 #include <complex>
 #include <cstdint>
 #include <cstdlib>
+#include <cstring>
 #include <limits>
+#include <mutex>
 #include <new>
 #include <stdexcept>
 #include <string>
@@ -48,19 +50,65 @@ detail::Workspace<double>& Workspace::generic() { return impl_->generic; }
 
 namespace detail {
 
-LaneBuffer::~LaneBuffer() { std::free(raw_); }
+namespace {
+// The recycled large buffer (LaneBuffer::reserve): a fresh mapping of the paper step's ~50 MB
+// store costs a page fault per 2 MB page, 5 ms in a good moment and 50 ms in a bad one in the VMs
+// fdtune runs on (a fresh workspace's step: 0.569 s against 0.515 s reused, session 19).
+constexpr std::size_t kRecycleBytes = std::size_t(32) << 20;
+std::mutex recycle_mutex;
+void* recycled = nullptr;
+std::size_t recycled_bytes = 0;
 
-void LaneBuffer::reserve(std::size_t n) {
+void release_buffer(void* raw, std::size_t bytes) {
+  if (!raw) return;
+  if (bytes >= kRecycleBytes) {
+    std::lock_guard<std::mutex> lk(recycle_mutex);
+    if (bytes > recycled_bytes) {  // (keep the larger one)
+      std::swap(raw, recycled);
+      recycled_bytes = bytes;
+    }
+  }
+  std::free(raw);
+}
+}  // namespace
+
+LaneBuffer::~LaneBuffer() { release_buffer(raw_, bytes_); }
+
+void LaneBuffer::reserve(std::size_t n, int threads) {
   if (n <= capacity_) return;
-  std::free(raw_);
+  release_buffer(raw_, bytes_);
   raw_ = nullptr;
   data_ = nullptr;
   capacity_ = 0;
+  bytes_ = 0;
+  std::size_t bytes = n * sizeof(double) + 64;
+  if (bytes >= kRecycleBytes) {
+    std::lock_guard<std::mutex> lk(recycle_mutex);
+    if (recycled && recycled_bytes >= bytes && recycled_bytes <= 2 * bytes) {
+      raw_ = recycled;
+      bytes = recycled_bytes;
+      recycled = nullptr;
+      recycled_bytes = 0;
+    }
+  }
+  if (raw_) {  // recycled: zeroed here, in parallel (its pages are mapped already)
+    const auto addr = reinterpret_cast<std::uintptr_t>(raw_);
+    data_ = reinterpret_cast<double*>((addr + 63) & ~std::uintptr_t(63));
+    capacity_ = (bytes - 64) / sizeof(double);
+    bytes_ = bytes;
+    constexpr int kParts = 16;
+    const std::size_t part = (capacity_ + kParts - 1) / kParts;
+    fdtune::detail::parallel_for(kParts, threads, [&](int i, int) {
+      const std::size_t b = std::min(capacity_, i * part), e = std::min(capacity_, b + part);
+      if (e > b) std::memset(static_cast<void*>(data_ + b), 0, (e - b) * sizeof(double));
+    });
+    return;
+  }
   // calloc: zeroed (the kernels' unused lanes then hold finite values) without a pass over the
   // memory when it comes fresh from the system, as a large block does.
-  const std::size_t bytes = n * sizeof(double) + 64;
   raw_ = std::calloc(bytes, 1);
   if (!raw_) throw std::bad_alloc();
+  bytes_ = bytes;
   const auto addr = reinterpret_cast<std::uintptr_t>(raw_);
   data_ = reinterpret_cast<double*>((addr + 63) & ~std::uintptr_t(63));
   capacity_ = n;
