@@ -93,7 +93,8 @@ void paper(const std::vector<int>& thread_counts) {
               num_params(inst.problem), num_params(inst.problem) - static_cast<int>(inst.problem.A_eq.rows()),
               static_cast<int>(inst.problem.A_eq.rows()), size_t(15 * 500), size_t(2 * 15 * 500));
   std::printf("Kernels: `batched` = SIMD across samples (the default), `per block` = the block-by-block\n"
-              "reference path (the baseline: session 4's kernels). Storage: `fresh` = allocated by this solve,\n"
+              "reference path (the baseline: session 4's kernels). Storage: `fresh` = allocated by this solve\n"
+              "(a lane store of >= 32 MB may be one an earlier solve released, zeroed anew),\n"
               "`reused` = a Workspace kept from the previous solve (as a design's steps do).\n\n");
   std::printf("`no correction`: Options::centrality_correction = false (the solver before session 10).\n\n");
   std::printf("| threads | kernels | storage | status | iterations (corrections) | wall time (s) | time / iteration (ms) | Newton assembly+solve / it (ms) | objective | peak RSS (MB) |\n");
