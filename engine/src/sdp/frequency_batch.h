@@ -100,24 +100,20 @@ void gather(CMat<R, Cc>& M, const cd* const* src) {
 inline C splat(const cd& z) { return {lanes::splat(z.real()), lanes::splat(z.imag())}; }
 
 using lanes::HMat;
-/// H = the lower triangle and real diagonal of the Hermitian M.
-template <int N>
+/// H = the lower triangle and real diagonal of the Hermitian M; kStream: by non-temporal stores
+/// (lanes::stream, for records the pass does not read back).
+template <bool kStream = false, int N>
 void pack(const CMat<N, N>& M, HMat<N>& H) {
+  const auto put = [](V& dst, const V& v) {
+    if constexpr (kStream) lanes::stream(dst, v);
+    else dst = v;
+  };
   int k = 0;
   for (int j = 0; j < N; ++j) {
-    H.d[j] = M(j, j).re;
-    for (int i = j + 1; i < N; ++i) H.o[k++] = M(i, j);
-  }
-}
-/// pack with non-temporal stores (lanes::stream).
-template <int N>
-void pack_stream(const CMat<N, N>& M, HMat<N>& H) {
-  int k = 0;
-  for (int j = 0; j < N; ++j) {
-    lanes::stream(H.d[j], M(j, j).re);
+    put(H.d[j], M(j, j).re);
     for (int i = j + 1; i < N; ++i, ++k) {
-      lanes::stream(H.o[k].re, M(i, j).re);
-      lanes::stream(H.o[k].im, M(i, j).im);
+      put(H.o[k].re, M(i, j).re);
+      put(H.o[k].im, M(i, j).im);
     }
   }
 }

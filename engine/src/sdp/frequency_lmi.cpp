@@ -753,7 +753,6 @@ class FrequencyKernels final : public detail::BatchKernels<cd> {
   struct Hand {
     lanes::CMat<N, N> Si;
     batch::HMat<N> Rp;
-    static_assert(sizeof(batch::HMat<N>) == N * N * sizeof(V));  // (streamed as N² lanes)
   };
   /// The blocks' constant data of one batch position (kernel-owned).
   template <int N, int R, int Q>
@@ -924,9 +923,9 @@ class FrequencyKernels final : public detail::BatchKernels<cd> {
       batch::gram_lower(X, Si);
       if (hand) {
         batch::pack(F, hand[p].Rp);
-        lanes::stream_n(&st.Rp.d[0], &hand[p].Rp.d[0], N * N);
+        batch::pack<true>(F, st.Rp);
         hand[p].Si = Si;
-        batch::pack_stream(Si, st.Sinv);
+        batch::pack<true>(Si, st.Sinv);
       } else {
         batch::pack(F, st.Rp);
         batch::pack(Si, st.Sinv);
@@ -1049,8 +1048,8 @@ class FrequencyKernels final : public detail::BatchKernels<cd> {
       }
       D::back_into(Si, Z, A, dZ);
       batch::add_packed(st.Rp, A);  // dS = A + Rp
-      batch::pack_stream(A, st.dS);
-      batch::pack_stream(dZ, st.dZ);
+      batch::pack<true>(A, st.dS);
+      batch::pack<true>(dZ, st.dZ);
       if (prepare) {
         lanes::CMat<N, N> M;
         batch::mul(Si, A, M);
@@ -1198,7 +1197,8 @@ class FrequencyKernels final : public detail::BatchKernels<cd> {
     lanes::stream_n(st.rl, rl, NE);
   }
   /// acc = the lanes' group Schur matrices (lower triangle; with the local elimination unless
-  /// norms) and each block's Hul and HllL (norms: Hll at S^-1 = Z = I, into ws.blocks).
+  /// norms) and each block's HllL (norms: the start rule's maxima of Hll at S^-1 = Z = I, into
+  /// ws.local_norms).
   /// With rg: also the predictor's first half (rhs_t's, same formulas) into rg and the blocks.
   template <int N, int R, int Q>
   /// With rgv_out (and rg): the predictor's lanes go there instead of into rg.
