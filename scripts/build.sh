@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
-# Configures and builds fdtune into build/ (RelWithDebInfo by default; BUILD_TYPE=Release for benchmarks).
+# Configures and builds fdtune into build/ (Release by default, portable; BUILD_TYPE overrides).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 build_dir="${BUILD_DIR:-build}"
-cmake -S . -B "$build_dir" -G Ninja -DCMAKE_BUILD_TYPE="${BUILD_TYPE:-RelWithDebInfo}" "$@"
+cmake -S . -B "$build_dir" -G Ninja -DCMAKE_BUILD_TYPE="${BUILD_TYPE:-Release}" "$@"
 cmake --build "$build_dir" -j "${JOBS:-2}"
