@@ -2,8 +2,7 @@
 // The server's application: the REST router over the workspace, the job pool and the event hub.
 // Everything here is socket-free; the network layer (listener, sessions) only moves bytes.
 
-#include "fdtune/server/events.h"
-#include "fdtune/server/http.h"
+#include "fdtune/server/service.h"
 
 #include <chrono>
 #include <filesystem>
@@ -22,7 +21,7 @@ struct AppConfig {
   bool create_demo = true;           ///< on first start: demo FRF set, measured arm FRF, demo design
 };
 
-class App {
+class App final : public Service {
  public:
   explicit App(AppConfig config);
   ~App();  ///< shutdown() if not done
@@ -31,13 +30,13 @@ class App {
 
   /// Routes one request: /api/v1/... (REST, problem+json errors) and static files. Never throws;
   /// thread-safe (called from every I/O thread).
-  Response handle(const Request& request);
+  Response handle(const Request& request) override;
 
   /// One text message from a WebSocket client of /api/v1/stream (subscribe, unsubscribe, retune);
   /// returns the reply to send to that client ("" for none). Never throws.
-  std::string handle_stream_message(int subscriber, const std::string& text);
+  std::string handle_stream_message(int subscriber, const std::string& text) override;
 
-  EventHub& events();
+  EventHub& events() override;
 
   /// Cancels queued and running jobs (recorded as cancelled), joins the workers. Idempotent.
   void shutdown();
