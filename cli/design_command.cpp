@@ -3,6 +3,7 @@
 #include "fdtune/engine/codecs.h"
 #include "fdtune/engine/sdp/solver.h"
 #include "fdtune/engine/synthesis/design.h"
+#include "fdtune/engine/synthesis/design_json.h"
 #include "fdtune/engine/synthesis/export.h"
 #include "fdtune/engine/synthesis/spec.h"
 
@@ -102,7 +103,8 @@ int run_design_command(const std::vector<std::string>& args, std::ostream& out, 
     const synthesis::DesignSpec spec = synthesis::parse_design_spec(j, frf.sample_time, base.string());
     synthesis::DesignOptions opt;
     opt.max_iterations = iterations;
-    opt.export_sdpa = sdpa_path;
+    if (!sdpa_path.empty())
+      opt.first_step = [&](const sdp::FrequencyLmiProblem& step) { write_file_atomic(sdpa_path, synthesis::sdpa_text(step)); };
     opt.progress = [&](const synthesis::DesignProgress& p) {
       char line[256];
       if (p.solver)

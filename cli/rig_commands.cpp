@@ -4,6 +4,7 @@
 
 #include "fdtune/engine/codecs.h"
 #include "fdtune/engine/synthesis/design.h"
+#include "fdtune/engine/synthesis/design_json.h"
 #include "fdtune/engine/synthesis/pid_tune.h"
 #include "fdtune/models/control_loop.h"
 #include "fdtune/models/experiment.h"

@@ -25,7 +25,10 @@ add_library(engine
   src/synthesis/spec.cpp
   src/synthesis/pid_tune.cpp
   src/synthesis/parametrization.cpp
+  src/synthesis/convex_step.cpp
   src/synthesis/design.cpp
+  src/synthesis/design_json.cpp
+  src/synthesis/design_report.cpp
   src/synthesis/plant_family.cpp
   src/synthesis/export.cpp
 )

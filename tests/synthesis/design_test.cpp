@@ -1,4 +1,4 @@
-// Issue 5 acceptance on synthetic FRFs of a known parametric 3×3 plant family (plant_family.h):
+// The design on synthetic FRFs of a known parametric 3×3 plant family (plant_family.h):
 // stability at the design points and between them, H∞ constraints on the 4× denser check grid,
 // LPV ≤ robust, objective non-increasing, csdp agreement of the first convex step, infeasible spec,
 // and the deployed C header against the engine's simulation.
@@ -7,6 +7,7 @@
 #include "fdtune/engine/sdp/sdpa_format.h"
 #include "fdtune/engine/weights.h"
 #include "fdtune/engine/synthesis/design.h"
+#include "fdtune/engine/synthesis/design_json.h"
 #include "fdtune/engine/synthesis/export.h"
 #include "fdtune/engine/synthesis/pid_tune.h"
 #include "fdtune/engine/synthesis/plant_family.h"
@@ -357,7 +358,9 @@ TEST(Design, FirstConvexStepAgreesWithCsdp) {
   j["iterations"]["max"] = 1;
   const std::string file = (std::filesystem::temp_directory_path() / "fdtune_design_step1.dat-s").string();
   DesignOptions opt;
-  opt.export_sdpa = file;
+  opt.first_step = [&](const sdp::FrequencyLmiProblem& step) {
+    std::ofstream(file) << sdpa_text(step);
+  };
   opt.analyse = false;
   const DesignResult r = run(j, opt);
   ASSERT_FALSE(r.history.empty());

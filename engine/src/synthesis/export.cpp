@@ -1,6 +1,8 @@
-// C header export and reference simulation (export.h).
+// Exports of a design: C header, reference simulation, SDPA text (export.h).
 #include "fdtune/engine/synthesis/export.h"
 
+#include "fdtune/engine/sdp/frequency_lmi.h"
+#include "fdtune/engine/sdp/sdpa_format.h"
 #include "fdtune/engine/types.h"
 
 #include <cctype>
@@ -140,6 +142,12 @@ MatrixXd simulate_deployed(const DesignResult& r, const VectorXd& values, const 
     u.row(t) = ut.transpose();
   }
   return u;
+}
+
+std::string sdpa_text(const sdp::FrequencyLmiProblem& step, const std::string& comment) {
+  std::ostringstream text;
+  sdp::write_sdpa(text, sdp::to_sdpa(step).sdpa, comment);
+  return text.str();
 }
 
 }  // namespace fdtune::synthesis

@@ -14,14 +14,16 @@
 #include "fdtune/engine/sdp/solver.h"
 #include "fdtune/engine/synthesis/spec.h"
 
-#include <nlohmann/json.hpp>
-
 #include <atomic>
 #include <functional>
 #include <limits>
 #include <optional>
 #include <string>
 #include <vector>
+
+namespace fdtune::sdp {
+struct FrequencyLmiProblem;
+}  // namespace fdtune::sdp
 
 namespace fdtune::synthesis {
 
@@ -120,7 +122,7 @@ struct DesignResult {
   int preview_horizon = 0;
   StateSpace initial_controller;     ///< K_c (PID or given)
   double initial_objective = 0;      ///< objective of the fitted K_c
-  double first_step_solver_objective = std::numeric_limits<double>::quiet_NaN();  ///< raw optimum of step 1 (the exported SDPA problem's units; solved to the final tolerances when exported, else to the intermediate ones if more steps follow)
+  double first_step_solver_objective = std::numeric_limits<double>::quiet_NaN();  ///< raw optimum of step 1 (the units of the problem given to DesignOptions::first_step; solved to the final tolerances when that is set, else to the intermediate ones if more steps follow)
   double objective = 0;              ///< best feedback objective
   double feedforward_objective = 0;
   std::vector<StepRecord> history;
@@ -151,8 +153,10 @@ struct DesignOptions {
   /// Start from a previous result of the same spec structure (same grid, orders, objectives
   /// count): its feedback controller is K_c and its solver state the warm start.
   const DesignResult* warm = nullptr;
-  /// If set, the first feedback convex step is exported here in SDPA form (to_sdpa) before solving.
-  std::string export_sdpa;
+  /// If set, called with the first feedback convex step before it is solved (e.g. to export it:
+  /// sdpa_text in export.h); that step is then solved to the final tolerances, so that its optimum
+  /// (DesignResult::first_step_solver_objective) compares with other solvers'.
+  std::function<void(const sdp::FrequencyLmiProblem&)> first_step;
   bool analyse = true;               ///< per-point reports (skip for timing loops)
 };
 
@@ -162,11 +166,5 @@ DesignResult design(const FrequencyResponseSet& frf, const DesignSpec& spec, con
 
 /// The design indices chosen on the measured grid (Remark 3: log targets + resonance neighbourhoods).
 std::vector<int> design_grid_indices(const FrequencyResponseSet& frf, const GridSpec& grid);
-
-/// `fdtune.design/1` JSON (checked for non-finite numbers on dump).
-nlohmann::json to_json(const DesignResult& result);
-/// `fdtune.lpv/1` JSON of factors (schema, sample_time, scheduling map, A, B, C_X, C_Y, D1, D2).
-nlohmann::json to_json(const LpvFactors& factors);
-LpvFactors lpv_factors_from_json(const nlohmann::json& j);
 
 }  // namespace fdtune::synthesis

@@ -1,7 +1,7 @@
 #pragma once
-// Deployment export of a design: the 2DoF LPV controller as a C header with a fixed-step update
-// (no allocation, LPV evaluation from the scheduling value), and the engine's reference simulation
-// of the same law.
+// Exports of a design: the 2DoF LPV controller as a C header with a fixed-step update (no
+// allocation, LPV evaluation from the scheduling value), the engine's reference simulation of the
+// same law, and a convex step in SDPA sparse form (DesignOptions::first_step).
 //
 // The deployed law per sample t (N_a = preview horizon, r_ahead(t) = reference N_a samples ahead):
 //   r(t) = r_ahead(t − N_a) (zero before the start),  e = r(t) − y(t),
@@ -13,6 +13,10 @@
 
 #include <string>
 
+namespace fdtune::sdp {
+struct FrequencyLmiProblem;
+}  // namespace fdtune::sdp
+
 namespace fdtune::synthesis {
 
 /// C99 header text. `prefix` names everything (`<prefix>_state`, `<prefix>_init`, `<prefix>_step`);
@@ -22,5 +26,9 @@ std::string c_header(const DesignResult& result, const std::string& prefix = "fd
 /// Reference simulation with the eq.-29 state-space matrices at each σ(t) (Eigen, not the header's
 /// code path). values: T scheduling values; r_ahead, y: T × ny. Returns u: T × nu.
 MatrixXd simulate_deployed(const DesignResult& result, const VectorXd& values, const MatrixXd& r_ahead, const MatrixXd& y);
+
+/// SDPA sparse text of a convex step (sdp::to_sdpa: the equalities eliminated), with `comment`
+/// as its header line; the file's objective offset and parameters are those of sdp::SdpaExport.
+std::string sdpa_text(const sdp::FrequencyLmiProblem& step, const std::string& comment = "fdtune design: first feedback convex step");
 
 }  // namespace fdtune::synthesis

@@ -1,0 +1,18 @@
+#pragma once
+// JSON codecs of a design (docs/DESIGN_SPEC.md): the `fdtune.design/1` result and the
+// `fdtune.lpv/1` factor pair.
+
+#include "fdtune/engine/synthesis/design.h"
+
+#include <nlohmann/json.hpp>
+
+namespace fdtune::synthesis {
+
+/// `fdtune.design/1` JSON (checked for non-finite numbers on dump).
+nlohmann::json to_json(const DesignResult& result);
+/// `fdtune.lpv/1` JSON of factors (schema, sample_time, scheduling map, A, B, C_X, C_Y, D1, D2).
+nlohmann::json to_json(const LpvFactors& factors);
+/// Inverse of to_json(LpvFactors); throws std::invalid_argument naming the field.
+LpvFactors lpv_factors_from_json(const nlohmann::json& j);
+
+}  // namespace fdtune::synthesis

@@ -1,0 +1,336 @@
+// The design's convex step: sampled data, evaluation, problem build, usability, initial fit
+// (convex_step.h).
+#include "convex_step.h"
+
+#include "../parallel.h"
+
+#include "fdtune/engine/reduction.h"
+
+#include <algorithm>
+#include <cmath>
+#include <utility>
+
+namespace fdtune::synthesis::detail {
+namespace {
+
+MatrixXd identity(Eigen::Index n) { return MatrixXd::Identity(n, n); }
+
+/// The design's per-sample matrices (plant, factors U = [X; Y], channel blocks) stay on the stack
+/// up to this size (a 3×3 plant's U is 6 × 3): the same code with heap matrices above it.
+constexpr int kSmall = 8;
+using SmallMat = Eigen::Matrix<cd, Eigen::Dynamic, Eigen::Dynamic, 0, kSmall, kSmall>;
+
+/// Augmented-plant blocks (G11, G12) of a channel at a sample (G21 = I).
+/// Feedback (G22 = −P): T_yd [W I, −W P], T_yv [0, W P], T_ud [0, W I].
+/// Feedforward (G22 = 0, S = Y Φ⁻¹ of the final feedback, d = z^{−N_a}):
+///   T_eyd [W d S, −W S P], T_yyd [W d (I − S), W S P].
+template <class M, class MS>
+void channel_blocks(const std::string& ch, cd W, const M& P, const MS* S, cd delay, M& G11, M& G12) {
+  const Eigen::Index ny = P.rows(), nu = P.cols();
+  if (ch == "T_yd") {
+    G11 = W * M::Identity(ny, ny);
+    G12 = -W * P;
+  } else if (ch == "T_yv") {
+    G11 = M::Zero(ny, ny);
+    G12 = W * P;
+  } else if (ch == "T_ud") {
+    G11 = M::Zero(nu, ny);
+    G12 = W * M::Identity(nu, nu);
+  } else if (ch == "T_eyd") {
+    G11 = W * delay * *S;
+    G12.noalias() = -W * (*S) * P;
+  } else {  // T_yyd
+    G11 = W * delay * (M::Identity(ny, ny) - *S);
+    G12.noalias() = W * (*S) * P;
+  }
+}
+
+/// The closed-loop channel value T = G11 + G12 X Φ⁻¹ with Φ = Y − G22 X (Φ given).
+template <class M>
+M channel_value(const M& G11, const M& G12, const M& X, const M& Phi) {
+  M N;
+  N.noalias() = G11 * Phi;
+  N.noalias() += G12 * X;
+  const M PhiT = Phi.transpose(), NT = N.transpose();
+  return Eigen::PartialPivLU<M>(PhiT).solve(NT).transpose();  // N Φ⁻¹
+}
+
+/// The objective and worst H∞ value of one point's samples (M: the per-sample matrix type).
+template <class M>
+void evaluate_point(const Parametrization& par, const VectorXd& x, const PointData& pt, size_t p, const StageData& st,
+                    const VectorXd& quad, double& jp, double& hinf) {
+  const int nout = par.nout;
+  M U, X, Y, Phi, P, S, G11, G12;
+  for (size_t k = 0; k < pt.samples.size(); ++k) {
+    const Sample& s = pt.samples[k];
+    st.coords->factors_into(par, x, p, k, U);
+    X = U.topRows(nout);
+    Y = U.bottomRows(par.nin);
+    P = s.P;
+    Phi = Y;
+    if (st.feedforward) S = (*st.S)[p][k];
+    else Phi.noalias() += P * X;
+    const cd delay = std::pow(s.z, -st.preview);
+    for (size_t o = 0; o < st.objectives->size(); ++o) {
+      const Objective& ob = (*st.objectives)[o];
+      channel_blocks(ob.channel, s.W[o], P, st.feedforward ? &S : nullptr, delay, G11, G12);
+      const M T = channel_value(G11, G12, X, Phi);
+      if (ob.norm == Norm::H2) jp += quad(static_cast<Eigen::Index>(k)) * T.squaredNorm();
+      else hinf = std::max(hinf, sigma_max(T));
+    }
+  }
+}
+
+/// One point's LMI blocks of the convex step around Φc = Φ(x_c) (M: the per-sample matrix type).
+template <class M>
+void build_point(const Parametrization& par, const VectorXd& xc, const PointData& pt, size_t p, const StageData& st,
+                 const VectorXd& quad, double h2_scale, double hinf_margin, double np,
+                 std::vector<std::vector<sdp::LmiBlock>>& samples) {
+  const int nout = par.nout, nin = par.nin;
+  M U, P, S, G22, Phic, G11, G12;
+  MatrixXcd G11d, G12d, G22d, Phicd;  // make_lmi_block's arguments (their storage reused)
+  for (size_t k = 0; k < pt.samples.size(); ++k) {
+    const Sample& s = pt.samples[k];
+    st.coords->factors_into(par, xc, p, k, U);
+    P = s.P;
+    if (st.feedforward) {
+      G22 = M::Zero(nin, nout);
+      S = (*st.S)[p][k];
+    } else {
+      G22 = -P;
+    }
+    Phic = U.bottomRows(nin);
+    Phic.noalias() -= G22 * U.topRows(nout);
+    const cd delay = std::pow(s.z, -st.preview);
+    // Every block is congruence-scaled (sdp::scale_lmi_block): Φc → 0 towards z = 1 with integral
+    // action and the quadrature weights span decades; unscaled, the iterations stall at a dual
+    // residual near 1e-5.
+    const double phic_norm = sigma_max(Phic);
+    G22d = G22;
+    Phicd = Phic;
+    std::vector<sdp::LmiBlock> blocks;
+    for (size_t o = 0; o < st.objectives->size(); ++o) {
+      const Objective& ob = (*st.objectives)[o];
+      channel_blocks(ob.channel, s.W[o], P, st.feedforward ? &S : nullptr, delay, G11, G12);
+      const bool h2 = ob.norm == Norm::H2;
+      if (!h2) {  // design margin against inter-sample peaks: σ̄(W T) ≤ 1/(1 + margin) on the samples
+        G11 *= 1.0 + hinf_margin;
+        G12 *= 1.0 + hinf_margin;
+      }
+      G11d = G11;
+      G12d = G12;
+      const double w = h2 ? quad(static_cast<Eigen::Index>(k)) * h2_scale / np : 0.0;
+      sdp::LmiBlock blk = sdp::make_lmi_block(h2 ? sdp::LmiKind::H2 : sdp::LmiKind::Hinf, G11d, G12d, G22d, Phicd, w);
+      sdp::scale_lmi_block(blk, phic_norm);
+      blocks.push_back(std::move(blk));
+    }
+    samples.push_back(std::move(blocks));
+  }
+}
+
+/// Least-squares fit of target factors U_c (per point, per sample) into the parametrisation,
+/// relative weighting per sample, subject to the equalities (KKT system).
+VectorXd fit_factors(const Parametrization& par, const std::vector<PointData>& pts, const std::vector<std::vector<MatrixXcd>>& Uc,
+                     const MatrixXd& A_eq, const VectorXd& b_eq, int threads) {
+  const int np = par.num_params;
+  // Normal equations per point in parallel, summed in point order (thread-count independent).
+  std::vector<MatrixXd> Hp(pts.size());
+  std::vector<VectorXd> gp(pts.size());
+  fdtune::detail::parallel_for(static_cast<int>(pts.size()), threads, [&](int pi, int) {
+    const size_t p = static_cast<size_t>(pi);
+    MatrixXd& H = Hp[p];
+    VectorXd& g = gp[p];
+    H = MatrixXd::Zero(np, np);
+    g = VectorXd::Zero(np);
+    for (size_t k = 0; k < pts[p].samples.size(); ++k) {
+      const MatrixXcd& U = Uc[p][k];
+      const double wk = 1.0 / std::max(U.squaredNorm(), 1e-300);
+      for (int b = 0; b < par.nin; ++b) {
+        const VectorXcd a = par.coordinates(b, pts[p].samples[k].z, pts[p].sigma);
+        const MatrixXd Maa = (a.conjugate() * a.transpose()).real() * wk;  // (c, c') = Re(conj(a_c) a_c')
+        for (int i = 0; i < par.rows(); ++i) {
+          for (int c = 0; c < par.d(b); ++c) {
+            g(par.index(b, i, c)) += wk * (a(c) * std::conj(U(i, b))).real();
+            for (int c2 = 0; c2 < par.d(b); ++c2) H(par.index(b, i, c), par.index(b, i, c2)) += Maa(c, c2);
+          }
+        }
+      }
+    }
+  });
+  MatrixXd H = MatrixXd::Zero(np, np);
+  VectorXd g = VectorXd::Zero(np);
+  for (size_t p = 0; p < pts.size(); ++p) {
+    H += Hp[p];
+    g += gp[p];
+  }
+  H += 1e-12 * std::max(1.0, H.diagonal().maxCoeff()) * identity(np);
+  const Eigen::Index ne = A_eq.rows();
+  MatrixXd K = MatrixXd::Zero(np + ne, np + ne);
+  K.topLeftCorner(np, np) = H;
+  K.topRightCorner(np, ne) = A_eq.transpose();
+  K.bottomLeftCorner(ne, np) = A_eq;
+  VectorXd rhs(np + ne);
+  rhs << g, b_eq;
+  const VectorXd sol = K.fullPivLu().solve(rhs);
+  return sol.head(np);
+}
+
+/// Scalar m_b(z) = Π_j (z − λ_j) z^{n−m} / Π_i (z − α_i) for the poles λ of column b of K_c
+/// (all poles if m ≤ n, else only those with |λ| ≥ 1 − 1e-9): Y_c = diag(m_b), X_c = K_c diag(m_b)
+/// lie in the parametrisation exactly when m ≤ n.
+std::vector<VectorXcd> column_poles(const StateSpace& Kc, const Parametrization& par) {
+  std::vector<VectorXcd> out;
+  for (int b = 0; b < par.nin; ++b) {
+    StateSpace col(Kc.A, Kc.B.col(b), Kc.C, Kc.D.col(b), Kc.sample_time);
+    const StateSpace m = col.states() > 0 ? minimal_realization(col) : col;
+    VectorXcd poles = m.states() > 0 ? m.poles() : VectorXcd();
+    if (poles.size() > par.chain(b)) {
+      std::vector<cd> keep;
+      for (Eigen::Index i = 0; i < poles.size(); ++i)
+        if (std::abs(poles(i)) >= 1 - 1e-9) keep.push_back(poles(i));
+      if (static_cast<int>(keep.size()) > par.chain(b)) keep.resize(par.chain(b));
+      poles = Eigen::Map<VectorXcd>(keep.data(), static_cast<Eigen::Index>(keep.size()));
+    }
+    out.push_back(poles);
+  }
+  return out;
+}
+
+cd m_value(const VectorXcd& poles, const MatrixXd& A, cd z) {
+  cd v = 1.0;
+  const Eigen::Index n = A.rows();
+  for (Eigen::Index i = 0; i < n; ++i) {
+    const cd num = i < poles.size() ? z - poles(i) : z;
+    v *= num / (z - A(i, i));
+  }
+  return v;
+}
+
+}  // namespace
+
+VectorXd h2_weights(const VectorXd& om, double ts) {
+  const Eigen::Index n = om.size();
+  VectorXd w = VectorXd::Zero(n);
+  for (Eigen::Index k = 0; k + 1 < n; ++k) {
+    const double h = 0.5 * (om(k + 1) - om(k));
+    w(k) += h;
+    w(k + 1) += h;
+  }
+  return w * (ts / kPi);
+}
+
+Coordinates coordinates_of(const Parametrization& par, const std::vector<PointData>& pts, int threads) {
+  Coordinates c;
+  c.a.resize(pts.size());
+  fdtune::detail::parallel_for(static_cast<int>(pts.size()), threads, [&](int pi, int) {
+    const size_t p = static_cast<size_t>(pi);
+    for (const Sample& s : pts[p].samples) {
+      std::vector<VectorXcd> cols;
+      for (int b = 0; b < par.nin; ++b) cols.push_back(par.coordinates(b, s.z, pts[p].sigma));
+      c.a[p].push_back(std::move(cols));
+    }
+  });
+  return c;
+}
+
+Evaluation evaluate(const Parametrization& par, const VectorXd& x, const std::vector<PointData>& pts, const StageData& st,
+                    const VectorXd& quad, int threads) {
+  // Per point in parallel, summed in point order (the same value for any thread count).
+  std::vector<double> jps(pts.size(), 0.0), worst(pts.size(), 0.0);
+  const bool small = par.rows() <= kSmall;
+  fdtune::detail::parallel_for(static_cast<int>(pts.size()), threads, [&](int pi, int) {
+    const size_t p = static_cast<size_t>(pi);
+    double jp = 0, hinf = 0;
+    if (small) evaluate_point<SmallMat>(par, x, pts[p], p, st, quad, jp, hinf);
+    else evaluate_point<MatrixXcd>(par, x, pts[p], p, st, quad, jp, hinf);
+    jps[p] = jp;
+    worst[p] = hinf;
+  });
+  Evaluation ev;
+  for (size_t p = 0; p < pts.size(); ++p) {
+    ev.objective += jps[p] / static_cast<double>(pts.size());
+    ev.hinf_worst = std::max(ev.hinf_worst, worst[p]);
+  }
+  return ev;
+}
+
+sdp::FrequencyLmiProblem build_problem(const Parametrization& par, const VectorXd& xc, const std::vector<PointData>& pts,
+                                       const StageData& st, const VectorXd& quad, double h2_scale, bool integral, double hinf_margin,
+                                       int threads) {
+  std::vector<cd> z;
+  std::vector<double> sig;
+  for (const Sample& s : pts.front().samples) z.push_back(s.z);
+  for (const PointData& pd : pts) sig.push_back(pd.sigma);
+  sdp::FrequencyLmiProblem prob = par.skeleton(z, sig);
+  const double np = static_cast<double>(pts.size());
+  const bool small = par.rows() <= kSmall;
+  fdtune::detail::parallel_for(static_cast<int>(pts.size()), threads, [&](int pi, int) {  // each point its own samples
+    const size_t p = static_cast<size_t>(pi);
+    if (small) build_point<SmallMat>(par, xc, pts[p], p, st, quad, h2_scale, hinf_margin, np, prob.points[p].samples);
+    else build_point<MatrixXcd>(par, xc, pts[p], p, st, quad, h2_scale, hinf_margin, np, prob.points[p].samples);
+  });
+  par.equalities(integral, prob.A_eq, prob.b_eq);
+  return prob;
+}
+
+/// Whether a convex step's result can be used as the next controller: Optimal, or an interior-point
+/// run that stalled (numerical_trouble / iteration_limit) with a relative gap ≤ 1e-3 at a point
+/// whose LMIs hold (scaled λ_min ≥ −1e-9 in every block, checked here, not taken from the solver).
+/// A stall comes from the dual step collapsing near the optimum; the primal point is what the
+/// design uses — it is feasible, at most the gap above the step's optimum, and its true objective is re-evaluated and
+/// must not rise — so a stall costs convergence speed, not correctness.
+bool step_usable(const sdp::FrequencyLmiProblem& prob, const sdp::Result& r, StepRecord& rec) {
+  if (r.status == sdp::Status::Optimal) return true;
+  if (r.status != sdp::Status::NumericalTrouble && r.status != sdp::Status::IterationLimit) return false;
+  if (r.x.size() != sdp::num_params(prob) || !r.x.allFinite() || !(r.gap <= 1e-3)) return false;
+  const std::vector<double> eig = sdp::scaled_min_eigenvalues(prob, r);
+  const double worst = eig.empty() ? 0.0 : *std::min_element(eig.begin(), eig.end());
+  if (!(worst >= -1e-9)) return false;
+  rec.near_optimal = true;
+  return true;
+}
+
+StepRecord solver_record(const std::string& stage, int step, const sdp::Result& r, double scale) {
+  StepRecord rec;
+  rec.stage = stage;
+  rec.step = step;
+  rec.solver_status = r.status;
+  rec.solver_iterations = r.iterations;
+  rec.solver_gap = r.gap;
+  rec.min_gamma = r.min_gamma;
+  rec.convex_bound = r.objective / scale;
+  return rec;
+}
+
+std::vector<MatrixXcd> evaluate_on(const StateSpace& sys, const std::vector<cd>& zs) {
+  std::vector<MatrixXcd> out;
+  FrequencyEvaluator ev(sys);
+  MatrixXcd m;
+  for (cd z : zs) {
+    ev.evaluate(z, m);
+    out.push_back(m);
+  }
+  return out;
+}
+
+VectorXd fit_initial_controller(const Parametrization& par, const StateSpace& Kc, const std::vector<PointData>& pts,
+                                const std::vector<cd>& zs, const MatrixXd& A_eq, const VectorXd& b_eq, int threads) {
+  const int nu = par.nout, ny = par.nin;
+  const std::vector<VectorXcd> poles = column_poles(Kc, par);
+  const std::vector<MatrixXcd> Kz = evaluate_on(Kc, zs);
+  std::vector<std::vector<MatrixXcd>> Uc(pts.size());
+  for (size_t p = 0; p < pts.size(); ++p)
+    for (size_t k = 0; k < zs.size(); ++k) {
+      MatrixXcd U(nu + ny, ny);
+      U.bottomRows(ny).setZero();
+      for (int b = 0; b < ny; ++b) {
+        const cd m = m_value(poles[b], par.A[b], zs[k]);
+        U.block(0, b, nu, 1) = Kz[k].col(b) * m;
+        U(nu + b, b) = m;
+      }
+      Uc[p].push_back(U);
+    }
+  return fit_factors(par, pts, Uc, A_eq, b_eq, threads);
+}
+
+}  // namespace fdtune::synthesis::detail

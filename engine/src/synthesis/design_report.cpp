@@ -1,0 +1,255 @@
+// The design's per-point report and reduction (design_report.h).
+#include "design_report.h"
+
+#include "../parallel.h"
+
+#include "fdtune/engine/analysis.h"
+#include "fdtune/engine/reduction.h"
+#include "fdtune/engine/types.h"
+#include "fdtune/engine/weights.h"
+
+#include <Eigen/SVD>
+
+#include <algorithm>
+#include <cmath>
+#include <exception>
+#include <limits>
+#include <optional>
+#include <stdexcept>
+#include <string>
+#include <utility>
+
+namespace fdtune::synthesis::detail {
+namespace {
+
+MatrixXd singular_value_rows(const std::vector<MatrixXcd>& T) {
+  if (T.empty()) return MatrixXd();
+  const Eigen::Index m = std::min(T.front().rows(), T.front().cols());
+  MatrixXd sv(static_cast<Eigen::Index>(T.size()), m);
+  for (size_t k = 0; k < T.size(); ++k) sv.row(static_cast<Eigen::Index>(k)) = Eigen::JacobiSVD<MatrixXcd>(T[k]).singularValues().transpose();
+  return sv;
+}
+
+/// Closed-loop channel values on a grid from K, F state-space responses.
+struct LoopValues {
+  std::vector<MatrixXcd> S, K, F;
+};
+
+std::vector<MatrixXcd> channel_on_grid(const std::string& ch, const std::vector<MatrixXcd>& P, const LoopValues& lv,
+                                       const std::vector<cd>& zs, int preview) {
+  std::vector<MatrixXcd> out;
+  for (size_t k = 0; k < P.size(); ++k) {
+    const MatrixXcd& S = lv.S[k];
+    const MatrixXcd I = MatrixXcd::Identity(S.rows(), S.cols());
+    const cd d = std::pow(zs[k], -preview);
+    if (ch == "T_yd") out.push_back(S);
+    else if (ch == "T_yv") out.push_back(I - S);
+    else if (ch == "T_ud") out.push_back(lv.K[k] * S);
+    else if (ch == "T_eyd") out.push_back(S * (d * I - P[k] * lv.F[k]));
+    else out.push_back(S * P[k] * (lv.K[k] * d + lv.F[k]));
+  }
+  return out;
+}
+
+double channel_h2(const std::vector<MatrixXcd>& T, const VectorXcd& W, const VectorXd& quad) {
+  double j = 0;
+  for (size_t k = 0; k < T.size(); ++k) j += quad(static_cast<Eigen::Index>(k)) * std::norm(W(static_cast<Eigen::Index>(k))) * T[k].squaredNorm();
+  return j;
+}
+
+/// One point's share of the report (merged in point order).
+struct Outcome {
+  PointReport report;
+  std::optional<ReductionReport> reduction;
+  std::string note, where;  ///< a reduction's failure; where the worst H∞ ratio is
+  double hinf = 0;
+  std::exception_ptr error;
+};
+
+/// The report's context: the measured grid, its weights and the objectives of both stages.
+class PointAnalysis {
+ public:
+  PointAnalysis(const FrequencyResponseSet& frf, const DesignSpec& spec, const std::vector<int>& didx, const DesignResult& res)
+      : frf_(frf), spec_(spec), didx_(didx), res_(res), om_all_(res.check_frequencies), om_(res.design_frequencies),
+        ny_(static_cast<int>(frf.ny())) {
+    const double ts = frf.sample_time;
+    for (Eigen::Index k = 0; k < om_all_.size(); ++k) zc_.push_back(std::exp(cd(0, om_all_(k) * ts)));
+    quad_check_ = h2_weights(om_all_, ts);
+    for (const Objective& o : spec.objectives) all_obj_.push_back(&o);
+    if (res.feedforward)
+      for (const Objective& o : spec.feedforward.objectives) all_obj_.push_back(&o);
+    for (const Objective* o : all_obj_) wcheck_.push_back(evaluate_weight(o->weight, om_all_));
+  }
+
+  /// One point's report and reduction (independent of the other points).
+  Outcome point(const PointData& pt, size_t p) const {
+    Outcome o;
+    PointReport& pr = o.report;
+    pr.name = pt.name;
+    pr.scheduling_value = pt.value;
+    pr.sigma = pt.sigma;
+    pr.controller = minimal_realization(res_.feedback.quotient(pt.sigma));
+    if (res_.feedforward) pr.feedforward = minimal_realization(res_.feedforward->quotient(pt.sigma));
+    const std::vector<MatrixXcd>& P = frf_.operating_points[p].response;
+    double h2 = 0, hinf = 0;
+    std::string where;
+    metrics(pr.controller, pr.feedforward, P, h2, hinf, &where, &pr.check_grid, &pr.design_grid);
+    o.hinf = hinf;
+    o.where = pr.name + "/" + where;
+    const FrequencyResponse Pf = frf_.response(p);
+    const FrequencyResponse Kf = frequency_response(pr.controller, om_all_);
+    FrequencyResponse L = Pf;
+    for (size_t k = 0; k < L.data.size(); ++k) L.data[k] = Pf.data[k] * Kf.data[k];
+    const PoleCount pc = count_poles(pr.controller);
+    const NyquistResult nq = nyquist_stability(L, spec_.plant_unstable_poles + pc.unstable, pc.integrators);
+    pr.stable = nq.stable;
+    pr.closed_loop_unstable = nq.closed_loop_unstable;
+    pr.margins = loop_at_a_time_margins(Pf, Kf);
+    const SensitivityPeaks sp = sensitivity_peaks(Pf, Kf);
+    pr.max_sensitivity = std::pow(10.0, sp.max_sensitivity_db / 20);
+    pr.max_complementary = std::pow(10.0, sp.max_complementary_db / 20);
+    if (spec_.reduction_order > 0) o.reduction = reduce(pr, P, Pf, h2, hinf, o.note);
+    return o;
+  }
+
+ private:
+  /// Balanced truncation of the point's controller to spec.reduction_order (at least its unstable
+  /// part and integrators), compared before and after on the measured grid.
+  ReductionReport reduce(const PointReport& pr, const std::vector<MatrixXcd>& P, const FrequencyResponse& Pf, double h2, double hinf,
+                         std::string& note) const {
+    ReductionReport rr;
+    rr.point = pr.name;
+    rr.order_before = static_cast<int>(pr.controller.states());
+    rr.objective_before = h2;
+    rr.hinf_before = hinf;
+    rr.min_phase_margin_before = min_phase_margin(pr.margins);
+    const PoleCount pk = count_poles(pr.controller);
+    const Eigen::Index order = std::clamp<Eigen::Index>(spec_.reduction_order, pk.unstable + pk.integrators, pr.controller.states());
+    try {
+      const BalancedTruncationResult bt = balanced_truncation(pr.controller, order);
+      rr.order_after = static_cast<int>(bt.reduced.states());
+      rr.error_bound = bt.error_bound;
+      double h2r = 0, hinfr = 0;
+      metrics(bt.reduced, pr.feedforward, P, h2r, hinfr, nullptr, nullptr, nullptr);
+      rr.objective_after = h2r;
+      rr.hinf_after = hinfr;
+      const FrequencyResponse Kr = frequency_response(bt.reduced, om_all_);
+      rr.min_phase_margin_after = min_phase_margin(loop_at_a_time_margins(Pf, Kr));
+      FrequencyResponse Lr = Pf;
+      for (size_t k = 0; k < Lr.data.size(); ++k) Lr.data[k] = Pf.data[k] * Kr.data[k];
+      const PoleCount pr2 = count_poles(bt.reduced);
+      rr.stable_after = nyquist_stability(Lr, spec_.plant_unstable_poles + pr2.unstable, pr2.integrators).stable;
+    } catch (const std::invalid_argument& e) {
+      rr.order_after = rr.order_before;
+      note = std::string("reduction at ") + pr.name + ": " + e.what();
+    }
+    return rr;
+  }
+
+  static double min_phase_margin(const std::vector<Margins>& ms) {
+    double v = std::numeric_limits<double>::infinity();
+    for (const Margins& m : ms) v = std::min(v, m.phase_margin_deg);
+    return v;
+  }
+
+  LoopValues loop_values(const StateSpace& K, const std::optional<StateSpace>& F, const std::vector<MatrixXcd>& P) const {
+    LoopValues lv;
+    lv.K = evaluate_on(K, zc_);
+    if (F) lv.F = evaluate_on(*F, zc_);
+    for (size_t k = 0; k < zc_.size(); ++k) lv.S.push_back((MatrixXcd::Identity(ny_, ny_) + P[k] * lv.K[k]).inverse());
+    return lv;
+  }
+
+  /// The H2 objective (feedback objectives) and the worst H∞ ratio of K, F on the measured grid;
+  /// optionally where that worst ratio is and every channel on both grids.
+  void metrics(const StateSpace& K, const std::optional<StateSpace>& F, const std::vector<MatrixXcd>& P, double& h2, double& hinf,
+               std::string* where, std::vector<ChannelResponse>* check, std::vector<ChannelResponse>* design) const {
+    const LoopValues lv = loop_values(K, F, P);
+    h2 = 0;
+    hinf = 0;
+    for (size_t o = 0; o < all_obj_.size(); ++o) {
+      const bool is_fb = o < spec_.objectives.size();
+      const std::vector<MatrixXcd> T = channel_on_grid(all_obj_[o]->channel, P, lv, zc_, res_.preview_horizon);
+      if (all_obj_[o]->norm == Norm::H2 && is_fb) h2 += channel_h2(T, wcheck_[o], quad_check_);
+      ChannelResponse cr;
+      cr.channel = all_obj_[o]->channel;
+      cr.norm = all_obj_[o]->norm;
+      cr.frequencies = om_all_;
+      cr.singular_values = singular_value_rows(T);
+      cr.bound = wcheck_[o].cwiseAbs().cwiseInverse();
+      for (size_t k = 0; k < T.size(); ++k) {
+        const double v = cr.singular_values(static_cast<Eigen::Index>(k), 0) * std::abs(wcheck_[o](static_cast<Eigen::Index>(k)));
+        if (v > cr.peak_ratio) {
+          cr.peak_ratio = v;
+          cr.peak_frequency = om_all_(static_cast<Eigen::Index>(k));
+        }
+      }
+      if (cr.norm == Norm::Hinf && cr.peak_ratio > hinf) {
+        hinf = cr.peak_ratio;
+        if (where) *where = cr.channel + " at " + format_number(cr.peak_frequency) + " rad/s";
+      }
+      if (design) design->push_back(on_design_grid(cr));
+      if (check) check->push_back(std::move(cr));
+    }
+  }
+
+  /// A channel's measured-grid response restricted to the design grid.
+  ChannelResponse on_design_grid(const ChannelResponse& cr) const {
+    ChannelResponse dr = cr;
+    dr.frequencies = om_;
+    dr.singular_values.resize(static_cast<Eigen::Index>(didx_.size()), cr.singular_values.cols());
+    dr.bound.resize(static_cast<Eigen::Index>(didx_.size()));
+    dr.peak_ratio = 0;
+    for (size_t k = 0; k < didx_.size(); ++k) {
+      dr.singular_values.row(static_cast<Eigen::Index>(k)) = cr.singular_values.row(didx_[k]);
+      dr.bound(static_cast<Eigen::Index>(k)) = cr.bound(didx_[k]);
+      const double v = dr.singular_values(static_cast<Eigen::Index>(k), 0) / dr.bound(static_cast<Eigen::Index>(k));
+      if (v > dr.peak_ratio) {
+        dr.peak_ratio = v;
+        dr.peak_frequency = om_(static_cast<Eigen::Index>(k));
+      }
+    }
+    return dr;
+  }
+
+  const FrequencyResponseSet& frf_;
+  const DesignSpec& spec_;
+  const std::vector<int>& didx_;
+  const DesignResult& res_;
+  const VectorXd &om_all_, &om_;
+  const int ny_;
+  std::vector<cd> zc_;
+  VectorXd quad_check_;
+  std::vector<const Objective*> all_obj_;
+  std::vector<VectorXcd> wcheck_;
+};
+
+}  // namespace
+
+void report_points(const FrequencyResponseSet& frf, const DesignSpec& spec, const std::vector<PointData>& pts,
+                   const std::vector<int>& didx, DesignResult& res) {
+  const PointAnalysis analysis(frf, spec, didx, res);
+  // The points in parallel (each writes its own slot), merged in point order: the result does
+  // not depend on the thread count.
+  std::vector<Outcome> out(pts.size());
+  fdtune::detail::parallel_for(static_cast<int>(pts.size()), spec.threads, [&](int pi, int) {
+    const size_t p = static_cast<size_t>(pi);
+    try {
+      out[p] = analysis.point(pts[p], p);
+    } catch (...) {
+      out[p].error = std::current_exception();
+    }
+  });
+  for (Outcome& o : out) {
+    if (o.error) std::rethrow_exception(o.error);
+    if (o.hinf > res.worst_hinf_check) {
+      res.worst_hinf_check = o.hinf;
+      res.worst_hinf_where = o.where;
+    }
+    if (!o.note.empty()) res.message += (res.message.empty() ? "" : "; ") + o.note;
+    if (o.reduction) res.reduction.push_back(*o.reduction);
+    res.points.push_back(std::move(o.report));
+  }
+}
+
+}  // namespace fdtune::synthesis::detail
