@@ -135,7 +135,7 @@ int run_design_command(const std::vector<std::string>& args, std::ostream& out, 
     }
   }
   char line[256];
-  out << "status: " << synthesis::to_string(result.status) << "\n";
+  out << "status: " << synthesis::to_string(result.status) << " (" << synthesis::meaning(result.status) << ")\n";
   if (!result.message.empty()) out << "message: " << one_line_text(result.message) << "\n";
   if (!std::isnan(result.min_gamma)) {
     std::snprintf(line, sizeof line, "smallest gamma: %.6g\n", result.min_gamma);

@@ -17,9 +17,11 @@
 
 #include <gtest/gtest.h>
 
+#include <atomic>
 #include <cmath>
 #include <cstdio>
 #include <filesystem>
+#include <limits>
 #include <fstream>
 #include <map>
 #include <optional>
@@ -280,7 +282,8 @@ TEST(Design, EveryControllerStabilisesAndMeetsHinfOnDenseGrid) {
     const DesignResult* r = &design_of(kind);
     const json spec = spec_of(kind);
     print_history(*r, label);
-    ASSERT_TRUE(r->status == DesignStatus::Converged || r->status == DesignStatus::IterationLimit) << label << ": " << r->message;
+    ASSERT_TRUE(r->status == DesignStatus::Converged || r->status == DesignStatus::IterationLimit || r->status == DesignStatus::ObjectiveRose)
+        << label << ": " << r->message;
     EXPECT_GE(r->history.size(), 1u);
     expect_stabilises(*r, label);
     expect_monotone(*r, "feedback");
@@ -461,6 +464,139 @@ TEST(Design, JsonRoundTripOfFactorsAndWarmStart) {
   const DesignResult w = run(base_spec(1), opt);
   ASSERT_FALSE(w.history.empty());
   EXPECT_LE(w.objective, lpv.objective * (1 + 1e-6)) << "warm " << w.objective << " previous " << lpv.objective;
+}
+
+// The statuses, each provoked on a small instance (3 points, 12 log frequencies, order 2 per output).
+json small_spec() {
+  json j = base_spec(1);
+  j["grid"]["points"] = 12;
+  j["grid"]["peak_points"] = 0;
+  j["controller"]["order_per_output"] = 2;
+  return j;
+}
+
+DesignResult run_small(const json& j, DesignOptions opt = {}) {
+  opt.analyse = false;
+  const DesignResult r = run(j, opt);
+  print_history(r, "status " + to_string(r.status));
+  EXPECT_NO_THROW(dump_json_checked(to_json(r)));
+  return r;
+}
+
+bool has_controller(const DesignResult& r) { return r.feedback.D1.size() > 0; }
+
+TEST(DesignStatus, ConvergedWhenTheRelativeDecreaseIsBelowTolerance) {
+  json j = small_spec();
+  j["iterations"] = {{"max", 6}, {"relative_tolerance", 0.5}};
+  const DesignResult r = run_small(j);
+  ASSERT_EQ(r.status, DesignStatus::Converged) << r.message;
+  ASSERT_GE(r.history.size(), 2u);
+  const double prev = r.history[r.history.size() - 2].objective, last = r.history.back().objective;
+  EXPECT_TRUE(r.history.back().accepted);
+  EXPECT_LE(prev - last, 0.5 * prev) << "stopped although the decrease " << prev - last << " exceeds the tolerance";
+  EXPECT_LT(r.history.size(), 6u);
+  EXPECT_TRUE(has_controller(r));
+}
+
+TEST(DesignStatus, IterationLimitWhenTheLastStepStillDecreases) {
+  json j = small_spec();
+  j["iterations"] = {{"max", 2}, {"relative_tolerance", 1e-12}};
+  const DesignResult r = run_small(j);
+  ASSERT_EQ(r.status, DesignStatus::IterationLimit) << r.message;
+  ASSERT_EQ(r.history.size(), 2u);
+  EXPECT_TRUE(r.history[1].accepted);
+  EXPECT_LT(r.history[1].objective, r.history[0].objective * (1 - 1e-12));
+  EXPECT_TRUE(has_controller(r));
+}
+
+TEST(DesignStatus, ObjectiveRoseKeepsTheBest) {
+  // Without a tolerance the iteration runs until the decrease is below what the intermediate
+  // steps (relative gap 1e-3) resolve: a step's true objective then comes out above the best.
+  json j = small_spec();
+  j["iterations"] = {{"max", 100}, {"relative_tolerance", 0.0}};
+  const DesignResult r = run_small(j);
+  ASSERT_EQ(r.status, DesignStatus::ObjectiveRose) << r.message;
+  ASSERT_GE(r.history.size(), 2u);
+  const StepRecord& last = r.history.back();
+  EXPECT_FALSE(last.accepted);
+  double best = std::numeric_limits<double>::infinity();
+  for (size_t i = 0; i + 1 < r.history.size(); ++i) best = std::min(best, r.history[i].objective);
+  EXPECT_GT(last.objective, best);
+  EXPECT_EQ(r.objective, best) << "the best controller's objective must be kept";
+  EXPECT_TRUE(has_controller(r));
+}
+
+TEST(DesignStatus, StepFailedWhenALaterStepsSolverFails) {
+  // Step 1 stops at the intermediate gap 0.5 within a few iterations; the last step must reach
+  // the final gap 1e-8 in the same iteration budget, which it cannot.
+  json j = small_spec();
+  j["iterations"] = {{"max", 2}, {"relative_tolerance", 0.0}};
+  j["solver"] = {{"intermediate_gap_tolerance", 0.5}, {"max_iterations", 6}};
+  const DesignResult r = run_small(j);
+  ASSERT_EQ(r.status, DesignStatus::StepFailed) << r.message;
+  ASSERT_EQ(r.history.size(), 2u);
+  EXPECT_TRUE(r.history[0].accepted);
+  EXPECT_FALSE(r.history[1].accepted);
+  EXPECT_NE(r.history[1].solver_status, sdp::Status::Optimal);
+  EXPECT_EQ(r.objective, r.history[0].objective);
+  EXPECT_TRUE(has_controller(r));
+}
+
+TEST(DesignStatus, FeedforwardFailedOnAnImpossibleBound) {
+  // |2 T_eyd| <= 1: at high frequency S -> I and P -> 0, so T_eyd -> I whatever F is.
+  json j = small_spec();
+  j["iterations"]["max"] = 1;
+  j["feedforward"] = {{"controller", {{"order_per_output", 2}}},
+                      {"objectives",
+                       {{{"channel", "T_eyd"}, {"norm", "H2"}, {"weight", {{"type", "double_integrator"}}}},
+                        {{"channel", "T_eyd"}, {"norm", "Hinf"}, {"weight", {{"type", "constant"}, {"gain", 2.0}}}}}}};
+  const DesignResult r = run_small(j);
+  ASSERT_EQ(r.status, DesignStatus::FeedforwardFailed) << r.message;
+  EXPECT_FALSE(r.feedforward.has_value());
+  EXPECT_TRUE(has_controller(r));
+  ASSERT_EQ(r.history.size(), 2u);
+  EXPECT_EQ(r.history[1].stage, "feedforward");
+  EXPECT_EQ(r.history[1].solver_status, sdp::Status::Infeasible);
+}
+
+TEST(DesignStatus, SolverFailureWhenTheFirstStepsSolverFails) {
+  json j = small_spec();
+  j["solver"] = {{"max_iterations", 2}};
+  const DesignResult r = run_small(j);
+  ASSERT_EQ(r.status, DesignStatus::SolverFailure) << r.message;
+  ASSERT_EQ(r.history.size(), 1u);
+  EXPECT_EQ(r.history[0].solver_status, sdp::Status::IterationLimit);
+  EXPECT_FALSE(has_controller(r));
+}
+
+TEST(DesignStatus, CancelledBetweenSolverIterationsKeepsTheFinishedSteps) {
+  json j = small_spec();
+  j["iterations"] = {{"max", 4}, {"relative_tolerance", 0.0}};
+  std::atomic<bool> cancel{false};
+  int seen = 0;
+  DesignOptions opt;
+  opt.cancel = &cancel;
+  opt.progress = [&](const DesignProgress& p) {
+    if (p.stage == "feedback" && p.step == 2 && p.solver && p.solver->iteration == 2) cancel = true;
+    if (p.solver && cancel) ++seen;
+  };
+  const DesignResult r = run_small(j, opt);
+  ASSERT_EQ(r.status, DesignStatus::Cancelled) << r.message;
+  ASSERT_EQ(r.history.size(), 2u);
+  EXPECT_TRUE(r.history[0].accepted);
+  EXPECT_EQ(r.history[1].solver_status, sdp::Status::Cancelled);
+  EXPECT_LE(r.history[1].solver_iterations, 3) << "the solver must stop within one iteration of the request";
+  EXPECT_EQ(r.objective, r.history[0].objective);
+  EXPECT_TRUE(has_controller(r));
+  EXPECT_LE(seen, 2);
+  // Cancelled before the first step finished: no controller.
+  cancel = false;
+  opt.progress = [&](const DesignProgress& p) {
+    if (p.solver && p.solver->iteration == 1) cancel = true;
+  };
+  const DesignResult none = run_small(j, opt);
+  EXPECT_EQ(none.status, DesignStatus::Cancelled) << none.message;
+  EXPECT_FALSE(has_controller(none));
 }
 
 TEST(Export, CHeaderMatchesEngineSimulation) {

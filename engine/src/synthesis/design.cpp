@@ -223,7 +223,7 @@ class DesignRun {
           }
         } else {
           res_.history.push_back(rec);
-          res_.status = DesignStatus::Converged;
+          res_.status = DesignStatus::ObjectiveRose;
           res_.message = "objective rose at step " + std::to_string(step) + " (" + format_number(ev.objective) + " > " +
                          format_number(best) + "); kept the best";
           break;
@@ -235,8 +235,8 @@ class DesignRun {
           first_step_failed(r);
           return false;
         }
-        res_.status = r.status == sdp::Status::Cancelled ? DesignStatus::Cancelled : DesignStatus::Converged;
-        res_.message = "step " + std::to_string(step) + ": solver " + sdp::to_string(r.status) + "; kept the best";
+        res_.status = r.status == sdp::Status::Cancelled ? DesignStatus::Cancelled : DesignStatus::StepFailed;
+        res_.message = "feedback step " + std::to_string(step) + ": solver " + sdp::to_string(r.status) + "; kept the best";
         break;
       }
     }
@@ -327,7 +327,10 @@ class DesignRun {
     bool any = false;
     const int steps = spec_.feedforward.iterations;
     for (int step = 1; step <= steps; ++step) {
-      if (cancelled()) break;
+      if (cancelled()) {
+        res_.status = DesignStatus::Cancelled;
+        break;
+      }
       const auto t0 = Clock::now();
       const sdp::FrequencyLmiProblem prob = detail::build_problem(ffpar, fx, fpts, ff, quad_, fscale, false, spec_.grid.hinf_margin, spec_.threads);
       sopt_.progress = [&](const sdp::IterationInfo& info) { report("feedforward", step, steps, &info, fbest); };
@@ -336,7 +339,8 @@ class DesignRun {
       step_tolerances(step, steps);
       const sdp::Result r = sdp::solve(prob, sopt_, &warm);
       StepRecord rec = detail::solver_record("feedforward", step, r, fscale);
-      if (detail::step_usable(prob, r, rec)) {
+      const bool usable = detail::step_usable(prob, r, rec);
+      if (usable) {
         const Evaluation ev = detail::evaluate(ffpar, r.x, fpts, ff, quad_, spec_.threads);
         rec.objective = ev.objective;
         rec.hinf_worst = ev.hinf_worst;
@@ -349,14 +353,24 @@ class DesignRun {
       }
       rec.time_s = seconds_since(t0);
       res_.history.push_back(rec);
-      if (!rec.accepted) break;
+      if (!rec.accepted) {
+        if (r.status == sdp::Status::Cancelled) res_.status = DesignStatus::Cancelled;
+        else if (!usable) feedforward_step_failed(step, r, any);
+        break;
+      }
     }
     if (any) {
       res_.feedforward = ffpar.to_factors(fx, ts_, map_);
       res_.feedforward_objective = fbest;
-    } else {
-      res_.message += (res_.message.empty() ? "" : "; ") + std::string("feedforward step failed: no feedforward");
     }
+  }
+
+  /// The status and message when feedforward step `step` gives no usable solution (`any`: an
+  /// earlier step did; the feedback stage's outcome stays in the message).
+  void feedforward_step_failed(int step, const sdp::Result& r, bool any) {
+    res_.message += (res_.message.empty() ? "" : "; ") + std::string("feedforward step ") + std::to_string(step) + ": solver " +
+                    sdp::to_string(r.status) + (any ? "; kept the best feedforward" : "; no feedforward");
+    res_.status = any ? DesignStatus::StepFailed : DesignStatus::FeedforwardFailed;
   }
 
   const FrequencyResponseSet& frf_;
@@ -384,9 +398,26 @@ std::string to_string(DesignStatus s) {
   switch (s) {
     case DesignStatus::Converged: return "converged";
     case DesignStatus::IterationLimit: return "iteration_limit";
+    case DesignStatus::ObjectiveRose: return "objective_rose";
+    case DesignStatus::StepFailed: return "step_failed";
+    case DesignStatus::FeedforwardFailed: return "feedforward_failed";
     case DesignStatus::Infeasible: return "infeasible";
     case DesignStatus::Cancelled: return "cancelled";
     case DesignStatus::SolverFailure: return "solver_failure";
+  }
+  return "unknown";
+}
+
+std::string meaning(DesignStatus s) {
+  switch (s) {
+    case DesignStatus::Converged: return "the objective's relative decrease fell below the tolerance";
+    case DesignStatus::IterationLimit: return "the maximum number of feedback steps ran, the last still decreasing the objective";
+    case DesignStatus::ObjectiveRose: return "a feedback step's objective rose above the best; the best controller is kept";
+    case DesignStatus::StepFailed: return "a later convex step's solver gave no usable solution; the best controller is kept";
+    case DesignStatus::FeedforwardFailed: return "the feedforward's first convex step gave no usable solution; no feedforward";
+    case DesignStatus::Infeasible: return "the first feedback step is infeasible (see min_gamma); no controller";
+    case DesignStatus::Cancelled: return "cancelled; the best controller so far, if a feedback step finished";
+    case DesignStatus::SolverFailure: return "the first feedback step's solver gave no usable solution; no controller";
   }
   return "unknown";
 }

@@ -73,6 +73,7 @@ nlohmann::json to_json(const DesignResult& r) {
   json j;
   j["schema"] = DesignResult::kSchema;
   j["status"] = to_string(r.status);
+  j["status_meaning"] = meaning(r.status);
   j["message"] = r.message;
   j["min_gamma"] = number_or_null(r.min_gamma);
   j["preview_horizon"] = r.preview_horizon;

@@ -50,15 +50,25 @@ struct LpvFactors {
   StateSpace at_value(double value) const { return quotient(scheduling.sigma(value)); }
 };
 
+/// How a design ended. With Converged, IterationLimit, ObjectiveRose and StepFailed the result
+/// holds the best feedback controller found; FeedforwardFailed has that controller but no
+/// feedforward; Infeasible and SolverFailure have no controller; Cancelled has the best controller
+/// if a feedback step finished before the cancellation.
 enum class DesignStatus {
-  Converged,      ///< relative decrease below tolerance, or objective rose (best kept)
-  IterationLimit, ///< max iterations reached (the last step still decreased the objective)
-  Infeasible,     ///< the first convex step is infeasible: see min_gamma
-  Cancelled,
-  SolverFailure,  ///< the first step ended with iteration_limit / numerical_trouble / ...
+  Converged,          ///< the objective's relative decrease fell below iterations.relative_tolerance
+  IterationLimit,     ///< iterations.max feedback steps, the last still decreasing the objective
+  ObjectiveRose,      ///< a feedback step's true objective rose above the best: that step rejected, the best kept
+  StepFailed,         ///< a convex step after the first of its stage gave no usable solution (its solver_status in history): the best kept
+  FeedforwardFailed,  ///< feedforward requested but its first step gave no usable solution: no feedforward
+  Infeasible,         ///< the first feedback step is infeasible: see min_gamma
+  Cancelled,          ///< DesignOptions::cancel was set
+  SolverFailure,      ///< the first feedback step ended with iteration_limit / numerical_trouble / ... unusable
 };
-/// "converged", "iteration_limit", "infeasible", "cancelled", "solver_failure".
+/// "converged", "iteration_limit", "objective_rose", "step_failed", "feedforward_failed",
+/// "infeasible", "cancelled", "solver_failure".
 std::string to_string(DesignStatus status);
+/// One line on what the status means for the result (the JSON's `status_meaning`, the CLI's output).
+std::string meaning(DesignStatus status);
 
 /// One convex step of the history.
 struct StepRecord {
