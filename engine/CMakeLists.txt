@@ -18,7 +18,6 @@ add_library(engine
   src/sdp/problem.cpp
   src/sdp/sdpa_format.cpp
   src/sdp/frequency_lmi.cpp
-  src/sdp/synthetic.cpp
   src/excitation.cpp
   src/frf_estimation.cpp
   src/kinematic_error.cpp
@@ -29,7 +28,6 @@ add_library(engine
   src/synthesis/design.cpp
   src/synthesis/design_json.cpp
   src/synthesis/design_report.cpp
-  src/synthesis/plant_family.cpp
   src/synthesis/export.cpp
 )
 add_library(fdtune::engine ALIAS engine)

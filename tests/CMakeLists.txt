@@ -1,7 +1,7 @@
 # One GoogleTest executable per area; every test is registered with CTest.
 function(fdtune_test name)
   add_executable(${name} ${ARGN})
-  target_link_libraries(${name} PRIVATE fdtune::engine GTest::gmock GTest::gtest GTest::gtest_main fdtune_warnings)
+  target_link_libraries(${name} PRIVATE fdtune::engine fdtune::testing GTest::gmock GTest::gtest GTest::gtest_main fdtune_warnings)
   target_include_directories(${name} PRIVATE ${PROJECT_SOURCE_DIR}/tests)
   target_compile_definitions(${name} PRIVATE
     FDTUNE_SOURCE_DIR="${PROJECT_SOURCE_DIR}" FDTUNE_BINARY_DIR="${PROJECT_BINARY_DIR}")

@@ -3,7 +3,7 @@
 // thread independence; warm start; bad input.
 #include "fdtune/engine/sdp/frequency_lmi.h"
 #include "fdtune/engine/sdp/sdpa_format.h"
-#include "fdtune/engine/sdp/synthetic.h"
+#include "fdtune/testing/synthetic.h"
 
 #include "sdp_csdp_util.h"
 #include "test_utilities.h"

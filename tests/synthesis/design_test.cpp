@@ -10,7 +10,7 @@
 #include "fdtune/engine/synthesis/design_json.h"
 #include "fdtune/engine/synthesis/export.h"
 #include "fdtune/engine/synthesis/pid_tune.h"
-#include "fdtune/engine/synthesis/plant_family.h"
+#include "fdtune/testing/plant_family.h"
 #include "fdtune/engine/synthesis/spec.h"
 
 #include "../engine/sdp_csdp_util.h"

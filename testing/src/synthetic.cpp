@@ -1,5 +1,5 @@
 // Synthetic frequency-sampled synthesis instances (tests and benchmarks).
-#include "fdtune/engine/sdp/synthetic.h"
+#include "fdtune/testing/synthetic.h"
 
 #include <Eigen/SVD>
 

@@ -1,12 +1,13 @@
 #pragma once
-// A known parametric plant family for tests and benchmarks of the synthesis (generalises the plant
-// of sdp/synthetic.cpp to state space): per output a first-order low-pass static part plus three
+// A known parametric plant family for tests and benchmarks of the synthesis (fdtune::testing;
+// generalises the plant of synthetic.h to state space): per output a first-order low-pass static part plus three
 // lightly damped resonances whose frequencies shift with σ ∈ [−1, 1] (ω_m(σ) = ω_m0 (1 + 0.2 σ)),
 // coupled through seeded random directions; ZOH-discretised at the sample time.
 
 #include "fdtune/engine/frequency_response.h"
 #include "fdtune/engine/lti.h"
 
+#include <string>
 #include <vector>
 
 namespace fdtune::synthesis {

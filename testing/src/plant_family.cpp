@@ -1,5 +1,5 @@
 // Parametric test plant family (plant_family.h).
-#include "fdtune/engine/synthesis/plant_family.h"
+#include "fdtune/testing/plant_family.h"
 
 #include "fdtune/engine/discretize.h"
 #include "fdtune/engine/types.h"

@@ -1,5 +1,5 @@
 #pragma once
-// Synthetic frequency-sampled synthesis instances for tests and benchmarks: a plant family
+// Synthetic frequency-sampled synthesis instances for tests and benchmarks (fdtune::testing): a plant family
 // whose resonances shift with the scheduling variable σ, the fixed controller basis of the
 // robotic-arm paper (eq. 26-28: one bidiagonal chain per output, B = ones per chain), each
 // chain's basis orthonormalised over the grid, LPV affine in σ, Φc from an initial PI-type
