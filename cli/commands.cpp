@@ -36,7 +36,7 @@ constexpr const char* kMainHelp =
     "                                    Multisine FRF campaign on the simulated cylindrical arm\n"
     "  simulate --model MODEL --controller CTRL --reference hilbert --out RUN\n"
     "                                    Hilbert-curve tracking run of the sampled 2DoF loop\n"
-    "  design --spec SPEC --out DESIGN [--iterations N] [--export-sdpa FILE] [--header FILE]\n"
+    "  design --spec SPEC --out DESIGN [--iterations N] [--export-sdpa FILE] [--header FILE] [--verbose] [--log FILE]\n"
     "                                    LPV 2DoF controller synthesis from FRFs (docs/DESIGN_SPEC.md)\n"
     "\n"
     "Run 'fdtune <command> --help' for details. Exit status: 0 ok, 2 usage or input error, 1 internal error.\n";

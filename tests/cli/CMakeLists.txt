@@ -1,5 +1,5 @@
 # CLI tests: run_cli in-process, plus the real binary for exit status and stderr.
-fdtune_test(test_cli cli_test.cpp)
+fdtune_test(test_cli cli_test.cpp design_progress_test.cpp)
 target_link_libraries(test_cli PRIVATE cli_commands GTest::gmock)
 
 add_test(NAME cli_binary_help COMMAND $<TARGET_FILE:fdtune> --help)

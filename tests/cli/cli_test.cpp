@@ -418,12 +418,16 @@ namespace {
 
 // The committed example spec (docs/DESIGN_SPEC.md) parses and designs through the CLI: result
 // written atomically with its schema, every operating point stable by the Nyquist check, the
-// header written, progress lines on stderr.
+// header written, step summaries on stderr (not a terminal) and the full log in --log's file.
 TEST_F(CliTest, DesignRunsTheExampleSpec) {
   const std::string spec = std::string(FDTUNE_SOURCE_DIR) + "/models/examples/demo_design_spec.json";
-  const Result r = RunCli({"design", "--spec", spec, "--out", file("design.json"), "--iterations", "1", "--header", file("ctrl.h")});
+  const Result r = RunCli({"design", "--spec", spec, "--out", file("design.json"), "--iterations", "1", "--header", file("ctrl.h"),
+                           "--log", file("design.log")});
   ASSERT_EQ(r.code, 0) << r.err;
-  EXPECT_THAT(r.err, HasSubstr("fdtune design: feedback step 1/1, solver iteration "));
+  EXPECT_THAT(r.err, HasSubstr("fdtune design: feedback step 1/1: "));
+  EXPECT_THAT(r.err, HasSubstr("fdtune design: feedforward step 1/1: "));
+  EXPECT_THAT(r.err, ::testing::Not(HasSubstr("solver iteration")));
+  EXPECT_THAT(read_file(file("design.log")), HasSubstr("fdtune design: feedback step 1/1, solver iteration 1, "));
   const json j = json::parse(read_file(file("design.json")));
   EXPECT_EQ(j.at("schema"), "fdtune.design/1");
   const std::string status = j.at("status");

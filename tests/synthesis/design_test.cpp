@@ -599,6 +599,38 @@ TEST(DesignStatus, CancelledBetweenSolverIterationsKeepsTheFinishedSteps) {
   EXPECT_FALSE(has_controller(none));
 }
 
+TEST(DesignProgress, ReportsEveryFinishedStepAsItsHistoryRecord) {
+  json j = small_spec();
+  j["iterations"] = {{"max", 2}, {"relative_tolerance", 0.0}};
+  j["feedforward"] = spec_of(Kind::LpvFf)["feedforward"];
+  j["feedforward"]["controller"]["order_per_output"] = 2;
+  std::vector<StepRecord> finished;
+  std::vector<int> iterations_seen;
+  DesignOptions opt;
+  opt.progress = [&](const DesignProgress& p) {
+    if (p.finished) {
+      EXPECT_EQ(p.finished->stage, p.stage);
+      EXPECT_EQ(p.finished->step, p.step);
+      finished.push_back(*p.finished);
+      iterations_seen.push_back(0);
+    } else if (p.solver) {
+      if (iterations_seen.size() == finished.size()) iterations_seen.push_back(0);
+      ++iterations_seen.back();
+    }
+  };
+  const DesignResult r = run_small(j, opt);
+  ASSERT_EQ(finished.size(), r.history.size());
+  ASSERT_EQ(r.history.size(), 3u);
+  for (size_t i = 0; i < finished.size(); ++i) {
+    EXPECT_EQ(finished[i].stage, r.history[i].stage);
+    EXPECT_EQ(finished[i].step, r.history[i].step);
+    EXPECT_EQ(finished[i].objective, r.history[i].objective);
+    EXPECT_EQ(finished[i].accepted, r.history[i].accepted);
+    EXPECT_EQ(iterations_seen[i], r.history[i].solver_iterations) << "one report per solver iteration, step " << i;
+  }
+  EXPECT_EQ(r.history.back().stage, "feedforward");
+}
+
 TEST(Export, CHeaderMatchesEngineSimulation) {
   const DesignResult& r = design_of(Kind::LpvPreview);
   ASSERT_TRUE(r.feedforward.has_value());

@@ -101,7 +101,12 @@ class DesignRun {
  private:
   const VectorXd& om() const { return res_.design_frequencies; }
   void report(const std::string& stage, int step, int max_steps, const sdp::IterationInfo* info, double best) const {
-    if (options_.progress) options_.progress(DesignProgress{stage, step, max_steps, info, best});
+    if (options_.progress) options_.progress(DesignProgress{stage, step, max_steps, info, nullptr, best});
+  }
+  /// Appends a finished step to the history and reports it.
+  void record(const StepRecord& rec, int max_steps, double best) {
+    res_.history.push_back(rec);
+    if (options_.progress) options_.progress(DesignProgress{rec.stage, rec.step, max_steps, nullptr, &res_.history.back(), best});
   }
   bool cancelled() const { return options_.cancel && options_.cancel->load(); }
 
@@ -215,14 +220,14 @@ class DesignRun {
           best = ev.objective;
           best_x = r.x;
           best_r = std::move(r);  // (its per-block Z and local vectors: many small matrices, not copied)
-          res_.history.push_back(rec);
+          record(rec, max_steps, best);
           if (std::isfinite(prev) && (prev - best) <= spec_.relative_tolerance * std::abs(prev)) {
             res_.status = DesignStatus::Converged;
             res_.message = "relative decrease " + format_number((prev - best) / std::abs(prev)) + " below tolerance";
             break;
           }
         } else {
-          res_.history.push_back(rec);
+          record(rec, max_steps, best);
           res_.status = DesignStatus::ObjectiveRose;
           res_.message = "objective rose at step " + std::to_string(step) + " (" + format_number(ev.objective) + " > " +
                          format_number(best) + "); kept the best";
@@ -230,7 +235,7 @@ class DesignRun {
         }
       } else {
         rec.time_s = seconds_since(t0);
-        res_.history.push_back(rec);
+        record(rec, max_steps, best);
         if (best_x.size() == 0) {
           first_step_failed(r);
           return false;
@@ -352,7 +357,7 @@ class DesignRun {
         }
       }
       rec.time_s = seconds_since(t0);
-      res_.history.push_back(rec);
+      record(rec, steps, fbest);
       if (!rec.accepted) {
         if (r.status == sdp::Status::Cancelled) res_.status = DesignStatus::Cancelled;
         else if (!usable) feedforward_step_failed(step, r, any);

@@ -147,16 +147,20 @@ struct DesignResult {
   sdp::Result feedback_solver;
 };
 
-/// Progress of a design: stage, step and the solver's per-iteration line.
+/// Progress of a design, reported at the start of a stage, after every solver iteration and when
+/// a convex step finishes (the pointers are valid during the callback only).
 struct DesignProgress {
   std::string stage;                 ///< "pid", "fit", "feedback", "feedforward", "analysis"
-  int step = 0, max_steps = 0;
-  const sdp::IterationInfo* solver = nullptr;  ///< null between solver iterations
-  double best_objective = 0;
+  int step = 0, max_steps = 0;       ///< 1-based convex step within the stage and the stage's maximum (0 outside the steps)
+  const sdp::IterationInfo* solver = nullptr;  ///< the solver iteration just done, else null
+  const StepRecord* finished = nullptr;        ///< the step just finished (its history record), else null
+  double best_objective = 0;         ///< the stage's best objective so far (inf before its first accepted step)
 };
 
 struct DesignOptions {
   std::function<void(const DesignProgress&)> progress;
+  /// Polled by the solver within every iteration and between steps: once set, the design stops
+  /// with status Cancelled (keeping the steps that finished).
   const std::atomic<bool>* cancel = nullptr;
   /// Overrides spec.max_iterations when > 0 (the CLI's --iterations).
   int max_iterations = 0;
