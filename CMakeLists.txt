@@ -22,8 +22,8 @@ set(CMAKE_ARCHIVE_OUTPUT_DIRECTORY ${PROJECT_BINARY_DIR}/lib)
 option(FDTUNE_BUILD_TESTS "Build the GoogleTest suites" ON)
 option(FDTUNE_BUILD_BENCH "Build the benchmark programs (use Release)" ON)
 
-# Compile for this machine's instruction set (AVX2/AVX-512 for Eigen's small fixed-size complex
-# kernels in the SDP solver: about 2.8x on 6x6 products here). Off by default because binaries
+# Compile for the build machine's instruction set (AVX2/AVX-512 for the SDP solver's small
+# fixed-size complex kernels and its SIMD lanes). Off by default because binaries
 # must run where they are copied to (the Docker image); scripts/bench.sh turns it on.
 option(FDTUNE_NATIVE "Compile with -march=native (benchmark builds)" OFF)
 if(FDTUNE_NATIVE)

@@ -1,4 +1,4 @@
-// Benchmarks of the LPV 2DoF design (issue 5). Prints Markdown tables for BENCHMARKS.md.
+// Benchmarks of the LPV 2DoF design. Prints Markdown tables for BENCHMARKS.md.
 // Usage: bench_design [paper [ITERATIONS [FREQUENCIES]]] [warm]   (default: paper 5 500, then warm)
 //   paper: a whole design (feedback iterations + one feedforward step) on the parametric plant
 //          family at the paper's size: 15 operating points, 3x3, order 18 (6 per output), LPV

@@ -1,4 +1,4 @@
-// Issue 3 benchmark: real-time factor of the simulated cylindrical arm with its three motor
+// Benchmark: real-time factor of the simulated cylindrical arm with its three motor
 // drivers and the 1 kHz outer loop (goal ≥ 20× faster than real time on one core) with the compiled
 // dynamics and fixed-step RK4 (the CLI default), side by side with the Simbody model at the same
 // RK4 step and with Simbody's error-controlled integrator (the baseline), and the wall time of the

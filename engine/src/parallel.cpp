@@ -12,7 +12,7 @@ namespace fdtune::detail {
 namespace {
 
 /// Helper threads kept between calls: a solver iteration makes ~15 fork-join passes, and a
-/// fresh thread costs ~56 µs (and its thread_local scratch is allocated anew). One job at a
+/// fresh thread per pass costs its start-up (and its thread_local scratch is allocated anew). One job at a
 /// time; a call that finds the pool busy (another caller's job, or a nested call from a job)
 /// gets fresh threads instead.
 class Pool {
@@ -61,8 +61,8 @@ class Pool {
   }
 
  private:
-  /// Pause iterations (~20 ns each here: ~80 µs) before a wait blocks: the passes of an
-  /// iteration often follow each other closely, and a futex wake-up costs ~15 µs in this VM.
+  /// Pause iterations (tens of microseconds in all) before a wait blocks: the passes of an
+  /// iteration often follow each other closely, and a futex wake-up costs more than that spin.
   static constexpr int kSpin = 4000;
   static void pause() {
 #if defined(__x86_64__) || defined(__i386__)

@@ -29,7 +29,7 @@ CylindricalRigOptions fast_noise_free(const CylindricalArmParameters& p) {
   return o;
 }
 
-// Acceptance (issue 3): the multisine FRF agrees with an independent stepped-sine measurement at
+// The multisine FRF agrees with an independent stepped-sine measurement at
 // 20 frequencies per channel at 3 operating points, within 3 estimated standard deviations or 1%
 // where the (noise-free) variance is about zero. Every entry G(i, j) of the 3×3 FRF is checked;
 // "1%" is relative to the largest entry of the stepped-sine column (the excited input), so that
@@ -179,7 +179,7 @@ TEST(Experiment, RejectsBadOptions) {
 namespace fdtune::models {
 namespace {
 
-// Issue 3: the measured dynamics show what the robotic-arm paper's Fig. 5 shows — DC gain ≈ I,
+// The measured dynamics show what the robotic-arm paper's Fig. 5 shows — DC gain ≈ I,
 // lightly damped resonances from about 100 rad/s up whose frequencies shift with r, strong r–h
 // coupling and weak coupling with θ. Measured with the campaign itself at 3 reaches (h = l1).
 TEST(Experiment, MeasuredFrfShowsThePapersFigure5Features) {

@@ -1,4 +1,4 @@
-// Issue 3 acceptance: kinematic compensation lowers the low-speed joint tracking error RMS by at
+// Kinematic compensation lowers the low-speed joint tracking error RMS by at
 // least 3× (robotic-arm paper, Fig. 3: joint 1 moved back and forth in open loop).
 #include "fdtune/models/kinematic_compensation.h"
 

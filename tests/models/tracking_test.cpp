@@ -1,4 +1,4 @@
-// Issue 3: the Hilbert reference (stays in the working volume, never exceeds 100 mm/s) and the
+// The Hilbert reference (stays in the working volume, never exceeds 100 mm/s) and the
 // sampled 2DoF loop (u = K(r − y) + F r_ahead exactly, scheduling from the measured y, preview).
 #include "fdtune/models/control_loop.h"
 #include "fdtune/models/hilbert_reference.h"

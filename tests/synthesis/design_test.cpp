@@ -1,4 +1,4 @@
-// Issue 5 acceptance on synthetic FRFs of a known parametric 3×3 plant family (plant_family.h):
+// Acceptance of the design on synthetic FRFs of a known parametric 3×3 plant family (plant_family.h):
 // stability at the design points and between them, H∞ constraints on the 4× denser check grid,
 // LPV ≤ robust, objective non-increasing, csdp agreement of the first convex step, infeasible spec,
 // and the deployed C header against the engine's simulation.

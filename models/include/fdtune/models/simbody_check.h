@@ -1,6 +1,6 @@
 #pragma once
 // A conservative Simbody double pendulum, integrated to check that the Simbody build (C++17
-// translation units behind this C++20 interface) and its integrator work on this machine.
+// translation units behind this C++20 interface) and its integrator work in this build.
 
 namespace fdtune::models {
 
