@@ -1,6 +1,6 @@
 // Frequency response of 15 state-space models (3x3, order 18, discrete, Ts = 1 ms) on 500
-// log-spaced frequencies: fdtune's Hessenberg evaluator against a dense LU solve per frequency
-// (the baseline), in the same run. Prints a Markdown table for BENCHMARKS.md.
+// log-spaced frequencies: fdtune's evaluator (modal form, Hessenberg fallback) against a dense LU
+// solve per frequency (the baseline), in the same run. Prints a Markdown table for BENCHMARKS.md.
 #include "malloc_setup.h"
 #include "fdtune/engine/lti.h"
 

@@ -10,6 +10,9 @@ if ((${#names[@]} == 0)); then
   for f in bench/*_bench.cpp; do b=$(basename "$f" _bench.cpp); names+=("$b"); done
 fi
 cmake --build build-release -j "${JOBS:-2}" --target "${names[@]/#/bench_}"
+# The facts each table in BENCHMARKS.md states: commit, date, CPU and cores.
+cpu=$(grep -m1 '^model name' /proc/cpuinfo 2>/dev/null | cut -d: -f2- | sed 's/^ *//')
+echo "commit $(git rev-parse --short HEAD 2>/dev/null || echo unknown), $(date -u '+%Y-%m-%d %H:%M UTC'), ${cpu:-unknown CPU}, $(nproc) cores"
 for n in "${names[@]}"; do
   echo "### bench_$n"
   "build-release/bin/bench_$n"
