@@ -14,5 +14,5 @@ add_subdirectory(models)
 add_subdirectory(server)
 add_subdirectory(cli)
 
-# Docs, code, tests and benchmark text carry no history words (issue or session numbers, "the VM").
+# Docs, code, tests and benchmark text describe the software, not the history of its making.
 add_test(NAME docs.history_words COMMAND bash ${PROJECT_SOURCE_DIR}/tests/docs/history_words_test.sh ${PROJECT_SOURCE_DIR})
