@@ -9,6 +9,7 @@
 #include "fdtune/models/experiment.h"
 #include "fdtune/models/hilbert_reference.h"
 #include "fdtune/models/kinematic_compensation.h"
+#include "fdtune/models/workflows.h"
 
 #include <nlohmann/json.hpp>
 
@@ -95,93 +96,19 @@ models::CylindricalArmParameters load_model(const std::string& path) {
   }
 }
 
-models::CylindricalRigOptions rig_options(const models::CylindricalArmParameters& p) {
-  models::CylindricalRigOptions o;
-  o.gains = models::default_driver_gains(p);
-  o.simulation.fixed_step = o.outer_sample_time / o.driver_ticks_per_sample;  // one RK4 step per driver tick
-  o.simulation.dynamics = models::CylindricalArmSimulation::Dynamics::Compiled;  // Simbody-validated, ~20x faster
-  return o;
-}
-
-double number_field(const json& j, const std::string& key, const std::string& path, double fallback) {
-  if (!j.contains(key)) return fallback;
-  if (!j.at(key).is_number()) throw std::invalid_argument(path + "." + key + ": expected a number");
-  return j.at(key).get<double>();
-}
-
-/// A fdtune.grid/1 document: operating points and multisine settings.
-void parse_grid(const json& doc, const std::string& source, std::vector<models::CampaignPoint>& points,
-                models::MultisineExperimentOptions& ms) {
-  if (!doc.is_object()) throw std::invalid_argument(source + ": expected a JSON object");
-  if (doc.value("schema", std::string()) != "fdtune.grid/1") throw std::invalid_argument(source + ": schema: expected \"fdtune.grid/1\"");
-  for (const auto& [key, value] : doc.items())
-    if (key != "schema" && key != "points" && key != "multisine" && key.rfind('_', 0) != 0)
-      throw std::invalid_argument(source + ": " + key + ": unknown key");
-  if (doc.contains("points")) {
-    const json& list = doc.at("points");
-    if (!list.is_array() || list.empty()) throw std::invalid_argument(source + ": points: expected a non-empty array");
-    points.clear();
-    for (std::size_t i = 0; i < list.size(); ++i) {
-      const std::string path = "points[" + std::to_string(i) + "]";
-      const json& p = list[i];
-      if (!p.is_object() || !p.contains("r_m") || !p.contains("h_m"))
-        throw std::invalid_argument(source + ": " + path + ": expected {\"name\", \"r_m\", \"theta_rad\", \"h_m\"}");
-      models::CampaignPoint c;
-      const double r = number_field(p, "r_m", path, 0), th = number_field(p, "theta_rad", path, 0), h = number_field(p, "h_m", path, 0);
-      c.point.name = p.value("name", "p" + std::to_string(i + 1));
-      c.point.scheduling = {{"r", r}, {"theta", th}, {"h", h}};
-      c.u0 = Eigen::Vector3d(r, th, h);
-      points.push_back(c);
-    }
-  }
-  if (doc.contains("multisine")) {
-    const json& m = doc.at("multisine");
-    const std::string path = "multisine";
-    if (!m.is_object()) throw std::invalid_argument(source + ": multisine: expected an object");
-    auto count = [&](const std::string& key, Eigen::Index fallback) {
-      const double v = number_field(m, key, path, static_cast<double>(fallback));
-      if (v != std::floor(v) || v < 0 || v > 1e7) throw std::invalid_argument(source + ": multisine." + key + ": expected a non-negative integer");
-      return static_cast<Eigen::Index>(v);
+/// Prints the calibration fit (the calibration step's callback).
+models::CalibrationStep calibration_step(const Parsed& a, std::ostream& err, bool quiet) {
+  models::CalibrationStep step;
+  step.enabled = !a.flags.count("--no-compensation");
+  if (!quiet) {
+    err << (step.enabled ? "kinematic calibration: sweeping 3 joints...\n" : "");
+    step.fitted = [&err](const std::array<KinematicErrorModel, 3>& fit) {
+      for (std::size_t i = 0; i < 3; ++i)
+        err << "  joint " << i + 1 << ": order-2 amplitude " << fit[i].amplitude(2) << " motor rad, residual rms " << fit[i].residual_rms
+            << " of " << fit[i].filtered_rms << "\n";
     };
-    ms.period_samples = count("period_samples", ms.period_samples);
-    ms.max_bin = count("max_bin", ms.max_bin);
-    ms.transient_periods = count("transient_periods", ms.transient_periods);
-    ms.periods = count("periods", ms.periods);
-    ms.realisations = count("realisations", ms.realisations);
-    ms.seed = static_cast<std::uint32_t>(count("seed", ms.seed));
-    ms.gamma = number_field(m, "gamma", path, ms.gamma);
-    if (m.contains("peak")) {
-      const json& pk = m.at("peak");
-      if (!pk.is_array() || pk.size() != 3) throw std::invalid_argument(source + ": multisine.peak: expected [r_m, theta_rad, h_m]");
-      for (std::size_t i = 0; i < 3; ++i) {
-        if (!pk[i].is_number()) throw std::invalid_argument(source + ": multisine.peak[" + std::to_string(i) + "]: expected a number");
-        ms.peak[static_cast<Eigen::Index>(i)] = pk[i].get<double>();
-      }
-    }
   }
-}
-
-models::MultisineExperimentOptions default_multisine() {
-  models::MultisineExperimentOptions ms;
-  ms.period_samples = 1000;                     // 1 s: bins every 2π rad/s
-  ms.max_bin = 0;                               // bins 1..N/2 − 1: up to 3135 rad/s, next to Nyquist (3142 rad/s), so
-                                                // that a Nyquist count on the measured FRF sees the whole contour
-  ms.transient_periods = 1;
-  ms.periods = 2;
-  ms.realisations = 2;
-  ms.peak = Eigen::Vector3d(1e-4, 2e-4, 1e-4);  // m, rad, m
-  ms.seed = 1;
-  return ms;
-}
-
-void calibrate(models::CylindricalRig& rig, std::ostream& err, bool quiet) {
-  if (!quiet) err << "kinematic calibration: sweeping 3 joints...\n";
-  const auto fit = models::calibrate_kinematic_error(rig);
-  rig.set_compensation(models::kinematic_compensation(fit));
-  if (!quiet)
-    for (std::size_t i = 0; i < 3; ++i)
-      err << "  joint " << i + 1 << ": order-2 amplitude " << fit[i].amplitude(2) << " motor rad, residual rms " << fit[i].residual_rms
-          << " of " << fit[i].filtered_rms << "\n";
+  return step;
 }
 
 int measure(const Parsed& a, std::ostream& out, std::ostream& err) {
@@ -190,48 +117,33 @@ int measure(const Parsed& a, std::ostream& out, std::ostream& err) {
   const std::string& out_path = required(a, "--out");
   const bool quiet = a.flags.count("--quiet") > 0;
   const models::CylindricalArmParameters p = load_model(model);
-  std::vector<models::CampaignPoint> points = models::default_cylindrical_grid(p.l1);
-  models::MultisineExperimentOptions ms = default_multisine();
-  if (grid != "default") parse_grid(parse_json(read_file(grid), grid), grid, points, ms);
-  models::CylindricalRigPlant plant(p, rig_options(p));
+  models::CampaignPlan plan = models::default_campaign(p);
+  if (grid != "default") {
+    const json doc = parse_json(read_file(grid), grid);
+    if (!doc.is_object() || doc.value("schema", std::string()) != "fdtune.grid/1")
+      throw std::invalid_argument(grid + ": schema: expected \"fdtune.grid/1\"");
+    try {
+      models::apply_grid(doc, plan, "");
+    } catch (const std::invalid_argument& e) {
+      throw std::invalid_argument(grid + ": " + e.what());
+    }
+  }
   const auto start = std::chrono::steady_clock::now();
-  if (!a.flags.count("--no-compensation")) calibrate(plant.rig(), err, quiet);
-  const FrequencyResponseSet set = models::measure_campaign(
-      plant, points, ms, {"u_r", "u_theta", "u_h"}, {"r", "theta", "h"}, [&](std::size_t done, std::size_t total) {
-        if (!quiet) err << "\rmeasure: point " << done << "/" << total << (done == total ? "\n" : "") << std::flush;
-      });
+  models::CampaignRunOptions options;
+  options.calibration = calibration_step(a, err, quiet);
+  const std::size_t total = plan.points.size();
+  std::size_t done = 0;
+  options.progress = [&](double, const std::string& stage) {
+    if (quiet || stage.rfind("measured point", 0) != 0) return;
+    ++done;
+    err << "\rmeasure: point " << done << "/" << total << (done == total ? "\n" : "") << std::flush;
+  };
+  const FrequencyResponseSet set = models::run_campaign(p, plan, options).frf;
   write_frf_file(set, out_path);
   const double wall = std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
   out << "wrote " << out_path << " (" << set.operating_points.size() << " operating points, " << set.frequencies.size()
       << " frequencies, " << wall << " s)\n";
   return 0;
-}
-
-/// Index of a scheduling variable in y = [r; θ; h].
-Eigen::Index scheduling_index(const std::string& variable, const std::string& source) {
-  if (variable == "r") return 0;
-  if (variable == "theta") return 1;
-  if (variable == "h") return 2;
-  throw std::invalid_argument(source + ": feedback.scheduling.variable: expected \"r\", \"theta\" or \"h\" (a measured output), got \"" +
-                              variable + "\"");
-}
-
-/// K(σ), F(σ) of a fdtune.design/1 document, scheduled on the measured output named by the design.
-std::unique_ptr<models::TrackingController> design_controller(const json& doc, const std::string& source) {
-  if (!doc.contains("feedback") || doc.at("feedback").is_null())
-    throw std::invalid_argument(source + ": feedback: the design has no controller (status \"" + doc.value("status", std::string("?")) + "\")");
-  const synthesis::LpvFactors k = synthesis::lpv_factors_from_json(doc.at("feedback"));
-  std::optional<synthesis::LpvFactors> f;
-  if (doc.contains("feedforward") && !doc.at("feedforward").is_null()) f = synthesis::lpv_factors_from_json(doc.at("feedforward"));
-  const int preview = doc.value("preview_horizon", 0);
-  const bool scheduled = k.degree() > 0 || (f && f->degree() > 0);
-  const Eigen::Index index = scheduled ? scheduling_index(k.scheduling.variable, source) : 0;
-  models::ScheduledController::Schedule kk = [k, index, scheduled](const Eigen::Vector3d& y) {
-    return scheduled ? k.at_value(y[index]) : k.quotient(0.0);
-  };
-  std::optional<models::ScheduledController::Schedule> ff;
-  if (f) ff = [f = *f, index, scheduled](const Eigen::Vector3d& y) { return scheduled ? f.at_value(y[index]) : f.quotient(0.0); };
-  return std::make_unique<models::ScheduledController>(kk, ff, k.sample_time, preview);
 }
 
 int simulate(const Parsed& a, std::ostream& out, std::ostream& err) {
@@ -250,7 +162,6 @@ int simulate(const Parsed& a, std::ostream& out, std::ostream& err) {
   }
   if (a.values.count("--max-speed")) ho.max_speed = parse_number(a.values.at("--max-speed"), "--max-speed");
   const models::CylindricalArmParameters p = load_model(model);
-  const models::HilbertReference ref = models::hilbert_reference(ho);
   std::unique_ptr<models::TrackingController> controller;
   const bool pid = ctrl == "pid";
   if (!pid && (a.values.count("--frf") || a.values.count("--bandwidth") || a.values.count("--phase-margin")))
@@ -271,46 +182,31 @@ int simulate(const Parsed& a, std::ostream& out, std::ostream& err) {
     const json doc = parse_json(read_file(ctrl), ctrl);
     const std::string schema = doc.is_object() ? doc.value("schema", std::string()) : std::string();
     if (schema == synthesis::DesignResult::kSchema) {
-      controller = design_controller(doc, ctrl);
+      try {
+        controller = models::design_tracking_controller(doc);
+      } catch (const std::invalid_argument& e) {
+        throw std::invalid_argument(ctrl + ": " + e.what());
+      }
     } else {
       const StateSpace k = read_state_space_file(ctrl);
       controller = std::make_unique<models::ScheduledController>(models::ScheduledController::fixed(k, std::nullopt));
     }
   }
-  models::CylindricalRig rig(p, rig_options(p));
-  if (!a.flags.count("--no-compensation")) calibrate(rig, err, quiet);
-  const auto start = std::chrono::steady_clock::now();
-  const models::TrackingRun run = models::run_tracking(rig, *controller, ref.cylindrical, [&](Eigen::Index done, Eigen::Index total) {
-    if (!quiet) err << "\rsimulate: " << done << "/" << total << " samples" << std::flush;
-  });
+  models::TrackingRunOptions options;
+  options.reference = ho;
+  options.calibration = calibration_step(a, err, quiet);
+  options.progress = [&](double, const std::string& stage) {
+    if (!quiet && stage.rfind("tracking", 0) == 0) err << "\rsimulate: " << stage.substr(10) << std::flush;
+  };
+  const models::TrackingRunResult result = models::run_hilbert_tracking(p, *controller, options);
   if (!quiet) err << "\n";
-  const double wall = std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
-  if (ends_with(out_path, ".csv")) {
-    std::string text = "time_s,r_ref_m,theta_ref_rad,h_ref_m,r_m,theta_rad,h_m,u_r_m,u_theta_rad,u_h_m,deviation_m\n";
-    char line[512];
-    for (Eigen::Index t = 0; t < run.y.rows(); ++t) {
-      std::snprintf(line, sizeof line, "%.17g,%.17g,%.17g,%.17g,%.17g,%.17g,%.17g,%.17g,%.17g,%.17g,%.17g\n", run.time(t),
-                    run.reference(t, 0), run.reference(t, 1), run.reference(t, 2), run.y(t, 0), run.y(t, 1), run.y(t, 2),
-                    run.u(t, 0), run.u(t, 1), run.u(t, 2), run.deviation(t));
-      text += line;
-    }
-    write_file_atomic(out_path, text);
-  } else {
-    json j;
-    j["schema"] = "fdtune.run/1";
-    j["controller"] = ctrl;
-    j["reference"] = {{"kind", "hilbert"}, {"order", ho.order}, {"max_speed_m_per_s", ho.max_speed}, {"duration_s", ref.time(ref.time.size() - 1)}};
-    j["sample_time"] = rig.outer_sample_time();
-    j["kinematic_compensation"] = !a.flags.count("--no-compensation");
-    j["deviation"] = {{"l2_m", run.l2}, {"rms_m", run.rms}, {"max_m", run.max}};
-    j["saturated"] = run.saturated;
-    j["time_s"] = std::vector<double>(run.time.data(), run.time.data() + run.time.size());
-    j["reference_rthetah"] = matrix_to_json(run.reference);
-    j["y_rthetah"] = matrix_to_json(run.y);
-    j["u_rthetah"] = matrix_to_json(run.u);
-    j["deviation_m"] = std::vector<double>(run.deviation.data(), run.deviation.data() + run.deviation.size());
-    write_file_atomic(out_path, dump_json_checked(j) + "\n");
-  }
+  const models::TrackingRun& run = result.run;
+  const models::HilbertReference& ref = result.reference;
+  const double wall = result.wall_time_s;
+  if (ends_with(out_path, ".csv"))
+    write_file_atomic(out_path, models::tracking_run_csv(run));
+  else
+    write_file_atomic(out_path, dump_json_checked(models::tracking_run_json(result, ctrl, options)) + "\n");
   out << "controller " << ctrl << ": delta L2 " << run.l2 << " m, RMS " << run.rms * 1e3 << " mm, max " << run.max * 1e3 << " mm over "
       << run.y.rows() << " samples (" << ref.time(ref.time.size() - 1) << " s simulated in " << wall << " s)"
       << (run.saturated ? "; a driver saturated" : "") << "\nwrote " << out_path << "\n";

@@ -20,6 +20,7 @@ add_library(models
   src/elastic_arm_parameters.cpp
   src/elastic_arm_plant.cpp
   src/compiled_arm.cpp
+  src/workflows.cpp
   ${SIMBODY_SOURCES}
 )
 add_library(fdtune::models ALIAS models)

@@ -2,6 +2,8 @@
 find_package(Boost 1.74 REQUIRED COMPONENTS system)
 add_library(server
   src/problem.cpp
+  src/workflows.cpp
+  src/payloads.cpp
 )
 add_library(fdtune::server ALIAS server)
 target_include_directories(server PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/include)

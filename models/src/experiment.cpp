@@ -27,8 +27,11 @@ void check_positive(const Eigen::VectorXd& v, Eigen::Index n, const std::string&
       throw_invalid(field + "[" + str(i) + "]", "must be finite and > 0, got " + format_number(v[i]));
 }
 
-// Runs one experiment: u(n) = u0 + e_input·signal(n); returns the record.
-ExperimentRecord run(SampledPlant& plant, const Eigen::VectorXd& u0, Eigen::Index input, const VectorXd& signal) {
+bool is_set(const std::atomic<bool>* flag) { return flag != nullptr && flag->load(std::memory_order_relaxed); }
+
+// Runs one experiment: u(n) = u0 + e_input·signal(n); returns the record (cut short when `cancel` is set).
+ExperimentRecord run(SampledPlant& plant, const Eigen::VectorXd& u0, Eigen::Index input, const VectorXd& signal,
+                     const std::atomic<bool>* cancel = nullptr) {
   ExperimentRecord r;
   r.input.resize(signal.size(), plant.inputs());
   r.output.resize(signal.size(), plant.outputs());
@@ -36,6 +39,7 @@ ExperimentRecord run(SampledPlant& plant, const Eigen::VectorXd& u0, Eigen::Inde
   Eigen::VectorXd u = u0;
   Eigen::VectorXd y = plant.output();  // read at the start of period n, before u_n acts
   for (Eigen::Index n = 0; n < signal.size(); ++n) {
+    if (n % 100 == 0 && is_set(cancel)) return r;
     u[input] = u0[input] + signal[n];
     r.input.row(n) = u.transpose();
     r.output.row(n) = y.transpose();
@@ -102,7 +106,11 @@ MultisineMeasurement measure_multisine(SampledPlant& plant, const Eigen::VectorX
       for (Eigen::Index e = 0; e < nu && !saturated; ++e) {
         Multisine s = arm_multisine(ms, rng);
         s.scale_to_peak(result.peak_used[e]);
-        rec.push_back(run(plant, u0, e, s.repeat(o.transient_periods + o.periods).array() - s.offset));
+        rec.push_back(run(plant, u0, e, s.repeat(o.transient_periods + o.periods).array() - s.offset, o.cancel));
+        if (is_set(o.cancel)) {
+          result.cancelled = true;
+          return result;
+        }
         saturated = plant.saturated();
       }
       realisations.push_back(std::move(rec));
@@ -148,6 +156,7 @@ FrequencyResponseSet measure_campaign(SampledPlant& plant, const std::vector<Cam
     MultisineExperimentOptions o = options;
     o.seed = options.seed + static_cast<std::uint32_t>(k);
     MultisineMeasurement m = measure_multisine(plant, points[k].u0, o);
+    if (m.cancelled) return FrequencyResponseSet{};
     if (m.saturated)
       throw_invalid("points[" + std::to_string(k) + "]",
                     "the actuators saturate even at the reduced peak; lower the multisine peak");

@@ -7,7 +7,7 @@
 
 namespace fdtune::models {
 
-JointRunLog run_joint_reference(CylindricalRig& rig, const Eigen::MatrixXd& q_ref) {
+JointRunLog run_joint_reference(CylindricalRig& rig, const Eigen::MatrixXd& q_ref, const std::atomic<bool>* cancel) {
   if (q_ref.cols() != 3) throw_invalid("q_ref", "expected 3 columns (joints), got " + std::to_string(q_ref.cols()));
   if (!q_ref.allFinite()) throw_invalid("q_ref", "holds a non-finite value");
   const Eigen::Index n = q_ref.rows();
@@ -17,6 +17,13 @@ JointRunLog run_joint_reference(CylindricalRig& rig, const Eigen::MatrixXd& q_re
   log.joint_angle.resize(n, 3);
   log.motor_angle.resize(n, 3);
   for (Eigen::Index t = 0; t < n; ++t) {
+    if (t % 100 == 0 && cancel != nullptr && cancel->load(std::memory_order_relaxed)) {
+      log.time.conservativeResize(t);
+      log.joint_reference.conservativeResize(t, 3);
+      log.joint_angle.conservativeResize(t, 3);
+      log.motor_angle.conservativeResize(t, 3);
+      return log;
+    }
     log.joint_angle.row(t) = rig.step_joints(q_ref.row(t).transpose()).transpose();
     log.motor_angle.row(t) = rig.measured_motor_angles().transpose();
     log.time(t) = rig.time();
@@ -56,7 +63,8 @@ std::array<KinematicErrorModel, 3> calibrate_kinematic_error(CylindricalRig& rig
     start[joint] -= 0.5 * o.span[joint];
     rig.reset_joints(start);
     const Eigen::MatrixXd q = joint_ramp(start, joint, start[joint] + o.span[joint], o.link_speed, o.dwell, ts);
-    const JointRunLog log = run_joint_reference(rig, q);
+    const JointRunLog log = run_joint_reference(rig, q, o.cancel);
+    if (o.cancel != nullptr && o.cancel->load(std::memory_order_relaxed)) break;
     // Keep the constant-speed part only (the first and last dwell are transients, not a sweep).
     const Eigen::Index skip = static_cast<Eigen::Index>(std::ceil(o.dwell / ts)) + static_cast<Eigen::Index>(std::ceil(0.1 / ts));
     const Eigen::Index keep = log.time.size() - 2 * skip;
@@ -64,6 +72,7 @@ std::array<KinematicErrorModel, 3> calibrate_kinematic_error(CylindricalRig& rig
     const double ratio = rig.parameters().joints[static_cast<std::size_t>(joint)].gear_ratio;
     models[static_cast<std::size_t>(joint)] = fit_kinematic_error(log.motor_angle.col(joint).segment(skip, keep),
                                                                   log.joint_angle.col(joint).segment(skip, keep), ratio, o.fit);
+    if (o.progress) o.progress(joint + 1);
   }
   return models;
 }

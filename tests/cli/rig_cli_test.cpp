@@ -112,7 +112,7 @@ TEST_F(RigCliTest, BadInputExitsTwoNamingTheProblem) {
          "schema \"fdtune.frf/1\" is not supported");
   write("grid.json", R"({"schema": "fdtune.grid/1", "multisine": {"peak": [1e-4, 2e-4]}})");
   expect(RunCli({"measure", "--model", kModel, "--grid", file("grid.json"), "--out", file("f.json")}),
-         "multisine.peak: expected [r_m, theta_rad, h_m]");
+         "/multisine/peak: expected [r_m, theta_rad, h_m]");
   write("grid2.json", R"({"schema": "fdtune.grid/1", "points": [{"r_m": 0.9, "h_m": 0.3}], "multisine": {"period_samples": 100, "max_bin": 20}})");
   const Result far = RunCli({"measure", "--model", kModel, "--grid", file("grid2.json"), "--out", file("f.json"), "--no-compensation"});
   expect(far, "out of reach");

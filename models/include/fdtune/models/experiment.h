@@ -11,6 +11,7 @@
 
 #include <Eigen/Core>
 
+#include <atomic>
 #include <cstdint>
 #include <functional>
 #include <memory>
@@ -72,6 +73,8 @@ struct MultisineExperimentOptions {
   double saturation_backoff = 0.5;
   int max_retries = 4;
   std::uint32_t seed = 1;               ///< seeds the phases (std::mt19937)
+  /// Polled every 100 samples: when set, the measurement stops (MultisineMeasurement::cancelled).
+  const std::atomic<bool>* cancel = nullptr;
 };
 
 /// A multisine FRF at one point and the peaks actually used (after any saturation back-off).
@@ -79,6 +82,7 @@ struct MultisineMeasurement {
   FrfEstimate estimate;
   Eigen::VectorXd peak_used;   ///< nu
   bool saturated = false;      ///< true if the last attempt still saturated
+  bool cancelled = false;      ///< options.cancel stopped it (no estimate)
 };
 
 /// Measures the FRF around u0: for every realisation m and input e, an arm multisine (eq. 8,
@@ -99,7 +103,8 @@ struct CampaignPoint {
 std::vector<CampaignPoint> default_cylindrical_grid(double shoulder_height);
 
 /// Runs measure_multisine at every point (seed + point index) and assembles the fdtune.frf/1 set.
-/// `progress(done, total)` is called after each point (may be empty).
+/// `progress(done, total)` is called after each point (may be empty). When options.cancel stops
+/// it, the returned set has no operating points.
 FrequencyResponseSet measure_campaign(SampledPlant& plant, const std::vector<CampaignPoint>& points,
                                       const MultisineExperimentOptions& options,
                                       const std::vector<std::string>& inputs, const std::vector<std::string>& outputs,

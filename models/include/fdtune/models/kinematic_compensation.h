@@ -11,6 +11,7 @@
 #include <Eigen/Core>
 
 #include <array>
+#include <atomic>
 #include <functional>
 
 namespace fdtune::models {
@@ -24,7 +25,8 @@ struct JointRunLog {
 };
 
 /// Runs the rig (already reset) through joint references q_ref(t), one row per outer sample.
-JointRunLog run_joint_reference(CylindricalRig& rig, const Eigen::MatrixXd& q_ref);
+/// `cancel` (polled every 100 samples) stops it early: the log then holds the samples run so far.
+JointRunLog run_joint_reference(CylindricalRig& rig, const Eigen::MatrixXd& q_ref, const std::atomic<bool>* cancel = nullptr);
 
 /// Constant-speed ramp of joint `joint` from q_start(joint) to `q_end` (others held), preceded and
 /// followed by `dwell` seconds at rest; `link_speed` rad/s > 0. Rows at the rig's outer period.
@@ -37,6 +39,11 @@ struct KinematicCalibrationOptions {
   double link_speed = 0.05;              ///< rad/s: slow, far below the gear resonances
   double dwell = 0.3;                    ///< s at rest before the ramp (discarded)
   KinematicErrorFitOptions fit;
+  /// When set (polled every 100 samples) the sweeps stop; the joints not fitted keep a default
+  /// model (bins_used = 0, ε̂ = 0).
+  const std::atomic<bool>* cancel = nullptr;
+  /// Called after each joint's sweep and fit with the number of joints done (1..3).
+  std::function<void(int)> progress;
 };
 
 /// Sweeps each joint in turn over `span` centred on IK(tool) (rig reset at the start of each) and fits ε̂ per joint. The rig
