@@ -8,3 +8,5 @@ target_link_libraries(bench_rig PRIVATE fdtune::models fdtune::startup fdtune_wa
 target_compile_definitions(bench_rig PRIVATE FDTUNE_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
 add_executable(bench_design design_bench.cpp)
 target_link_libraries(bench_design PRIVATE fdtune::engine fdtune::startup fdtune_warnings)
+add_executable(bench_server_payload server_payload_bench.cpp)
+target_link_libraries(bench_server_payload PRIVATE fdtune::server fdtune_warnings)

@@ -18,6 +18,8 @@
 #include <cctype>
 #include <cmath>
 #include <cstdlib>
+#include <limits>
+#include <map>
 #include <mutex>
 #include <optional>
 
@@ -273,34 +275,30 @@ DesignOutput run_design(const json& spec_doc, const FrequencyResponseSet& frf, c
   options.cancel = ctx.cancel;
   options.warm = warm_result != nullptr ? warm_result : stored ? &*stored : nullptr;
   double fraction = 0;
-  struct Last {
-    std::string stage;
+  // A convex step's event waits for the best objective of its stage after it: the next step's
+  // report of the same stage, the analysis report (feedback), or the result.
+  struct Pending {
     int step = 0;
     sdp::IterationInfo info;
-    bool solver = false;
-    double best = 0;
-  } last;
-  auto emit_step = [&] {
-    if (!last.solver || !ctx.event) return;
-    ctx.event({{"type", "step"},
-               {"stage", last.stage},
-               {"step", last.step},
-               {"solver_iterations", last.info.iteration},
-               {"solver_objective", last.info.primal_objective},
-               {"solver_gap", last.info.gap},
-               {"best_objective", number_or_marker(last.best)}});
+  };
+  std::map<std::string, Pending> pending;
+  auto emit_step = [&](const std::string& stage, double best) {
+    const auto it = pending.find(stage);
+    if (it == pending.end()) return;
+    if (ctx.event)
+      ctx.event({{"type", "step"},
+                 {"stage", stage},
+                 {"step", it->second.step},
+                 {"solver_iterations", it->second.info.iteration},
+                 {"solver_objective", it->second.info.primal_objective},
+                 {"solver_gap", it->second.info.gap},
+                 {"best_objective", number_or_marker(best)}});
+    pending.erase(it);
   };
   options.progress = [&](const synthesis::DesignProgress& p) {
-    if (p.stage != last.stage || p.step != last.step) {
-      if (last.solver) {
-        last.best = p.best_objective;  // the best objective once the previous step was evaluated
-        emit_step();
-      }
-      last = Last{p.stage, p.step, {}, false, p.best_objective};
-    }
     if (p.solver) {
-      last.info = *p.solver;
-      last.solver = true;
+      if (const auto it = pending.find(p.stage); it != pending.end() && it->second.step < p.step) emit_step(p.stage, p.best_objective);
+      pending[p.stage] = Pending{p.step, *p.solver};
       if (ctx.event)
         ctx.event({{"type", "iteration"},
                    {"stage", p.stage},
@@ -314,15 +312,15 @@ DesignOutput run_design(const json& spec_doc, const FrequencyResponseSet& frf, c
                    {"dual_residual", p.solver->dual_residual},
                    {"elapsed_s", p.solver->elapsed_s},
                    {"best_objective", number_or_marker(p.best_objective)}});
+    } else if (p.stage == "analysis") {
+      emit_step("feedback", p.best_objective);
     }
     fraction = std::max(fraction, design_fraction(p));
     if (ctx.progress) ctx.progress(fraction, design_stage_text(p));
   };
   synthesis::DesignResult result = with_pointer("", [&] { return synthesis::design(frf, spec, options); });
-  if (last.solver) {
-    last.best = result.objective;
-    emit_step();
-  }
+  emit_step("feedback", result.objective);
+  emit_step("feedforward", result.feedforward ? result.feedforward_objective : std::numeric_limits<double>::quiet_NaN());
 
   DesignOutput out;
   out.status = synthesis::to_string(result.status);
