@@ -35,11 +35,12 @@ FrequencyResponseSet synthetic_set(int points, int nf, int ny, int nu, bool vari
   FrequencyResponseSet s;
   s.sample_time = 1e-3;
   for (int k = 0; k < nf; ++k) s.frequencies.push_back(1.0 + 3000.0 * k / nf);
-  for (int i = 0; i < nu; ++i) s.inputs.push_back("u" + std::to_string(i));
-  for (int o = 0; o < ny; ++o) s.outputs.push_back("y" + std::to_string(o));
+  const auto named = [](char prefix, int index) { return std::string(1, prefix).append(std::to_string(index)); };
+  for (int i = 0; i < nu; ++i) s.inputs.push_back(named('u', i));
+  for (int o = 0; o < ny; ++o) s.outputs.push_back(named('y', o));
   for (int p = 0; p < points; ++p) {
     OperatingPointResponse op;
-    op.point.name = "p" + std::to_string(p);
+    op.point.name = named('p', p);
     op.point.scheduling = {{"r", 0.1 * p}};
     const double delay = 2e-3 * u(rng);
     for (int k = 0; k < nf; ++k) {
@@ -456,7 +457,7 @@ TEST_F(WorkflowRuns, AnalyzeMatchesTheDesignsOwnStabilityVerdicts) {
   EXPECT_THAT(error_of([&] { run_analyze(json::object(), frf, wrong, ctx); }), StartsWith("/controller/sample_time: "));
 }
 
-TEST_F(WorkflowRuns, SimulatesTheOpenLoopAndTheDesignOnTheArm) {
+TEST_F(WorkflowRuns, SimulatesTheOpenLoopOnTheArmAndStopsOnCancel) {
   ProgressLog log;
   JobContext ctx = log.context();
   const json run = run_simulate({{"controller", "open-loop"}, {"hilbert_order", 1}, {"max_speed", 0.5}, {"compensation", false}}, nullptr,
@@ -471,6 +472,16 @@ TEST_F(WorkflowRuns, SimulatesTheOpenLoopAndTheDesignOnTheArm) {
   double mx = 0;
   for (const json& v : tr["signals"][9]["value"]) mx = std::max(mx, v.get<double>());
   EXPECT_EQ(mx, run["deviation"]["max_m"].get<double>()) << "the decimated δ keeps its maximum";
+  std::atomic<bool> cancel{false}, started{false};
+  JobContext stoppable;
+  stoppable.cancel = &cancel;
+  stoppable.progress = [&](double f, const std::string&) { started = started || f > 0.05; };
+  json cancelled;
+  const double s = seconds_to_stop(cancel, started, [&] {
+    cancelled = run_simulate({{"controller", "open-loop"}, {"compensation", false}}, nullptr, nullptr, stoppable);
+  });
+  EXPECT_TRUE(cancelled["cancelled"].get<bool>());
+  EXPECT_LT(s, 1.0);
   JobContext quiet;
   EXPECT_THAT(error_of([&] { run_simulate({{"controller", "design"}}, nullptr, nullptr, quiet); }), StartsWith("/design: "));
   EXPECT_THAT(error_of([&] { run_simulate({{"controller", "pid"}}, nullptr, nullptr, quiet); }), StartsWith("/frf: "));
