@@ -71,10 +71,7 @@ bool CylindricalRigPlant::saturated() const { return rig_.saturated(); }
 
 Eigen::VectorXd CylindricalRigPlant::output() const { return rig_.measured_output(); }
 
-MultisineMeasurement measure_multisine(SampledPlant& plant, const Eigen::VectorXd& u0,
-                                       const MultisineExperimentOptions& o) {
-  check_input(plant, u0, "u0");
-  const Eigen::Index nu = plant.inputs();
+void validate(const MultisineExperimentOptions& o, Eigen::Index nu) {
   if (o.period_samples < 4 || o.period_samples % 2 != 0)
     throw_invalid("period_samples", "must be even and ≥ 4, got " + str(o.period_samples));
   if (o.max_bin < 0 || 2 * o.max_bin >= o.period_samples)
@@ -87,6 +84,13 @@ MultisineMeasurement measure_multisine(SampledPlant& plant, const Eigen::VectorX
   if (!(o.saturation_backoff > 0.0 && o.saturation_backoff < 1.0))
     throw_invalid("saturation_backoff", "must be in (0, 1), got " + format_number(o.saturation_backoff));
   if (o.max_retries < 0) throw_invalid("max_retries", "must be ≥ 0, got " + std::to_string(o.max_retries));
+}
+
+MultisineMeasurement measure_multisine(SampledPlant& plant, const Eigen::VectorXd& u0,
+                                       const MultisineExperimentOptions& o) {
+  check_input(plant, u0, "u0");
+  const Eigen::Index nu = plant.inputs();
+  validate(o, nu);
 
   ArmMultisineOptions ms;
   ms.period_samples = o.period_samples;

@@ -135,6 +135,7 @@ void apply_multisine(const json& m, MultisineExperimentOptions& ms, const std::s
 void apply_grid(const json& grid, CampaignPlan& plan, const std::string& pointer) {
   if (!grid.is_object()) throw_invalid(pointer, "expected a JSON object");
   reject_unknown(grid, {"schema", "points", "multisine"}, pointer);
+  if (grid.contains("schema") && grid.at("schema") != "fdtune.grid/1") throw_invalid(pointer + "/schema", "expected \"fdtune.grid/1\"");
   if (grid.contains("points")) plan.points = parse_campaign_points(grid.at("points"), pointer + "/points");
   if (grid.contains("multisine")) apply_multisine(grid.at("multisine"), plan.multisine, pointer + "/multisine");
 }
@@ -163,6 +164,16 @@ CampaignRunResult run_campaign(const CylindricalArmParameters& parameters, const
   const double calib = options.calibration.enabled ? calibration_seconds(calibration_defaults) : 0.0;
   const double per_point = point_seconds(plan.multisine, ts);
   const double total = calib + per_point * static_cast<double>(plan.points.size());
+  // Every setting and point is checked before the calibration's sweeps.
+  validate(plan.multisine, plant.inputs());
+  if (plan.points.empty()) throw_invalid("points", "is empty");
+  for (std::size_t k = 0; k < plan.points.size(); ++k) {
+    try {
+      inverse_kinematics(plant.rig().geometry(), Eigen::Vector3d(plan.points[k].u0));
+    } catch (const std::invalid_argument& e) {
+      throw_invalid("points[" + std::to_string(k) + "]", e.what());
+    }
+  }
   CampaignRunResult result;
   if (options.calibration.enabled && !calibrate(plant.rig(), options.calibration, options.progress, calib / total, options.cancel)) {
     result.cancelled = true;

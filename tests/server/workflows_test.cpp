@@ -22,6 +22,7 @@ namespace fdtune::server {
 namespace {
 
 using nlohmann::json;
+using ::testing::AllOf;
 using ::testing::HasSubstr;
 using ::testing::StartsWith;
 using Clock = std::chrono::steady_clock;
@@ -301,8 +302,15 @@ TEST_F(WorkflowRuns, MeasuresAOnePointGridWithMonotoneProgress) {
   // DC gain ≈ I at the lowest bin (2π·2 rad/s = 12.6 rad/s, far below the first resonance near 100 rad/s).
   for (Eigen::Index i = 0; i < 3; ++i) EXPECT_NEAR(std::abs(set.operating_points[0].response[0](i, i)), 1.0, 0.05);
 
+  // A context cancelled from the start only validates: every bad parameter is still reported.
+  std::atomic<bool> stop{true};
   JobContext quiet;
+  quiet.cancel = &stop;
+  EXPECT_THROW(run_measure(json::object(), quiet), Cancelled);
   EXPECT_THAT(error_of([&] { run_measure({{"grid", {{{"r_m", "far"}, {"h_m", 0.3}}}}}, quiet); }), StartsWith("/grid/0/r_m: expected a number"));
+  EXPECT_THAT(error_of([&] { run_measure({{"grid", {{{"r_m", 0.35}, {"h_m", 0.3}}, {{"r_m", 0.9}, {"h_m", 0.3}}}}}, quiet); }),
+              AllOf(StartsWith("/grid/1: "), HasSubstr("out of reach")));
+  EXPECT_THAT(error_of([&] { run_measure({{"multisine", {{"period_samples", 301}}}}, quiet); }), StartsWith("/multisine/period_samples: "));
   EXPECT_THAT(error_of([&] { run_measure({{"multisine", {{"periods", -1}}}}, quiet); }), StartsWith("/multisine/periods: "));
   EXPECT_THAT(error_of([&] { run_measure({{"model", "elastic"}}, quiet); }), StartsWith("/model: "));
   EXPECT_THAT(error_of([&] { run_measure({{"seed", 3}}, quiet); }), StartsWith("/seed: unknown key"));

@@ -85,6 +85,10 @@ struct MultisineMeasurement {
   bool cancelled = false;      ///< options.cancel stopped it (no estimate)
 };
 
+/// Checks the settings for a plant with `inputs` inputs (peak: `inputs` entries); throws
+/// std::invalid_argument naming the option. measure_multisine runs it first.
+void validate(const MultisineExperimentOptions& options, Eigen::Index inputs);
+
 /// Measures the FRF around u0: for every realisation m and input e, an arm multisine (eq. 8,
 /// phases from `seed`) scaled to peak(e) is added to u0(e) while the other inputs stay at u0,
 /// and the FRF is estimated by estimate_frf (eq. 9, averaging, sample variance).

@@ -80,6 +80,8 @@ struct CampaignRunResult {
 
 /// The campaign of `fdtune measure` on the simulated cylindrical arm (standard rig): calibration
 /// if enabled, then measure_campaign over `plan`. Channel names u_r, u_theta, u_h → r, theta, h.
+/// The multisine settings and the points' reach are checked first (errors "points[k]: ...", the
+/// option's name), so that a run cancelled from the start only validates.
 CampaignRunResult run_campaign(const CylindricalArmParameters& parameters, const CampaignPlan& plan, const CampaignRunOptions& options);
 
 /// K(σ), F(σ) of a fdtune.design/1 document scheduled on the measured output its feedback names
