@@ -70,6 +70,16 @@ CylindricalRigOptions standard_rig_options(const CylindricalArmParameters& p) {
   return o;
 }
 
+const std::vector<std::string>& rig_inputs() {
+  static const std::vector<std::string> names = {"u_r", "u_theta", "u_h"};
+  return names;
+}
+
+const std::vector<std::string>& rig_outputs() {
+  static const std::vector<std::string> names = {"r", "theta", "h"};
+  return names;
+}
+
 CampaignPlan default_campaign(const CylindricalArmParameters& parameters) {
   CampaignPlan plan;
   plan.points = default_cylindrical_grid(parameters.l1);
@@ -98,7 +108,7 @@ std::vector<CampaignPoint> parse_campaign_points(const json& list, const std::st
       throw_invalid(at + "/name", "expected a non-empty string");
     CampaignPoint c;
     const double r = number_at(p, "r_m", at, 0), th = number_at(p, "theta_rad", at, 0), h = number_at(p, "h_m", at, 0);
-    c.point.name = p.value("name", "p" + std::to_string(i + 1));
+    c.point.name = p.value("name", std::string("p").append(std::to_string(i + 1)));
     c.point.scheduling = {{"r", r}, {"theta", th}, {"h", h}};
     c.u0 = Eigen::Vector3d(r, th, h);
     points.push_back(c);
@@ -181,7 +191,7 @@ CampaignRunResult run_campaign(const CylindricalArmParameters& parameters, const
   }
   MultisineExperimentOptions ms = plan.multisine;
   ms.cancel = options.cancel;
-  result.frf = measure_campaign(plant, plan.points, ms, {"u_r", "u_theta", "u_h"}, {"r", "theta", "h"},
+  result.frf = measure_campaign(plant, plan.points, ms, rig_inputs(), rig_outputs(),
                                 [&](std::size_t done, std::size_t count) {
                                   if (options.progress)
                                     options.progress((calib + per_point * static_cast<double>(done)) / total,

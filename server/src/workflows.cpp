@@ -10,6 +10,7 @@
 #include "fdtune/engine/synthesis/spec.h"
 #include "fdtune/models/cylindrical_arm.h"
 #include "fdtune/models/elastic_arm.h"
+#include "fdtune/models/elastic_arm_plant.h"
 #include "fdtune/models/workflows.h"
 
 #include <unistd.h>
@@ -149,29 +150,30 @@ void set_data_dir(const std::filesystem::path& directory) {
 json model_catalogue() {
   const models::CylindricalArmParameters cyl = models::load_cylindrical_arm(model_file("cylindrical").string());
   models::load_elastic_arm(model_file("elastic").string());  // validated like the cylindrical arm
-  const auto signals = [](std::initializer_list<std::pair<const char*, const char*>> list) {
+  const auto signals = [](const std::vector<std::string>& names, const std::vector<std::string>& units) {
     json a = json::array();
-    for (const auto& [name, unit] : list) a.push_back({{"name", name}, {"unit", unit}});
+    for (std::size_t i = 0; i < names.size(); ++i) a.push_back({{"name", names[i]}, {"unit", units[i]}});
     return a;
   };
+  const models::ElasticArmPlantOptions elastic_plant;
   json cylindrical = {
       {"id", "cylindrical"},
       {"title", "3-DOF cylindrical arm with strain-wave gears (robotic-arm paper)"},
       {"schema", "fdtune.cylindrical_arm/1"},
       {"parameters", parse_json(read_file(model_file("cylindrical").string()), "cylindrical_arm.json")},
       {"sample_time", models::standard_rig_options(cyl).outer_sample_time},
-      {"inputs", signals({{"u_r", "m"}, {"u_theta", "rad"}, {"u_h", "m"}})},
-      {"outputs", signals({{"r", "m"}, {"theta", "rad"}, {"h", "m"}})},
-      {"scheduling", {"r", "theta", "h"}},
+      {"inputs", signals(models::rig_inputs(), {"m", "rad", "m"})},
+      {"outputs", signals(models::rig_outputs(), {"m", "rad", "m"})},
+      {"scheduling", models::rig_outputs()},
       {"default_grid", models::campaign_json(models::default_campaign(cyl))},
       {"jobs", {"measure", "simulate"}}};
   json elastic = {{"id", "elastic"},
                   {"title", "elastic two-link arm in the vertical plane (elastic-joint paper)"},
                   {"schema", "fdtune.elastic_arm/1"},
                   {"parameters", parse_json(read_file(model_file("elastic").string()), "elastic_arm.json")},
-                  {"sample_time", 4e-3},
-                  {"inputs", signals({{"u_1", "rad/s^2"}, {"u_2", "rad/s^2"}})},
-                  {"outputs", signals({{"theta_1", "rad"}, {"theta_2", "rad"}})},
+                  {"sample_time", elastic_plant.sample_time},
+                  {"inputs", signals({"u_1", "u_2"}, {"rad/s^2", "rad/s^2"})},
+                  {"outputs", signals({"theta_1", "theta_2"}, {"rad", "rad"})},
                   {"scheduling", json::array()},
                   {"default_grid", nullptr},
                   {"jobs", json::array()}};

@@ -29,6 +29,10 @@ namespace fdtune::models {
 /// (Simbody-validated) dynamics.
 CylindricalRigOptions standard_rig_options(const CylindricalArmParameters& parameters);
 
+/// Channel names of the rig's FRF sets: inputs u_r, u_theta, u_h and outputs r, theta, h (m, rad, m).
+const std::vector<std::string>& rig_inputs();
+const std::vector<std::string>& rig_outputs();
+
 /// Operating points and multisine of a campaign.
 struct CampaignPlan {
   std::vector<CampaignPoint> points;
@@ -79,7 +83,7 @@ struct CampaignRunResult {
 };
 
 /// The campaign of `fdtune measure` on the simulated cylindrical arm (standard rig): calibration
-/// if enabled, then measure_campaign over `plan`. Channel names u_r, u_theta, u_h → r, theta, h.
+/// if enabled, then measure_campaign over `plan` (channels rig_inputs() → rig_outputs()).
 /// The multisine settings and the points' reach are checked first (errors "points[k]: ...", the
 /// option's name), so that a run cancelled from the start only validates.
 CampaignRunResult run_campaign(const CylindricalArmParameters& parameters, const CampaignPlan& plan, const CampaignRunOptions& options);
