@@ -155,7 +155,7 @@ BinaryPayload bode_payload_binary(const FrequencyResponseSet& frf, const std::st
                 {"points", points_json(frf)},
                 {"channels", std::move(channels)},
                 {"has_variance", variance},
-                {"arrays", {"frequency", {{"per_channel_per_point", layout}}}},
+                {"per_point_arrays", std::move(layout)},
                 {"byte_length", out.data.size()}};
   return out;
 }

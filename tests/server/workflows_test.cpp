@@ -103,6 +103,7 @@ TEST(BodePayload, BinaryFrameHoldsTheSameCurvesAsFloat32) {
   ASSERT_EQ(bin.data.size(), 4 * nf * (1 + 3 * np * nc));
   EXPECT_EQ(bin.header.at("format"), "float32-le");
   EXPECT_EQ(bin.header.at("frequency_count"), nf);
+  EXPECT_EQ(bin.header.at("per_point_arrays"), json({"magnitude_db", "phase_deg", "variance_db"}));
   auto at = [&](std::size_t index) {
     const auto* p = reinterpret_cast<const unsigned char*>(bin.data.data()) + 4 * index;
     const std::uint32_t bits = p[0] | (p[1] << 8) | (p[2] << 16) | (static_cast<std::uint32_t>(p[3]) << 24);

@@ -137,8 +137,9 @@ struct BinaryPayload {
 };
 /// The Bode payload as float32 (no rounding): header {"kind": "bode", "format": "float32-le",
 /// "unit", "frequency_count" nf, "points", "channels": [{"input","output"}], "has_variance",
-/// "arrays": ["frequency", "magnitude_db", "phase_deg", ("variance_db")], "byte_length"}; data:
-/// frequency[nf], then per channel, per point: magnitude_db[nf], phase_deg[nf], (variance_db[nf]).
+/// "per_point_arrays": ["magnitude_db", "phase_deg"(, "variance_db")], "byte_length"}; data:
+/// frequency[nf], then per channel (in "channels" order), per point (in "points" order), one
+/// nf-array per name of "per_point_arrays".
 BinaryPayload bode_payload_binary(const FrequencyResponseSet& frf, const std::string& unit = "rad/s");
 
 /// Singular-value payload of a design: per designed channel and operating point, σ_i(T) on the
