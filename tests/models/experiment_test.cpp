@@ -6,6 +6,7 @@
 #include <gmock/gmock.h>
 #include <gtest/gtest.h>
 
+#include <atomic>
 #include <chrono>
 #include <cmath>
 #include <complex>
@@ -147,6 +148,71 @@ TEST(Experiment, BacksOffTheMultisineAtTheTorqueLimit) {
   const MultisineMeasurement m = measure_multisine(plant, Eigen::Vector3d(0.35, 0.0, 0.3), ms);
   EXPECT_FALSE(m.saturated);
   EXPECT_LT(m.peak_used[0], 0.05 * 0.5) << "peak used " << m.peak_used[0];
+}
+
+/// Counts the plant's steps (to see where a cancelled procedure stopped).
+class CountingPlant final : public SampledPlant {
+ public:
+  explicit CountingPlant(SampledPlant& plant) : plant_(plant) {}
+  Eigen::Index inputs() const override { return plant_.inputs(); }
+  Eigen::Index outputs() const override { return plant_.outputs(); }
+  double sample_time() const override { return plant_.sample_time(); }
+  void reset(const Eigen::VectorXd& u0) override { plant_.reset(u0); }
+  Eigen::VectorXd step(const Eigen::VectorXd& u) override {
+    ++steps;
+    return plant_.step(u);
+  }
+  Eigen::VectorXd output() const override { return plant_.output(); }
+  bool saturated() const override { return plant_.saturated(); }
+  long steps = 0;
+
+ private:
+  SampledPlant& plant_;
+};
+
+// A cancel set after the first point stops the campaign before the next experiment's first
+// 100-sample chunk; the result then has no operating points.
+TEST(Experiment, CancelStopsTheCampaignAndTheCalibration) {
+  const CylindricalArmParameters p = load_cylindrical_arm(kModelPath);
+  CylindricalRigPlant rig_plant(p, fast_noise_free(p));
+  CountingPlant plant(rig_plant);
+  std::vector<CampaignPoint> points = default_cylindrical_grid(p.l1);
+  points.resize(3);
+  std::atomic<bool> cancel{false};
+  MultisineExperimentOptions ms;
+  ms.period_samples = 200;
+  ms.max_bin = 10;
+  ms.transient_periods = 1;
+  ms.periods = 1;
+  ms.realisations = 1;
+  ms.peak = Eigen::Vector3d(1e-4, 2e-4, 1e-4);
+  ms.cancel = &cancel;
+  long steps_at_cancel = -1;
+  std::size_t calls = 0;
+  const FrequencyResponseSet set = measure_campaign(plant, points, ms, {"u_r", "u_theta", "u_h"}, {"r", "theta", "h"},
+                                                    [&](std::size_t, std::size_t) {
+                                                      ++calls;
+                                                      steps_at_cancel = plant.steps;
+                                                      cancel = true;
+                                                    });
+  EXPECT_TRUE(set.operating_points.empty());
+  EXPECT_EQ(calls, 1u);
+  EXPECT_EQ(steps_at_cancel, 3 * 2 * 200) << "one point: 3 inputs x 2 periods";
+  EXPECT_EQ(plant.steps, steps_at_cancel) << "no step after the cancel";
+
+  // The calibration: cancelled after the first joint's sweep, the others keep default models.
+  CylindricalRig rig(p, fast_noise_free(p));
+  cancel = false;
+  KinematicCalibrationOptions ko;
+  ko.cancel = &cancel;
+  ko.progress = [&](int joints) {
+    if (joints == 1) cancel = true;
+  };
+  const std::array<KinematicErrorModel, 3> fit = calibrate_kinematic_error(rig, ko);
+  EXPECT_GT(fit[0].bins_used, 0);
+  EXPECT_EQ(fit[1].bins_used, 0);
+  EXPECT_EQ(fit[2].bins_used, 0);
+  EXPECT_EQ(rig.time(), 0.0) << "the second sweep stopped at its start";
 }
 
 TEST(Experiment, RejectsBadOptions) {
