@@ -179,14 +179,8 @@ TEST(Experiment, CancelStopsTheCampaignAndTheCalibration) {
   std::vector<CampaignPoint> points = default_cylindrical_grid(p.l1);
   points.resize(3);
   std::atomic<bool> cancel{false};
-  MultisineExperimentOptions ms;
-  ms.period_samples = 200;
-  ms.max_bin = 10;
-  ms.transient_periods = 1;
-  ms.periods = 1;
-  ms.realisations = 1;
-  ms.peak = Eigen::Vector3d(1e-4, 2e-4, 1e-4);
-  ms.cancel = &cancel;
+  const MultisineExperimentOptions ms{.period_samples = 200, .max_bin = 10, .transient_periods = 1, .periods = 1, .realisations = 1,
+                                      .peak = Eigen::Vector3d(1e-4, 2e-4, 1e-4), .cancel = &cancel};
   long steps_at_cancel = -1;
   std::size_t calls = 0;
   const FrequencyResponseSet set = measure_campaign(plant, points, ms, {"u_r", "u_theta", "u_h"}, {"r", "theta", "h"},
