@@ -1,1 +1,2 @@
 fdtune_test(test_synthesis design_test.cpp)
+fdtune_test(test_pid_tune pid_tune_test.cpp)

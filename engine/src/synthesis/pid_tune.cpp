@@ -118,7 +118,7 @@ bool stabilises_every_point(const FrequencyResponseSet& frf, const StateSpace& k
   return true;
 }
 
-PidTuneResult tune_pid(const FrequencyResponseSet& frf, double wc, double pm_deg) {
+PidTuneResult tune_pid(const FrequencyResponseSet& frf, double wc, double pm_deg, const PlantPoles&) {
   PidTuneResult base = tune_pid_unchecked(frf, wc, pm_deg);
   const double ts = frf.sample_time;
   // Lightly damped resonances can make the tuned loop unstable although each axis meets its

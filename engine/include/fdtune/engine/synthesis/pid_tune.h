@@ -2,6 +2,7 @@
 // Per-axis discrete PID tuned from the FRF diagonal (the paper's pidtune step, Remark 4 / eq. 40).
 
 #include "fdtune/engine/frequency_response.h"
+#include "fdtune/engine/loop_analysis.h"
 #include "fdtune/engine/lti.h"
 
 #include <vector>
@@ -32,6 +33,7 @@ struct PidTuneResult {
 /// is unstable (lightly damped resonances above ω_c), kp is halved (toward a pure integrator) and
 /// then the whole gain, until it is stable (`stable`, `kp_scale`, `gain_scale` report it).
 /// Requires a square, sampled FRF set.
-PidTuneResult tune_pid(const FrequencyResponseSet& frf, double bandwidth_rad_s, double phase_margin_deg);
+PidTuneResult tune_pid(const FrequencyResponseSet& frf, double bandwidth_rad_s, double phase_margin_deg,
+                       const PlantPoles& plant = {});
 
 }  // namespace fdtune::synthesis
