@@ -2,7 +2,7 @@
 #include "commands.h"
 #include "options.h"
 
-#include "fdtune/engine/analysis.h"
+#include "fdtune/engine/loop_analysis.h"
 #include "fdtune/engine/codecs.h"
 
 #include <nlohmann/json.hpp>
@@ -226,15 +226,13 @@ int analyze(const Parsed& p, std::ostream& out) {
                      std::to_string(controller.inputs()) + " (outputs x inputs), expected " + std::to_string(set.nu()) +
                      "x" + std::to_string(set.ny()) + " to close the loop with the " + std::to_string(set.ny()) + "x" +
                      std::to_string(set.nu()) + " plant");
-  const PoleCount poles = count_poles(controller);
-  if (poles.other_boundary > 0)
-    throw UsageError("--controller: has " + std::to_string(poles.other_boundary) +
+  const std::vector<LoopReport> loops =
+      analyze_loop(set, controller, {.plant = {.unstable = plant_unstable, .integrators = plant_integrators}});
+  if (loops.front().controller_boundary_poles > 0)
+    throw UsageError("--controller: has " + std::to_string(loops.front().controller_boundary_poles) +
                      " poles on the stability boundary away from " + (ts > 0.0 ? "z = 1" : "s = 0") +
                      "; the Nyquist test cannot indent around them");
-  const int open_loop_unstable = plant_unstable + poles.unstable;
-  const int integrators = plant_integrators + poles.integrators;
-
-  const FrequencyResponse kf = frequency_response(controller, set.frequencies_rad_s());
+  const int open_loop_unstable = loops.front().open_loop_unstable;
   const bool siso = set.ny() == 1 && set.nu() == 1;
 
   json report;
@@ -243,20 +241,13 @@ int analyze(const Parsed& p, std::ostream& out) {
   report["controller"] = k_it->second;
   report["sample_time"] = ts;
   report["open_loop_unstable_poles"] = open_loop_unstable;
-  report["integrators"] = integrators;
+  report["integrators"] = loops.front().integrators;
   report["loop"] = siso ? "siso" : "loop-at-a-time";
   report["operating_points"] = json::array();
   for (std::size_t i = 0; i < set.operating_points.size(); ++i) {
-    const FrequencyResponse plant = set.response(i);
-    FrequencyResponse loop;
-    loop.frequencies = plant.frequencies;
-    loop.sample_time = ts;
-    loop.data.resize(plant.data.size());
-    for (std::size_t k = 0; k < plant.data.size(); ++k) loop.data[k].noalias() = plant.data[k] * kf.data[k];
-    const NyquistResult nyquist = nyquist_stability(loop, open_loop_unstable, integrators);
-    const std::vector<Margins> margins_per_channel =
-        siso ? std::vector<Margins>{margins(loop)} : loop_at_a_time_margins(plant, kf);
-    const SensitivityPeaks peaks = sensitivity_peaks(plant, kf);
+    const NyquistResult& nyquist = loops[i].nyquist;
+    const std::vector<Margins>& margins_per_channel = loops[i].margins;
+    const SensitivityPeaks& peaks = loops[i].peaks;
 
     json op;
     op["name"] = set.operating_points[i].point.name;

@@ -8,6 +8,7 @@ add_library(engine
   src/discretize.cpp
   src/reduction.cpp
   src/analysis.cpp
+  src/loop_analysis.cpp
   src/weights.cpp
   src/codec_json.cpp
   src/codec_csv.cpp

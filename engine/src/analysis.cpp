@@ -1,5 +1,7 @@
 #include "fdtune/engine/analysis.h"
 
+#include "loop_checks.h"
+
 #include <Eigen/Eigenvalues>
 #include <Eigen/LU>
 #include <Eigen/SVD>
@@ -672,14 +674,7 @@ NyquistResult nyquist_stability(const FrequencyResponse& loop, int open_loop_uns
 
 EigenStabilityResult closed_loop_stability(const StateSpace& plant, const StateSpace& controller) {
   plant.validate("plant");
-  controller.validate("controller");
-  if (plant.sample_time != controller.sample_time)
-    throw_invalid("controller.sample_time", "must equal the plant's, got " + format_number(controller.sample_time) +
-                                                " vs " + format_number(plant.sample_time));
-  if (controller.inputs() != plant.outputs() || controller.outputs() != plant.inputs())
-    throw_invalid("controller", "is " + std::to_string(controller.outputs()) + "x" +
-                                    std::to_string(controller.inputs()) + ", expected " +
-                                    std::to_string(plant.inputs()) + "x" + std::to_string(plant.outputs()));
+  detail::check_controller_closes_loop(controller, plant.outputs(), plant.inputs(), plant.sample_time);
   const Eigen::Index np = plant.states(), nk = controller.states(), nu = plant.inputs();
   // u = -K y, y = P u:  (I + Dk Dp) u = -(Dk Cp xp + Ck xk).
   const MatrixXd e = MatrixXd::Identity(nu, nu) + controller.D * plant.D;

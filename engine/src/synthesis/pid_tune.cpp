@@ -1,10 +1,12 @@
 // Per-axis PID tuning from the FRF diagonal.
 #include "fdtune/engine/synthesis/pid_tune.h"
 
-#include "fdtune/engine/analysis.h"
+#include "fdtune/engine/loop_analysis.h"
 #include "fdtune/engine/types.h"
 
+#include <algorithm>
 #include <cmath>
+#include <vector>
 
 namespace fdtune::synthesis {
 namespace {
@@ -29,7 +31,6 @@ cd nominal_diagonal(const FrequencyResponseSet& frf, int i, double w) {
   const double n = static_cast<double>(frf.operating_points.size());
   return std::polar(std::exp(logmag / n), phase / n);
 }
-}  // namespace
 
 PidTuneResult tune_pid_unchecked(const FrequencyResponseSet& frf, double wc, double pm_deg) {
   frf.validate();
@@ -107,18 +108,14 @@ StateSpace scaled_pid(const PidTuneResult& base, double kp_scale, double gain_sc
   return k;
 }
 
-bool stabilises_every_point(const FrequencyResponseSet& frf, const StateSpace& k) {
-  const FrequencyResponse kf = frequency_response(k, frf.frequencies_rad_s());
-  const PoleCount pc = count_poles(k);
-  for (std::size_t p = 0; p < frf.operating_points.size(); ++p) {
-    FrequencyResponse l = frf.response(p);
-    for (std::size_t f = 0; f < l.data.size(); ++f) l.data[f] = l.data[f] * kf.data[f];
-    if (!nyquist_stability(l, pc.unstable, pc.integrators).stable) return false;
-  }
-  return true;
+/// The closed loop is stable at every operating point (Nyquist, with the plant's `plant` poles).
+bool stabilises_every_point(const FrequencyResponseSet& frf, const StateSpace& k, const PlantPoles& plant) {
+  const std::vector<LoopReport> loops = analyze_loop(frf, k, {.plant = plant, .stability_only = true});
+  return std::all_of(loops.begin(), loops.end(), [](const LoopReport& l) { return l.stable(); });
 }
+}  // namespace
 
-PidTuneResult tune_pid(const FrequencyResponseSet& frf, double wc, double pm_deg, const PlantPoles&) {
+PidTuneResult tune_pid(const FrequencyResponseSet& frf, double wc, double pm_deg, const PlantPoles& plant) {
   PidTuneResult base = tune_pid_unchecked(frf, wc, pm_deg);
   const double ts = frf.sample_time;
   // Lightly damped resonances can make the tuned loop unstable although each axis meets its
@@ -127,7 +124,7 @@ PidTuneResult tune_pid(const FrequencyResponseSet& frf, double wc, double pm_deg
   double kp_scale = 1.0, gain_scale = 1.0;
   for (int attempt = 0; attempt < 24; ++attempt) {
     const StateSpace k = scaled_pid(base, kp_scale, gain_scale, ts);
-    if (stabilises_every_point(frf, k)) {
+    if (stabilises_every_point(frf, k, plant)) {
       base.controller = k;
       base.kp_scale = kp_scale;
       base.gain_scale = gain_scale;

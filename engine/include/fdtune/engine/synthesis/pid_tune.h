@@ -18,7 +18,7 @@ struct PidGains {
 
 struct PidTuneResult {
   std::vector<PidGains> axes;        ///< one per output (after any detuning below)
-  bool stable = false;               ///< the diagonal loop passes the generalized Nyquist test at every FRF point
+  bool stable = false;               ///< the loop passes the generalized Nyquist test at every FRF point
   double kp_scale = 1.0;             ///< factor applied to every kp to reach stability (1: as tuned)
   double gain_scale = 1.0;           ///< factor applied to the whole controller after kp_scale reached 1/64
   StateSpace controller;             ///< diagonal K_c (eq. 40), ny inputs, nu = ny outputs, 2 states per axis
@@ -29,10 +29,11 @@ struct PidTuneResult {
 /// Controller phase θ needed: θ > −5° → PID with ki = kp·ω_c/5 (lead from the filtered derivative;
 /// if out of reach, the PI at −5°); otherwise a PI (kd = 0) at max(θ, −85°) — when the plant lags so
 /// little that θ < −85°, the margin ends up larger than asked (achieved_phase_margin_deg says so).
-/// The MIMO loop is then checked on every operating point (generalized Nyquist on the FRF); if it
-/// is unstable (lightly damped resonances above ω_c), kp is halved (toward a pure integrator) and
-/// then the whole gain, until it is stable (`stable`, `kp_scale`, `gain_scale` report it).
-/// Requires a square, sampled FRF set.
+/// The MIMO loop is then checked on every operating point by `analyze_loop` (generalized Nyquist on
+/// the FRF, counting the plant's `plant` poles, which the FRF cannot show, and the PID's
+/// integrators); if it is unstable (lightly damped resonances above ω_c), kp is halved (toward a
+/// pure integrator) and then the whole gain, until it is stable (`stable`, `kp_scale`,
+/// `gain_scale` report it). Requires a square, sampled FRF set.
 PidTuneResult tune_pid(const FrequencyResponseSet& frf, double bandwidth_rad_s, double phase_margin_deg,
                        const PlantPoles& plant = {});
 
