@@ -1,4 +1,5 @@
 #include "fdtune/engine/analysis.h"
+#include "fdtune/engine/loop_analysis.h"
 
 #include <gmock/gmock.h>
 #include <gtest/gtest.h>
@@ -430,6 +431,72 @@ TEST(Analysis, Rejections) {
   const StateSpace kd = StateSpace::gain(one, 0.1);
   EXPECT_THAT(error_of([&] { closed_loop_stability(unstable, kd); }),
               HasSubstr("controller.sample_time: must equal the plant's, got 0.1 vs 0"));
+}
+
+
+// The set overload evaluates K once for every point: each report equals the one-point analysis of
+// that point's response, and the points (different plants) give different reports.
+TEST(LoopAnalysis, SetReportsEqualThePointReports) {
+  std::mt19937 rng(99);
+  const VectorXd w = log_grid(0.01, 1000.0, 300);
+  FrequencyResponseSet set;
+  set.frequencies.assign(w.data(), w.data() + w.size());
+  set.inputs = {"u1", "u2"};
+  set.outputs = {"y1", "y2"};
+  for (int p = 0; p < 2; ++p) {
+    OperatingPointResponse op;
+    op.point.name = "p" + std::to_string(p);
+    op.response = frequency_response(random_stable(rng, 4, 2, 2, 0.0), w).data;
+    set.operating_points.push_back(std::move(op));
+  }
+  // K = 2 + 0.5/s per axis.
+  const StateSpace pi(MatrixXd::Zero(2, 2), MatrixXd::Identity(2, 2), 0.5 * MatrixXd::Identity(2, 2),
+                      2.0 * MatrixXd::Identity(2, 2));
+  const std::vector<LoopReport> all = analyze_loop(set, pi);
+  ASSERT_EQ(all.size(), 2u);
+  for (std::size_t p = 0; p < 2; ++p) {
+    const LoopReport one = analyze_loop(set.response(p), pi);
+    EXPECT_EQ(all[p].integrators, 2);
+    EXPECT_EQ(all[p].nyquist.encirclements, one.nyquist.encirclements);
+    EXPECT_EQ(all[p].nyquist.min_distance, one.nyquist.min_distance);
+    ASSERT_EQ(all[p].margins.size(), 2u);
+    for (std::size_t c = 0; c < 2; ++c) EXPECT_EQ(all[p].margins[c].phase_margin_deg, one.margins[c].phase_margin_deg);
+    EXPECT_EQ(all[p].min_phase_margin_deg(),
+              std::min(one.margins[0].phase_margin_deg, one.margins[1].phase_margin_deg));
+    EXPECT_EQ(all[p].peaks.max_sensitivity_db, one.peaks.max_sensitivity_db);
+  }
+  EXPECT_NE(all[0].nyquist.min_distance, all[1].nyquist.min_distance);
+}
+
+// A controller pole on the imaginary axis away from s = 0 cannot be indented around: no verdict.
+TEST(LoopAnalysis, ControllerPolesOnTheBoundaryGiveNoVerdict) {
+  MatrixXd a(2, 2), b(2, 1), c(1, 2);
+  a << 0, 1, -1, 0;  // K = 1/(s² + 1)
+  b << 0, 1;
+  c << 1, 0;
+  const StateSpace k(a, b, c, MatrixXd::Zero(1, 1));
+  const FrequencyResponse p = frequency_response(
+      StateSpace(-MatrixXd::Ones(1, 1), MatrixXd::Ones(1, 1), MatrixXd::Ones(1, 1), MatrixXd::Zero(1, 1)),
+      log_grid(0.01, 100.0, 200));  // (ω = 1, the pole, is not a grid point)
+  const LoopReport r = analyze_loop(p, k);
+  EXPECT_EQ(r.controller_boundary_poles, 2);
+  EXPECT_FALSE(r.stable());
+  EXPECT_EQ(r.nyquist.closed_loop_unstable, -1);
+  EXPECT_EQ(r.margins.size(), 1u);
+}
+
+TEST(LoopAnalysis, Rejections) {
+  MatrixXd one = MatrixXd::Ones(1, 1);
+  const FrequencyResponse p = frequency_response(StateSpace(-one, one, one, 0 * one), log_grid(0.1, 10.0, 5));
+  const StateSpace k = StateSpace::gain(one);
+  EXPECT_THAT(error_of([&] { analyze_loop(p, k, {.plant = {.unstable = -1}}); }),
+              HasSubstr("options.plant.unstable: must be ≥ 0, got -1"));
+  EXPECT_THAT(error_of([&] { analyze_loop(p, k, {.plant = {.integrators = -2}}); }),
+              HasSubstr("options.plant.integrators: must be ≥ 0, got -2"));
+  EXPECT_THAT(error_of([&] { analyze_loop(p, StateSpace::gain(MatrixXd::Ones(2, 1))); }),
+              HasSubstr("controller: is 2x1, expected 1x1"));
+  EXPECT_THAT(error_of([&] { analyze_loop(p, StateSpace::gain(one, 0.01)); }),
+              HasSubstr("controller.sample_time: must equal the plant's, got 0.01 vs 0"));
 }
 
 }  // namespace

@@ -11,6 +11,8 @@
 #include <string>
 
 #include "fdtune/engine/analysis.h"
+#include "fdtune/engine/interconnect.h"
+#include "fdtune/engine/loop_analysis.h"
 #include "test_utilities.h"
 
 namespace fdtune {
@@ -99,9 +101,67 @@ FrequencyResponse loop_response(const StateSpace& p, const StateSpace& k, const 
   return l;
 }
 
+/// A random plant/controller pair whose open- and closed-loop poles keep 1e-3 from the stability
+/// boundary (integrators apart), with its closed-loop eigenvalues.
+struct RandomPair {
+  StateSpace p, k;
+  PoleCount cp, ck;
+  int plant_int = 0, ctrl_int = 0;
+  EigenStabilityResult eig;
+  int cl_unstable = 0;  ///< closed-loop eigenvalues in the unstable region
+};
+
+/// Draws size×size pairs until one qualifies; `redrawn_open` / `redrawn_closed` count the rejects.
+RandomPair draw_pair(std::mt19937& rng, int size, double ts, int& redrawn_open, int& redrawn_closed) {
+  std::uniform_real_distribution<double> u(0.0, 1.0);
+  for (;;) {
+    RandomPair r;
+    const int np = 1 + static_cast<int>(u(rng) * 4.0);
+    const int nk = static_cast<int>(u(rng) * 3.0);
+    r.plant_int = u(rng) < 0.15 ? 1 : 0;
+    r.ctrl_int = u(rng) < 0.4 ? size : 0;
+    r.p = random_model(rng, np, size, size, ts, 0.3, r.plant_int, u(rng) < 0.3);
+    r.k = random_model(rng, nk, size, size, ts, 0.2, r.ctrl_int, true);
+    const double gain = std::pow(10.0, -1.5 + 3.0 * u(rng));
+    r.k.C *= gain;
+    r.k.D *= gain;
+    r.cp = count_poles(r.p);
+    r.ck = count_poles(r.k);
+    if (r.cp.other_boundary + r.ck.other_boundary > 0 || boundary_distance(r.p.poles(), ts > 0, true) < 1e-3 ||
+        boundary_distance(r.k.poles(), ts > 0, true) < 1e-3) {
+      ++redrawn_open;
+      continue;
+    }
+    r.eig = closed_loop_stability(r.p, r.k);
+    if (boundary_distance(r.eig.poles, ts > 0, false) < 1e-3) {
+      ++redrawn_closed;
+      continue;
+    }
+    for (Eigen::Index i = 0; i < r.eig.poles.size(); ++i)
+      r.cl_unstable += ts > 0 ? std::abs(r.eig.poles(i)) > 1.0 : r.eig.poles(i).real() > 0.0;
+    return r;
+  }
+}
+
+/// Log grid from 1e-4 below the slowest pole of the pair (open and closed loop) to the Nyquist
+/// frequency (sampled) or 1e4 above the fastest pole (continuous), `per_decade` points a decade.
+VectorXd pair_grid(const RandomPair& r, double ts, int per_decade) {
+  double lo = std::numeric_limits<double>::infinity(), hi = 0.0;
+  frequency_span(r.p.poles(), ts, lo, hi);
+  frequency_span(r.k.poles(), ts, lo, hi);
+  frequency_span(r.eig.poles, ts, lo, hi);
+  if (!std::isfinite(lo)) lo = hi = 1.0;
+  const double wlo = lo * 1e-4;
+  const double whi = ts > 0 ? kPi / ts : hi * 1e4;
+  const int npts = static_cast<int>(std::ceil(std::log10(whi / wlo) * per_decade)) + 1;
+  VectorXd w(npts);
+  for (int i = 0; i < npts; ++i) w(i) = wlo * std::pow(whi / wlo, static_cast<double>(i) / (npts - 1));
+  w(npts - 1) = whi;
+  return w;
+}
+
 TEST(Nyquist, RandomLoopsAgreeWithClosedLoopEigenvalues) {
   std::mt19937 rng(1234);
-  std::uniform_real_distribution<double> u(0.0, 1.0);
   const int per_class = 40;  // 3 sizes × 2 domains × 40 = 240 pairs
   int pairs = 0, disagreements = 0, count_mismatch = 0, redrawn_closed = 0, redrawn_open = 0;
   int stable_count = 0, unstable_ol = 0, with_integrators = 0, refined = 0;
@@ -109,73 +169,36 @@ TEST(Nyquist, RandomLoopsAgreeWithClosedLoopEigenvalues) {
   for (int size : {1, 2, 3}) {
     for (double ts : {0.0, 1e-3}) {
       for (int c = 0; c < per_class; ++c) {
-        for (;;) {
-          const int np = 1 + static_cast<int>(u(rng) * 4.0);
-          const int nk = static_cast<int>(u(rng) * 3.0);
-          const int plant_int = u(rng) < 0.15 ? 1 : 0;
-          const int ctrl_int = u(rng) < 0.4 ? size : 0;
-          const StateSpace p = random_model(rng, np, size, size, ts, 0.3, plant_int, u(rng) < 0.3);
-          StateSpace k = random_model(rng, nk, size, size, ts, 0.2, ctrl_int, true);
-          const double gain = std::pow(10.0, -1.5 + 3.0 * u(rng));
-          k.C *= gain;
-          k.D *= gain;
-          const PoleCount cp = count_poles(p), ck = count_poles(k);
-          if (cp.other_boundary + ck.other_boundary > 0 ||
-              boundary_distance(p.poles(), ts > 0, true) < 1e-3 || boundary_distance(k.poles(), ts > 0, true) < 1e-3) {
-            ++redrawn_open;
-            continue;
-          }
-          const EigenStabilityResult eig = closed_loop_stability(p, k);
-          if (boundary_distance(eig.poles, ts > 0, false) < 1e-3) {
-            ++redrawn_closed;
-            continue;
-          }
-          const int ol_unstable = cp.unstable + ck.unstable;
-          const int integrators = cp.integrators + ck.integrators;
-          ASSERT_EQ(integrators, plant_int + ctrl_int);
-          int cl_unstable = 0;
-          for (Eigen::Index i = 0; i < eig.poles.size(); ++i)
-            cl_unstable += ts > 0 ? std::abs(eig.poles(i)) > 1.0 : eig.poles(i).real() > 0.0;
-
-          double lo = std::numeric_limits<double>::infinity(), hi = 0.0;
-          frequency_span(p.poles(), ts, lo, hi);
-          frequency_span(k.poles(), ts, lo, hi);
-          frequency_span(eig.poles, ts, lo, hi);
-          if (!std::isfinite(lo)) lo = hi = 1.0;
-          const double wlo = lo * 1e-4;
-          const double whi = ts > 0 ? kPi / ts : hi * 1e4;
-          // Start at 200 points per decade; refine until the phase of det(I+L) moves < 10° per step.
-          int per_decade = 200;
-          NyquistResult nyq;
-          for (int attempt = 0; attempt < 7; ++attempt) {
-            const int npts = static_cast<int>(std::ceil(std::log10(whi / wlo) * per_decade)) + 1;
-            VectorXd w(npts);
-            for (int i = 0; i < npts; ++i) w(i) = wlo * std::pow(whi / wlo, static_cast<double>(i) / (npts - 1));
-            w(npts - 1) = whi;
-            nyq = nyquist_stability(loop_response(p, k, w), ol_unstable, integrators);
-            if (nyq.max_phase_step_deg < 10.0) break;
-            per_decade *= 2;
-            ++refined;
-          }
-          worst_step = std::max(worst_step, nyq.max_phase_step_deg);
-          ++pairs;
-          stable_count += eig.stable;
-          unstable_ol += ol_unstable > 0;
-          with_integrators += integrators > 0;
-          if (nyq.stable != eig.stable) {
-            ++disagreements;
-            ADD_FAILURE() << "pair " << pairs << " size " << size << " Ts " << ts << ": Nyquist says "
-                          << (nyq.stable ? "stable" : "unstable") << " (encirclements " << nyq.encirclements
-                          << ", open-loop unstable " << ol_unstable << ", integrators " << integrators
-                          << "), eigenvalues say " << (eig.stable ? "stable" : "unstable") << " (abscissa "
-                          << eig.spectral_abscissa << ")";
-          }
-          if (nyq.closed_loop_unstable != cl_unstable) {
-            ++count_mismatch;
-            ADD_FAILURE() << "pair " << pairs << ": inferred " << nyq.closed_loop_unstable
-                          << " unstable closed-loop poles, eigenvalues give " << cl_unstable;
-          }
-          break;
+        const RandomPair r = draw_pair(rng, size, ts, redrawn_open, redrawn_closed);
+        const int ol_unstable = r.cp.unstable + r.ck.unstable;
+        const int integrators = r.cp.integrators + r.ck.integrators;
+        ASSERT_EQ(integrators, r.plant_int + r.ctrl_int);
+        // Start at 200 points per decade; refine until the phase of det(I+L) moves < 10° per step.
+        int per_decade = 200;
+        NyquistResult nyq;
+        for (int attempt = 0; attempt < 7; ++attempt) {
+          nyq = nyquist_stability(loop_response(r.p, r.k, pair_grid(r, ts, per_decade)), ol_unstable, integrators);
+          if (nyq.max_phase_step_deg < 10.0) break;
+          per_decade *= 2;
+          ++refined;
+        }
+        worst_step = std::max(worst_step, nyq.max_phase_step_deg);
+        ++pairs;
+        stable_count += r.eig.stable;
+        unstable_ol += ol_unstable > 0;
+        with_integrators += integrators > 0;
+        if (nyq.stable != r.eig.stable) {
+          ++disagreements;
+          ADD_FAILURE() << "pair " << pairs << " size " << size << " Ts " << ts << ": Nyquist says "
+                        << (nyq.stable ? "stable" : "unstable") << " (encirclements " << nyq.encirclements
+                        << ", open-loop unstable " << ol_unstable << ", integrators " << integrators
+                        << "), eigenvalues say " << (r.eig.stable ? "stable" : "unstable") << " (abscissa "
+                        << r.eig.spectral_abscissa << ")";
+        }
+        if (nyq.closed_loop_unstable != r.cl_unstable) {
+          ++count_mismatch;
+          ADD_FAILURE() << "pair " << pairs << ": inferred " << nyq.closed_loop_unstable
+                        << " unstable closed-loop poles, eigenvalues give " << r.cl_unstable;
         }
       }
     }
@@ -195,6 +218,63 @@ TEST(Nyquist, RandomLoopsAgreeWithClosedLoopEigenvalues) {
   EXPECT_LE(stable_count, pairs - pairs / 5);
   EXPECT_GE(unstable_ol, pairs / 5);
   EXPECT_GE(with_integrators, pairs / 5);
+}
+
+/// Closed-loop eigenvalues of feedback(P K, I) from the engine's interconnection.
+int closed_loop_unstable_by_interconnect(const StateSpace& p, const StateSpace& k) {
+  const Eigen::Index n = p.outputs();
+  const VectorXcd poles =
+      feedback(series(k, p), StateSpace::gain(MatrixXd::Identity(n, n), p.sample_time)).poles();
+  int unstable = 0;
+  for (Eigen::Index i = 0; i < poles.size(); ++i)
+    unstable += p.is_discrete() ? std::abs(poles(i)) > 1.0 : poles(i).real() > 0.0;
+  return unstable;
+}
+
+// analyze_loop on the plant's FRF, told the plant's unstable poles and integrators (which the FRF
+// cannot show), against the eigenvalues of the interconnected parametric models; and the count it
+// would infer were the plant's unstable poles not declared, which is off by exactly their number.
+TEST(LoopAnalysis, VerdictWithThePlantsPolesAgreesWithClosedLoopEigenvalues) {
+  std::mt19937 rng(4321);
+  int pairs = 0, redrawn_open = 0, redrawn_closed = 0, stable_count = 0, unstable_plants = 0, stable_and_unstable = 0;
+  for (int size : {1, 2}) {
+    for (double ts : {0.0, 1e-3}) {
+      for (int c = 0; c < 25; ++c) {
+        const RandomPair r = draw_pair(rng, size, ts, redrawn_open, redrawn_closed);
+        const int truth = closed_loop_unstable_by_interconnect(r.p, r.k);
+        ASSERT_EQ(truth, r.cl_unstable);
+        LoopOptions declared{.plant = {.unstable = r.cp.unstable, .integrators = r.cp.integrators}};
+        LoopReport rep;
+        FrequencyResponse plant_frf;
+        for (int per_decade = 200; per_decade <= 12800; per_decade *= 2) {
+          plant_frf = frequency_response(r.p, pair_grid(r, ts, per_decade));
+          rep = analyze_loop(plant_frf, r.k, declared);
+          if (rep.nyquist.max_phase_step_deg < 10.0) break;
+        }
+        ++pairs;
+        EXPECT_EQ(rep.open_loop_unstable, r.cp.unstable + r.ck.unstable);
+        EXPECT_EQ(rep.integrators, r.cp.integrators + r.ck.integrators);
+        EXPECT_EQ(rep.margins.size(), static_cast<std::size_t>(size));
+        EXPECT_EQ(rep.stable(), truth == 0) << "pair " << pairs << " size " << size << " Ts " << ts;
+        EXPECT_EQ(rep.nyquist.closed_loop_unstable, truth) << "pair " << pairs;
+        stable_count += truth == 0;
+        if (r.cp.unstable > 0) {
+          ++unstable_plants;
+          stable_and_unstable += truth == 0;
+          declared.plant.unstable = 0;
+          declared.stability_only = true;
+          const LoopReport undeclared = analyze_loop(plant_frf, r.k, declared);
+          EXPECT_EQ(undeclared.nyquist.closed_loop_unstable, truth - r.cp.unstable) << "pair " << pairs;
+          EXPECT_TRUE(undeclared.margins.empty());
+        }
+      }
+    }
+  }
+  std::printf("loop analysis: %d pairs, %d stable closed loops, %d unstable plants (%d of them stabilised)\n",
+              pairs, stable_count, unstable_plants, stable_and_unstable);
+  EXPECT_GE(stable_count, pairs / 10);
+  EXPECT_GE(unstable_plants, pairs / 5);
+  EXPECT_GE(stable_and_unstable, 1);
 }
 
 TEST(Nyquist, IntegratorArcAndClassicalCases) {

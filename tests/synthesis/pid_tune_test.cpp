@@ -107,5 +107,26 @@ TEST(PidTune, UnstablePlantPolesEnterTheStabilityVerdict) {
   }
 }
 
+
+// An unstable pole above the crossover: the PI(D) for 30 rad/s that stabilises the stable-sign
+// plant g/(s + a) does not stabilise g/(s − a), and no detuning of it does (lower gain only moves
+// the crossover further below the pole). The tuner must say so, and the eigenvalues agree.
+TEST(PidTune, UnstablePoleAboveTheCrossoverIsNotStabilised) {
+  for (double a : {60.0, 100.0, 200.0}) {
+    const std::vector<StateSpace> stable_sign = first_order_family({-a}, 1.0);
+    const PidTuneResult ok = tune_pid(frf_of(stable_sign), 30.0, 60.0);
+    EXPECT_TRUE(ok.stable) << "a " << a;
+    EXPECT_TRUE(closed_loop_stable(stable_sign[0], ok.controller)) << "a " << a;
+
+    const std::vector<StateSpace> unstable = first_order_family({a}, 1.0);
+    const PidTuneResult pid = tune_pid(frf_of(unstable), 30.0, 60.0, PlantPoles{.unstable = 1});
+    double radius = 0;
+    const bool eig = closed_loop_stable(unstable[0], pid.controller, &radius);
+    std::printf("a %g: stable-sign plant stable %d; unstable plant: verdict %d, eigenvalues %d (radius %.6f), kp %g ki %g kd %g\n",
+                a, ok.stable, pid.stable, eig, radius, pid.axes[0].kp, pid.axes[0].ki, pid.axes[0].kd);
+    EXPECT_EQ(pid.stable, eig) << "a " << a << ": spectral radius " << radius;
+  }
+}
+
 }  // namespace
 }  // namespace fdtune::synthesis
