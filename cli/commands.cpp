@@ -226,12 +226,12 @@ int analyze(const Parsed& p, std::ostream& out) {
                      std::to_string(controller.inputs()) + " (outputs x inputs), expected " + std::to_string(set.nu()) +
                      "x" + std::to_string(set.ny()) + " to close the loop with the " + std::to_string(set.ny()) + "x" +
                      std::to_string(set.nu()) + " plant");
+  // Rejected before the analysis, which would evaluate K at its boundary poles if they are on the grid.
+  if (const int boundary = count_poles(controller).other_boundary; boundary > 0)
+    throw UsageError("--controller: has " + std::to_string(boundary) + " poles on the stability boundary away from " +
+                     (ts > 0.0 ? "z = 1" : "s = 0") + "; the Nyquist test cannot indent around them");
   const std::vector<LoopReport> loops =
       analyze_loop(set, controller, {.plant = {.unstable = plant_unstable, .integrators = plant_integrators}});
-  if (loops.front().controller_boundary_poles > 0)
-    throw UsageError("--controller: has " + std::to_string(loops.front().controller_boundary_poles) +
-                     " poles on the stability boundary away from " + (ts > 0.0 ? "z = 1" : "s = 0") +
-                     "; the Nyquist test cannot indent around them");
   const int open_loop_unstable = loops.front().open_loop_unstable;
   const bool siso = set.ny() == 1 && set.nu() == 1;
 

@@ -388,6 +388,13 @@ TEST_F(AnalyzeTest, InputErrors) {
   ExpectUsageError(Analyze(), "fdtune: analyze: " + file("k.json") + ": D: missing");
   ExpectUsageError(Analyze({"--plant-unstable-poles", "x"}),
                    "fdtune: analyze: --plant-unstable-poles: expected a non-negative integer, got \"x\"");
+  MatrixXd a(2, 2), b(2, 1), c(1, 2);
+  a << 0, 1, -1, 0;  // K = 1/(s² + 1): poles at ±j
+  b << 0, 1;
+  c << 1, 0;
+  Write(plant, StateSpace(a, b, c, MatrixXd::Zero(1, 1)));
+  ExpectUsageError(Analyze(), "fdtune: analyze: --controller: has 2 poles on the stability boundary away from s = 0; "
+                              "the Nyquist test cannot indent around them");
 }
 
 }  // namespace

@@ -1,4 +1,5 @@
-// Generalized Nyquist criterion on FRF data versus closed-loop eigenvalues, on seeded random loops.
+// Generalized Nyquist criterion on FRF data, alone and in the loop analysis (analyze_loop), versus
+// closed-loop eigenvalues, on seeded random loops.
 
 #include <gtest/gtest.h>
 
