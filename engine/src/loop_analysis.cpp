@@ -46,7 +46,7 @@ LoopReport analyze_point(const FrequencyResponse& plant, const FrequencyResponse
 namespace detail {
 
 void check_controller_closes_loop(const StateSpace& controller, Eigen::Index plant_outputs, Eigen::Index plant_inputs,
-                      double sample_time) {
+                                  double sample_time) {
   controller.validate("controller");
   if (controller.sample_time != sample_time)
     throw_invalid("controller.sample_time", "must equal the plant's, got " + format_number(controller.sample_time) +
