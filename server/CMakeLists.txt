@@ -2,7 +2,15 @@
 find_package(Boost 1.74 REQUIRED COMPONENTS system)
 add_library(server
   src/problem.cpp
+  # application (router, resources, jobs, workspace, events, OpenAPI)
+  src/app.cpp
+  src/events.cpp
+  src/jobs.cpp
+  src/openapi.cpp
+  src/router.cpp
+  src/workspace.cpp
 )
 add_library(fdtune::server ALIAS server)
 target_include_directories(server PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/include)
 target_link_libraries(server PUBLIC fdtune::engine fdtune::models Boost::headers PRIVATE Boost::system Threads::Threads fdtune_warnings)
+target_compile_definitions(server PRIVATE FDTUNE_EXAMPLES_DIR="${PROJECT_SOURCE_DIR}/models/examples")

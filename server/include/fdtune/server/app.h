@@ -8,6 +8,8 @@
 #include <filesystem>
 #include <memory>
 #include <string>
+#include <utility>
+#include <vector>
 
 namespace fdtune::server {
 
@@ -19,6 +21,8 @@ struct AppConfig {
   std::chrono::seconds job_time_limit{3600};  ///< a running job is cancelled after this
   std::size_t max_json_depth = 64;   ///< nesting depth cap of request bodies
   bool create_demo = true;           ///< on first start: demo FRF set, measured arm FRF, demo design
+  std::filesystem::path examples_dir;  ///< demo inputs (demo_frf.json, demo_design_spec.json); empty: the source tree's models/examples
+  std::size_t max_body_bytes = 64u << 20;  ///< request bodies beyond this answer 413
 };
 
 class App final : public Service {
@@ -37,6 +41,9 @@ class App final : public Service {
   std::string handle_stream_message(int subscriber, const std::string& text) override;
 
   EventHub& events() override;
+
+  /// Method and path pattern ("/api/v1/frfs/{id}") of every route the router serves.
+  static std::vector<std::pair<std::string, std::string>> routes();
 
   /// Cancels queued and running jobs (recorded as cancelled), joins the workers. Idempotent.
   void shutdown();

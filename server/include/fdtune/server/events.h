@@ -20,10 +20,15 @@ class EventHub {
   /// Registers a sink; it receives nothing until topics are set. Returns the subscriber id.
   int subscribe(Sink sink);
   void unsubscribe(int id);
-  /// Replaces the subscriber's topics. A topic is "jobs", "job:<id>", "resources", or "*" (all).
+  /// Replaces the subscriber's topics. A topic is "jobs", "job:<id>", "designs", "design:<id>",
+  /// "resources", or "*" (all).
   void set_topics(int id, std::set<std::string> topics);
+  /// Adds one topic to the subscriber's set (e.g. "design:<id>" after a re-tune request).
+  void add_topic(int id, const std::string& topic);
+  /// The subscriber's current topics (empty for an unknown id).
+  std::set<std::string> topics(int id);
   /// Sends {"topic": topic, ...event} to every subscriber whose topics match (exact topic, its
-  /// family before the ':' , or "*").
+  /// family before the ':' in the singular or plural — "job:7" is in "job" and "jobs" —, or "*").
   void publish(const std::string& topic, const std::string& event_json);
 
  private:
