@@ -9,6 +9,9 @@ add_library(server
   src/openapi.cpp
   src/router.cpp
   src/workspace.cpp
+  # workflows (the jobs' engine/models calls, plot payloads)
+  src/workflows.cpp
+  src/payloads.cpp
 )
 add_library(fdtune::server ALIAS server)
 target_include_directories(server PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/include)
