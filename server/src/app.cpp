@@ -1,6 +1,7 @@
 #include "fdtune/server/app.h"
 
 #include "fdtune/engine/codecs.h"
+#include "fdtune/engine/synthesis/design.h"
 #include "fdtune/engine/synthesis/spec.h"
 #include "fdtune/server/problem.h"
 #include "fdtune/server/workflows.h"
@@ -104,6 +105,13 @@ auto validated(const std::string& prefix, F&& f) -> decltype(f()) {
 
 [[noreturn]] void fail(int status, const std::string& field, const std::string& detail) {
   throw ApiError{status, title_of(status), detail, field};
+}
+
+/// The spec as the engine reads it: the FRF reference {"id": ...} replaced by the id string.
+json engine_spec(const json& spec, const std::string& frf_id) {
+  json copy = spec;
+  copy["frf"] = frf_id;
+  return copy;
 }
 
 Response json_response(int status, const json& body) {
@@ -270,6 +278,43 @@ struct App::Impl {
   std::unique_ptr<JobManager> jobs;
   std::atomic<bool> shut{false};
   fs::path examples_dir;
+  /// The engine's last result per design (its solver state), the warm start of the next re-tune.
+  std::mutex warm_mutex;
+  std::map<std::string, std::shared_ptr<const synthesis::DesignResult>> warm_results;
+
+  void keep_warm(const std::string& design_id, std::shared_ptr<const synthesis::DesignResult> result) {
+    if (!result) return;
+    std::lock_guard lock(warm_mutex);
+    warm_results[design_id] = std::move(result);
+  }
+  std::shared_ptr<const synthesis::DesignResult> warm_of(const std::string& design_id) {
+    std::lock_guard lock(warm_mutex);
+    const auto it = warm_results.find(design_id);
+    return it == warm_results.end() ? nullptr : it->second;
+  }
+  json design_record(const DesignOutput& out, const std::string& name, const std::string& job_id, const std::string& spec_id,
+                     const json& spec, const std::string& frf_id, const std::string& parent) {
+    json names = json::array();
+    for (std::size_t i = 0; i < out.point_controllers.size(); ++i)
+      names.push_back(i < out.point_controller_names.size() ? out.point_controller_names[i] : std::to_string(i));
+    return {{"name", name}, {"created", utc_now()}, {"job", job_id}, {"spec_id", spec_id}, {"parent", parent},
+            {"spec", spec}, {"frf", frf_id}, {"status", out.status}, {"design", out.design}, {"c_header", out.c_header},
+            {"controllers", out.point_controllers}, {"controller_names", names}};
+  }
+  /// Runs a workflow's parameter checks before queueing: the workflow is called with its cancel flag
+  /// already set, so it validates and stops; a bad parameter answers 422 at once.
+  template <class F>
+  void probe(F&& workflow) {
+    std::atomic<bool> stop{true};
+    JobContext ctx;
+    ctx.cancel = &stop;
+    try {
+      workflow(ctx);
+    } catch (const Cancelled&) {
+    } catch (const std::invalid_argument& e) {
+      invalid(422, "", e);
+    }
+  }
 
   explicit Impl(AppConfig c);
 
@@ -418,6 +463,11 @@ std::vector<std::pair<std::string, std::string>> App::routes() {
 App::Impl::Impl(AppConfig c) : config(std::move(c)) {
   examples_dir = config.examples_dir.empty() ? fs::path(FDTUNE_EXAMPLES_DIR) : config.examples_dir;
   ws = std::make_unique<Workspace>(config.workspace);
+  {  // MAT uploads and downloads pass through files here; leftovers of a crash are removed.
+    std::error_code ec;
+    fs::remove_all(ws->root() / "tmp", ec);
+    fs::create_directories(ws->root() / "tmp");
+  }
   for (const auto& d : ws->damaged()) std::cerr << "fdtune serve: workspace: " << d.file << ": " << d.reason << "\n";
   JobManager::Hooks hooks;
   hooks.persist = [this](const json& job) { ws->put("jobs", job.at("id").get<std::string>(), job); };
@@ -467,9 +517,7 @@ std::string App::Impl::validate_spec(const json& spec, const std::string& prefix
     fail(422, prefix + "/initial_controller/file",
          prefix + "/initial_controller/file: file paths are not read by the server; give the controller inline");
   const FrequencyResponseSet set = load_frf(frf_id);
-  json copy = spec;
-  copy["frf"] = frf_id;
-  validated(prefix, [&] { return synthesis::parse_design_spec(copy, set.sample_time); });
+  validated(prefix, [&] { return synthesis::parse_design_spec(engine_spec(spec, frf_id), set.sample_time); });
   return frf_id;
 }
 
@@ -489,24 +537,30 @@ json App::Impl::retune(const std::string& design_id, const json& change, const j
                        const std::string& prefix) {
   const json record = record_or_404("designs", design_id);
   if (!change.is_object()) fail(422, prefix, prefix + ": expected an object, got " + std::string(change.type_name()));
-  json spec = validated(prefix, [&] { return apply_retune(record.at("spec"), change); });
+  const std::string base_frf = record.value("frf", "");
+  const double ts = Workspace::valid_id(base_frf) && ws->get("frfs", base_frf)
+                        ? ws->get("frfs", base_frf)->at("frf").value("sample_time", 0.0)
+                        : 0.0;
+  json spec = validated(prefix, [&] { return apply_retune(engine_spec(record.at("spec"), base_frf), change, ts); });
+  spec["frf"] = {{"id", base_frf}};
   const std::string frf_id = validate_spec(spec, "/spec");
   auto design = std::make_shared<const json>(record.at("design"));
   const json params = {{"design", design_id}, {"change", change}, {"request", request_no}, {"save", save}};
   const std::string name = record.value("name", design_id);
   auto work = [this, spec, frf_id, design, design_id, request_no, save, name](const std::string& job_id, JobContext& ctx) {
     const FrequencyResponseSet set = load_frf(frf_id);
-    if (ctx.cancelled()) throw JobCancelled();
-    DesignOutput out = run_design(spec, set, design.get(), ctx);
-    if (ctx.cancelled()) throw JobCancelled();
+    if (ctx.cancelled()) throw Cancelled();
+    const auto warm = warm_of(design_id);
+    DesignOutput out = run_design(engine_spec(spec, frf_id), set, design.get(), ctx, warm.get());
+    if (ctx.cancelled()) throw Cancelled();
+    keep_warm(design_id, out.result);
     json result = {{"design", design_id}, {"request", request_no}, {"status", out.status},
                    {"objective", out.design.contains("objective") ? out.design["objective"] : json(nullptr)},
                    {"margins", design_margins(out.design)}};
     if (save) {
       const std::string id = ws->new_id("designs");
-      ws->put("designs", id, {{"name", name + " (re-tuned)"}, {"created", utc_now()}, {"job", job_id}, {"parent", design_id},
-                              {"spec", spec}, {"frf", frf_id}, {"status", out.status}, {"design", out.design},
-                              {"c_header", out.c_header}, {"controllers", out.point_controllers}});
+      ws->put("designs", id, design_record(out, name + " (re-tuned)", job_id, "", spec, frf_id, design_id));
+      keep_warm(id, out.result);
       resource_event("created", "designs", id);
       result["saved_design"] = id;
       result["links"] = {{"design", std::string(kApi) + "/designs/" + id}};
@@ -529,9 +583,10 @@ Response App::Impl::post_job(Ctx& c) {
   params.erase("kind");
   params.erase("name");
   if (kind == "measure") {
+    probe([&](JobContext& ctx) { run_measure(params, ctx); });
     auto work = [this, params, name](const std::string& job_id, JobContext& ctx) {
       FrequencyResponseSet set = run_measure(params, ctx);
-      if (ctx.cancelled()) throw JobCancelled();
+      if (ctx.cancelled()) throw Cancelled();
       const std::string id = store_frf(set, name.empty() ? "measured (" + params.value("model", std::string("cylindrical")) + ")" : name,
                                        "measure job " + job_id);
       return json{{"frf", id}, {"links", {{"frf", std::string(kApi) + "/frfs/" + id}}}};
@@ -545,12 +600,11 @@ Response App::Impl::post_job(Ctx& c) {
     const std::string frf_id = validate_spec(spec, "/spec");
     auto work = [this, spec, spec_id, frf_id, name](const std::string& job_id, JobContext& ctx) {
       const FrequencyResponseSet set = load_frf(frf_id);
-      DesignOutput out = run_design(spec, set, nullptr, ctx);
-      if (ctx.cancelled()) throw JobCancelled();
+      DesignOutput out = run_design(engine_spec(spec, frf_id), set, nullptr, ctx);
+      if (ctx.cancelled()) throw Cancelled();
       const std::string id = ws->new_id("designs");
-      ws->put("designs", id, {{"name", name.empty() ? (spec_id.empty() ? id : spec_id) : name}, {"created", utc_now()},
-                              {"job", job_id}, {"spec_id", spec_id}, {"spec", spec}, {"frf", frf_id}, {"status", out.status},
-                              {"design", out.design}, {"c_header", out.c_header}, {"controllers", out.point_controllers}});
+      ws->put("designs", id, design_record(out, name.empty() ? (spec_id.empty() ? id : spec_id) : name, job_id, spec_id, spec, frf_id, ""));
+      keep_warm(id, out.result);
       resource_event("created", "designs", id);
       return json{{"design", id}, {"status", out.status}, {"links", {{"design", std::string(kApi) + "/designs/" + id}}}};
     };
@@ -575,11 +629,14 @@ Response App::Impl::post_job(Ctx& c) {
       params.erase("frf");
     }
     if (kind == "simulate") {
+      std::optional<FrequencyResponseSet> probe_set;
+      if (!frf_id.empty()) probe_set = load_frf(frf_id);
+      probe([&](JobContext& ctx) { run_simulate(params, design.get(), probe_set ? &*probe_set : nullptr, ctx); });
       auto work = [this, params, design, design_id, frf_id, name](const std::string& job_id, JobContext& ctx) {
         std::optional<FrequencyResponseSet> set;
         if (!frf_id.empty()) set = load_frf(frf_id);
         json run = run_simulate(params, design.get(), set ? &*set : nullptr, ctx);
-        if (ctx.cancelled()) throw JobCancelled();
+        if (ctx.cancelled()) throw Cancelled();
         const std::string id = ws->new_id("runs");
         ws->put("runs", id, {{"name", name.empty() ? id : name}, {"created", utc_now()}, {"job", job_id},
                              {"design", design_id}, {"run", run}});
@@ -601,7 +658,7 @@ Response App::Impl::post_job(Ctx& c) {
     auto work = [this, params, controller, frf_id](const std::string&, JobContext& ctx) {
       const FrequencyResponseSet set = load_frf(frf_id);
       json analysis = run_analyze(params, set, controller, ctx);
-      if (ctx.cancelled()) throw JobCancelled();
+      if (ctx.cancelled()) throw Cancelled();
       return json{{"analysis", analysis}};
     };
     return accepted(submit_job(kind, body, work));
@@ -713,9 +770,7 @@ Response App::Impl::post_frf(Ctx& c) {
     source = "upload (CSV)";
   } else if (media == "application/x-matlab-data" || media == "application/x-mat") {
     // The MAT reader works on files: a private temp file in the workspace, removed at once.
-    const fs::path dir = ws->root() / "tmp";
-    fs::create_directories(dir);
-    const fs::path temp = dir / ("upload-" + std::to_string(::getpid()) + "-" + ws->new_id("tmp") + ".mat");
+    const fs::path temp = ws->root() / "tmp" / ("upload-" + std::to_string(::getpid()) + "-" + ws->new_id("tmp") + ".mat");
     {
       std::ofstream out(temp, std::ios::binary);
       out.write(req.body.data(), static_cast<std::streamsize>(req.body.size()));
@@ -764,9 +819,7 @@ Response App::Impl::get_frf(Ctx& c) {
     r.content_type = "text/csv; charset=utf-8";
     r.body = to_csv(frf_set_from_json(record.at("frf")));
   } else if (format == "mat") {
-    const fs::path dir = ws->root() / "tmp";
-    fs::create_directories(dir);
-    const fs::path temp = dir / ("download-" + std::to_string(::getpid()) + "-" + ws->new_id("tmp") + ".mat");
+    const fs::path temp = ws->root() / "tmp" / ("download-" + std::to_string(::getpid()) + "-" + ws->new_id("tmp") + ".mat");
     try {
       write_mat(frf_set_from_json(record.at("frf")), temp.string());
       r.body = read_file(temp.string());
@@ -845,33 +898,32 @@ Response App::Impl::design_header(Ctx& c) {
   return r;
 }
 
-namespace {
-std::string point_name(const json& controller, std::size_t index) {
-  for (const char* key : {"point", "name"})
-    if (controller.is_object() && controller.contains(key) && controller[key].is_string()) return controller[key];
-  return std::to_string(index);
-}
-}  // namespace
-
 Response App::Impl::design_controllers(Ctx& c) {
   const std::string id = c.param("id");
   const json record = record_or_404("designs", id);
   json items = json::array();
-  const json controllers = record.value("controllers", json::array());
-  for (std::size_t i = 0; i < controllers.size(); ++i) {
-    const std::string name = point_name(controllers[i], i);
-    items.push_back({{"index", i}, {"point", name}, {"href", std::string(kApi) + "/designs/" + id + "/controllers/" + name}});
+  const json names = record.value("controller_names", json::array());
+  for (std::size_t i = 0; i < names.size(); ++i) {
+    const std::string name = names[i];  // "K/<point>" or "F/<point>"
+    const auto slash = name.find('/');
+    const std::string part = slash == std::string::npos ? "K" : name.substr(0, slash);
+    const std::string point = slash == std::string::npos ? name : name.substr(slash + 1);
+    items.push_back({{"name", name}, {"controller", part}, {"point", point},
+                     {"href", std::string(kApi) + "/designs/" + id + "/controllers/" + point + (part == "K" ? "" : "?controller=" + part)}});
   }
   return json_response(200, {{"items", items}});
 }
 
 Response App::Impl::design_controller(Ctx& c) {
   const std::string id = c.param("id"), point = c.param("point");
+  const std::string part = c.query("controller", "K");
+  if (part != "K" && part != "F") fail(400, "/query/controller", "controller: expected K (feedback) or F (feedforward), got \"" + part + "\"");
   const json record = record_or_404("designs", id);
   const json controllers = record.value("controllers", json::array());
-  for (std::size_t i = 0; i < controllers.size(); ++i)
-    if (point_name(controllers[i], i) == point || std::to_string(i) == point) return json_response(200, controllers[i]);
-  fail(404, "", "designs/" + id + "/controllers/" + point + ": no such operating point");
+  const json names = record.value("controller_names", json::array());
+  for (std::size_t i = 0; i < controllers.size() && i < names.size(); ++i)
+    if (names[i] == part + "/" + point) return json_response(200, controllers[i]);
+  fail(404, "", "designs/" + id + "/controllers/" + point + ": no " + part + " controller at this operating point");
 }
 
 Response App::Impl::design_sigma(Ctx& c) {
@@ -918,7 +970,7 @@ void App::Impl::create_demo() {
   submit_job("measure", {{"kind", "measure"}, {"name", "Cylindrical arm, 15-point grid"}, {"model", "cylindrical"}, {"grid", "default"}},
              [this](const std::string& job_id, JobContext& ctx) {
                FrequencyResponseSet set = run_measure({{"model", "cylindrical"}, {"grid", "default"}}, ctx);
-               if (ctx.cancelled()) throw JobCancelled();
+               if (ctx.cancelled()) throw Cancelled();
                const std::string id = store_frf(set, "Cylindrical arm, 15-point grid", "measure job " + job_id);
                return json{{"frf", id}, {"links", {{"frf", std::string(kApi) + "/frfs/" + id}}}};
              });

@@ -104,6 +104,7 @@ json JobManager::submit(const std::string& id, const std::string& kind, const js
   job->persistent = persistent;
   job->created = utc_now();
   std::vector<std::shared_ptr<Job>> superseded;
+  json queued_record;
   {
     std::lock_guard lock(mutex_);
     if (stopping_) throw QueueFull(5);
@@ -121,12 +122,18 @@ json JobManager::submit(const std::string& id, const std::string& kind, const js
     order_.push_back(id);
     queue_.push_back(job);
     trim_locked();
+    queued_record = record_locked(*job);
   }
   for (const auto& s : superseded) changed(s);
-  changed(job);
+  if (job->persistent && hooks_.persist) {
+    try {
+      hooks_.persist(queued_record);
+    } catch (...) {
+    }
+  }
+  if (hooks_.publish) hooks_.publish("job:" + id, json{{"type", "job"}, {"job", queued_record}});
   work_cv_.notify_one();
-  std::lock_guard lock(mutex_);
-  return record_locked(*job);
+  return queued_record;
 }
 
 void JobManager::restore(json record) {
@@ -284,8 +291,8 @@ void JobManager::run(const std::shared_ptr<Job>& job) {
   json result = nullptr;
   try {
     result = job->work(job->id, ctx);
-    if (job->cancel.load()) throw JobCancelled();
-  } catch (const JobCancelled&) {
+    if (job->cancel.load()) throw Cancelled();
+  } catch (const Cancelled&) {
     state = "cancelled";
   } catch (const std::exception& e) {
     state = job->cancel.load() ? "cancelled" : "failed";

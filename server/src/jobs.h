@@ -23,11 +23,6 @@
 
 namespace fdtune::server {
 
-/// Thrown by a job's work when it saw the cancel flag (the job ends `cancelled`).
-struct JobCancelled : std::runtime_error {
-  JobCancelled() : std::runtime_error("cancelled") {}
-};
-
 /// The queue is full: the caller answers 429 with Retry-After.
 struct QueueFull : std::runtime_error {
   explicit QueueFull(int retry_after_s) : std::runtime_error("the job queue is full"), retry_after(retry_after_s) {}
@@ -40,7 +35,7 @@ std::string utc_now();
 class JobManager {
  public:
   /// The work of one job: returns the job's result (links to the resources it created). Throws
-  /// JobCancelled when it stopped on the cancel flag; any other exception fails the job (its
+  /// Cancelled (workflows.h) when it stopped on the cancel flag; any other exception fails the job (its
   /// message is recorded: std::invalid_argument messages name the field).
   using Work = std::function<nlohmann::json(const std::string& id, JobContext& ctx)>;
   struct Hooks {

@@ -149,7 +149,9 @@ json openapi_document() {
       {"DELETE", "/api/v1/designs/{id}", "delete a design", 204, nullptr, "", nullptr, {404}},
       {"GET", "/api/v1/designs/{id}/header", "the C header export", 200, {{"type", "string"}}, "text/x-c"},
       {"GET", "/api/v1/designs/{id}/controllers", "the per-point controllers", 200, ref("ControllerList")},
-      {"GET", "/api/v1/designs/{id}/controllers/{point}", "one point's controllers (fdtune.ss/1)", 200, ref("StateSpace")},
+      {"GET", "/api/v1/designs/{id}/controllers/{point}", "one point's controller (fdtune.ss/1)", 200, ref("StateSpace"),
+       "application/json", nullptr, {400, 404},
+       {query_parameter("controller", "K (feedback, default) or F (feedforward)", {{"enum", json::array({"K", "F"})}})}},
       {"GET", "/api/v1/designs/{id}/sigma", "singular values per channel and point with their bounds", 200, ref("SigmaPayload")},
       {"POST", "/api/v1/designs/{id}/retune", "re-solve warm with a change; the newest request wins", 202, ref("Job"),
        "application/json", content("application/json", ref("RetuneRequest")), {400, 404, 415, 422, 429}},
@@ -170,6 +172,7 @@ json openapi_document() {
     json ok = {{"description", "success"}};
     if (!op.response_schema.is_null()) ok["content"] = content(op.response_media, op.response_schema);
     responses[std::to_string(op.status)] = ok;
+    if (std::string(op.method) == "PUT") responses["201"] = ok;  // created rather than replaced
     o["responses"] = responses;
     std::string method = op.method;
     for (auto& c : method) c = static_cast<char>(std::tolower(static_cast<unsigned char>(c)));

@@ -1,5 +1,7 @@
 #include "router.h"
 
+#include "fdtune/server/http.h"
+
 #include <algorithm>
 #include <cctype>
 #include <stdexcept>
@@ -32,6 +34,12 @@ std::vector<std::string> split(const std::string& path) {
 }
 
 }  // namespace
+
+const std::string& Request::header(const std::string& name) const {
+  static const std::string empty;
+  const auto it = headers.find(name);
+  return it == headers.end() ? empty : it->second;
+}
 
 std::string percent_decode(const std::string& text, bool plus_is_space, const std::string& field) {
   std::string out;
