@@ -6,3 +6,13 @@ add_library(server
 add_library(fdtune::server ALIAS server)
 target_include_directories(server PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/include)
 target_link_libraries(server PUBLIC fdtune::engine fdtune::models Boost::headers PRIVATE Boost::system Threads::Threads fdtune_warnings)
+
+# The network layer (Boost.Beast): listener, HTTP and WebSocket sessions, access policy.
+target_sources(server PRIVATE
+  src/access.cpp
+  src/net/listener.cpp
+  src/net/http_session.cpp
+  src/net/websocket_session.cpp
+  src/net/shared_state.cpp
+  src/net/server.cpp
+)
