@@ -18,7 +18,7 @@ import urllib.request
 BASE = (sys.argv[1] if len(sys.argv) > 1 else "http://127.0.0.1:8080").rstrip("/")
 OUT = pathlib.Path(sys.argv[2] if len(sys.argv) > 2 else "fdtune-api-run")
 API = BASE + "/api/v1"
-SPEC_FILE = pathlib.Path(__file__).resolve().parent.parent.parent / "models" / "examples" / "demo_design_spec.json"
+SPEC_FILE = pathlib.Path(__file__).resolve().parent.parent.parent / "models" / "examples" / "arm_design_spec_robust.json"
 
 
 def request(method, path, body=None, raw=False):
@@ -63,15 +63,13 @@ def main():
     print("measure: two points on the simulated cylindrical arm", file=sys.stderr)
     measured = wait(request("POST", "/jobs", {
         "kind": "measure", "name": "example: two points", "model": "cylindrical", "compensation": False,
-        "grid": [{"name": "near", "r_m": 0.30, "h_m": 0.3}, {"name": "far", "r_m": 0.45, "h_m": 0.3}],
-        "multisine": {"period_samples": 1000, "max_bin": 100, "transient_periods": 1, "periods": 2, "realisations": 1}}))
+        "grid": [{"name": "near", "r_m": 0.30, "h_m": 0.3}, {"name": "far", "r_m": 0.45, "h_m": 0.3}]}))
     frf = measured["frf"]
     print("  FRF set", frf, file=sys.stderr)
 
-    print("design: the demo spec on the measured set", file=sys.stderr)
+    print("design: the robust arm spec on the measured set", file=sys.stderr)
     spec = json.loads(SPEC_FILE.read_text())
     spec["frf"] = {"id": frf}
-    spec["iterations"]["max"] = 1
     request("PUT", "/specs/example-spec", spec)
     design = wait(request("POST", "/jobs", {"kind": "design", "name": "example design", "spec": "example-spec"}))["design"]
     print("  design", design + ":", request("GET", "/designs/" + design)["status"], file=sys.stderr)

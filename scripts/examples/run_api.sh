@@ -10,7 +10,7 @@ base=${1:-http://127.0.0.1:8080}
 out=${2:-fdtune-api-run}
 api=$base/api/v1
 here=$(cd "$(dirname "$0")" && pwd)
-spec_file=$here/../../models/examples/demo_design_spec.json
+spec_file=$here/../../models/examples/arm_design_spec_robust.json
 mkdir -p "$out"
 
 headers=(-H "Content-Type: application/json")
@@ -55,13 +55,12 @@ wait_job() {
 echo "measure: two points on the simulated cylindrical arm" >&2
 job=$(call POST "$api/jobs" '{
   "kind": "measure", "name": "example: two points", "model": "cylindrical", "compensation": false,
-  "grid": [{"name": "near", "r_m": 0.30, "h_m": 0.3}, {"name": "far", "r_m": 0.45, "h_m": 0.3}],
-  "multisine": {"period_samples": 1000, "max_bin": 100, "transient_periods": 1, "periods": 2, "realisations": 1}}')
+  "grid": [{"name": "near", "r_m": 0.30, "h_m": 0.3}, {"name": "far", "r_m": 0.45, "h_m": 0.3}]}')
 frf=$(wait_job "$(jq -r .id <<<"$job")" | jq -r .result.frf)
 echo "  FRF set $frf" >&2
 
-echo "design: the demo spec on the measured set" >&2
-spec=$(jq --arg frf "$frf" '.frf = {id: $frf} | .iterations.max = 1' "$spec_file")
+echo "design: the robust arm spec on the measured set" >&2
+spec=$(jq --arg frf "$frf" '.frf = {id: $frf}' "$spec_file")
 call PUT "$api/specs/example-spec" "$spec" >/dev/null
 job=$(call POST "$api/jobs" '{"kind": "design", "name": "example design", "spec": "example-spec"}')
 design=$(wait_job "$(jq -r .id <<<"$job")" | jq -r .result.design)

@@ -967,13 +967,7 @@ void App::Impl::create_demo() {
   const fs::path frf_file = examples_dir / "demo_frf.json";
   const FrequencyResponseSet demo = frf_set_from_json(parse_json(read_file(frf_file.string()), frf_file.string()));
   const std::string frf_id = store_frf(demo, "Demo arm FRF (example set)", "demo workspace", "demo-frf");
-  submit_job("measure", {{"kind", "measure"}, {"name", "Cylindrical arm, 15-point grid"}, {"model", "cylindrical"}, {"grid", "default"}},
-             [this](const std::string& job_id, JobContext& ctx) {
-               FrequencyResponseSet set = run_measure({{"model", "cylindrical"}, {"grid", "default"}}, ctx);
-               if (ctx.cancelled()) throw Cancelled();
-               const std::string id = store_frf(set, "Cylindrical arm, 15-point grid", "measure job " + job_id);
-               return json{{"frf", id}, {"links", {{"frf", std::string(kApi) + "/frfs/" + id}}}};
-             });
+  // The demo design first: it is ready in seconds, while the measurement takes minutes.
   const fs::path spec_file = examples_dir / "demo_design_spec.json";
   json spec = parse_json(read_file(spec_file.string()), spec_file.string());
   spec["frf"] = {{"id", frf_id}};
@@ -985,8 +979,11 @@ void App::Impl::create_demo() {
   request.target = "/api/v1/jobs";
   request.headers["content-type"] = "application/json";
   request.body = json{{"kind", "design"}, {"name", "Demo LPV design"}, {"spec", "demo-spec"}}.dump();
-  Ctx c{request, parse_target(request.target), {}};
-  post_job(c);
+  Ctx design{request, parse_target(request.target), {}};
+  post_job(design);
+  request.body = json{{"kind", "measure"}, {"name", "Cylindrical arm, 15-point grid"}, {"model", "cylindrical"}, {"grid", "default"}}.dump();
+  Ctx measure{request, parse_target(request.target), {}};
+  post_job(measure);
 }
 
 // ---------------------------------------------------------------------------------------------

@@ -55,6 +55,8 @@ json JobManager::record_locked(const Job& j) const {
   r["finished"] = j.finished.empty() ? json(nullptr) : json(j.finished);
   r["error"] = j.error.empty() ? json(nullptr) : json(j.error);
   r["persistent"] = j.persistent;
+  const auto name = j.params.is_object() ? j.params.find("name") : j.params.end();
+  r["name"] = name != j.params.end() && name->is_string() ? name->get<std::string>() : std::string();
   return r;
 }
 

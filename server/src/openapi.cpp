@@ -89,7 +89,7 @@ json schemas() {
                      {"progress", {{"type", "number"}, {"minimum", 0}, {"maximum", 1}}},
                      {"stage", str}, {"created", str}, {"started", nullable_str}, {"finished", nullable_str},
                      {"params", obj}, {"result", {{"type", json::array({"object", "null"})}}}, {"error", nullable_str},
-                     {"persistent", {{"type", "boolean"}}}});
+                     {"persistent", {{"type", "boolean"}}}, {"name", str}});
   s["DesignSummary"] = object({"id", "name", "created", "status", "objective", "frf", "spec", "job", "links"},
                               {{"id", str}, {"name", str}, {"created", str}, {"status", str}, {"objective", {}}, {"frf", str},
                                {"spec", str}, {"job", str}, {"parent", str}, {"links", obj}});

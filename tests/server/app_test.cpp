@@ -463,9 +463,11 @@ TEST_F(AppTest, DemoWorkspaceOnFirstStart) {
   EXPECT_EQ(get_json("/api/v1/specs").at("items").at(0).at("id"), "demo-spec");
   const json jobs = get_json("/api/v1/jobs").at("items");
   ASSERT_EQ(jobs.size(), 2u);
-  EXPECT_EQ(jobs[0].at("kind"), "measure");
-  EXPECT_EQ(jobs[0].at("params").at("grid"), "default");
-  EXPECT_EQ(jobs[1].at("kind"), "design");
+  EXPECT_EQ(jobs[0].at("kind"), "design");
+  EXPECT_EQ(jobs[0].at("params").at("spec"), "demo-spec");
+  EXPECT_EQ(jobs[1].at("kind"), "measure");
+  EXPECT_EQ(jobs[1].at("params").at("grid"), "default");
+  EXPECT_EQ(jobs[1].at("name"), "Cylindrical arm, 15-point grid");
   restart();  // not a first start: nothing added
   EXPECT_EQ(get_json("/api/v1/jobs").at("items").size(), 2u);
   EXPECT_EQ(get_json("/api/v1/frfs").at("items").size(), 1u);
