@@ -13,6 +13,7 @@
 
 #include <unistd.h>
 
+#include <atomic>
 #include <chrono>
 #include <fstream>
 #include <mutex>
@@ -408,6 +409,35 @@ TEST_F(AppTest, AFullQueueAnswers429WithRetryAfterAndShutdownRecordsCancelled) {
     EXPECT_TRUE(j.at("state") == "cancelled" || j.at("state") == "succeeded") << j.dump();
   }
   EXPECT_EQ(get_json("/api/v1/jobs/" + ids[3]).at("error"), "cancelled by server shutdown");
+}
+
+TEST_F(AppTest, AJobOverTheTimeLimitIsCancelled) {
+  config_.job_time_limit = std::chrono::seconds(1);
+  const json job = post_json("/api/v1/jobs", {{"kind", "measure"}, {"model", "cylindrical"}, {"grid", "default"}}, 202);
+  const json done = wait_job(job.at("id"), 10);
+  EXPECT_EQ(done.at("state"), "cancelled");
+  EXPECT_EQ(done.at("error"), "exceeded the time limit of 1 s");
+}
+
+TEST_F(AppTest, ConcurrentRequestsFromManyThreads) {
+  const std::string frf = upload_demo_frf();
+  const std::string spec = demo_spec(frf).dump();
+  std::atomic<int> unexpected{0};
+  std::vector<std::thread> threads;
+  for (int t = 0; t < 4; ++t)
+    threads.emplace_back([&, t] {
+      for (int i = 0; i < 10; ++i) {
+        const std::string id = "s" + std::to_string(t) + "-" + std::to_string(i);
+        if (call("PUT", "/api/v1/specs/" + id, spec).status != 201) ++unexpected;
+        if (call("GET", "/api/v1/specs").status != 200) ++unexpected;
+        if (call("GET", "/api/v1/frfs/" + frf + "/bode").status != 200) ++unexpected;
+        if (call("DELETE", "/api/v1/specs/" + id).status != 204) ++unexpected;
+        if (call("GET", "/api/v1/specs/" + id).status != 404) ++unexpected;
+      }
+    });
+  for (auto& th : threads) th.join();
+  EXPECT_EQ(unexpected.load(), 0);
+  EXPECT_TRUE(get_json("/api/v1/specs").at("items").empty());
 }
 
 TEST_F(AppTest, RestartListsEverythingAndMarksInterruptedJobsFailed) {
