@@ -13,6 +13,7 @@
 #include <unistd.h>
 
 #include <atomic>
+#include <cstdint>
 #include <cstdio>
 #include <fstream>
 #include <iostream>
@@ -843,13 +844,30 @@ Response App::Impl::delete_frf(Ctx& c) {
   record_or_404("frfs", id);
   for (const auto& [sid, spec] : ws->list("specs"))
     if (spec.value("frf", "") == id) fail(409, "", "frfs/" + id + ": spec \"" + sid + "\" references it; delete or change the spec first");
+  for (const auto& [did, design] : ws->list("designs"))
+    if (design.value("frf", "") == id) fail(409, "", "frfs/" + id + ": design \"" + did + "\" was made on it; delete the design first");
   return delete_resource("frfs", id);
 }
 
 Response App::Impl::frf_bode(Ctx& c) {
   const std::string unit = c.query("unit", "rad/s");
   if (unit != "rad/s" && unit != "Hz") fail(400, "/query/unit", "unit: expected rad/s or Hz, got \"" + unit + "\"");
-  return json_response(200, bode_payload(load_frf(c.param("id")), unit));
+  const std::string format = c.query("format", "json");
+  if (format == "json") return json_response(200, bode_payload(load_frf(c.param("id")), unit));
+  if (format != "float32") fail(400, "/query/format", "format: expected json or float32, got \"" + format + "\"");
+  // One buffer: header length (uint32, little-endian), the header JSON padded with spaces to a
+  // multiple of 4 bytes, then the float32 data the header describes.
+  const BinaryPayload payload = bode_payload_binary(load_frf(c.param("id")), unit);
+  std::string header = payload.header.dump();
+  header.append((4 - header.size() % 4) % 4, ' ');
+  const auto n = static_cast<std::uint32_t>(header.size());
+  Response r;
+  r.content_type = "application/octet-stream";
+  r.body.reserve(4 + header.size() + payload.data.size());
+  for (int shift = 0; shift < 32; shift += 8) r.body.push_back(static_cast<char>((n >> shift) & 0xffu));
+  r.body += header;
+  r.body += payload.data;
+  return r;
 }
 
 Response App::Impl::list_specs(Ctx&) { return list_of("specs", &spec_summary); }

@@ -15,6 +15,7 @@
 
 #include <atomic>
 #include <chrono>
+#include <cstring>
 #include <fstream>
 #include <mutex>
 #include <thread>
@@ -223,6 +224,24 @@ TEST_F(AppTest, FrfUploadListDownloadInEachFormatAndDelete) {
   const json bode = get_json("/api/v1/frfs/" + id + "/bode?unit=Hz");
   EXPECT_EQ(bode.at("unit"), "Hz");
   EXPECT_EQ(bode.at("channels").size(), 9u);
+  // The float32 form: length-prefixed header, then nf frequencies and per channel and point the
+  // magnitudes and phases, equal to the JSON payload's within its 0.01 dB rounding.
+  const Response binary = call("GET", "/api/v1/frfs/" + id + "/bode?unit=Hz&format=float32");
+  ASSERT_EQ(binary.status, 200);
+  EXPECT_EQ(binary.content_type, "application/octet-stream");
+  std::uint32_t header_size = 0;
+  for (int b = 0; b < 4; ++b) header_size |= static_cast<std::uint32_t>(static_cast<unsigned char>(binary.body[b])) << (8 * b);
+  const json header = json::parse(binary.body.substr(4, header_size));
+  EXPECT_EQ(header.at("byte_length"), binary.body.size() - 4 - header_size);
+  const auto float_at = [&](std::size_t index) {
+    float f;
+    std::memcpy(&f, binary.body.data() + 4 + header_size + 4 * index, 4);
+    return f;
+  };
+  const std::size_t nf = header.at("frequency_count");
+  const std::size_t per_point = header.at("has_variance") ? 3 : 2;
+  EXPECT_NEAR(float_at(nf + 5), bode["channels"][0]["magnitude_db"][0][5].get<double>(), 0.006);
+  EXPECT_NEAR(float_at(nf + per_point * nf + 7), bode["channels"][0]["magnitude_db"][1][7].get<double>(), 0.006);
   // Delete: 409 while a spec references it, then 204 and 404.
   const json spec = post_json("/api/v1/specs", demo_spec(id), 201);
   EXPECT_EQ(call("DELETE", "/api/v1/frfs/" + id).status, 409);
@@ -303,6 +322,10 @@ TEST_F(AppTest, DesignJobRetuneAndSimulate) {
   EXPECT_TRUE(log.of_type("step").front().contains("solver_objective"));
   const json doc = get_json("/api/v1/designs/" + design);
   EXPECT_EQ(doc.at("schema"), "fdtune.design/1");
+  EXPECT_EQ(call("DELETE", "/api/v1/specs/" + spec.at("id").get<std::string>()).status, 204);
+  const Response keep = call("DELETE", "/api/v1/frfs/" + frf);
+  EXPECT_EQ(keep.status, 409);
+  EXPECT_THAT(json::parse(keep.body).at("detail").get<std::string>(), HasSubstr("design \"" + design + "\" was made on it"));
   const json summary = get_json("/api/v1/designs").at("items").at(0);
   EXPECT_EQ(summary.at("id"), design);
   EXPECT_EQ(summary.at("name"), "small");
