@@ -5,9 +5,10 @@ add_library(cli_commands
   sdp_command.cpp
   rig_commands.cpp
   design_command.cpp
+  serve_command.cpp
 )
 target_include_directories(cli_commands PUBLIC ${CMAKE_CURRENT_SOURCE_DIR})
-target_link_libraries(cli_commands PUBLIC fdtune::engine fdtune::models PRIVATE fdtune_warnings)
+target_link_libraries(cli_commands PUBLIC fdtune::engine fdtune::models PRIVATE fdtune::server fdtune_warnings)
 
 # Header-only start-up helper of the programs (malloc_setup.h), shared with bench/.
 add_library(fdtune_startup INTERFACE)

@@ -38,6 +38,9 @@ constexpr const char* kMainHelp =
     "                                    Hilbert-curve tracking run of the sampled 2DoF loop\n"
     "  design --spec SPEC --out DESIGN [--iterations N] [--export-sdpa FILE] [--header FILE]\n"
     "                                    LPV 2DoF controller synthesis from FRFs (docs/DESIGN_SPEC.md)\n"
+    "  serve [--host 127.0.0.1] [--port 8080] [--workspace DIR] [--token TOKEN] [--workers N]\n"
+    "                                    HTTP/WebSocket server: REST API, event stream, web page\n"
+    "  healthcheck [--url URL]           Exit 0 if the server's health endpoint answers 200\n"
     "\n"
     "Run 'fdtune <command> --help' for details. Exit status: 0 ok, 2 usage or input error, 1 internal error.\n";
 
@@ -305,6 +308,9 @@ int run_sdp_command(const std::vector<std::string>& args, std::ostream& out, std
 int run_rig_command(const std::string& command, const std::vector<std::string>& args, std::ostream& out, std::ostream& err);
 // cli/design_command.cpp
 int run_design_command(const std::vector<std::string>& args, std::ostream& out, std::ostream& err);
+// cli/serve_command.cpp
+int run_serve_command(const std::vector<std::string>& args, std::ostream& out, std::ostream& err);
+int run_healthcheck_command(const std::vector<std::string>& args, std::ostream& out, std::ostream& err);
 
 int run_cli(const std::vector<std::string>& args, std::ostream& out, std::ostream& err) {
   std::string command;
@@ -351,6 +357,10 @@ int run_cli(const std::vector<std::string>& args, std::ostream& out, std::ostrea
       return run_rig_command(args[0], {args.begin() + 1, args.end()}, out, err);
     }
     if (args[0] == "design") return run_design_command({args.begin() + 1, args.end()}, out, err);
+    if (args[0] == "serve" || args[0] == "healthcheck") {
+      command = args[0];
+      return (args[0] == "serve" ? run_serve_command : run_healthcheck_command)({args.begin() + 1, args.end()}, out, err);
+    }
     if (args[0] == "analyze") {
       command = "analyze";
       const Parsed p =

@@ -1,10 +1,10 @@
 #!/usr/bin/env bash
-# The README's run command: installs, builds and runs the demo.
+# The README's run command: installs the Debian packages, builds, and serves fdtune on 127.0.0.1
+# with the default workspace (~/.local/share/fdtune; the demo FRF sets and design are created on
+# first start). Prints the URL; Ctrl-C stops the server cleanly (running jobs are recorded as
+# cancelled). Arguments go to `fdtune serve` (e.g. --port 9000, --workspace DIR).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 scripts/install-deps.sh
 scripts/build.sh
-echo "== fdtune frf info (demo FRF: two-mass arm model at three operating points)"
-build/bin/fdtune frf info models/examples/demo_frf.json
-echo "== fdtune analyze (demo PID controller on that FRF)"
-build/bin/fdtune analyze --frf models/examples/demo_frf.json --controller models/examples/demo_pid.json
+exec build/bin/fdtune serve "$@"  # binds 127.0.0.1 unless --host says otherwise

@@ -32,19 +32,31 @@ Server::Server(Service& service, NetConfig config) : impl_(std::make_unique<Impl
 
 Server::~Server() { stop(); }
 
+namespace {
+
+asio::ip::address bind_address(const std::string& host) {
+  boost::system::error_code ec;
+  const auto address = asio::ip::make_address(host == "localhost" ? "127.0.0.1" : host, ec);
+  if (ec) throw std::invalid_argument("host: expected an IP address or localhost, got \"" + host + "\"");
+  return address;
+}
+
+}  // namespace
+
+void Server::validate(const NetConfig& c) {
+  if (c.io_threads < 1 || c.io_threads > 256)
+    throw std::invalid_argument("io_threads: expected 1..256, got " + std::to_string(c.io_threads));
+  bind_address(c.host);
+  AccessPolicy{AccessConfig{c.host, c.port, c.token, c.allowed_hosts}};
+}
+
 void Server::start() {
   std::lock_guard lock(impl_->mutex);
   if (impl_->listener) throw std::logic_error("Server::start: already started");
   const NetConfig& c = impl_->config;
-  if (c.io_threads < 1 || c.io_threads > 256)
-    throw std::invalid_argument("io_threads: expected 1..256, got " + std::to_string(c.io_threads));
-  boost::system::error_code ec;
-  const auto address = asio::ip::make_address(c.host == "localhost" ? "127.0.0.1" : c.host, ec);
-  if (ec) throw std::invalid_argument("host: expected an IP address or localhost, got \"" + c.host + "\"");
-  // The access policy first: a non-loopback bind without a token is refused before anything binds.
+  validate(c);  // before anything binds
   AccessConfig access{c.host, c.port, c.token, c.allowed_hosts};
-  AccessPolicy{access};
-  impl_->listener = std::make_shared<Listener>(impl_->ioc, asio::ip::tcp::endpoint(address, c.port));
+  impl_->listener = std::make_shared<Listener>(impl_->ioc, asio::ip::tcp::endpoint(bind_address(c.host), c.port));
   access.port = impl_->listener->port();
   impl_->state = std::make_shared<SharedState>(impl_->service, c, AccessPolicy(std::move(access)));
   impl_->listener->run(impl_->state);

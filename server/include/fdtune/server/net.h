@@ -40,8 +40,11 @@ class Server {
   Server(const Server&) = delete;
   Server& operator=(const Server&) = delete;
 
-  /// Binds, listens and starts the I/O threads. Throws std::invalid_argument for a bad config
-  /// (access policy, "host: ...", "io_threads: ...") and std::runtime_error when binding fails.
+  /// Throws std::invalid_argument for a bad config: "host: ..." (not an IP address or
+  /// localhost), "io_threads: ...", or the access policy's ("token: ...", "allowed_hosts: ...").
+  static void validate(const NetConfig& config);
+  /// Binds, listens and starts the I/O threads. Throws what validate() throws, and
+  /// std::runtime_error when binding fails.
   void start();
   /// The bound port (the chosen one for port 0); valid after start().
   unsigned short port() const;
