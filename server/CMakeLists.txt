@@ -9,6 +9,7 @@ add_library(server
   src/openapi.cpp
   src/router.cpp
   src/workspace.cpp
+  # workflows (the jobs' engine/models calls, plot payloads)
   src/workflows.cpp
   src/payloads.cpp
 )
