@@ -40,6 +40,8 @@ def request(method, path, body=None, raw=False):
         except ValueError:
             pass
         sys.exit(f"{method} {path}: HTTP {error.code}: {problem}")
+    except urllib.error.URLError as error:
+        sys.exit(f"{method} {path}: no answer from {BASE} ({error.reason}); is `fdtune serve` running?")
     return payload if raw else json.loads(payload)
 
 

@@ -19,11 +19,11 @@ headers=(-H "Content-Type: application/json")
 # One request; on an HTTP error print the problem document and stop.
 call() {
   local method=$1 url=$2 body=${3:-}
-  local response status
-  if [ -n "$body" ]; then
-    response=$(curl -sS -w '\n%{http_code}' "${headers[@]}" -X "$method" "$url" --data-binary "$body")
-  else
-    response=$(curl -sS -w '\n%{http_code}' "${headers[@]}" -X "$method" "$url")
+  local response status args=(-sS -w '\n%{http_code}' "${headers[@]}" -X "$method" "$url")
+  [ -n "$body" ] && args+=(--data-binary "$body")
+  if ! response=$(curl "${args[@]}"); then
+    echo "$method $url: no answer (is \`fdtune serve\` running at $base?)" >&2
+    exit 1
   fi
   status=${response##*$'\n'}
   response=${response%$'\n'*}
@@ -38,7 +38,7 @@ call() {
 wait_job() {
   local id=$1 job state
   while :; do
-    job=$(call GET "$api/jobs/$id")
+    job=$(call GET "$api/jobs/$id") || exit 1
     state=$(jq -r .state <<<"$job")
     printf '\r  %-9s %3.0f%%  %-60s' "$state" "$(jq -r '.progress * 100' <<<"$job")" "$(jq -r .stage <<<"$job" | cut -c1-60)" >&2
     [ "$(jq -r .finished <<<"$job")" != null ] && break
@@ -56,19 +56,22 @@ echo "measure: two points on the simulated cylindrical arm" >&2
 job=$(call POST "$api/jobs" '{
   "kind": "measure", "name": "example: two points", "model": "cylindrical", "compensation": false,
   "grid": [{"name": "near", "r_m": 0.30, "h_m": 0.3}, {"name": "far", "r_m": 0.45, "h_m": 0.3}]}')
-frf=$(wait_job "$(jq -r .id <<<"$job")" | jq -r .result.frf)
+job=$(wait_job "$(jq -r .id <<<"$job")")
+frf=$(jq -r .result.frf <<<"$job")
 echo "  FRF set $frf" >&2
 
 echo "design: the robust arm spec on the measured set" >&2
 spec=$(jq --arg frf "$frf" '.frf = {id: $frf}' "$spec_file")
 call PUT "$api/specs/example-spec" "$spec" >/dev/null
 job=$(call POST "$api/jobs" '{"kind": "design", "name": "example design", "spec": "example-spec"}')
-design=$(wait_job "$(jq -r .id <<<"$job")" | jq -r .result.design)
+job=$(wait_job "$(jq -r .id <<<"$job")")
+design=$(jq -r .result.design <<<"$job")
 echo "  design $design: $(call GET "$api/designs/$design" | jq -r .status)" >&2
 
 echo "simulate: the design along the Hilbert curve" >&2
 job=$(call POST "$api/jobs" "{\"kind\": \"simulate\", \"design\": \"$design\", \"hilbert_order\": 1, \"compensation\": false}")
-run=$(wait_job "$(jq -r .id <<<"$job")" | jq -r .result.run)
+job=$(wait_job "$(jq -r .id <<<"$job")")
+run=$(jq -r .result.run <<<"$job")
 echo "  run $run" >&2
 
 echo "download to $out/" >&2
