@@ -3,6 +3,7 @@
 # Used by the README commands, .ci/run and docker/Dockerfile, so the tested path is the packaged path.
 #   scripts/install-deps.sh          build + run dependencies
 #   scripts/install-deps.sh --test   also the independent references used by tests (Octave, csdp, sdpa)
+#                                    and what the API examples run with (curl, jq, python3)
 set -euo pipefail
 
 build_pkgs=(
@@ -13,6 +14,7 @@ build_pkgs=(
 )
 test_pkgs=(
   octave octave-control coinor-csdp sdpa
+  curl jq python3
 )
 
 want=("${build_pkgs[@]}")

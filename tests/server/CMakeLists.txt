@@ -25,3 +25,7 @@ set_tests_properties(dockerfile_check_rejects PROPERTIES
 fdtune_test(test_net_serve net_serve_test.cpp)
 target_link_libraries(test_net_serve PRIVATE fdtune::server)
 add_dependencies(test_net_serve fdtune)
+
+# scripts/examples (curl and Python) against a live `fdtune serve` (docs/API.md's walk-through).
+add_test(NAME api_examples COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/api_examples_check.sh $<TARGET_FILE:fdtune> ${PROJECT_SOURCE_DIR})
+set_tests_properties(api_examples PROPERTIES PASS_REGULAR_EXPRESSION "^ok: " TIMEOUT 300)
