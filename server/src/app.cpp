@@ -904,7 +904,12 @@ Response App::Impl::delete_spec(Ctx& c) { return delete_resource("specs", c.para
 
 Response App::Impl::list_designs(Ctx&) { return list_of("designs", &design_summary); }
 Response App::Impl::get_design(Ctx& c) { return json_response(200, record_or_404("designs", c.param("id")).at("design")); }
-Response App::Impl::delete_design(Ctx& c) { return delete_resource("designs", c.param("id")); }
+Response App::Impl::delete_design(Ctx& c) {
+  Response r = delete_resource("designs", c.param("id"));
+  std::lock_guard lock(warm_mutex);
+  warm_results.erase(c.param("id"));
+  return r;
+}
 
 Response App::Impl::design_header(Ctx& c) {
   const std::string id = c.param("id");

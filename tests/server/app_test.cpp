@@ -18,6 +18,7 @@
 #include <cstring>
 #include <fstream>
 #include <mutex>
+#include <random>
 #include <thread>
 
 namespace fdtune::server {
@@ -644,6 +645,41 @@ TEST_F(AppTest, BadInputCatalogue) {
   EXPECT_TRUE(get_json("/api/v1/workspace").at("damaged").empty());
   EXPECT_EQ(files_before(), before);
   EXPECT_EQ(call("GET", "/").status, 200);
+}
+
+// Seeded random requests built from the characters that matter to the router (escapes, dots,
+// slashes, backslashes, NUL, JSON punctuation): every answer is a well-formed response, every
+// error a problem document, and the App keeps serving.
+TEST_F(AppTest, RandomRequestsNeverBreakTheRouter) {
+  const std::string frf = upload_demo_frf();
+  std::mt19937 rng(4711);
+  const std::vector<std::string> methods{"GET", "POST", "PUT", "DELETE", "PATCH", "HEAD", ""};
+  const std::vector<std::string> prefixes{"/", "/api/v1/", "/api/v1/frfs/", "/api/v1/specs/", "/api/v1/jobs/",
+                                          "/api/v1/designs/", "/api/v1/runs/", "/api/v1/frfs/" + frf + "/", ""};
+  const std::string target_chars = std::string("%2e5c00aZ./\\?&=+#:") + '\0';
+  const std::string body_chars = "{}[]\":,0123456789.eE-+truefalsn \\u";
+  const auto pick = [&](const std::string& from, int n) {
+    std::string out;
+    std::uniform_int_distribution<std::size_t> d(0, from.size() - 1);
+    for (int i = 0; i < n; ++i) out += from[d(rng)];
+    return out;
+  };
+  std::uniform_int_distribution<int> len(0, 40);
+  for (int i = 0; i < 1500; ++i) {
+    const std::string method = methods[rng() % methods.size()];
+    const std::string target = prefixes[rng() % prefixes.size()] + pick(target_chars, len(rng));
+    const std::string body = i % 3 == 0 ? "" : pick(body_chars, len(rng) * 4);
+    const Response r = call(method, target, body, i % 5 == 0 ? "text/csv" : "application/json");
+    ASSERT_GE(r.status, 200) << method << " " << target;
+    ASSERT_LT(r.status, 600) << method << " " << target;
+    ASSERT_NE(r.status, 500) << method << " " << target << " " << body << " -> " << r.body;
+    if (r.status >= 400) {
+      ASSERT_EQ(r.content_type, "application/problem+json") << method << " " << target;
+      ASSERT_NO_THROW((void)json::parse(r.body)) << method << " " << target;
+    }
+  }
+  EXPECT_EQ(get_json("/api/v1/health").at("status"), "ok");
+  EXPECT_TRUE(get_json("/api/v1/workspace").at("damaged").empty());  // (a random DELETE may have removed the set)
 }
 
 // ------------------------------------------------------------------------------------- OpenAPI
