@@ -101,7 +101,8 @@ fs::path find_beside_executable(const fs::path& relative) {
   std::error_code ec;
   fs::path dir = fs::read_symlink("/proc/self/exe", ec).parent_path();
   for (int up = 0; !ec && up < 4 && !dir.empty(); ++up, dir = dir.parent_path()) {
-    if (fs::is_directory(dir / relative, ec)) return dir / relative;
+    std::error_code missing;
+    if (fs::is_directory(dir / relative, missing)) return dir / relative;
     if (dir == dir.parent_path()) break;
   }
   return {};

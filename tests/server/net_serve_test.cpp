@@ -177,7 +177,9 @@ TEST(ServeBinary, ServesTheAppAndStopsCleanlyOnSigterm) {
 
     const auto t0 = std::chrono::steady_clock::now();
     serve.signal(SIGTERM);
-    EXPECT_FALSE(ws.receive());
+    int queued_events = 0;  // events already on their way arrive first, then the close frame
+    while (ws.receive() && queued_events < 100000) ++queued_events;
+    EXPECT_EQ(ws.error, websocket::error::closed) << ws.error.message();
     EXPECT_EQ(ws.close_code(), 1001);
     EXPECT_EQ(serve.wait(20s), 0) << serve.output;
     EXPECT_LT(std::chrono::steady_clock::now() - t0, 10s);
