@@ -118,13 +118,6 @@ Response login_page(int status) {
   return r;
 }
 
-/// The header's value or "" (Request::header belongs to the application library).
-const std::string& header_of(const Request& request, const std::string& name) {
-  static const std::string kNone;
-  const auto it = request.headers.find(name);
-  return it == request.headers.end() ? kNone : it->second;
-}
-
 bool is_api_path(std::string_view path) { return path == "/api" || path.rfind("/api/", 0) == 0; }
 
 }  // namespace
@@ -223,17 +216,17 @@ bool AccessPolicy::host_allowed(const std::string& name) const {
 
 bool AccessPolicy::authenticated(const Request& request) const {
   if (config_.token.empty()) return true;
-  const std::string& auth = header_of(request, "authorization");
+  const std::string& auth = request.header("authorization");
   if (auth.size() > 7 && lower(auth.substr(0, 7)) == "bearer " &&
       constant_time_equal(trim(std::string_view(auth).substr(7)), config_.token))
     return true;
-  if (const auto c = cookie_value(header_of(request, "cookie"), cookie_name()))
+  if (const auto c = cookie_value(request.header("cookie"), cookie_name()))
     return constant_time_equal(*c, config_.token);
   return false;
 }
 
 std::optional<Response> AccessPolicy::check(const Request& request, bool websocket) const {
-  const std::string& host = header_of(request, "host");
+  const std::string& host = request.header("host");
   if (host.empty()) return problem_response(400, "Host header required", "the request has no Host header", request);
   if (!host_allowed(host_name(host)))
     return problem_response(403, "Host not allowed",
@@ -272,7 +265,7 @@ std::optional<Response> AccessPolicy::check(const Request& request, bool websock
     return std::nullopt;
   if (websocket || is_api_path(path)) {
     Response r = problem_response(401, "Unauthorized",
-                                  request.headers.count("authorization") || cookie_value(header_of(request, "cookie"), cookie_name())
+                                  request.headers.count("authorization") || cookie_value(request.header("cookie"), cookie_name())
                                       ? "the token given does not match"
                                       : "this server requires a token: Authorization: Bearer <token>",
                                   request);

@@ -55,8 +55,18 @@ beast::error_code run_to_completion(asio::io_context& ioc, Start& start) {
   return result;
 }
 
+/// The clients' own io_context, which every blocking operation runs.
+class Runner {
+ protected:
+  template <class Start>
+  beast::error_code run(Start start) {
+    return run_to_completion(ioc_, start);
+  }
+  asio::io_context ioc_;
+};
+
 /// One TCP connection to 127.0.0.1:port.
-class Connection {
+class Connection : private Runner {
  public:
   explicit Connection(unsigned short port, std::chrono::milliseconds timeout = 5000ms) : stream_(ioc_), timeout_(timeout) {
     stream_.expires_after(timeout_);
@@ -105,19 +115,13 @@ class Connection {
   beast::error_code error;
 
  private:
-  template <class Start>
-  beast::error_code run(Start start) {
-    return run_to_completion(ioc_, start);
-  }
-
-  asio::io_context ioc_;
   beast::tcp_stream stream_;
   beast::flat_buffer buffer_;
   std::chrono::milliseconds timeout_;
 };
 
 /// One WebSocket client of ws://127.0.0.1:port/target.
-class WsClient {
+class WsClient : private Runner {
  public:
   struct Options {
     std::string host = "";           ///< Host header ("" = 127.0.0.1:port)
@@ -170,12 +174,6 @@ class WsClient {
   beast::error_code error;
 
  private:
-  template <class Start>
-  beast::error_code run(Start start) {
-    return run_to_completion(ioc_, start);
-  }
-
-  asio::io_context ioc_;
   websocket::stream<beast::tcp_stream> ws_;
   std::chrono::milliseconds timeout_;
 };

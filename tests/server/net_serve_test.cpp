@@ -227,6 +227,17 @@ TEST(ServeBinary, TokenIsRequiredWhenGiven) {
   EXPECT_EQ(down.wait(10s), 1) << down.output;
 }
 
+TEST(ServeBinary, DefaultWorkspaceFollowsXdgDataHome) {
+  TempDir data;
+  Process serve({"serve", "--port", "0", "--no-demo"}, {{"XDG_DATA_HOME", data.path.string()}});
+  ASSERT_FALSE(serve.wait_for(kUrl, 60s).empty()) << serve.output;
+  const fs::path expected = data.path / "fdtune";
+  EXPECT_NE(serve.output.find("workspace " + expected.string() + "\n"), std::string::npos) << serve.output;
+  EXPECT_TRUE(fs::is_directory(expected));
+  serve.signal(SIGTERM);
+  EXPECT_EQ(serve.wait(20s), 0) << serve.output;
+}
+
 TEST(ServeBinary, BadArgumentsAreUsageErrors) {
   TempDir workspace;
   const std::string w = (workspace.path / "never-created").string();
