@@ -13,9 +13,12 @@
 
 #include <unistd.h>
 
+#include <atomic>
 #include <chrono>
+#include <cstring>
 #include <fstream>
 #include <mutex>
+#include <random>
 #include <thread>
 
 namespace fdtune::server {
@@ -222,6 +225,24 @@ TEST_F(AppTest, FrfUploadListDownloadInEachFormatAndDelete) {
   const json bode = get_json("/api/v1/frfs/" + id + "/bode?unit=Hz");
   EXPECT_EQ(bode.at("unit"), "Hz");
   EXPECT_EQ(bode.at("channels").size(), 9u);
+  // The float32 form: length-prefixed header, then nf frequencies and per channel and point the
+  // magnitudes and phases, equal to the JSON payload's within its 0.01 dB rounding.
+  const Response binary = call("GET", "/api/v1/frfs/" + id + "/bode?unit=Hz&format=float32");
+  ASSERT_EQ(binary.status, 200);
+  EXPECT_EQ(binary.content_type, "application/octet-stream");
+  std::uint32_t header_size = 0;
+  for (int b = 0; b < 4; ++b) header_size |= static_cast<std::uint32_t>(static_cast<unsigned char>(binary.body[b])) << (8 * b);
+  const json header = json::parse(binary.body.substr(4, header_size));
+  EXPECT_EQ(header.at("byte_length"), binary.body.size() - 4 - header_size);
+  const auto float_at = [&](std::size_t index) {
+    float f;
+    std::memcpy(&f, binary.body.data() + 4 + header_size + 4 * index, 4);
+    return f;
+  };
+  const std::size_t nf = header.at("frequency_count");
+  const std::size_t per_point = header.at("has_variance") ? 3 : 2;
+  EXPECT_NEAR(float_at(nf + 5), bode["channels"][0]["magnitude_db"][0][5].get<double>(), 0.006);
+  EXPECT_NEAR(float_at(nf + per_point * nf + 7), bode["channels"][0]["magnitude_db"][1][7].get<double>(), 0.006);
   // Delete: 409 while a spec references it, then 204 and 404.
   const json spec = post_json("/api/v1/specs", demo_spec(id), 201);
   EXPECT_EQ(call("DELETE", "/api/v1/frfs/" + id).status, 409);
@@ -302,6 +323,10 @@ TEST_F(AppTest, DesignJobRetuneAndSimulate) {
   EXPECT_TRUE(log.of_type("step").front().contains("solver_objective"));
   const json doc = get_json("/api/v1/designs/" + design);
   EXPECT_EQ(doc.at("schema"), "fdtune.design/1");
+  EXPECT_EQ(call("DELETE", "/api/v1/specs/" + spec.at("id").get<std::string>()).status, 204);
+  const Response keep = call("DELETE", "/api/v1/frfs/" + frf);
+  EXPECT_EQ(keep.status, 409);
+  EXPECT_THAT(json::parse(keep.body).at("detail").get<std::string>(), HasSubstr("design \"" + design + "\" was made on it"));
   const json summary = get_json("/api/v1/designs").at("items").at(0);
   EXPECT_EQ(summary.at("id"), design);
   EXPECT_EQ(summary.at("name"), "small");
@@ -408,6 +433,35 @@ TEST_F(AppTest, AFullQueueAnswers429WithRetryAfterAndShutdownRecordsCancelled) {
     EXPECT_TRUE(j.at("state") == "cancelled" || j.at("state") == "succeeded") << j.dump();
   }
   EXPECT_EQ(get_json("/api/v1/jobs/" + ids[3]).at("error"), "cancelled by server shutdown");
+}
+
+TEST_F(AppTest, AJobOverTheTimeLimitIsCancelled) {
+  config_.job_time_limit = std::chrono::seconds(1);
+  const json job = post_json("/api/v1/jobs", {{"kind", "measure"}, {"model", "cylindrical"}, {"grid", "default"}}, 202);
+  const json done = wait_job(job.at("id"), 10);
+  EXPECT_EQ(done.at("state"), "cancelled");
+  EXPECT_EQ(done.at("error"), "exceeded the time limit of 1 s");
+}
+
+TEST_F(AppTest, ConcurrentRequestsFromManyThreads) {
+  const std::string frf = upload_demo_frf();
+  const std::string spec = demo_spec(frf).dump();
+  std::atomic<int> unexpected{0};
+  std::vector<std::thread> threads;
+  for (int t = 0; t < 4; ++t)
+    threads.emplace_back([&, t] {
+      for (int i = 0; i < 10; ++i) {
+        const std::string id = "s" + std::to_string(t) + "-" + std::to_string(i);
+        if (call("PUT", "/api/v1/specs/" + id, spec).status != 201) ++unexpected;
+        if (call("GET", "/api/v1/specs").status != 200) ++unexpected;
+        if (call("GET", "/api/v1/frfs/" + frf + "/bode").status != 200) ++unexpected;
+        if (call("DELETE", "/api/v1/specs/" + id).status != 204) ++unexpected;
+        if (call("GET", "/api/v1/specs/" + id).status != 404) ++unexpected;
+      }
+    });
+  for (auto& th : threads) th.join();
+  EXPECT_EQ(unexpected.load(), 0);
+  EXPECT_TRUE(get_json("/api/v1/specs").at("items").empty());
 }
 
 TEST_F(AppTest, RestartListsEverythingAndMarksInterruptedJobsFailed) {
@@ -591,6 +645,41 @@ TEST_F(AppTest, BadInputCatalogue) {
   EXPECT_TRUE(get_json("/api/v1/workspace").at("damaged").empty());
   EXPECT_EQ(files_before(), before);
   EXPECT_EQ(call("GET", "/").status, 200);
+}
+
+// Seeded random requests built from the characters that matter to the router (escapes, dots,
+// slashes, backslashes, NUL, JSON punctuation): every answer is a well-formed response, every
+// error a problem document, and the App keeps serving.
+TEST_F(AppTest, RandomRequestsNeverBreakTheRouter) {
+  const std::string frf = upload_demo_frf();
+  std::mt19937 rng(4711);
+  const std::vector<std::string> methods{"GET", "POST", "PUT", "DELETE", "PATCH", "HEAD", ""};
+  const std::vector<std::string> prefixes{"/", "/api/v1/", "/api/v1/frfs/", "/api/v1/specs/", "/api/v1/jobs/",
+                                          "/api/v1/designs/", "/api/v1/runs/", "/api/v1/frfs/" + frf + "/", ""};
+  const std::string target_chars = std::string("%2e5c00aZ./\\?&=+#:") + '\0';
+  const std::string body_chars = "{}[]\":,0123456789.eE-+truefalsn \\u";
+  const auto pick = [&](const std::string& from, int n) {
+    std::string out;
+    std::uniform_int_distribution<std::size_t> d(0, from.size() - 1);
+    for (int i = 0; i < n; ++i) out += from[d(rng)];
+    return out;
+  };
+  std::uniform_int_distribution<int> len(0, 40);
+  for (int i = 0; i < 1500; ++i) {
+    const std::string method = methods[rng() % methods.size()];
+    const std::string target = prefixes[rng() % prefixes.size()] + pick(target_chars, len(rng));
+    const std::string body = i % 3 == 0 ? "" : pick(body_chars, len(rng) * 4);
+    const Response r = call(method, target, body, i % 5 == 0 ? "text/csv" : "application/json");
+    ASSERT_GE(r.status, 200) << method << " " << target;
+    ASSERT_LT(r.status, 600) << method << " " << target;
+    ASSERT_NE(r.status, 500) << method << " " << target << " " << body << " -> " << r.body;
+    if (r.status >= 400) {
+      ASSERT_EQ(r.content_type, "application/problem+json") << method << " " << target;
+      ASSERT_NO_THROW((void)json::parse(r.body)) << method << " " << target;
+    }
+  }
+  EXPECT_EQ(get_json("/api/v1/health").at("status"), "ok");
+  EXPECT_TRUE(get_json("/api/v1/workspace").at("damaged").empty());  // (a random DELETE may have removed the set)
 }
 
 // ------------------------------------------------------------------------------------- OpenAPI
