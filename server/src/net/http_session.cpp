@@ -148,11 +148,7 @@ void HttpSession::read_request() {
 }
 
 void HttpSession::on_header(beast::error_code ec) {
-  if (read_after_close(ec)) return;
-  if (ec) {
-    on_read_error(ec);
-    return;
-  }
+  if (read_ended(ec)) return;
   // curl and others wait (1 s) for "100 Continue" before sending a body.
   const auto expect = parser_->get()[http::field::expect];
   if (beast::iequals(expect, "100-continue") && !writing_ && queue_.empty()) {
@@ -170,14 +166,16 @@ void HttpSession::on_header(beast::error_code ec) {
 }
 
 void HttpSession::on_read(beast::error_code ec) {
-  if (read_after_close(ec)) return;
-  if (ec) {
-    on_read_error(ec);
-    return;
-  }
+  if (read_ended(ec)) return;
   reading_ = false;
   answer(parser_->release());
   do_read();
+}
+
+bool HttpSession::read_ended(beast::error_code ec) {
+  if (read_after_close(ec)) return true;
+  if (ec) on_read_error(ec);
+  return static_cast<bool>(ec);
 }
 
 void HttpSession::on_read_error(beast::error_code ec) {

@@ -39,6 +39,8 @@ class HttpSession : public Session, public std::enable_shared_from_this<HttpSess
   void on_read(boost::beast::error_code ec);
   /// A read that failed: the answer for a limit or a malformed request, else the connection ends.
   void on_read_error(boost::beast::error_code ec);
+  /// After a header or request read: true if the session is closing or the read failed (handled).
+  bool read_ended(boost::beast::error_code ec);
   void answer(BeastRequest&& request);
   void upgrade(BeastRequest&& request);
   /// Queues an error response and closes the connection after it.
