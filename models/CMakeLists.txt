@@ -17,6 +17,7 @@ add_library(models
   src/kinematic_compensation.cpp
   src/hilbert_reference.cpp
   src/control_loop.cpp
+  src/reproduce_arm.cpp
   src/elastic_arm_parameters.cpp
   src/elastic_arm_plant.cpp
   src/compiled_arm.cpp
