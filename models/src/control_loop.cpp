@@ -66,10 +66,12 @@ Eigen::Vector3d ScheduledController::update(const Eigen::Vector3d& r, const Eige
 }
 
 TrackingRun run_tracking(CylindricalRig& rig, TrackingController& controller, const Eigen::MatrixXd& reference,
-                         const std::function<void(Eigen::Index, Eigen::Index)>& progress, const std::atomic<bool>* cancel) {
+                         const std::function<void(Eigen::Index, Eigen::Index)>& progress, const std::atomic<bool>* cancel,
+                         Eigen::Index settle_samples) {
   if (reference.cols() != 3) throw_invalid("reference", "expected T × 3 [r, θ, h], got " + std::to_string(reference.cols()) + " columns");
   if (reference.rows() < 1) throw_invalid("reference", "is empty");
   if (!reference.allFinite()) throw_invalid("reference", "holds a non-finite value");
+  if (settle_samples < 0) throw_invalid("settle_samples", "must be ≥ 0, got " + std::to_string(settle_samples));
   const Eigen::Index n = reference.rows();
   const Eigen::Index na = controller.preview_horizon();
   TrackingRun run;
@@ -78,9 +80,17 @@ TrackingRun run_tracking(CylindricalRig& rig, TrackingController& controller, co
   run.u.resize(n, 3);
   rig.reset(reference.row(0).transpose());
   controller.reset();
-  const double t0 = rig.time();
   // y before the first sample: the rest pose as the encoders read it.
   Eigen::Vector3d y = rig.measured_output();
+  const Eigen::Vector3d start = reference.row(0).transpose();
+  for (Eigen::Index s = 0; s < settle_samples; ++s) {
+    if (cancel && cancel->load(std::memory_order_relaxed)) break;
+    const Eigen::Index ahead = s + na - settle_samples;  // the sample's preview on the extended reference
+    const Eigen::Vector3d u = controller.update(start, ahead < 0 ? start : Eigen::Vector3d(reference.row(std::min(ahead, n - 1)).transpose()), y);
+    if (!u.allFinite()) throw_invalid("controller", "returned a non-finite command while settling");
+    y = rig.step(u);
+  }
+  const double t0 = rig.time();
   run.y0 = y;
   Eigen::Index done = n;
   for (Eigen::Index t = 0; t < n; ++t) {

@@ -774,6 +774,7 @@ DesignResult design(const FrequencyResponseSet& frf, const DesignSpec& spec, con
     ff.preview = spec.feedforward.preview_horizon;
     ff.S = &S;
     ffpar = Parametrization::build(nu, ny, degree, spec.feedforward.parametrization, om, ts);
+    ffpar->unit_static_gain = spec.feedforward.static_gain_identity;
     const Coordinates ff_coords = coordinates_of(*ffpar, fpts, spec.threads);
     ff.coords = &ff_coords;
     MatrixXd fA;

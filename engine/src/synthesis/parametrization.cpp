@@ -82,17 +82,31 @@ MatrixXcd Parametrization::factors(const VectorXd& x, cd z, double sigma) const 
 void Parametrization::equalities(bool integral, MatrixXd& A_eq, VectorXd& b_eq) const {
   std::vector<VectorXd> rows_a;
   std::vector<double> rows_b;
+  if (unit_static_gain && nout != nin)
+    throw_invalid("feedforward.static_gain_identity", "needs as many plant inputs as outputs, got " + std::to_string(nout) + " and " + std::to_string(nin));
   for (int b = 0; b < nin; ++b) {
     const int n = chain(b), e = n + 1;
-    if (integral) {
-      const VectorXd beta1 = basis(b, cd(1, 0)).real();
-      for (int power = 0; power <= degree; ++power) {
-        VectorXd v = VectorXd::Zero(d(b));
-        if (power == 0) v.head(e) = beta1;
-        else v.segment(e + (power - 1) * n, n) = beta1.head(n);
+    // Column b at z = 1 and σ^power: Θ_b v (the coordinates of that power of the σ-lift).
+    const VectorXd beta1 = basis(b, cd(1, 0)).real();
+    for (int power = 0; power <= degree && (integral || unit_static_gain); ++power) {
+      VectorXd v = VectorXd::Zero(d(b));
+      if (power == 0) v.head(e) = beta1;
+      else v.segment(e + (power - 1) * n, n) = beta1.head(n);
+      if (integral) {
         for (int i = 0; i < nin; ++i) {
           VectorXd row = VectorXd::Zero(num_params);
           for (int c = 0; c < d(b); ++c) row(index(b, nout + i, c)) = v(c);
+          rows_a.push_back(row);
+          rows_b.push_back(0);
+        }
+      }
+      if (unit_static_gain) {
+        for (int i = 0; i < nout; ++i) {
+          VectorXd row = VectorXd::Zero(num_params);
+          for (int c = 0; c < d(b); ++c) {
+            row(index(b, i, c)) = v(c);
+            row(index(b, nout + i, c)) = -v(c);
+          }
           rows_a.push_back(row);
           rows_b.push_back(0);
         }

@@ -16,6 +16,9 @@ struct Parametrization {
   std::vector<MatrixXd> R, Rinv;
   std::vector<int> offset;     ///< start of Θ_b in x
   int num_params = 0;
+  /// A feedforward pair U = [N; D] with F(1) = N(1) D(1)⁻¹ = I for every σ (nout == nin): the
+  /// equalities then also hold N(1) = D(1).
+  bool unit_static_gain = false;
   int rows() const { return nout + nin; }
   int chain(int b) const { return static_cast<int>(A[b].rows()); }
   int e(int b) const { return chain(b) + 1; }
@@ -53,7 +56,8 @@ struct Parametrization {
       }
     }
   }
-  /// Equalities: Y(1) = 0 for every σ (if integral) and D2 = I.
+  /// Equalities: Y(1) = 0 for every σ (if integral), X(1) = Y(1) for every σ (if unit_static_gain)
+  /// and D2 = I.
   void equalities(bool integral, MatrixXd& A_eq, VectorXd& b_eq) const;
   /// Parameters of D2 = I, everything else 0 (F = 0 for a feedforward pair).
   VectorXd identity_denominator() const;

@@ -263,7 +263,7 @@ DesignSpec parse_design_spec(const json& j, double ts, const std::string& base_d
 
   if (const json* ff = member(j, "feedforward")) {
     if (!ff->is_object()) throw_invalid("feedforward", "expected an object, got " + type_name(*ff));
-    check_keys(*ff, "feedforward", {"enabled", "controller", "objectives", "preview_horizon", "iterations"});
+    check_keys(*ff, "feedforward", {"enabled", "controller", "objectives", "preview_horizon", "iterations", "static_gain_identity"});
     s.feedforward.enabled = get_bool(*ff, "enabled", "feedforward.enabled", true);
     if (const json* c = member(*ff, "controller"))
       s.feedforward.parametrization = parse_parametrization(*c, "feedforward.controller", s.feedforward.parametrization);
@@ -271,6 +271,7 @@ DesignSpec parse_design_spec(const json& j, double ts, const std::string& base_d
     if (s.feedforward.preview_horizon > 1000)
       throw_invalid("feedforward.preview_horizon", "must be <= 1000 samples, got " + std::to_string(s.feedforward.preview_horizon));
     s.feedforward.iterations = get_int(*ff, "iterations", "feedforward.iterations", 1, 1);
+    s.feedforward.static_gain_identity = get_bool(*ff, "static_gain_identity", "feedforward.static_gain_identity", false);
     if (s.feedforward.enabled) {
       const json* fo = member(*ff, "objectives");
       if (!fo) throw_invalid("feedforward.objectives", "missing");

@@ -67,7 +67,7 @@ class ScheduledController final : public TrackingController {
 /// One tracking run: per outer sample t the measured y_t, the command u_t and δ_t (eq. 41).
 struct TrackingRun {
   Eigen::VectorXd time;       ///< s
-  Eigen::Vector3d y0 = Eigen::Vector3d::Zero();  ///< y read after the reset, before sample 0
+  Eigen::Vector3d y0 = Eigen::Vector3d::Zero();  ///< y read before sample 0 (after the reset and the settling samples)
   Eigen::MatrixXd y, u;       ///< T × 3
   Eigen::MatrixXd reference;  ///< T × 3: the reference row y_t is compared with (row t + 1, the last repeated)
   Eigen::VectorXd deviation;  ///< δ, m
@@ -80,9 +80,14 @@ struct TrackingRun {
 /// Runs the loop on `reference` (T × 3, [r, θ, h]): the rig is reset at reference row 0 and the
 /// controller reset; at sample t the controller sees r = ref(t), r_ahead = ref(min(t + N_a, T − 1))
 /// and the y measured at the end of sample t − 1. `progress(t, T)` is called every 1000 samples;
-/// `cancel` stops the run early (marked cancelled).
+/// `cancel` stops the run early (marked cancelled). `settle_samples` ≥ 0 samples of reference
+/// row 0 run first, unrecorded (the reference as if it began with that many more samples at rest,
+/// the preview included): the rig's reset holds the motor angles, not the links under gravity, so
+/// a run from the reset starts with the links' static deflection as an initial error that a loop
+/// with integral action removes while it settles; after settling, every controller starts from its
+/// own rest at the start pose.
 TrackingRun run_tracking(CylindricalRig& rig, TrackingController& controller, const Eigen::MatrixXd& reference,
                          const std::function<void(Eigen::Index, Eigen::Index)>& progress = {},
-                         const std::atomic<bool>* cancel = nullptr);
+                         const std::atomic<bool>* cancel = nullptr, Eigen::Index settle_samples = 0);
 
 }  // namespace fdtune::models

@@ -70,6 +70,9 @@ struct FeedforwardSpec {
   std::vector<Objective> objectives;  ///< over T_eyd / T_yyd
   int preview_horizon = 0;       ///< N_a in samples: F sees the reference N_a samples ahead
   int iterations = 1;            ///< convex steps (D_c ← last D; the first uses D_c = I)
+  /// F(1) = I for every σ: the static gain a plant with unit static gain (a position servo)
+  /// needs, which an FRF grid that stops above DC cannot impose through the objectives.
+  bool static_gain_identity = false;
 };
 
 struct DesignSpec {
