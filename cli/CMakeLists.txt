@@ -5,6 +5,7 @@ add_library(cli_commands
   sdp_command.cpp
   rig_commands.cpp
   design_command.cpp
+  reproduce_command.cpp
 )
 target_include_directories(cli_commands PUBLIC ${CMAKE_CURRENT_SOURCE_DIR})
 target_link_libraries(cli_commands PUBLIC fdtune::engine fdtune::models PRIVATE fdtune_warnings)

@@ -38,6 +38,8 @@ constexpr const char* kMainHelp =
     "                                    Hilbert-curve tracking run of the sampled 2DoF loop\n"
     "  design --spec SPEC --out DESIGN [--iterations N] [--export-sdpa FILE] [--header FILE]\n"
     "                                    LPV 2DoF controller synthesis from FRFs (docs/DESIGN_SPEC.md)\n"
+    "  reproduce arm --out DIR [--quick] [--seed N]\n"
+    "                                    The robotic-arm paper's Table 1 end to end on the simulated arm\n"
     "\n"
     "Run 'fdtune <command> --help' for details. Exit status: 0 ok, 2 usage or input error, 1 internal error.\n";
 
@@ -305,6 +307,8 @@ int run_sdp_command(const std::vector<std::string>& args, std::ostream& out, std
 int run_rig_command(const std::string& command, const std::vector<std::string>& args, std::ostream& out, std::ostream& err);
 // cli/design_command.cpp
 int run_design_command(const std::vector<std::string>& args, std::ostream& out, std::ostream& err);
+// cli/reproduce_command.cpp
+int run_reproduce_command(const std::vector<std::string>& args, std::ostream& out, std::ostream& err);
 
 int run_cli(const std::vector<std::string>& args, std::ostream& out, std::ostream& err) {
   std::string command;
@@ -351,6 +355,10 @@ int run_cli(const std::vector<std::string>& args, std::ostream& out, std::ostrea
       return run_rig_command(args[0], {args.begin() + 1, args.end()}, out, err);
     }
     if (args[0] == "design") return run_design_command({args.begin() + 1, args.end()}, out, err);
+    if (args[0] == "reproduce") {
+      command = "reproduce";
+      return run_reproduce_command({args.begin() + 1, args.end()}, out, err);
+    }
     if (args[0] == "analyze") {
       command = "analyze";
       const Parsed p =

@@ -1,9 +1,74 @@
 #include "fdtune/models/reproduce_arm.h"
 
+#include "fdtune/engine/lti.h"
+#include "fdtune/engine/synthesis/spec.h"
 #include "fdtune/engine/types.h"
+#include "fdtune/models/hilbert_reference.h"
 #include "fdtune/models/kinematic_compensation.h"
 
+#include <nlohmann/json.hpp>
+
+#include <chrono>
+#include <cmath>
+#include <limits>
+
 namespace fdtune::models {
+namespace {
+
+using Clock = std::chrono::steady_clock;
+using nlohmann::json;
+
+double seconds_since(Clock::time_point t0) { return std::chrono::duration<double>(Clock::now() - t0).count(); }
+bool stopped(const std::atomic<bool>* cancel) { return cancel && cancel->load(std::memory_order_relaxed); }
+
+std::vector<double> spread_over_points(const FrequencyResponseSet& frf) {
+  std::vector<double> out(static_cast<size_t>(frf.nf()), 0.0);
+  const double np = static_cast<double>(frf.operating_points.size());
+  for (Eigen::Index k = 0; k < frf.nf(); ++k) {
+    MatrixXcd mean = MatrixXcd::Zero(frf.ny(), frf.nu());
+    for (const OperatingPointResponse& op : frf.operating_points) mean += op.response[static_cast<size_t>(k)] / np;
+    const double scale = mean.norm();
+    for (const OperatingPointResponse& op : frf.operating_points)
+      out[static_cast<size_t>(k)] = std::max(out[static_cast<size_t>(k)], (op.response[static_cast<size_t>(k)] - mean).norm() / scale);
+  }
+  return out;
+}
+
+Margins worst_margins(const FrequencyResponseSet& frf, const StateSpace& k) {
+  const FrequencyResponse kf = frequency_response(k, frf.frequencies_rad_s());
+  Margins w;
+  w.crossover_rad_s = std::numeric_limits<double>::infinity();
+  double crossover_max = 0;
+  for (std::size_t p = 0; p < frf.operating_points.size(); ++p)
+    for (const Margins& m : loop_at_a_time_margins(frf.response(p), kf)) {
+      w.phase_margin_deg = std::min(w.phase_margin_deg, m.phase_margin_deg);
+      w.gain_margin_db = std::min(w.gain_margin_db, m.gain_margin_db);
+      w.gain_margin = std::min(w.gain_margin, m.gain_margin);
+      w.delay_margin_s = std::min(w.delay_margin_s, m.delay_margin_s);
+      w.delay_margin_samples = std::min(w.delay_margin_samples, m.delay_margin_samples);
+      if (std::isfinite(m.crossover_rad_s)) {
+        w.crossover_rad_s = std::min(w.crossover_rad_s, m.crossover_rad_s);
+        crossover_max = std::max(crossover_max, m.crossover_rad_s);
+      }
+      if (std::isfinite(m.phase_crossover_rad_s))
+        w.phase_crossover_rad_s = std::isfinite(w.phase_crossover_rad_s) ? std::min(w.phase_crossover_rad_s, m.phase_crossover_rad_s)
+                                                                         : m.phase_crossover_rad_s;
+    }
+  return w;
+}
+
+json number_or_null(double v) { return std::isfinite(v) ? json(v) : json(nullptr); }
+
+json design_summary(const synthesis::DesignResult& d) {
+  json steps = json::array();
+  for (const synthesis::StepRecord& r : d.history)
+    steps.push_back({{"stage", r.stage}, {"step", r.step}, {"objective", number_or_null(r.objective)}, {"accepted", r.accepted}, {"time_s", r.time_s}});
+  return {{"status", synthesis::to_string(d.status)}, {"message", d.message}, {"objective", number_or_null(d.objective)},
+          {"feedforward_objective", number_or_null(d.feedforward_objective)}, {"preview_horizon", d.preview_horizon},
+          {"total_time_s", d.total_time_s}, {"steps", steps}};
+}
+
+}  // namespace
 
 CylindricalRigOptions arm_rig_options(const CylindricalArmParameters& parameters) {
   CylindricalRigOptions o;
@@ -48,6 +113,153 @@ std::unique_ptr<ScheduledController> lpv_controller(const synthesis::LpvFactors&
   std::optional<ScheduledController::Schedule> ff;
   if (feedforward) ff = schedule(*feedforward);
   return std::make_unique<ScheduledController>(schedule(feedback), ff, feedback.sample_time, preview_horizon);
+}
+
+ReproduceArmResult reproduce_arm(const CylindricalArmParameters& arm, const json& robust_spec, const json& lpv_spec,
+                                 const ReproduceArmOptions& options, const ReproduceProgress& progress, const std::atomic<bool>* cancel) {
+  if (!(options.pid_bandwidth_rad_s >= 0)) throw_invalid("pid_bandwidth_rad_s", "must be ≥ 0 (0: search), got " + format_number(options.pid_bandwidth_rad_s));
+  if (options.settle_samples < 0) throw_invalid("settle_samples", "must be ≥ 0, got " + std::to_string(options.settle_samples));
+  const auto start = Clock::now();
+  const auto report = [&](const std::string& stage, int done, int total) {
+    if (progress) progress(stage, done, total);
+  };
+  ReproduceArmResult res;
+  const auto finish = [&](bool cancelled) -> ReproduceArmResult {
+    res.cancelled = cancelled;
+    res.total_time_s = seconds_since(start);
+    return std::move(res);
+  };
+  CylindricalRigPlant plant(arm, arm_rig_options(arm));
+  report("calibration", 0, 1);
+  res.calibration = calibrate_and_compensate(plant.rig());
+  if (stopped(cancel)) return finish(true);
+
+  const auto t_measure = Clock::now();
+  const std::vector<CampaignPoint> points = default_cylindrical_grid(arm.l1);
+  res.frf = measure_campaign(plant, points, arm_multisine(options.seed), {"u_r", "u_theta", "u_h"}, {"r", "theta", "h"},
+                             [&](std::size_t done, std::size_t total) { report("measure", static_cast<int>(done), static_cast<int>(total)); });
+  res.measure_time_s = seconds_since(t_measure);
+  res.frf_spread = spread_over_points(res.frf);
+  if (stopped(cancel)) return finish(true);
+
+  std::vector<double> bandwidths{options.pid_bandwidth_rad_s};
+  if (options.pid_bandwidth_rad_s == 0) {
+    bandwidths.clear();
+    for (int k = 0; k <= 16; ++k) bandwidths.push_back(40.0 * std::pow(0.8, k));
+  }
+  for (std::size_t i = 0; i < bandwidths.size(); ++i) {
+    report("pid", static_cast<int>(i), static_cast<int>(bandwidths.size()));
+    res.pid_bandwidth_rad_s = bandwidths[i];
+    res.pid = synthesis::tune_pid(res.frf, bandwidths[i], options.pid_phase_margin_deg);
+    res.pid_worst = worst_margins(res.frf, res.pid.controller);
+    if (res.pid.stable && res.pid.kp_scale == 1.0 && res.pid.gain_scale == 1.0 && res.pid_worst.gain_margin_db >= options.pid_min_gain_margin_db &&
+        res.pid_worst.phase_margin_deg >= options.pid_min_phase_margin_deg)
+      break;
+  }
+
+  const auto run_design = [&](const json& doc, const std::string& stage) {
+    synthesis::DesignSpec spec = synthesis::parse_design_spec(doc, res.frf.sample_time);
+    if (options.quick && spec.grid.log) spec.grid.points = std::min(spec.grid.points, 40);
+    synthesis::DesignOptions o;
+    o.cancel = cancel;
+    o.progress = [&](const synthesis::DesignProgress& p) {
+      if (!p.solver) report(stage + " " + p.stage, p.step, p.max_steps);
+    };
+    return synthesis::design(res.frf, spec, o);
+  };
+  res.robust = run_design(robust_spec, "design robust");
+  if (stopped(cancel)) return finish(true);
+  res.lpv = run_design(lpv_spec, "design lpv");
+  if (stopped(cancel)) return finish(true);
+
+  HilbertReferenceOptions ho;
+  ho.order = options.hilbert_order;
+  ho.max_speed = options.max_speed;
+  ho.sample_time = res.frf.sample_time;
+  const HilbertReference ref = hilbert_reference(ho);
+  const Eigen::MatrixXd path = options.quick ? Eigen::MatrixXd(ref.cylindrical.topRows(std::min<Eigen::Index>(12000, ref.cylindrical.rows())))
+                                             : ref.cylindrical;
+  struct Entry {
+    std::string name;
+    std::unique_ptr<TrackingController> controller;
+    double design_time_s, paper_ratio;
+  };
+  std::vector<Entry> entries;
+  entries.push_back({"OL", std::make_unique<OpenLoopController>(), 0.0, 8.82});
+  entries.push_back({"PID", std::make_unique<ScheduledController>(ScheduledController::fixed(res.pid.controller, std::nullopt)), 0.0, 3.91});
+  const auto has_controller = [](const synthesis::DesignResult& d) { return d.feedback.A.size() > 0 || d.feedback.D1.size() > 0; };
+  if (has_controller(res.robust))
+    entries.push_back({"2DoF robust", lpv_controller(res.robust.feedback, res.robust.feedforward, res.robust.preview_horizon), res.robust.total_time_s, 1.36});
+  if (has_controller(res.lpv))
+    entries.push_back({"2DoF LPV", lpv_controller(res.lpv.feedback, res.lpv.feedforward, res.lpv.preview_horizon), res.lpv.total_time_s, 1.0});
+  for (Entry& e : entries) {
+    const std::string stage = "run " + e.name;
+    ReproduceArmRow row;
+    row.controller = e.name;
+    row.design_time_s = e.design_time_s;
+    row.paper_ratio = e.paper_ratio;
+    row.run = run_tracking(plant.rig(), *e.controller, path,
+                           [&](Eigen::Index done, Eigen::Index total) { report(stage, static_cast<int>(done), static_cast<int>(total)); },
+                           cancel, options.settle_samples);
+    const bool cancelled = row.run.cancelled;
+    res.rows.push_back(std::move(row));
+    if (cancelled) return finish(true);
+  }
+  return finish(false);
+}
+
+json reproduce_arm_report(const ReproduceArmResult& r, const ReproduceArmOptions& o, const json& robust_spec, const json& lpv_spec,
+                          const std::string& commit) {
+  const ReproduceArmRow* lpv = nullptr;
+  for (const ReproduceArmRow& row : r.rows)
+    if (row.controller == "2DoF LPV") lpv = &row;
+  json table = json::array();
+  bool ordered = r.rows.size() == 4;
+  for (std::size_t i = 0; i < r.rows.size(); ++i) {
+    const ReproduceArmRow& row = r.rows[i];
+    const double ratio = lpv ? row.run.l2 / lpv->run.l2 : std::numeric_limits<double>::quiet_NaN();
+    if (i > 0 && !(r.rows[i - 1].run.l2 > row.run.l2)) ordered = false;
+    table.push_back({{"controller", row.controller},
+                     {"l2_m", row.run.l2},
+                     {"rms_m", row.run.rms},
+                     {"max_m", row.run.max},
+                     {"ratio_to_lpv", number_or_null(ratio)},
+                     {"paper_ratio_to_lpv", row.paper_ratio},
+                     {"ratio_over_paper", number_or_null(ratio / row.paper_ratio)},
+                     {"saturated", row.run.saturated},
+                     {"samples", row.run.y.rows()},
+                     {"design_time_s", row.design_time_s}});
+  }
+  json calibration = json::array();
+  for (const KinematicErrorModel& m : r.calibration)
+    calibration.push_back({{"orders", m.orders}, {"order2_amplitude_rad", m.amplitude(2)}, {"residual_rms_rad", m.residual_rms}, {"filtered_rms_rad", m.filtered_rms}});
+  json axes = json::array();
+  for (const synthesis::PidGains& g : r.pid.axes)
+    axes.push_back({{"kp", g.kp}, {"ki", g.ki}, {"kd", g.kd}, {"filter_pole", g.filter_pole}, {"achieved_phase_margin_deg", g.achieved_phase_margin_deg}});
+  const VectorXd om = r.frf.nf() > 0 ? r.frf.frequencies_rad_s() : VectorXd();
+  return {{"schema", "fdtune.reproduce_arm/1"},
+          {"commit", commit},
+          {"seed", o.seed},
+          {"options",
+           {{"quick", o.quick}, {"pid_bandwidth_rad_s", o.pid_bandwidth_rad_s}, {"pid_phase_margin_deg", o.pid_phase_margin_deg},
+            {"pid_min_gain_margin_db", o.pid_min_gain_margin_db}, {"pid_min_phase_margin_deg", o.pid_min_phase_margin_deg},
+            {"settle_samples", o.settle_samples}, {"hilbert_order", o.hilbert_order}, {"max_speed_m_per_s", o.max_speed}}},
+          {"cancelled", r.cancelled},
+          {"ordering_holds", ordered},
+          {"table1", table},
+          {"measurement",
+           {{"time_s", r.measure_time_s}, {"operating_points", r.frf.operating_points.size()}, {"frequencies", r.frf.nf()},
+            {"kinematic_calibration", calibration}}},
+          {"frf_spread", {{"frequencies_rad_s", std::vector<double>(om.data(), om.data() + om.size())}, {"max_relative", r.frf_spread}}},
+          {"pid",
+           {{"bandwidth_rad_s", r.pid_bandwidth_rad_s}, {"axes", axes}, {"kp_scale", r.pid.kp_scale}, {"gain_scale", r.pid.gain_scale}, {"nyquist_stable", r.pid.stable},
+            {"worst_phase_margin_deg", number_or_null(r.pid_worst.phase_margin_deg)},
+            {"worst_gain_margin_db", number_or_null(r.pid_worst.gain_margin_db)},
+            {"lowest_crossover_rad_s", number_or_null(r.pid_worst.crossover_rad_s)},
+            {"worst_delay_margin_samples", number_or_null(r.pid_worst.delay_margin_samples)}}},
+          {"designs", {{"robust", design_summary(r.robust)}, {"lpv", design_summary(r.lpv)}}},
+          {"specs", {{"robust", robust_spec}, {"lpv", lpv_spec}}},
+          {"total_time_s", r.total_time_s}};
 }
 
 }  // namespace fdtune::models

@@ -3,7 +3,9 @@
 // arm workflow shares: the rig and multisine settings of the campaign, the kinematic calibration
 // with its compensation, and a designed K(σ), F(σ) as the loop's controller.
 
+#include "fdtune/engine/analysis.h"
 #include "fdtune/engine/kinematic_error.h"
+#include "fdtune/engine/synthesis/pid_tune.h"
 #include "fdtune/engine/synthesis/design.h"
 #include "fdtune/models/control_loop.h"
 #include "fdtune/models/cylindrical_arm.h"
@@ -11,9 +13,15 @@
 #include "fdtune/models/experiment.h"
 
 #include <array>
+#include <atomic>
+#include <functional>
+#include <string>
+#include <vector>
 #include <cstdint>
 #include <memory>
 #include <optional>
+
+#include <nlohmann/json_fwd.hpp>
 
 namespace fdtune::models {
 
@@ -36,5 +44,65 @@ Eigen::Index scheduling_index(const std::string& variable, const std::string& fi
 /// measured y named by the factors' scheduling variable (a fixed pair: σ = 0 always).
 std::unique_ptr<ScheduledController> lpv_controller(const synthesis::LpvFactors& feedback,
                                                     const std::optional<synthesis::LpvFactors>& feedforward, int preview_horizon);
+
+/// Settings of `reproduce_arm` (the robotic-arm paper, Sections 3-6, on the simulated arm).
+struct ReproduceArmOptions {
+  bool quick = false;                 ///< design grids of 40 log frequencies, the Hilbert curve's first 12 s
+  std::uint32_t seed = 1;             ///< multisine seed (operating point p uses seed + p)
+  /// Per-axis PID crossover target (rad/s; the tuner detunes until Nyquist-stable at every point);
+  /// 0: the highest of 40·0.8^k rad/s (k = 0..16) whose PID needs no detuning and meets the
+  /// loop-at-a-time margins below (else the last).
+  double pid_bandwidth_rad_s = 20.0;
+  double pid_phase_margin_deg = 60.0;     ///< the tuner's target at the crossover
+  double pid_min_gain_margin_db = 6.0;    ///< search: worst gain margin over points and axes
+  double pid_min_phase_margin_deg = 45.0; ///< search: worst phase margin over points and axes
+  Eigen::Index settle_samples = 500;  ///< loop samples at the start pose before each run (run_tracking)
+  int hilbert_order = 2;
+  double max_speed = 0.1;             ///< m/s
+};
+
+/// One row of Table 1.
+struct ReproduceArmRow {
+  std::string controller;             ///< "OL", "PID", "2DoF robust", "2DoF LPV"
+  TrackingRun run;
+  double design_time_s = 0;           ///< s (0 for OL)
+  double paper_ratio = 0;             ///< the paper's δ L2 norm relative to the LPV one
+};
+
+struct ReproduceArmResult {
+  std::array<KinematicErrorModel, 3> calibration{};
+  FrequencyResponseSet frf;
+  double measure_time_s = 0;
+  /// max over operating points p of ‖P_p − P̄‖ / ‖P̄‖ per FRF frequency (P̄ the mean over points):
+  /// the spread the T_yv weight W_2 must cover (eq. 16).
+  std::vector<double> frf_spread;
+  synthesis::PidTuneResult pid;
+  double pid_bandwidth_rad_s = 0;     ///< the crossover target used
+  Margins pid_worst;                  ///< smallest loop-at-a-time margins of the PID over points and axes
+  synthesis::DesignResult robust, lpv;
+  std::vector<ReproduceArmRow> rows;  ///< OL, PID, robust, LPV (fewer if cancelled)
+  double total_time_s = 0;
+  bool cancelled = false;
+};
+
+/// Progress: stage ("calibration", "measure", "pid", "design robust", "design lpv", "run OL", ...),
+/// done and total within it.
+using ReproduceProgress = std::function<void(const std::string& stage, int done, int total)>;
+
+/// The whole procedure: kinematic calibration and compensation, the multisine FRFs on the 15-point
+/// {r, h} grid with the compensation in place, the four controllers — open loop (K = 0, F = I), the
+/// per-axis PID from the FRF diagonal with F = I, the 2DoF robust and the 2DoF LPV designs of the
+/// given fdtune.design_spec/1 documents (their "frf" field is ignored: the measured set is used) —
+/// and one Hilbert run of each on the same reference. `cancel` stops between and inside stages
+/// (result marked cancelled).
+ReproduceArmResult reproduce_arm(const CylindricalArmParameters& arm, const nlohmann::json& robust_spec, const nlohmann::json& lpv_spec,
+                                 const ReproduceArmOptions& options, const ReproduceProgress& progress = {},
+                                 const std::atomic<bool>* cancel = nullptr);
+
+/// report.json ("fdtune.reproduce_arm/1"): Table 1 next to the paper's values (δ L2 norm, RMS, max,
+/// ratio to LPV), design and measurement times, the PID gains and margins, the FRF spread, the
+/// options, both specs and `commit`.
+nlohmann::json reproduce_arm_report(const ReproduceArmResult& result, const ReproduceArmOptions& options,
+                                    const nlohmann::json& robust_spec, const nlohmann::json& lpv_spec, const std::string& commit);
 
 }  // namespace fdtune::models

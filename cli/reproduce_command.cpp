@@ -1,0 +1,138 @@
+// fdtune reproduce arm --out DIR [--quick] [--seed N] ...: the robotic-arm paper end to end on the
+// simulated arm (models::reproduce_arm), Table 1 on stdout and report.json in DIR.
+#include "fdtune/engine/codecs.h"
+#include "fdtune/engine/synthesis/design.h"
+#include "fdtune/models/reproduce_arm.h"
+#include "options.h"
+
+#include <nlohmann/json.hpp>
+
+#include <array>
+#include <cmath>
+#include <cstdio>
+#include <filesystem>
+#include <memory>
+#include <ostream>
+#include <string>
+#include <vector>
+
+namespace fdtune {
+namespace {
+
+constexpr const char* kReproduceHelp =
+    "Usage: fdtune reproduce arm --out DIR [--quick] [--seed N] [--model MODEL] [--spec-robust SPEC]\n"
+    "                            [--spec-lpv SPEC] [--pid-bandwidth RAD_S] [--quiet]\n"
+    "\n"
+    "The robotic-arm paper end to end on the simulated cylindrical arm: kinematic calibration and\n"
+    "compensation, multisine FRFs on the 15-point {r, h} grid, then open loop, the per-axis PID (F = I),\n"
+    "the 2DoF robust and the 2DoF LPV designs, each tracking the same Hilbert curve (0.5 s settling at\n"
+    "the start pose first). Prints Table 1 (delta's L2 norm, RMS, max, ratio to LPV, the paper's\n"
+    "ratio) and writes DIR/report.json (fdtune.reproduce_arm/1: table, times, PID gains and margins,\n"
+    "FRF spread, options, specs, commit), DIR/frf.json and DIR/design_{robust,lpv}.json.\n"
+    "  --quick            design grids of 40 log frequencies and the curve's first 12 s (CI)\n"
+    "  --seed N           multisine seed (default 1)\n"
+    "  --model MODEL      default models/cylindrical_arm.json\n"
+    "  --spec-robust SPEC, --spec-lpv SPEC\n"
+    "                     default models/examples/arm_design_spec_{robust,lpv}.json (their \"frf\" is ignored)\n"
+    "  --pid-bandwidth R  PID crossover target, rad/s (default 20; phase margin 60 deg; 0: the highest of\n"
+    "                     40*0.8^k rad/s needing no detuning, gain margin >= 6 dB, phase margin >= 45 deg)\n"
+    "Exit status 0 when the report was written, 2 on usage or input errors.\n";
+
+std::string current_commit() {
+  std::string out;
+  if (FILE* f = popen("git rev-parse HEAD 2>/dev/null", "r")) {
+    std::array<char, 128> buf{};
+    while (std::fgets(buf.data(), static_cast<int>(buf.size()), f)) out += buf.data();
+    pclose(f);
+  }
+  while (!out.empty() && (out.back() == '\n' || out.back() == '\r')) out.pop_back();
+  return out.empty() ? "unknown" : out;
+}
+
+}  // namespace
+
+/// Runs `fdtune reproduce <args...>`; see kReproduceHelp.
+int run_reproduce_command(const std::vector<std::string>& args, std::ostream& out, std::ostream& err) {
+  const Parsed a = parse_options(args, 0, {"--out", "--seed", "--model", "--spec-robust", "--spec-lpv", "--pid-bandwidth"}, {"--quick", "--quiet"});
+  if (a.help) {
+    out << kReproduceHelp;
+    return 0;
+  }
+  if (a.positional.size() != 1 || a.positional[0] != "arm") throw UsageError("expected the target \"arm\" (fdtune reproduce arm --out DIR)");
+  if (!a.values.count("--out")) throw UsageError("--out: missing (the report directory)");
+  const auto get = [&](const std::string& key, const std::string& fallback) { return a.values.count(key) ? a.values.at(key) : fallback; };
+  const std::string dir = a.values.at("--out");
+  models::ReproduceArmOptions o;
+  o.quick = a.flags.count("--quick") > 0;
+  if (a.values.count("--seed")) {
+    const std::string& s = a.values.at("--seed");
+    std::size_t used = 0;
+    unsigned long v = 0;
+    try {
+      v = std::stoul(s, &used);
+    } catch (const std::exception&) {
+      used = 0;
+    }
+    if (used != s.size() || s.empty() || v > 0xffffffffUL) throw UsageError("--seed: expected an integer in 0..4294967295, got \"" + s + "\"");
+    o.seed = static_cast<std::uint32_t>(v);
+  }
+  if (a.values.count("--pid-bandwidth")) {
+    const std::string& s = a.values.at("--pid-bandwidth");
+    std::size_t used = 0;
+    try {
+      o.pid_bandwidth_rad_s = std::stod(s, &used);
+    } catch (const std::exception&) {
+      used = 0;
+    }
+    if (used != s.size() || !(o.pid_bandwidth_rad_s >= 0) || !std::isfinite(o.pid_bandwidth_rad_s))
+      throw UsageError("--pid-bandwidth: expected a number >= 0 (rad/s; 0: search), got \"" + s + "\"");
+  }
+  const bool quiet = a.flags.count("--quiet") > 0;
+  const std::string model = get("--model", "models/cylindrical_arm.json");
+  const std::string robust_path = get("--spec-robust", "models/examples/arm_design_spec_robust.json");
+  const std::string lpv_path = get("--spec-lpv", "models/examples/arm_design_spec_lpv.json");
+  models::CylindricalArmParameters p;
+  try {
+    p = models::load_cylindrical_arm(model);
+  } catch (const std::invalid_argument& e) {
+    throw std::invalid_argument(model + ": " + e.what());
+  }
+  const nlohmann::json robust_spec = parse_json(read_file(robust_path), robust_path);
+  const nlohmann::json lpv_spec = parse_json(read_file(lpv_path), lpv_path);
+  std::filesystem::create_directories(dir);
+
+  std::string last;
+  const models::ReproduceArmResult r = models::reproduce_arm(p, robust_spec, lpv_spec, o, [&](const std::string& stage, int done, int total) {
+    if (quiet) return;
+    if (stage != last) err << (last.empty() ? "" : "\n");
+    last = stage;
+    err << "\rreproduce: " << stage << " " << done << "/" << total << std::flush;
+  });
+  if (!quiet) err << "\n";
+  const nlohmann::json report = models::reproduce_arm_report(r, o, robust_spec, lpv_spec, current_commit());
+  write_file_atomic(dir + "/report.json", dump_json_checked(report, 1) + "\n");
+  write_frf_file(r.frf, dir + "/frf.json");
+  write_file_atomic(dir + "/design_robust.json", dump_json_checked(synthesis::to_json(r.robust)) + "\n");
+  write_file_atomic(dir + "/design_lpv.json", dump_json_checked(synthesis::to_json(r.lpv)) + "\n");
+
+  out << "Table 1 on the simulated arm" << (o.quick ? " (--quick: the curve's first 12 s)" : "") << ", seed " << o.seed << "\n\n";
+  out << "| controller | delta L2 (m) | RMS (mm) | max (mm) | L2 / LPV | paper | design (s) |\n";
+  out << "|---|---|---|---|---|---|---|\n";
+  char line[256];
+  for (const nlohmann::json& row : report.at("table1")) {
+    const double ratio = row.at("ratio_to_lpv").is_null() ? std::nan("") : row.at("ratio_to_lpv").get<double>();
+    std::snprintf(line, sizeof line, "| %s | %.4g | %.4f | %.4f | %.2f | %.2f | %.1f |%s\n", row.at("controller").get<std::string>().c_str(),
+                  row.at("l2_m").get<double>(), row.at("rms_m").get<double>() * 1e3, row.at("max_m").get<double>() * 1e3, ratio,
+                  row.at("paper_ratio_to_lpv").get<double>(), row.at("design_time_s").get<double>(),
+                  row.at("saturated").get<bool>() ? " (a driver saturated)" : "");
+    out << line;
+  }
+  out << "\nordering OL > PID > 2DoF robust > 2DoF LPV: " << (report.at("ordering_holds").get<bool>() ? "holds" : "DOES NOT HOLD") << "\n";
+  out << "PID: crossover target " << report["pid"]["bandwidth_rad_s"].dump() << " rad/s, worst phase margin " << report["pid"]["worst_phase_margin_deg"].dump() << " deg, gain margin "
+      << report["pid"]["worst_gain_margin_db"].dump() << " dB, lowest crossover " << report["pid"]["lowest_crossover_rad_s"].dump()
+      << " rad/s\n";
+  out << "total " << r.total_time_s << " s; wrote " << dir << "/report.json\n";
+  return 0;
+}
+
+}  // namespace fdtune

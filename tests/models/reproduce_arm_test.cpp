@@ -1,0 +1,59 @@
+// reproduce_arm --quick: the robotic-arm paper's procedure on the simulated arm orders the four
+// controllers as its Table 1 does (OL > PID > 2DoF robust > 2DoF LPV in δ's L2 norm on the same
+// piece of the Hilbert curve), with no driver saturation, and report.json says so.
+#include "fdtune/engine/codecs.h"
+#include "fdtune/models/reproduce_arm.h"
+
+#include <gtest/gtest.h>
+#include <nlohmann/json.hpp>
+
+#include <string>
+
+namespace fdtune::models {
+namespace {
+
+const std::string kSource = FDTUNE_SOURCE_DIR;
+
+nlohmann::json load(const std::string& relative) { return parse_json(read_file(kSource + "/" + relative), relative); }
+
+TEST(ReproduceArm, QuickRunOrdersTheControllersAsTable1) {
+  const CylindricalArmParameters p = load_cylindrical_arm(kSource + "/models/cylindrical_arm.json");
+  const nlohmann::json robust = load("models/examples/arm_design_spec_robust.json"), lpv = load("models/examples/arm_design_spec_lpv.json");
+  ReproduceArmOptions o;
+  o.quick = true;
+  const ReproduceArmResult r = reproduce_arm(p, robust, lpv, o);
+  ASSERT_FALSE(r.cancelled);
+  ASSERT_EQ(r.rows.size(), 4u);
+  EXPECT_EQ(r.frf.operating_points.size(), 15u);
+  EXPECT_TRUE(r.pid.stable);
+  EXPECT_GT(r.pid_worst.gain_margin_db, 0.0);
+  EXPECT_GT(r.pid_worst.phase_margin_deg, 0.0);
+  const char* names[] = {"OL", "PID", "2DoF robust", "2DoF LPV"};
+  for (std::size_t i = 0; i < 4; ++i) {
+    EXPECT_EQ(r.rows[i].controller, names[i]);
+    EXPECT_FALSE(r.rows[i].run.saturated) << names[i];
+    EXPECT_EQ(r.rows[i].run.y.rows(), 12000) << names[i];
+    std::cout << names[i] << ": delta L2 " << r.rows[i].run.l2 << " m, RMS " << r.rows[i].run.rms * 1e3 << " mm\n";
+    if (i > 0) EXPECT_GT(r.rows[i - 1].run.l2, r.rows[i].run.l2) << names[i - 1] << " vs " << names[i];
+  }
+  const nlohmann::json rep = reproduce_arm_report(r, o, robust, lpv, "test");
+  EXPECT_TRUE(rep.at("ordering_holds").get<bool>());
+  EXPECT_EQ(rep.at("table1").size(), 4u);
+  EXPECT_DOUBLE_EQ(rep.at("table1")[3].at("ratio_to_lpv").get<double>(), 1.0);
+  EXPECT_DOUBLE_EQ(rep.at("table1")[0].at("ratio_to_lpv").get<double>(), r.rows[0].run.l2 / r.rows[3].run.l2);
+}
+
+TEST(ReproduceArm, RejectsBadOptionsNamingTheField) {
+  const CylindricalArmParameters p = load_cylindrical_arm(kSource + "/models/cylindrical_arm.json");
+  ReproduceArmOptions o;
+  o.settle_samples = -1;
+  try {
+    reproduce_arm(p, nlohmann::json::object(), nlohmann::json::object(), o);
+    FAIL() << "no throw";
+  } catch (const std::invalid_argument& e) {
+    EXPECT_NE(std::string(e.what()).find("settle_samples"), std::string::npos) << e.what();
+  }
+}
+
+}  // namespace
+}  // namespace fdtune::models
