@@ -9,6 +9,7 @@
 #include "fdtune/models/experiment.h"
 #include "fdtune/models/hilbert_reference.h"
 #include "fdtune/models/kinematic_compensation.h"
+#include "fdtune/models/reproduce_arm.h"
 
 #include <nlohmann/json.hpp>
 
@@ -95,14 +96,6 @@ models::CylindricalArmParameters load_model(const std::string& path) {
   }
 }
 
-models::CylindricalRigOptions rig_options(const models::CylindricalArmParameters& p) {
-  models::CylindricalRigOptions o;
-  o.gains = models::default_driver_gains(p);
-  o.simulation.fixed_step = o.outer_sample_time / o.driver_ticks_per_sample;  // one RK4 step per driver tick
-  o.simulation.dynamics = models::CylindricalArmSimulation::Dynamics::Compiled;  // Simbody-validated, ~20x faster
-  return o;
-}
-
 double number_field(const json& j, const std::string& key, const std::string& path, double fallback) {
   if (!j.contains(key)) return fallback;
   if (!j.at(key).is_number()) throw std::invalid_argument(path + "." + key + ": expected a number");
@@ -161,23 +154,9 @@ void parse_grid(const json& doc, const std::string& source, std::vector<models::
   }
 }
 
-models::MultisineExperimentOptions default_multisine() {
-  models::MultisineExperimentOptions ms;
-  ms.period_samples = 1000;                     // 1 s: bins every 2π rad/s
-  ms.max_bin = 0;                               // bins 1..N/2 − 1: up to 3135 rad/s, next to Nyquist (3142 rad/s), so
-                                                // that a Nyquist count on the measured FRF sees the whole contour
-  ms.transient_periods = 1;
-  ms.periods = 2;
-  ms.realisations = 2;
-  ms.peak = Eigen::Vector3d(1e-4, 2e-4, 1e-4);  // m, rad, m
-  ms.seed = 1;
-  return ms;
-}
-
 void calibrate(models::CylindricalRig& rig, std::ostream& err, bool quiet) {
   if (!quiet) err << "kinematic calibration: sweeping 3 joints...\n";
-  const auto fit = models::calibrate_kinematic_error(rig);
-  rig.set_compensation(models::kinematic_compensation(fit));
+  const auto fit = models::calibrate_and_compensate(rig);
   if (!quiet)
     for (std::size_t i = 0; i < 3; ++i)
       err << "  joint " << i + 1 << ": order-2 amplitude " << fit[i].amplitude(2) << " motor rad, residual rms " << fit[i].residual_rms
@@ -191,9 +170,9 @@ int measure(const Parsed& a, std::ostream& out, std::ostream& err) {
   const bool quiet = a.flags.count("--quiet") > 0;
   const models::CylindricalArmParameters p = load_model(model);
   std::vector<models::CampaignPoint> points = models::default_cylindrical_grid(p.l1);
-  models::MultisineExperimentOptions ms = default_multisine();
+  models::MultisineExperimentOptions ms = models::arm_multisine();
   if (grid != "default") parse_grid(parse_json(read_file(grid), grid), grid, points, ms);
-  models::CylindricalRigPlant plant(p, rig_options(p));
+  models::CylindricalRigPlant plant(p, models::arm_rig_options(p));
   const auto start = std::chrono::steady_clock::now();
   if (!a.flags.count("--no-compensation")) calibrate(plant.rig(), err, quiet);
   const FrequencyResponseSet set = models::measure_campaign(
@@ -207,15 +186,6 @@ int measure(const Parsed& a, std::ostream& out, std::ostream& err) {
   return 0;
 }
 
-/// Index of a scheduling variable in y = [r; θ; h].
-Eigen::Index scheduling_index(const std::string& variable, const std::string& source) {
-  if (variable == "r") return 0;
-  if (variable == "theta") return 1;
-  if (variable == "h") return 2;
-  throw std::invalid_argument(source + ": feedback.scheduling.variable: expected \"r\", \"theta\" or \"h\" (a measured output), got \"" +
-                              variable + "\"");
-}
-
 /// K(σ), F(σ) of a fdtune.design/1 document, scheduled on the measured output named by the design.
 std::unique_ptr<models::TrackingController> design_controller(const json& doc, const std::string& source) {
   if (!doc.contains("feedback") || doc.at("feedback").is_null())
@@ -223,15 +193,11 @@ std::unique_ptr<models::TrackingController> design_controller(const json& doc, c
   const synthesis::LpvFactors k = synthesis::lpv_factors_from_json(doc.at("feedback"));
   std::optional<synthesis::LpvFactors> f;
   if (doc.contains("feedforward") && !doc.at("feedforward").is_null()) f = synthesis::lpv_factors_from_json(doc.at("feedforward"));
-  const int preview = doc.value("preview_horizon", 0);
-  const bool scheduled = k.degree() > 0 || (f && f->degree() > 0);
-  const Eigen::Index index = scheduled ? scheduling_index(k.scheduling.variable, source) : 0;
-  models::ScheduledController::Schedule kk = [k, index, scheduled](const Eigen::Vector3d& y) {
-    return scheduled ? k.at_value(y[index]) : k.quotient(0.0);
-  };
-  std::optional<models::ScheduledController::Schedule> ff;
-  if (f) ff = [f = *f, index, scheduled](const Eigen::Vector3d& y) { return scheduled ? f.at_value(y[index]) : f.quotient(0.0); };
-  return std::make_unique<models::ScheduledController>(kk, ff, k.sample_time, preview);
+  try {
+    return models::lpv_controller(k, f, doc.value("preview_horizon", 0));
+  } catch (const std::invalid_argument& e) {
+    throw std::invalid_argument(source + ": " + e.what());
+  }
 }
 
 int simulate(const Parsed& a, std::ostream& out, std::ostream& err) {
@@ -277,7 +243,7 @@ int simulate(const Parsed& a, std::ostream& out, std::ostream& err) {
       controller = std::make_unique<models::ScheduledController>(models::ScheduledController::fixed(k, std::nullopt));
     }
   }
-  models::CylindricalRig rig(p, rig_options(p));
+  models::CylindricalRig rig(p, models::arm_rig_options(p));
   if (!a.flags.count("--no-compensation")) calibrate(rig, err, quiet);
   const auto start = std::chrono::steady_clock::now();
   const models::TrackingRun run = models::run_tracking(rig, *controller, ref.cylindrical, [&](Eigen::Index done, Eigen::Index total) {

@@ -123,6 +123,18 @@ TEST_F(CliTest, UsageErrorsExitTwoWithOneLine) {
   ExpectUsageError(RunCli({"analyze", "--json=yes"}), "fdtune: analyze: --json: takes no value");
 }
 
+TEST_F(CliTest, ReproduceHelpAndUsageErrors) {
+  const Result help = RunCli({"reproduce", "--help"});
+  EXPECT_EQ(help.code, 0);
+  EXPECT_THAT(help.out, StartsWith("Usage: fdtune reproduce arm --out DIR"));
+  ExpectUsageError(RunCli({"reproduce"}), "fdtune: reproduce: expected the target \"arm\" (fdtune reproduce arm --out DIR)");
+  ExpectUsageError(RunCli({"reproduce", "arm"}), "fdtune: reproduce: --out: missing (the report directory)");
+  ExpectUsageError(RunCli({"reproduce", "arm", "--out", "d", "--seed", "x"}),
+                   "fdtune: reproduce: --seed: expected an integer in 0..4294967295, got \"x\"");
+  ExpectUsageError(RunCli({"reproduce", "arm", "--out", "d", "--pid-bandwidth", "-3"}),
+                   "fdtune: reproduce: --pid-bandwidth: expected a number >= 0 (rad/s; 0: search), got \"-3\"");
+}
+
 // ------------------------------------------------------------------ frf info / convert
 
 FrequencyResponseSet small_set() {
