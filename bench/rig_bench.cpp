@@ -7,6 +7,7 @@
 #include "fdtune/models/control_loop.h"
 #include "fdtune/models/experiment.h"
 #include "fdtune/models/hilbert_reference.h"
+#include "fdtune/models/reproduce_arm.h"
 
 #include <chrono>
 #include <cstdio>
@@ -77,13 +78,8 @@ int main(int argc, char** argv) {
   }
   if (what == "all" || what == "campaign") {
     CylindricalRigPlant plant(p, options(p, Path::CompiledRK4));
-    MultisineExperimentOptions ms;
-    ms.period_samples = 1000;
+    MultisineExperimentOptions ms = arm_multisine();
     ms.max_bin = 400;
-    ms.transient_periods = 1;
-    ms.periods = 2;
-    ms.realisations = 2;
-    ms.peak = Eigen::Vector3d(1e-4, 2e-4, 1e-4);
     const std::vector<CampaignPoint> grid = default_cylindrical_grid(p.l1);
     const auto t0 = Clock::now();
     const fdtune::FrequencyResponseSet set = measure_campaign(plant, grid, ms, {"u_r", "u_theta", "u_h"}, {"r", "theta", "h"});

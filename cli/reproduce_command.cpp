@@ -35,7 +35,7 @@ constexpr const char* kReproduceHelp =
     "  --spec-robust SPEC, --spec-lpv SPEC\n"
     "                     default models/examples/arm_design_spec_{robust,lpv}.json (their \"frf\" is ignored)\n"
     "  --pid-bandwidth R  PID crossover target, rad/s (default 20; phase margin 60 deg; 0: the highest of\n"
-    "                     40*0.8^k rad/s needing no detuning, gain margin >= 6 dB, phase margin >= 45 deg)\n"
+    "                     40*0.8^k rad/s with worst gain margin >= 6 dB and phase margin >= 45 deg)\n"
     "Exit status 0 when the report was written, 2 on usage or input errors.\n";
 
 std::string current_commit() {
@@ -131,6 +131,9 @@ int run_reproduce_command(const std::vector<std::string>& args, std::ostream& ou
   out << "PID: crossover target " << report["pid"]["bandwidth_rad_s"].dump() << " rad/s, worst phase margin " << report["pid"]["worst_phase_margin_deg"].dump() << " deg, gain margin "
       << report["pid"]["worst_gain_margin_db"].dump() << " dB, lowest crossover " << report["pid"]["lowest_crossover_rad_s"].dump()
       << " rad/s\n";
+  int stable = 0;
+  for (const models::OffGridCheck& c : r.lpv_off_grid) stable += c.stable ? 1 : 0;
+  out << "LPV off the design grid: stable at " << stable << " of " << r.lpv_off_grid.size() << " poses (Nyquist on FRFs measured there)\n";
   out << "total " << r.total_time_s << " s; wrote " << dir << "/report.json\n";
   return 0;
 }

@@ -1,6 +1,7 @@
 #include "fdtune/models/reproduce_arm.h"
 
 #include "fdtune/engine/lti.h"
+#include "fdtune/engine/reduction.h"
 #include "fdtune/engine/synthesis/spec.h"
 #include "fdtune/engine/types.h"
 #include "fdtune/models/hilbert_reference.h"
@@ -34,22 +35,20 @@ std::vector<double> spread_over_points(const FrequencyResponseSet& frf) {
   return out;
 }
 
-Margins worst_margins(const FrequencyResponseSet& frf, const StateSpace& k) {
+/// Smallest margins of K on the points [first, last) of the set.
+Margins worst_margins(const FrequencyResponseSet& frf, const StateSpace& k, std::size_t first = 0,
+                      std::size_t last = std::numeric_limits<std::size_t>::max()) {
   const FrequencyResponse kf = frequency_response(k, frf.frequencies_rad_s());
   Margins w;
   w.crossover_rad_s = std::numeric_limits<double>::infinity();
-  double crossover_max = 0;
-  for (std::size_t p = 0; p < frf.operating_points.size(); ++p)
+  for (std::size_t p = first; p < std::min(last, frf.operating_points.size()); ++p)
     for (const Margins& m : loop_at_a_time_margins(frf.response(p), kf)) {
       w.phase_margin_deg = std::min(w.phase_margin_deg, m.phase_margin_deg);
       w.gain_margin_db = std::min(w.gain_margin_db, m.gain_margin_db);
       w.gain_margin = std::min(w.gain_margin, m.gain_margin);
       w.delay_margin_s = std::min(w.delay_margin_s, m.delay_margin_s);
       w.delay_margin_samples = std::min(w.delay_margin_samples, m.delay_margin_samples);
-      if (std::isfinite(m.crossover_rad_s)) {
-        w.crossover_rad_s = std::min(w.crossover_rad_s, m.crossover_rad_s);
-        crossover_max = std::max(crossover_max, m.crossover_rad_s);
-      }
+      if (std::isfinite(m.crossover_rad_s)) w.crossover_rad_s = std::min(w.crossover_rad_s, m.crossover_rad_s);
       if (std::isfinite(m.phase_crossover_rad_s))
         w.phase_crossover_rad_s = std::isfinite(w.phase_crossover_rad_s) ? std::min(w.phase_crossover_rad_s, m.phase_crossover_rad_s)
                                                                          : m.phase_crossover_rad_s;
@@ -152,7 +151,7 @@ ReproduceArmResult reproduce_arm(const CylindricalArmParameters& arm, const json
     res.pid_bandwidth_rad_s = bandwidths[i];
     res.pid = synthesis::tune_pid(res.frf, bandwidths[i], options.pid_phase_margin_deg);
     res.pid_worst = worst_margins(res.frf, res.pid.controller);
-    if (res.pid.stable && res.pid.kp_scale == 1.0 && res.pid.gain_scale == 1.0 && res.pid_worst.gain_margin_db >= options.pid_min_gain_margin_db &&
+    if (res.pid.stable && res.pid_worst.gain_margin_db >= options.pid_min_gain_margin_db &&
         res.pid_worst.phase_margin_deg >= options.pid_min_phase_margin_deg)
       break;
   }
@@ -172,6 +171,39 @@ ReproduceArmResult reproduce_arm(const CylindricalArmParameters& arm, const json
   res.lpv = run_design(lpv_spec, "design lpv");
   if (stopped(cancel)) return finish(true);
 
+  const auto has_controller = [](const synthesis::DesignResult& d) { return d.feedback.A.size() > 0 || d.feedback.D1.size() > 0; };
+  if (has_controller(res.lpv)) {
+    const double poses[5][3] = {{0.20, 0.4, 0.25}, {0.30, -0.5, 0.35}, {0.40, 0.8, 0.25}, {0.50, -0.3, 0.35}, {0.52, 0.3, 0.20}};
+    std::vector<CampaignPoint> off;
+    for (const auto& q : poses) {
+      CampaignPoint c;
+      c.u0 = Eigen::Vector3d(q[0], q[1], q[2]);
+      c.point.name = "off_r" + std::to_string(static_cast<int>(std::lround(q[0] * 1000))) + "_h" + std::to_string(static_cast<int>(std::lround(q[2] * 1000)));
+      c.point.scheduling = {{"r", q[0]}, {"h", q[2]}};
+      off.push_back(c);
+    }
+    const FrequencyResponseSet offf = measure_campaign(plant, off, arm_multisine(options.seed + 1000), {"u_r", "u_theta", "u_h"}, {"r", "theta", "h"},
+                                                       [&](std::size_t done, std::size_t total) { report("off-grid check", static_cast<int>(done), static_cast<int>(total)); });
+    const Eigen::Index index = scheduling_index(res.lpv.feedback.scheduling.variable, "feedback.scheduling.variable");
+    for (std::size_t p = 0; p < off.size(); ++p) {
+      const StateSpace k = minimal_realization(res.lpv.feedback.at_value(off[p].u0[index]));
+      const FrequencyResponse pf = offf.response(p), kf = frequency_response(k, offf.frequencies_rad_s());
+      FrequencyResponse l = pf;
+      for (std::size_t i = 0; i < l.data.size(); ++i) l.data[i] = pf.data[i] * kf.data[i];
+      const PoleCount pc = count_poles(k);
+      const NyquistResult nq = nyquist_stability(l, pc.unstable, pc.integrators);
+      OffGridCheck c;
+      c.name = off[p].point.name;
+      c.pose = off[p].u0;
+      c.stable = nq.stable;
+      c.closed_loop_unstable = nq.closed_loop_unstable;
+      c.min_distance = nq.min_distance;
+      c.worst = worst_margins(offf, k, p, p + 1);
+      res.lpv_off_grid.push_back(c);
+    }
+  }
+  if (stopped(cancel)) return finish(true);
+
   HilbertReferenceOptions ho;
   ho.order = options.hilbert_order;
   ho.max_speed = options.max_speed;
@@ -187,7 +219,6 @@ ReproduceArmResult reproduce_arm(const CylindricalArmParameters& arm, const json
   std::vector<Entry> entries;
   entries.push_back({"OL", std::make_unique<OpenLoopController>(), 0.0, 8.82});
   entries.push_back({"PID", std::make_unique<ScheduledController>(ScheduledController::fixed(res.pid.controller, std::nullopt)), 0.0, 3.91});
-  const auto has_controller = [](const synthesis::DesignResult& d) { return d.feedback.A.size() > 0 || d.feedback.D1.size() > 0; };
   if (has_controller(res.robust))
     entries.push_back({"2DoF robust", lpv_controller(res.robust.feedback, res.robust.feedforward, res.robust.preview_horizon), res.robust.total_time_s, 1.36});
   if (has_controller(res.lpv))
@@ -236,6 +267,12 @@ json reproduce_arm_report(const ReproduceArmResult& r, const ReproduceArmOptions
   json axes = json::array();
   for (const synthesis::PidGains& g : r.pid.axes)
     axes.push_back({{"kp", g.kp}, {"ki", g.ki}, {"kd", g.kd}, {"filter_pole", g.filter_pole}, {"achieved_phase_margin_deg", g.achieved_phase_margin_deg}});
+  json off_grid = json::array();
+  for (const OffGridCheck& c : r.lpv_off_grid)
+    off_grid.push_back({{"name", c.name}, {"pose_rthetah", {c.pose[0], c.pose[1], c.pose[2]}}, {"nyquist_stable", c.stable},
+                        {"closed_loop_unstable", c.closed_loop_unstable}, {"min_det_distance", c.min_distance},
+                        {"worst_phase_margin_deg", number_or_null(c.worst.phase_margin_deg)},
+                        {"worst_gain_margin_db", number_or_null(c.worst.gain_margin_db)}});
   const VectorXd om = r.frf.nf() > 0 ? r.frf.frequencies_rad_s() : VectorXd();
   return {{"schema", "fdtune.reproduce_arm/1"},
           {"commit", commit},
@@ -258,6 +295,7 @@ json reproduce_arm_report(const ReproduceArmResult& r, const ReproduceArmOptions
             {"lowest_crossover_rad_s", number_or_null(r.pid_worst.crossover_rad_s)},
             {"worst_delay_margin_samples", number_or_null(r.pid_worst.delay_margin_samples)}}},
           {"designs", {{"robust", design_summary(r.robust)}, {"lpv", design_summary(r.lpv)}}},
+          {"lpv_off_grid", off_grid},
           {"specs", {{"robust", robust_spec}, {"lpv", lpv_spec}}},
           {"total_time_s", r.total_time_s}};
 }

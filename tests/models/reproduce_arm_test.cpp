@@ -1,6 +1,7 @@
 // reproduce_arm --quick: the robotic-arm paper's procedure on the simulated arm orders the four
 // controllers as its Table 1 does (OL > PID > 2DoF robust > 2DoF LPV in δ's L2 norm on the same
-// piece of the Hilbert curve), with no driver saturation, and report.json says so.
+// piece of the Hilbert curve), with no driver saturation, the LPV loop is stable at the 5 poses off
+// the design grid (Nyquist on FRFs measured there), and report.json says so.
 #include "fdtune/engine/codecs.h"
 #include "fdtune/models/reproduce_arm.h"
 
@@ -28,6 +29,11 @@ TEST(ReproduceArm, QuickRunOrdersTheControllersAsTable1) {
   EXPECT_TRUE(r.pid.stable);
   EXPECT_GT(r.pid_worst.gain_margin_db, 0.0);
   EXPECT_GT(r.pid_worst.phase_margin_deg, 0.0);
+  ASSERT_EQ(r.lpv_off_grid.size(), 5u);
+  for (const OffGridCheck& c : r.lpv_off_grid) {
+    EXPECT_TRUE(c.stable) << c.name;
+    EXPECT_EQ(c.closed_loop_unstable, 0) << c.name;
+  }
   const char* names[] = {"OL", "PID", "2DoF robust", "2DoF LPV"};
   for (std::size_t i = 0; i < 4; ++i) {
     EXPECT_EQ(r.rows[i].controller, names[i]);

@@ -50,8 +50,8 @@ struct ReproduceArmOptions {
   bool quick = false;                 ///< design grids of 40 log frequencies, the Hilbert curve's first 12 s
   std::uint32_t seed = 1;             ///< multisine seed (operating point p uses seed + p)
   /// Per-axis PID crossover target (rad/s; the tuner detunes until Nyquist-stable at every point);
-  /// 0: the highest of 40·0.8^k rad/s (k = 0..16) whose PID needs no detuning and meets the
-  /// loop-at-a-time margins below (else the last).
+  /// 0: the highest of 40·0.8^k rad/s (k = 0..16) whose PID meets the loop-at-a-time margins below
+  /// (else the last).
   double pid_bandwidth_rad_s = 20.0;
   double pid_phase_margin_deg = 60.0;     ///< the tuner's target at the crossover
   double pid_min_gain_margin_db = 6.0;    ///< search: worst gain margin over points and axes
@@ -59,6 +59,16 @@ struct ReproduceArmOptions {
   Eigen::Index settle_samples = 500;  ///< loop samples at the start pose before each run (run_tracking)
   int hilbert_order = 2;
   double max_speed = 0.1;             ///< m/s
+};
+
+/// The LPV loop at an operating point off the design grid: FRF measured there, K(σ) at its r.
+struct OffGridCheck {
+  std::string name;
+  Eigen::Vector3d pose = Eigen::Vector3d::Zero();  ///< [r; θ; h] (m, rad, m)
+  bool stable = false;                ///< generalized Nyquist on the measured FRF
+  int closed_loop_unstable = 0;
+  double min_distance = 0;            ///< min_k |det(I + L)|
+  Margins worst;                      ///< smallest loop-at-a-time margins over the axes
 };
 
 /// One row of Table 1.
@@ -80,6 +90,8 @@ struct ReproduceArmResult {
   double pid_bandwidth_rad_s = 0;     ///< the crossover target used
   Margins pid_worst;                  ///< smallest loop-at-a-time margins of the PID over points and axes
   synthesis::DesignResult robust, lpv;
+  /// The LPV loop at 5 poses off the design grid (θ ≠ 0, r and h between the grid's).
+  std::vector<OffGridCheck> lpv_off_grid;
   std::vector<ReproduceArmRow> rows;  ///< OL, PID, robust, LPV (fewer if cancelled)
   double total_time_s = 0;
   bool cancelled = false;
