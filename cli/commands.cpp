@@ -41,6 +41,8 @@ constexpr const char* kMainHelp =
     "  serve [--host 127.0.0.1] [--port 8080] [--workspace DIR] [--token TOKEN] [--workers N]\n"
     "                                    HTTP/WebSocket server: REST API, event stream, web page\n"
     "  healthcheck [--url URL]           Exit 0 if the server's health endpoint answers 200\n"
+    "  reproduce arm --out DIR [--quick] [--seed N]\n"
+    "                                    The robotic-arm paper's Table 1 end to end on the simulated arm\n"
     "\n"
     "Run 'fdtune <command> --help' for details. Exit status: 0 ok, 2 usage or input error, 1 internal error.\n";
 
@@ -302,6 +304,8 @@ int run_design_command(const std::vector<std::string>& args, std::ostream& out, 
 // cli/serve_command.cpp
 int run_serve_command(const std::vector<std::string>& args, std::ostream& out, std::ostream& err);
 int run_healthcheck_command(const std::vector<std::string>& args, std::ostream& out, std::ostream& err);
+// cli/reproduce_command.cpp
+int run_reproduce_command(const std::vector<std::string>& args, std::ostream& out, std::ostream& err);
 
 int run_cli(const std::vector<std::string>& args, std::ostream& out, std::ostream& err) {
   std::string command;
@@ -351,6 +355,9 @@ int run_cli(const std::vector<std::string>& args, std::ostream& out, std::ostrea
     if (args[0] == "serve" || args[0] == "healthcheck") {
       command = args[0];
       return (args[0] == "serve" ? run_serve_command : run_healthcheck_command)({args.begin() + 1, args.end()}, out, err);
+    if (args[0] == "reproduce") {
+      command = "reproduce";
+      return run_reproduce_command({args.begin() + 1, args.end()}, out, err);
     }
     if (args[0] == "analyze") {
       command = "analyze";

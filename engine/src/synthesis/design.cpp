@@ -321,7 +321,8 @@ class DesignRun {
     ff.objectives = &spec_.feedforward.objectives;
     ff.preview = spec_.feedforward.preview_horizon;
     ff.S = &S;
-    const Parametrization ffpar = Parametrization::build(nu_, ny_, spec_.scheduling.degree, spec_.feedforward.parametrization, om(), ts_);
+    Parametrization ffpar = Parametrization::build(nu_, ny_, spec_.scheduling.degree, spec_.feedforward.parametrization, om(), ts_);
+    ffpar.unit_static_gain = spec_.feedforward.static_gain_identity;
     const Coordinates ff_coords = detail::coordinates_of(ffpar, fpts, spec_.threads);
     ff.coords = &ff_coords;
     VectorXd fx = ffpar.identity_denominator();
