@@ -1,9 +1,10 @@
 // Benchmarks of the structured interior-point solver (issue 4). Prints Markdown tables for
-// BENCHMARKS.md. Usage: bench_sdp [paper|paper1|paper2] [side] [scaling] [sdpa] [sdpa_sizes] [profile]
+// BENCHMARKS.md. Usage: bench_sdp [paper|paper1|paper2] [side] [scaling] [sdpa] [sdpa_sizes] [profile] [iterates]
 // (default: paper side scaling; paper1/paper2 run the paper-size step with 1 or 2 threads only;
 // profile: a short paper-size run for perf, per-iteration time printed (TIMES=1: each iteration's); POINTS, FREQS change its size,
 // NO_CORRECTION=1 turns the centrality correction off;
-// sdpa_sizes: sdpa on the lifted export of 15 points x 20 and x 100 frequencies)
+// sdpa_sizes: sdpa on the lifted export of 15 points x 20 and x 100 frequencies;
+// iterates: every iterate of a few solves at full precision, to compare two builds' solvers)
 #include "malloc_setup.h"
 #include "fdtune/engine/sdp/frequency_lmi.h"
 #include "fdtune/engine/sdp/sdpa_format.h"
@@ -249,6 +250,47 @@ void sdpa_sizes() {
   std::printf("\n");
 }
 
+/// Every iterate of a solve at full precision (%.17g), then its outcome: the record two builds'
+/// solvers are compared with (identical iterates give identical lines).
+void print_iterates(const char* name, const FrequencyLmiProblem& problem, Options o, const WarmStart* warm = nullptr,
+                    WarmStart* snapshot = nullptr) {
+  std::printf("== %s (threads %d, batched %d, correction %d)\n", name, o.threads, o.batched ? 1 : 0,
+              o.centrality_correction ? 1 : 0);
+  o.progress = [](const IterationInfo& i) {
+    std::printf("it %d p %.17g d %.17g pres %.17g dres %.17g gap %.17g mu %.17g ap %.17g ad %.17g\n", i.iteration,
+                i.primal_objective, i.dual_objective, i.primal_residual, i.dual_residual, i.gap, i.mu, i.step_primal,
+                i.step_dual);
+  };
+  const Result r = solve(problem, o, warm);
+  double zsum = 0;
+  for (const Eigen::MatrixXcd& Z : r.Z) zsum += Z.real().sum();
+  std::printf("end %s iterations %d corrections %d objective %.17g dual %.17g |x| %.17g sum Z %.17g\n",
+              to_string(r.status).c_str(), r.iterations, r.corrections, r.objective, r.dual_objective, r.x.norm(), zsum);
+  std::fflush(stdout);
+  if (snapshot) *snapshot = r.snapshot;
+}
+
+/// `iterates`: the paper-size step (batched, 2 threads; then warm-started from its snapshot, as a
+/// design's next step), and a small instance on the block-by-block path and without the
+/// centrality correction.
+void iterates() {
+  const SyntheticInstance inst = make_synthetic_instance(paper_options(15, 500));
+  Options o;
+  o.threads = 2;
+  o.snapshot_gap = 1e-3;
+  WarmStart snap;
+  print_iterates("paper step", inst.problem, o, nullptr, &snap);
+  o.snapshot_gap = 0;
+  print_iterates("paper step, warm start from the snapshot", inst.problem, o, &snap);
+  const SyntheticInstance small = make_synthetic_instance(paper_options(3, 100));
+  Options b;
+  b.batched = false;
+  print_iterates("3 x 100, block by block", small.problem, b);
+  b.batched = true;
+  b.centrality_correction = false;
+  print_iterates("3 x 100, batched, no correction", small.problem, b);
+}
+
 }  // namespace
 
 int main(int argc, char** argv) {
@@ -263,6 +305,7 @@ int main(int argc, char** argv) {
   if (what.count("scaling")) scaling();
   if (what.count("sdpa")) sdpa_paper();
   if (what.count("sdpa_sizes")) sdpa_sizes();
+  if (what.count("iterates")) iterates();
   if (what.count("profile")) {
     // A short paper-size run to profile (perf): THREADS (default 1), ITERS (default 12), VERBOSE,
     // STEP_FRACTION, WARM_HEAP (a short solve first).

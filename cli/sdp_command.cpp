@@ -1,4 +1,4 @@
-// fdtune sdp solve FILE.dat-s [--json] [--threads N]: the generic block-angular interior-point
+// fdtune sdp solve FILE.dat-s [--json] [--threads N] [--iterates]: the generic block-angular interior-point
 // mode on any SDPA sparse file. Wire in from run_cli: `if (args[0] == "sdp") return
 // fdtune::run_sdp_command({args.begin() + 1, args.end()}, out, err);`
 #include "fdtune/engine/sdp/problem.h"
@@ -16,12 +16,13 @@
 namespace fdtune {
 
 constexpr const char* kSdpHelp =
-    "Usage: fdtune sdp solve FILE.dat-s [--json] [--threads N]\n"
+    "Usage: fdtune sdp solve FILE.dat-s [--json] [--threads N] [--iterates]\n"
     "\n"
     "Solves an SDP in SDPA sparse format (minimise c^T x s.t. sum_i x_i F_i - F_0 >= 0) with the\n"
     "interior-point core in generic block-angular mode (variables occurring in a single block are\n"
     "eliminated per block). Prints status, objective (SDPA sign convention), dual objective,\n"
-    "relative gap, residuals, iterations and wall time; --json prints them as a JSON object.\n";
+    "relative gap, residuals, iterations and wall time; --json prints them as a JSON object.\n"
+    "--iterates prints every iteration first (objectives, residuals, gap, mu, step lengths; %.17g).\n";
 
 /// Runs `fdtune sdp <args...>`; returns 0 when a result was computed (whatever its status),
 /// 2 on usage or input errors ("fdtune: sdp: <problem>" on err).
@@ -41,6 +42,14 @@ int run_sdp_command(const std::vector<std::string>& args, std::ostream& out, std
   for (size_t i = 1; i < args.size(); ++i) {
     if (args[i] == "--json") {
       json = true;
+    } else if (args[i] == "--iterates") {
+      options.progress = [&out](const sdp::IterationInfo& it) {
+        char line[512];
+        std::snprintf(line, sizeof line, "it %d p %.17g d %.17g pres %.17g dres %.17g gap %.17g mu %.17g ap %.17g ad %.17g\n",
+                      it.iteration, it.primal_objective, it.dual_objective, it.primal_residual, it.dual_residual, it.gap,
+                      it.mu, it.step_primal, it.step_dual);
+        out << line;
+      };
     } else if (args[i] == "--help") {
       out << kSdpHelp;
       return 0;
