@@ -15,6 +15,10 @@ add_library(engine
   src/file_io.cpp
   src/parallel.cpp
   src/sdp/ipm_core.cpp
+  src/sdp/interior_point.cpp
+  src/sdp/interior_point_start.cpp
+  src/sdp/interior_point_step.cpp
+  src/sdp/lane_buffer.cpp
   src/sdp/problem.cpp
   src/sdp/sdpa_format.cpp
   src/sdp/frequency_lmi.cpp

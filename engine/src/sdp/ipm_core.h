@@ -6,10 +6,12 @@
 #include "fdtune/engine/sdp/solver.h"
 
 #include "../parallel.h"
+#include "lane_buffer.h"
 
 #include <Eigen/Dense>
 
 #include <array>
+#include <complex>
 #include <cstddef>
 #include <functional>
 #include <vector>
@@ -118,28 +120,6 @@ struct CoreProblem {
   /// of Workspace::rg gives after the corrector's direction_rhs with `target`), from the lanes
   /// the predictor's back substitution kept (Workspace::rg, rs are then not written).
   std::function<void(double target, Eigen::VectorXd& rhs, int threads)> corrector_rhs;
-};
-
-/// A 64-byte aligned buffer of doubles that keeps its capacity (the batched kernels' lane store).
-class LaneBuffer {
- public:
-  LaneBuffer() = default;
-  LaneBuffer(const LaneBuffer&) = delete;
-  LaneBuffer& operator=(const LaneBuffer&) = delete;
-  ~LaneBuffer();
-  /// At least n doubles; a new allocation is zeroed (with `threads` threads when it is a recycled
-  /// one), a kept one keeps its contents. Buffers of ≥ 32 MB (those glibc would map afresh, page
-  /// by page, every time) are recycled: the last one released in the process is kept for the
-  /// next reserve that fits it.
-  void reserve(std::size_t n, int threads = 1);
-  double* data() { return data_; }
-  const double* data() const { return data_; }
-
- private:
-  void* raw_ = nullptr;
-  double* data_ = nullptr;
-  std::size_t capacity_ = 0;
-  std::size_t bytes_ = 0;  ///< of raw_
 };
 
 /// Reusable storage (keep one across solves of the same size to avoid reallocation).
