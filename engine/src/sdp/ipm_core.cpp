@@ -25,14 +25,8 @@ std::string to_string(Status status) {
   return "unknown";
 }
 
-struct Workspace::Impl {
-  detail::Workspace<std::complex<double>> structured;
-  detail::Workspace<double> generic;
-};
 Workspace::Workspace() : impl_(std::make_unique<Impl>()) {}
 Workspace::~Workspace() = default;
-detail::Workspace<std::complex<double>>& Workspace::structured() { return impl_->structured; }
-detail::Workspace<double>& Workspace::generic() { return impl_->generic; }
 
 namespace detail {
 

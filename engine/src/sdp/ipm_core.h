@@ -246,3 +246,14 @@ Result run_ipm(const CoreProblem<Scalar>& problem, const Options& options, const
                Workspace<Scalar>& ws);
 
 }  // namespace fdtune::sdp::detail
+
+namespace fdtune::sdp {
+
+struct Workspace::Impl {
+  detail::Workspace<std::complex<double>> structured;
+  detail::Workspace<double> generic;
+};
+inline auto& Workspace::structured() { return impl_->structured; }
+inline auto& Workspace::generic() { return impl_->generic; }
+
+}  // namespace fdtune::sdp

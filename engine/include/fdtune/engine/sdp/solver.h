@@ -14,11 +14,6 @@
 
 namespace fdtune::sdp {
 
-namespace detail {
-template <typename Scalar>
-struct Workspace;
-}
-
 /// Reusable solver storage. Solves given the same Workspace (Options::workspace) keep their
 /// per-block matrices allocated from one solve to the next (a design's steps) instead of
 /// allocating them again (about 350 MB at the paper's size). One solve at a time per Workspace.
@@ -28,8 +23,10 @@ class Workspace {
   ~Workspace();
   Workspace(const Workspace&) = delete;
   Workspace& operator=(const Workspace&) = delete;
-  detail::Workspace<std::complex<double>>& structured();
-  detail::Workspace<double>& generic();
+  /// The storage of the structured and the generic mode; usable only inside the engine, whose
+  /// sources define them (not part of the API).
+  auto& structured();
+  auto& generic();
 
  private:
   struct Impl;
