@@ -19,6 +19,7 @@ add_library(engine
   src/sdp/interior_point_start.cpp
   src/sdp/interior_point_step.cpp
   src/sdp/lane_buffer.cpp
+  src/sdp/options.cpp
   src/sdp/problem.cpp
   src/sdp/sdpa_format.cpp
   src/sdp/frequency_lmi.cpp

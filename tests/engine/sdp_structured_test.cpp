@@ -384,7 +384,7 @@ TEST(SdpStructured, DualFeasibilityToleranceLoosensOnlyTheDualCertificate) {
     (void)solve(inst.problem, bad);
     ADD_FAILURE() << "a negative dual_feasibility_tolerance was accepted";
   } catch (const std::invalid_argument& e) {
-    EXPECT_THAT(e.what(), HasSubstr("dual_feasibility_tolerance = -1"));
+    EXPECT_THAT(e.what(), HasSubstr("options.dual_feasibility_tolerance: must be finite and >= 0 (0: feasibility_tolerance), got -1"));
   }
 }
 

@@ -4,10 +4,8 @@
 
 #include "interior_point.h"
 
-#include <cmath>
 #include <complex>
 #include <memory>
-#include <stdexcept>
 #include <string>
 
 namespace fdtune::sdp {
@@ -32,9 +30,7 @@ namespace detail {
 
 template <typename Scalar>
 Result run_ipm(const CoreProblem<Scalar>& prob, const Options& opt, const WarmStart* warm, Workspace<Scalar>& ws) {
-  if (!(opt.dual_feasibility_tolerance >= 0) || !std::isfinite(opt.dual_feasibility_tolerance))
-    throw std::invalid_argument("sdp::Options::dual_feasibility_tolerance = " + std::to_string(opt.dual_feasibility_tolerance) +
-                                " (must be finite and >= 0; 0: feasibility_tolerance)");
+  validate(opt);
   InteriorPoint<Scalar> solver(prob, opt, warm, ws);
   return solver.run();
 }

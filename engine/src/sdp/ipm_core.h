@@ -241,6 +241,7 @@ class BatchKernels {
   virtual void keep_direction(Workspace<Scalar>& /*ws*/, std::vector<double>& /*buf*/, bool /*save*/, int /*threads*/) const {}
 };
 
+/// Runs the interior-point iteration on `problem` (options checked first: validate).
 template <typename Scalar>
 Result run_ipm(const CoreProblem<Scalar>& problem, const Options& options, const WarmStart* warm,
                Workspace<Scalar>& ws);

@@ -171,6 +171,7 @@ std::vector<double> block_min_eigenvalues(const SdpaProblem& p, const Eigen::Vec
 }
 
 Result solve(const SdpaProblem& p, const Options& options, const WarmStart* warm) {
+  validate(options);
   validate(p);
   const Layout L = make_layout(p);
   const int nb = static_cast<int>(L.size.size());

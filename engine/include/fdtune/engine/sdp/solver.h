@@ -58,18 +58,22 @@ struct IterationInfo {
   double elapsed_s = 0;
 };
 
-/// All solver settings with their defaults.
+/// The largest Options::threads accepted.
+constexpr int kMaxThreads = 1024;
+
+/// All solver settings with their defaults. Every solve checks them first (validate).
 struct Options {
-  double gap_tolerance = 1e-8;         ///< relative duality gap
-  double feasibility_tolerance = 1e-8; ///< relative primal and dual residuals
+  double gap_tolerance = 1e-8;         ///< relative duality gap (finite, > 0)
+  double feasibility_tolerance = 1e-8; ///< relative primal and dual residuals (finite, > 0)
   /// > 0: the relative dual residual's tolerance instead of feasibility_tolerance (the primal
   /// one stays), for a solve whose x matters but not how tight its dual certificate is.
   double dual_feasibility_tolerance = 0;
+  /// Infeasibility and unboundedness certificates' relative tolerance (finite, > 0).
   double infeasibility_tolerance = 1e-8;
-  int max_iterations = 100;
-  double time_limit_s = 1e30;
-  int threads = 1;                     ///< worker threads (results do not depend on it)
-  double step_fraction = 0.95;         ///< fraction of the step to the cone boundary
+  int max_iterations = 100;            ///< ≥ 1
+  double time_limit_s = 1e30;          ///< wall time, s (> 0; infinity: none)
+  int threads = 1;                     ///< worker threads, 0..kMaxThreads (0: one; results do not depend on it)
+  double step_fraction = 0.95;         ///< fraction of the step to the cone boundary, in (0, 1)
   /// Structured mode: SIMD kernels across batches of samples of the same structure (false:
   /// block by block; same formulas, kept as the reference path for tests and benchmarks).
   bool batched = true;
@@ -83,9 +87,13 @@ struct Options {
   /// If > 0: Result::snapshot keeps the first iterate whose relative gap and residuals are all
   /// ≤ this — a well-centred interior point, the warm start for a nearby problem (the next
   /// convex step of a design). The final iterate sits on the boundary of the feasible set and is
-  /// a poor start for anything but the same problem.
+  /// a poor start for anything but the same problem. Finite, ≥ 0.
   double snapshot_gap = 0;
 };
+
+/// Throws std::invalid_argument naming the first setting out of its range and its value
+/// ("options.gap_tolerance: must be finite and > 0, got -1").
+void validate(const Options& options);
 
 /// A previous solution to start from (the design iterates). Empty members are ignored.
 struct WarmStart {
