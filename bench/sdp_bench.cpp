@@ -1,4 +1,4 @@
-// Benchmarks of the structured interior-point solver (issue 4). Prints Markdown tables for
+// Benchmarks of the structured interior-point solver. Prints Markdown tables for
 // BENCHMARKS.md. Usage: bench_sdp [paper|paper1|paper2] [side] [scaling] [sdpa] [sdpa_sizes] [profile] [iterates]
 // (default: paper side scaling; paper1/paper2 run the paper-size step with 1 or 2 threads only;
 // profile: a short paper-size run for perf, per-iteration time printed (TIMES=1: each iteration's); POINTS, FREQS change its size,
@@ -94,10 +94,10 @@ void paper(const std::vector<int>& thread_counts) {
               num_params(inst.problem), num_params(inst.problem) - static_cast<int>(inst.problem.A_eq.rows()),
               static_cast<int>(inst.problem.A_eq.rows()), size_t(15 * 500), size_t(2 * 15 * 500));
   std::printf("Kernels: `batched` = SIMD across samples (the default), `per block` = the block-by-block\n"
-              "reference path (the baseline: session 4's kernels). Storage: `fresh` = allocated by this solve\n"
+              "reference path (the baseline). Storage: `fresh` = allocated by this solve\n"
               "(a lane store of >= 32 MB may be one an earlier solve released, zeroed anew),\n"
               "`reused` = a Workspace kept from the previous solve (as a design's steps do).\n\n");
-  std::printf("`no correction`: Options::centrality_correction = false (the solver before session 10).\n\n");
+  std::printf("`no correction`: Options::centrality_correction = false (no centrality correction).\n\n");
   std::printf("| threads | kernels | storage | status | iterations (corrections) | wall time (s) | time / iteration (ms) | Newton assembly+solve / it (ms) | objective | peak RSS (MB) |\n");
   std::printf("|---|---|---|---|---|---|---|---|---|---|\n");
   auto row = [&](int threads, const char* kernels, const char* storage, const Run& run) {
@@ -184,11 +184,11 @@ SdpaRun sdpa_lifted(int points, int freqs) {
   // SDPA's default parameters but λ* = 1 (its initial point X = Y = λ* I), tolerances ε* = ε̄ =
   // 1e-8 (relative gap, feasibility) and 200 iterations at most. From the default λ* = 100
   // (μ0 = 1e4, objectives of order 1e6 against an optimum of ~50) sdpa stalled on the 3000-block
-  // export (noINFO after 24 iterations; sessions 7 and 15). From λ* = 1 with the default
+  // export (noINFO after 24 iterations). From λ* = 1 with the default
   // ε̄ = 1e-7 it reached pdOPT there, but the ties (opposite inequality pairs: no interior) stayed
   // violated by ~4e-8, which put its optimum 1.8e-6 (relative) below the exact one; with ε̄ = 1e-9
   // they held to 4e-10 (optimum 2e-8 from fdtune's), but at the paper's size that run ended
-  // noINFO (dual residual stuck at 2e-3) where ε̄ = 1e-8 ends pdOPT 1.5e-6 below (session 15).
+  // noINFO (dual residual stuck at 2e-3) where ε̄ = 1e-8 ends pdOPT 1.5e-6 below.
   const std::string param = file + ".param";
   {
     std::ofstream pf(param);
