@@ -260,16 +260,53 @@ bool InteriorPoint<Scalar>::newton_system() {
 
 template <typename Scalar>
 bool InteriorPoint<Scalar>::factor_newton() {
+  newton_recovered_ = false;
   if (m_ == 0) return true;
   ws_.M_llt.compute(ws_.M);
-  if (ws_.M_llt.info() == Eigen::Success) return true;
-  const double reg = kNewtonShift * std::max(1.0, ws_.M.diagonal().cwiseAbs().maxCoeff());
-  ws_.M.diagonal().array() += reg;
-  ws_.M_llt.compute(ws_.M);
-  if (ws_.M_llt.info() == Eigen::Success) return true;
+  if (ws_.M_llt.info() == Eigen::Success || recover_newton()) return true;
   res_.status = Status::NumericalTrouble;
   res_.message = "Newton matrix not positive definite";
   return false;
+}
+
+template <typename Scalar>
+bool InteriorPoint<Scalar>::recover_newton() {
+  const Eigen::VectorXd d = ws_.M.diagonal();
+  if (!d.allFinite() || !(d.minCoeff() > 0)) return false;
+  newton_scale_ = d.cwiseSqrt().cwiseInverse();
+  Eigen::MatrixXd Ms = newton_scale_.asDiagonal() * ws_.M * newton_scale_.asDiagonal();
+  double applied = 0;
+  for (const double shift : kRecoveryShifts) {
+    Ms.diagonal().array() += shift - applied;
+    applied = shift;
+    ws_.M_llt.compute(Ms);
+    if (ws_.M_llt.info() == Eigen::Success) {
+      newton_recovered_ = true;
+      return true;
+    }
+  }
+  return false;
+}
+
+template <typename Scalar>
+Eigen::VectorXd InteriorPoint<Scalar>::solve_newton(const Eigen::VectorXd& r) const {
+  if (!newton_recovered_) return ws_.M_llt.solve(r);
+  const auto& D = newton_scale_;
+  Eigen::VectorXd x = D.cwiseProduct(ws_.M_llt.solve(D.cwiseProduct(r)));
+  Eigen::VectorXd e = r - ws_.M.template selfadjointView<Eigen::Lower>() * x;
+  double norm = e.norm();
+  for (int k = 0; k < kRefineSteps && norm > 0; ++k) {
+    const Eigen::VectorXd x1 = x + D.cwiseProduct(ws_.M_llt.solve(D.cwiseProduct(e)));
+    const Eigen::VectorXd e1 = r - ws_.M.template selfadjointView<Eigen::Lower>() * x1;
+    const double n1 = e1.norm();
+    if (!(n1 < norm)) break;
+    x = x1;
+    e = e1;
+    const bool slow = n1 > kRefineGain * norm;
+    norm = n1;
+    if (slow) break;
+  }
+  return x;
 }
 
 #define FDTUNE_INSTANTIATE(S)                                                                  \
@@ -281,7 +318,9 @@ bool InteriorPoint<Scalar>::factor_newton() {
   template bool InteriorPoint<S>::stalled(double, double, double, double, double);             \
   template void InteriorPoint<S>::schur_group(int);                                            \
   template bool InteriorPoint<S>::newton_system();                                             \
-  template bool InteriorPoint<S>::factor_newton();
+  template bool InteriorPoint<S>::factor_newton();                                            \
+  template bool InteriorPoint<S>::recover_newton();                                           \
+  template Eigen::VectorXd InteriorPoint<S>::solve_newton(const Eigen::VectorXd&) const;
 FDTUNE_INSTANTIATE(double)
 FDTUNE_INSTANTIATE(std::complex<double>)
 #undef FDTUNE_INSTANTIATE

@@ -39,9 +39,16 @@ constexpr double kFuseNear = 30;
 constexpr int kUnitBatches = 4;
 /// The step-length pilot: at most this many batches (and at most a quarter of them).
 constexpr int kPilotBatches = 32;
-/// A Newton matrix whose Cholesky fails is retried once with kNewtonShift · max(1, max |M_ii|)
-/// added to its diagonal.
-constexpr double kNewtonShift = 1e-13;
+/// A Newton matrix M whose Cholesky fails (singular to working precision, as it becomes near the
+/// optimum of a badly scaled problem or with linearly dependent constraint matrices) is
+/// equilibrated to D M D with unit diagonal and shifted by each of kRecoveryShifts in turn until
+/// its Cholesky succeeds (a shift relative to each variable's own diagonal entry, where a shift
+/// relative to the largest would swamp the small ones); every Newton solve of that iteration
+/// then refines its solution against M itself (at most kRefineSteps steps, while the residual
+/// falls by a factor kRefineGain or more).
+constexpr double kRecoveryShifts[] = {1e-14, 1e-12, 1e-10, 1e-8, 1e-6};
+constexpr int kRefineSteps = 10;
+constexpr double kRefineGain = 0.5;
 /// Warm start: S (and a given Z) lifted to at least kWarmFloor (1 + max |λ|) in its eigenvalues;
 /// without a Z, Z = kWarmZFactor · s_scale · z_scale · S^-1.
 constexpr double kWarmFloor = 1e-3, kWarmZFactor = 1e-4;
@@ -90,6 +97,10 @@ class InteriorPoint {
   bool newton_system();
   void schur_group(int g);
   bool factor_newton();
+  /// The equilibrated and shifted factorisation when M's own fails; false if none succeeds.
+  bool recover_newton();
+  /// M^-1 r from the factorisation (refined against M after a recovery).
+  Eigen::VectorXd solve_newton(const Eigen::VectorXd& r) const;
 
   // ---- direction and step (interior_point_step.cpp) -------------------------------------
   /// Predictor, corrector, centrality correction and the step; false if the loop stops.
@@ -177,6 +188,9 @@ class InteriorPoint {
   std::vector<char> updated_;
   std::vector<char> chol_ok_, hll_ok_;  ///< per block: 0 where a Cholesky failed this iteration
   bool fused_ = false, fuse_residual_ = false;
+  /// Set by recover_newton for this iteration: M_llt holds D M D + δ I, D = newton_scale_.
+  bool newton_recovered_ = false;
+  Eigen::VectorXd newton_scale_;
 
   // Step-length search state.
   int limiting_p_ = -1, limiting_d_ = -1;  ///< the blocks that limited the last primal and dual steps

@@ -101,7 +101,7 @@ void InteriorPoint<Scalar>::direction(bool predictor, double target) {
   else if (!predictor && prob_.corrector_rhs) prob_.corrector_rhs(target, ws_.rhs, threads_);
   else map_.adjoint(ws_.rg, ws_.rhs, threads_);
   ws_.rhs -= ws_.rd;
-  ws_.dx = m_ > 0 ? Eigen::VectorXd(ws_.M_llt.solve(ws_.rhs)) : Eigen::VectorXd();
+  ws_.dx = m_ > 0 ? solve_newton(ws_.rhs) : Eigen::VectorXd();
   forward_dx();
 }
 
@@ -412,7 +412,7 @@ void InteriorPoint<Scalar>::correct(double target, const std::vector<int>& cand,
   map_.adjoint(rgc_, rhs_c, threads_);
   for (int c = 0; c < nc; ++c) rgc_[block_group_[cand[static_cast<size_t>(c)]]].setZero();
   const Eigen::VectorXd dx0 = ws_.dx;
-  ws_.dx += ws_.M_llt.solve(rhs_c);
+  ws_.dx += solve_newton(rhs_c);
   forward_dx();
   double ap2 = 0, ad2 = 0;
   back_steps(false, target, 1.0 / opt_.step_fraction, ap2, ad2);
