@@ -1,4 +1,4 @@
-// fdtune sdp solve: output on a small file, JSON, usage errors.
+// fdtune sdp solve: output on a small file, JSON, the per-iteration print, usage errors.
 #include "fdtune/engine/sdp/sdpa_format.h"
 
 #include <gmock/gmock.h>
@@ -42,6 +42,31 @@ TEST(SdpCli, JsonOutputHasTheOptimum) {
   EXPECT_EQ(j["status"], "optimal");
   EXPECT_NEAR(j["objective"].get<double>(), 0.5, 1e-8);
   EXPECT_NEAR(j["x"][1].get<double>(), 2.0, 1e-6);
+}
+
+TEST(SdpCli, IteratesPrintsOneFullPrecisionLinePerIteration) {
+  std::ostringstream out, err;
+  ASSERT_EQ(fdtune::run_sdp_command({"solve", tiny_file(), "--iterates", "--json"}, out, err), 0) << err.str();
+  std::istringstream lines(out.str());
+  std::string line, json_text, last;
+  int count = 0;
+  while (std::getline(lines, line)) {
+    if (line.rfind("it ", 0) == 0) {
+      ++count;
+      EXPECT_EQ(line.rfind("it " + std::to_string(count) + " p ", 0), 0u) << line;
+      last = line;
+    } else {
+      json_text += line + "\n";
+    }
+  }
+  const nlohmann::json j = nlohmann::json::parse(json_text);
+  EXPECT_EQ(count, j["iterations"].get<int>());
+  // the last iterate's primal objective, at full precision, is the result's
+  std::istringstream fields(last);
+  std::string it, n, p;
+  double objective = 0;
+  fields >> it >> n >> p >> objective;
+  EXPECT_EQ(objective, j["objective"].get<double>());
 }
 
 TEST(SdpCli, UsageErrorsExitTwoWithOneLine) {
