@@ -2,7 +2,7 @@
 // std::invalid_argument naming the field and the value, by validate() and by both solve modes.
 #include "fdtune/engine/sdp/problem.h"
 #include "fdtune/engine/sdp/sdpa_format.h"
-#include "fdtune/engine/sdp/synthetic.h"
+#include "fdtune/testing/synthetic.h"
 
 #include <gtest/gtest.h>
 

@@ -5,7 +5,7 @@
 
 #include "fdtune/engine/sdp/frequency_lmi.h"
 #include "fdtune/engine/sdp/sdpa_format.h"
-#include "fdtune/engine/sdp/synthetic.h"
+#include "fdtune/testing/synthetic.h"
 
 #include <string>
 
