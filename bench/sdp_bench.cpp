@@ -1,9 +1,11 @@
-// Benchmarks of the structured interior-point solver (issue 4). Prints Markdown tables for
-// BENCHMARKS.md. Usage: bench_sdp [paper|paper1|paper2] [side] [scaling] [sdpa] [sdpa_sizes] [profile]
+// Benchmarks of the structured interior-point solver. Prints Markdown tables for
+// BENCHMARKS.md. Usage: bench_sdp [paper|paper1|paper2] [side] [scaling] [sdpa] [sdpa_sizes] [profile] [iterates] [iterates_paths]
 // (default: paper side scaling; paper1/paper2 run the paper-size step with 1 or 2 threads only;
 // profile: a short paper-size run for perf, per-iteration time printed (TIMES=1: each iteration's); POINTS, FREQS change its size,
 // NO_CORRECTION=1 turns the centrality correction off;
-// sdpa_sizes: sdpa on the lifted export of 15 points x 20 and x 100 frequencies)
+// sdpa_sizes: sdpa on the lifted export of 15 points x 20 and x 100 frequencies;
+// iterates: every iterate of a few solves at full precision, to compare two builds' solvers;
+// iterates_paths: the same for the SISO shapes and the min-gamma phase I, and SDPA export digests)
 #include "malloc_setup.h"
 #include "fdtune/engine/sdp/frequency_lmi.h"
 #include "fdtune/engine/sdp/sdpa_format.h"
@@ -15,11 +17,13 @@
 #include <cctype>
 #include <cmath>
 #include <chrono>
+#include <cstdint>
 #include <cstdio>
 #include <cstdlib>
 #include <filesystem>
 #include <fstream>
 #include <set>
+#include <sstream>
 #include <string>
 #include <vector>
 
@@ -93,10 +97,10 @@ void paper(const std::vector<int>& thread_counts) {
               num_params(inst.problem), num_params(inst.problem) - static_cast<int>(inst.problem.A_eq.rows()),
               static_cast<int>(inst.problem.A_eq.rows()), size_t(15 * 500), size_t(2 * 15 * 500));
   std::printf("Kernels: `batched` = SIMD across samples (the default), `per block` = the block-by-block\n"
-              "reference path (the baseline: session 4's kernels). Storage: `fresh` = allocated by this solve\n"
+              "reference path (the baseline). Storage: `fresh` = allocated by this solve\n"
               "(a lane store of >= 32 MB may be one an earlier solve released, zeroed anew),\n"
               "`reused` = a Workspace kept from the previous solve (as a design's steps do).\n\n");
-  std::printf("`no correction`: Options::centrality_correction = false (the solver before session 10).\n\n");
+  std::printf("`no correction`: Options::centrality_correction = false (Mehrotra's corrector alone).\n\n");
   std::printf("| threads | kernels | storage | status | iterations (corrections) | wall time (s) | time / iteration (ms) | Newton assembly+solve / it (ms) | objective | peak RSS (MB) |\n");
   std::printf("|---|---|---|---|---|---|---|---|---|---|\n");
   auto row = [&](int threads, const char* kernels, const char* storage, const Run& run) {
@@ -183,11 +187,11 @@ SdpaRun sdpa_lifted(int points, int freqs) {
   // SDPA's default parameters but λ* = 1 (its initial point X = Y = λ* I), tolerances ε* = ε̄ =
   // 1e-8 (relative gap, feasibility) and 200 iterations at most. From the default λ* = 100
   // (μ0 = 1e4, objectives of order 1e6 against an optimum of ~50) sdpa stalled on the 3000-block
-  // export (noINFO after 24 iterations; sessions 7 and 15). From λ* = 1 with the default
+  // export (noINFO after 24 iterations). From λ* = 1 with the default
   // ε̄ = 1e-7 it reached pdOPT there, but the ties (opposite inequality pairs: no interior) stayed
   // violated by ~4e-8, which put its optimum 1.8e-6 (relative) below the exact one; with ε̄ = 1e-9
   // they held to 4e-10 (optimum 2e-8 from fdtune's), but at the paper's size that run ended
-  // noINFO (dual residual stuck at 2e-3) where ε̄ = 1e-8 ends pdOPT 1.5e-6 below (session 15).
+  // noINFO (dual residual stuck at 2e-3) where ε̄ = 1e-8 ends pdOPT 1.5e-6 below.
   const std::string param = file + ".param";
   {
     std::ofstream pf(param);
@@ -249,6 +253,68 @@ void sdpa_sizes() {
   std::printf("\n");
 }
 
+/// Every iterate of a solve at full precision (%.17g), then its outcome: the record two builds'
+/// solvers are compared with (identical iterates give identical lines).
+void print_iterates(const char* name, const FrequencyLmiProblem& problem, Options o, const WarmStart* warm = nullptr,
+                    WarmStart* snapshot = nullptr) {
+  std::printf("== %s (threads %d, batched %d, correction %d)\n", name, o.threads, o.batched ? 1 : 0,
+              o.centrality_correction ? 1 : 0);
+  o.progress = [](const IterationInfo& i) {
+    std::printf("it %d p %.17g d %.17g pres %.17g dres %.17g gap %.17g mu %.17g ap %.17g ad %.17g\n", i.iteration,
+                i.primal_objective, i.dual_objective, i.primal_residual, i.dual_residual, i.gap, i.mu, i.step_primal,
+                i.step_dual);
+  };
+  const Result r = solve(problem, o, warm);
+  double zsum = 0;
+  for (const Eigen::MatrixXcd& Z : r.Z) zsum += Z.real().sum();
+  std::printf("end %s iterations %d corrections %d objective %.17g dual %.17g |x| %.17g sum Z %.17g\n",
+              to_string(r.status).c_str(), r.iterations, r.corrections, r.objective, r.dual_objective, r.x.norm(), zsum);
+  std::fflush(stdout);
+  if (snapshot) *snapshot = r.snapshot;
+}
+
+/// `iterates`: the paper-size step (batched, 2 threads; then warm-started from its snapshot, as a
+/// design's next step), and a small instance on the block-by-block path and without the
+/// centrality correction.
+void iterates() {
+  const SyntheticInstance inst = make_synthetic_instance(paper_options(15, 500));
+  Options o;
+  o.threads = 2;
+  o.snapshot_gap = 1e-3;
+  WarmStart snap;
+  print_iterates("paper step", inst.problem, o, nullptr, &snap);
+  o.snapshot_gap = 0;
+  print_iterates("paper step, warm start from the snapshot", inst.problem, o, &snap);
+  const SyntheticInstance small = make_synthetic_instance(paper_options(3, 100));
+  Options b;
+  b.batched = false;
+  print_iterates("3 x 100, block by block", small.problem, b);
+  b.batched = true;
+  b.centrality_correction = false;
+  print_iterates("3 x 100, batched, no correction", small.problem, b);
+}
+
+/// `iterates_paths`: the paths the paper step does not take (the SISO shapes, the min-γ phase I
+/// of an infeasible instance), and digests of the two SDPA exports of a small instance.
+void iterates_paths() {
+  SyntheticOptions siso = paper_options(3, 40);
+  siso.outputs = 1;
+  print_iterates("SISO 3 x 40", make_synthetic_instance(siso).problem, Options{});
+  SyntheticOptions infeasible = paper_options(3, 40);
+  infeasible.sensitivity_weight = 2.0;
+  print_iterates("3 x 40, infeasible (min-gamma phase I)", make_synthetic_instance(infeasible).problem, Options{});
+  const SyntheticInstance small = make_synthetic_instance(paper_options(3, 40));
+  auto digest = [](const char* name, const SdpaProblem& sp) {
+    std::ostringstream text;
+    write_sdpa(text, sp);
+    std::uint64_t h = 1469598103934665603ull;  // FNV-1a of the %.17g text
+    for (const unsigned char ch : text.str()) h = (h ^ ch) * 1099511628211ull;
+    std::printf("%s: %zu bytes, FNV-1a %016llx\n", name, text.str().size(), static_cast<unsigned long long>(h));
+  };
+  digest("to_sdpa 3 x 40", to_sdpa(small.problem).sdpa);
+  digest("to_sdpa_lifted 3 x 40", to_sdpa_lifted(small.problem));
+}
+
 }  // namespace
 
 int main(int argc, char** argv) {
@@ -263,6 +329,8 @@ int main(int argc, char** argv) {
   if (what.count("scaling")) scaling();
   if (what.count("sdpa")) sdpa_paper();
   if (what.count("sdpa_sizes")) sdpa_sizes();
+  if (what.count("iterates")) iterates();
+  if (what.count("iterates_paths")) iterates_paths();
   if (what.count("profile")) {
     // A short paper-size run to profile (perf): THREADS (default 1), ITERS (default 12), VERBOSE,
     // STEP_FRACTION, WARM_HEAP (a short solve first).
