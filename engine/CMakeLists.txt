@@ -17,6 +17,14 @@ add_library(engine
   src/sdp/ipm_core.cpp
   src/sdp/problem.cpp
   src/sdp/sdpa_format.cpp
+  src/sdp/frequency_block.cpp
+  src/sdp/frequency_kernels_store.cpp
+  src/sdp/frequency_kernels_start.cpp
+  src/sdp/frequency_kernels_residual.cpp
+  src/sdp/frequency_kernels_schur.cpp
+  src/sdp/frequency_kernels_direction.cpp
+  src/sdp/frequency_map.cpp
+  src/sdp/frequency_sdpa.cpp
   src/sdp/frequency_lmi.cpp
   src/sdp/synthetic.cpp
   src/excitation.cpp

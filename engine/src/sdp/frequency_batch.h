@@ -1,7 +1,7 @@
 #pragma once
 // Internal: batched (SIMD across blocks) kernels of the frequency blocks' per-iteration work.
 // One lane per sample of a batch of consecutive samples of the same structure; the formulas are
-// those of FrequencyBlock (frequency_lmi.cpp), written for lanes. See docs/SOLVER.md.
+// those of FrequencyBlock (frequency_block.cpp), written for lanes. See docs/SOLVER.md.
 
 #include "lanes.h"
 

@@ -87,8 +87,6 @@ struct SdpaExport {
   SdpaProblem sdpa;
   Eigen::MatrixXd N;       ///< num_params × dim z (orthonormal columns)
   Eigen::VectorXd x_p;     ///< particular solution of the equalities
-  /// Parameters x from an SDPA solution vector.
-  Eigen::VectorXd params_from_sdpa(const Eigen::VectorXd& sdpa_x) const;
 };
 SdpaExport to_sdpa(const FrequencyLmiProblem& problem);
 
