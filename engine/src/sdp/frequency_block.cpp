@@ -22,7 +22,8 @@ std::unique_ptr<const batch::Extras> FrequencyBlock::make_extras(LmiKind kind, i
   return ex;
 }
 
-FrequencyBlock::FrequencyBlock(const LmiBlock& b, int r, int q, bool gamma, int gamma_coord, const batch::Extras& extras, cd* f0)
+FrequencyBlock::FrequencyBlock(const LmiBlock& b, int r, int q, bool gamma, int gamma_coord,
+                               const batch::Extras& extras, cd* f0)
     : nz_(b.nz), q_(q), r_(r), n_(b.nz + q), K_(b.K.data()), F0_(f0), gamma_(gamma), gcoord_(gamma_coord),
       nonzeros_(extras) {
   Eigen::Map<Eigen::MatrixXcd> F0(f0, n_, n_);
@@ -49,9 +50,11 @@ void FrequencyBlock::adjoint(const Eigen::MatrixXcd& W, Eigen::VectorXd& gu, Eig
   with_dims([&](auto n, auto r, auto q) { adjoint_t<decltype(n)::value, decltype(r)::value, decltype(q)::value>(W, gu, gl); });
 }
 
-void FrequencyBlock::schur(const Eigen::MatrixXcd& Sinv, const Eigen::MatrixXcd& Z, Eigen::MatrixXd& Huu, Eigen::MatrixXd& Hul,
-                           Eigen::MatrixXd& Hll) const {
-  with_dims([&](auto n, auto r, auto q) { schur_t<decltype(n)::value, decltype(r)::value, decltype(q)::value>(Sinv, Z, Huu, Hul, Hll); });
+void FrequencyBlock::schur(const Eigen::MatrixXcd& Sinv, const Eigen::MatrixXcd& Z, Eigen::MatrixXd& Huu,
+                           Eigen::MatrixXd& Hul, Eigen::MatrixXd& Hll) const {
+  with_dims([&](auto n, auto r, auto q) {
+    schur_t<decltype(n)::value, decltype(r)::value, decltype(q)::value>(Sinv, Z, Huu, Hul, Hll);
+  });
 }
 
 template <int N, int R, int Q>
@@ -98,8 +101,8 @@ inline void FrequencyBlock::adjoint_t(const Eigen::MatrixXcd& Wd, Eigen::VectorX
 }
 
 template <int N, int R, int Q>
-inline void FrequencyBlock::schur_t(const Eigen::MatrixXcd& Sinvd, const Eigen::MatrixXcd& Zd, Eigen::MatrixXd& Huu, Eigen::MatrixXd& Hul,
-                                    Eigen::MatrixXd& Hll) const {
+inline void FrequencyBlock::schur_t(const Eigen::MatrixXcd& Sinvd, const Eigen::MatrixXcd& Zd, Eigen::MatrixXd& Huu,
+                                    Eigen::MatrixXd& Hul, Eigen::MatrixXd& Hll) const {
   constexpr int NZ = (N == Eigen::Dynamic || Q == Eigen::Dynamic) ? Eigen::Dynamic : N - Q;
   const auto Sinv = sq<N>(Sinvd);
   const auto Z = sq<N>(Zd);

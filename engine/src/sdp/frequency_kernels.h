@@ -363,9 +363,9 @@ class FrequencyKernels final : public detail::BatchKernels<cd> {
 };
 
 template <typename Out, typename Adj, typename Fwd>
-inline void FrequencyKernels::weighted_schur(detail::Workspace<cd>& ws, int code, const std::vector<LaneSet>& sets, const Eigen::MatrixXd& w,
-                                      std::vector<char>& ok, bool norms, Out&& out, const detail::FusedResidual* residual, Adj&& adj,
-                                      Fwd&& fwd) const {
+inline void FrequencyKernels::weighted_schur(detail::Workspace<cd>& ws, int code, const std::vector<LaneSet>& sets,
+                                             const Eigen::MatrixXd& w, std::vector<char>& ok, bool norms, Out&& out,
+                                             const detail::FusedResidual* residual, Adj&& adj, Fwd&& fwd) const {
   dispatch_code(code, [&](auto n, auto r, auto q) {
     constexpr int N = decltype(n)::value, R = decltype(r)::value, Q = decltype(q)::value;
     using S = batch::FrequencySchur<N, R, Q>;

@@ -4,15 +4,15 @@
 
 namespace fdtune::sdp::detail {
 
-bool FrequencyKernels::direction_rhs(detail::Workspace<cd>& ws, std::vector<Eigen::VectorXd>& rg, int g0, int count, bool predictor,
-                                     double target) const {
+bool FrequencyKernels::direction_rhs(detail::Workspace<cd>& ws, std::vector<Eigen::VectorXd>& rg, int g0, int count,
+                                     bool predictor, double target) const {
   return dispatch(g0, [&](auto n, auto r, auto q) {
     rhs_t<decltype(n)::value, decltype(r)::value, decltype(q)::value>(ws, rg, g0, count, predictor, target);
   });
 }
 
-bool FrequencyKernels::direction_back(detail::Workspace<cd>& ws, const std::vector<Eigen::VectorXd>& du, int g0, int count,
-                                      bool predictor, double target, const StepTest* test) const {
+bool FrequencyKernels::direction_back(detail::Workspace<cd>& ws, const std::vector<Eigen::VectorXd>& du, int g0,
+                                      int count, bool predictor, double target, const StepTest* test) const {
   if (test) {
     test->failing_p->clear();
     test->failing_d->clear();
@@ -24,8 +24,8 @@ bool FrequencyKernels::direction_back(detail::Workspace<cd>& ws, const std::vect
 }
 
 template <int N, int R, int Q>
-inline void FrequencyKernels::rhs_t(detail::Workspace<cd>& ws, std::vector<Eigen::VectorXd>& rg, int g0, int count, bool predictor,
-                                    double target) const {
+inline void FrequencyKernels::rhs_t(detail::Workspace<cd>& ws, std::vector<Eigen::VectorXd>& rg, int g0, int count,
+                                    bool predictor, double target) const {
   using D = batch::FrequencyDirection<N, R, Q>;
   constexpr int D2 = D::D2, NE = D::NE, G = D::G;
   const int b = batch_of_[g0];
@@ -54,8 +54,8 @@ inline void FrequencyKernels::rhs_t(detail::Workspace<cd>& ws, std::vector<Eigen
 }
 
 template <int N, int R, int Q>
-inline void FrequencyKernels::back_t(detail::Workspace<cd>& ws, const std::vector<Eigen::VectorXd>& du, int g0, int count,
-                                     bool predictor, double target, const StepTest* test) const {
+inline void FrequencyKernels::back_t(detail::Workspace<cd>& ws, const std::vector<Eigen::VectorXd>& du, int g0,
+                                     int count, bool predictor, double target, const StepTest* test) const {
   using D = batch::FrequencyDirection<N, R, Q>;
   constexpr int D2 = D::D2, NE = D::NE, G = D::G;
   const int b = batch_of_[g0];

@@ -4,15 +4,16 @@
 
 namespace fdtune::sdp::detail {
 
-bool FrequencyKernels::residual(detail::Workspace<cd>& ws, int g0, int count, const double* step, std::vector<char>& ok) const {
+bool FrequencyKernels::residual(detail::Workspace<cd>& ws, int g0, int count, const double* step,
+                                std::vector<char>& ok) const {
   return dispatch(g0, [&](auto n, auto r, auto q) {
     residual_t<decltype(n)::value, decltype(r)::value, decltype(q)::value>(ws, g0, count, step, ok);
   });
 }
 
 template <int N, int R, int Q>
-void FrequencyKernels::residual_t(detail::Workspace<cd>& ws, int g0, int count, const double* step, std::vector<char>& ok,
-                                  V* guv_out, const V* uv_in, Hand<N>* hand) const {
+void FrequencyKernels::residual_t(detail::Workspace<cd>& ws, int g0, int count, const double* step,
+                                  std::vector<char>& ok, V* guv_out, const V* uv_in, Hand<N>* hand) const {
   using D = batch::FrequencyDirection<N, R, Q>;
   constexpr int D2 = D::D2, NE = D::NE, G = D::G;
   const int b = batch_of_[g0];

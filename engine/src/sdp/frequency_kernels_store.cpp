@@ -87,7 +87,8 @@ void FrequencyKernels::write(detail::Workspace<cd>& ws, int j, Field f, const Ei
   });
 }
 
-void FrequencyKernels::correct(detail::Workspace<cd>& ws, int j, const Eigen::MatrixXcd& Wc, Eigen::VectorXd& rgc) const {
+void FrequencyKernels::correct(detail::Workspace<cd>& ws, int j, const Eigen::MatrixXcd& Wc,
+                               Eigen::VectorXd& rgc) const {
   const int g = block_group_[j], b = batch_of_[g];
   dispatch_code(shape_[b], [&](auto n, auto r, auto q) {
     correct_t<decltype(n)::value, decltype(r)::value, decltype(q)::value>(ws, j, Wc, rgc);
@@ -95,7 +96,8 @@ void FrequencyKernels::correct(detail::Workspace<cd>& ws, int j, const Eigen::Ma
 }
 
 template <int N, int R, int Q>
-inline void FrequencyKernels::correct_t(detail::Workspace<cd>& ws, int j, const Eigen::MatrixXcd& Wc, Eigen::VectorXd& rgc) const {
+inline void FrequencyKernels::correct_t(detail::Workspace<cd>& ws, int j, const Eigen::MatrixXcd& Wc,
+                                        Eigen::VectorXd& rgc) const {
   using D = batch::FrequencyDirection<N, R, Q>;
   constexpr int D2 = D::D2, NE = D::NE, G = D::G;
   const int g = block_group_[j], b = batch_of_[g];
@@ -126,7 +128,8 @@ inline void FrequencyKernels::correct_t(detail::Workspace<cd>& ws, int j, const 
   for (int t = 0; t < gdim; ++t) rgc(t) = rgv[t][lane];
 }
 
-void FrequencyKernels::keep_direction(detail::Workspace<cd>& ws, std::vector<double>& buf, bool save, int threads) const {
+void FrequencyKernels::keep_direction(detail::Workspace<cd>& ws, std::vector<double>& buf, bool save,
+                                      int threads) const {
   buf.resize(dir_size_);
   each_batch_parallel(threads, 16, [&](int b, auto n, auto r, auto q) {
     constexpr int N = decltype(n)::value, R = decltype(r)::value, Q = decltype(q)::value;

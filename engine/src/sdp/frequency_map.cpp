@@ -77,7 +77,8 @@ void FrequencyMap::adjoint(const std::vector<Eigen::VectorXd>& gu, Eigen::Vector
       g, threads);
 }
 
-void FrequencyMap::adjoint_lanes(const std::function<void(int, int, lanes::V*)>& src, Eigen::VectorXd& g, int threads) const {
+void FrequencyMap::adjoint_lanes(const std::function<void(int, int, lanes::V*)>& src, Eigen::VectorXd& g,
+                                 int threads) const {
   using lanes::V;
   constexpr int L = lanes::kLanes;
   const int nc = static_cast<int>(chunks_.size());
@@ -277,7 +278,8 @@ void FrequencyMap::moment_product(const Unit& un, const Eigen::MatrixXd& Hm, Eig
 }
 
 template <int TI, int E1>
-inline void FrequencyMap::moment_tile(const double* hm, int rr, int i0, int k0, int k1, const double* b1s, const lanes::V* b2v, lanes::V* acc) {
+inline void FrequencyMap::moment_tile(const double* hm, int rr, int i0, int k0, int k1, const double* b1s,
+                                      const lanes::V* b2v, lanes::V* acc) {
   using V = lanes::V;
   V a[TI][E1];
   for (int t = 0; t < TI; ++t)
@@ -299,7 +301,8 @@ inline void FrequencyMap::moment_tile(const double* hm, int rr, int i0, int k0, 
     for (int c = 0; c < E1; ++c) acc[(i0 + t) * E1 + c] = a[t][c];
 }
 
-void FrequencyMap::lift_basis(const std::vector<int>& pts, int b, std::vector<Eigen::MatrixXd>& Lam, Eigen::MatrixXd& w) const {
+void FrequencyMap::lift_basis(const std::vector<int>& pts, int b, std::vector<Eigen::MatrixXd>& Lam,
+                              Eigen::MatrixXd& w) const {
   const Eigen::MatrixXd& L0 = p_.points[pts[0]].lift[b];
   Eigen::MatrixXd V(L0.size(), static_cast<Eigen::Index>(pts.size()));
   for (size_t j = 0; j < pts.size(); ++j) V.col(j) = p_.points[pts[j]].lift[b].reshaped();

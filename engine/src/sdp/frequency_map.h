@@ -175,7 +175,8 @@ class FrequencyMap final : public CoordinateMap {
   /// 36 × 2000 × 49 shapes far below the machine's peak). Other sizes use the GEMM.
   void moment_product(const Unit& un, const Eigen::MatrixXd& Hm, Eigen::MatrixXd& C) const;
   template <int TI, int E1>
-  static void moment_tile(const double* hm, int rr, int i0, int k0, int k1, const double* b1s, const lanes::V* b2v, lanes::V* acc);
+  static void moment_tile(const double* hm, int rr, int i0, int k0, int k1, const double* b1s, const lanes::V* b2v,
+                          lanes::V* acc);
   template <typename Fn>
   static void dispatch_e1(int e1, Fn&& fn) {
     switch (e1) {
