@@ -176,7 +176,10 @@ class FrequencyKernels final : public detail::BatchKernels<cd> {
   static void gather_groups(V (&out)[G], const std::vector<Eigen::VectorXd>& v, int n, int g0, int count) {
     const double* src[kLanes];
     for (int l = 0; l < kLanes; ++l) src[l] = v[lane_group(g0, count, l)].data();
-    batch::gather_rows(std::min(n, G), src, [&](int k) -> V& { return out[k]; });
+    if constexpr (G < kLanes)  // (no whole 8 × 8 tile; the clamp shows GCC that its tile loop is dead)
+      batch::gather_rows(std::min(n, G), src, [&](int k) -> V& { return out[std::min(k, G - 1)]; });
+    else
+      batch::gather_rows(std::min(n, G), src, [&](int k) -> V& { return out[k]; });
   }
   /// v[g] (resized to n) = the lanes' values, for the lanes' groups g < g0 + count.
   static void scatter_groups(const V* in, std::vector<Eigen::VectorXd>& v, int n, int g0, int count) {
