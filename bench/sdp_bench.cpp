@@ -1,10 +1,11 @@
 // Benchmarks of the structured interior-point solver. Prints Markdown tables for
-// BENCHMARKS.md. Usage: bench_sdp [paper|paper1|paper2] [side] [scaling] [sdpa] [sdpa_sizes] [profile] [iterates]
+// BENCHMARKS.md. Usage: bench_sdp [paper|paper1|paper2] [side] [scaling] [sdpa] [sdpa_sizes] [profile] [iterates] [iterates_paths]
 // (default: paper side scaling; paper1/paper2 run the paper-size step with 1 or 2 threads only;
 // profile: a short paper-size run for perf, per-iteration time printed (TIMES=1: each iteration's); POINTS, FREQS change its size,
 // NO_CORRECTION=1 turns the centrality correction off;
 // sdpa_sizes: sdpa on the lifted export of 15 points x 20 and x 100 frequencies;
-// iterates: every iterate of a few solves at full precision, to compare two builds' solvers)
+// iterates: every iterate of a few solves at full precision, to compare two builds' solvers;
+// iterates_paths: the same for the SISO shapes and the min-gamma phase I, and SDPA export digests)
 #include "malloc_setup.h"
 #include "fdtune/engine/sdp/frequency_lmi.h"
 #include "fdtune/engine/sdp/sdpa_format.h"
@@ -16,11 +17,13 @@
 #include <cctype>
 #include <cmath>
 #include <chrono>
+#include <cstdint>
 #include <cstdio>
 #include <cstdlib>
 #include <filesystem>
 #include <fstream>
 #include <set>
+#include <sstream>
 #include <string>
 #include <vector>
 
@@ -291,6 +294,27 @@ void iterates() {
   print_iterates("3 x 100, batched, no correction", small.problem, b);
 }
 
+/// `iterates_paths`: the paths the paper step does not take (the SISO shapes, the min-γ phase I
+/// of an infeasible instance), and digests of the two SDPA exports of a small instance.
+void iterates_paths() {
+  SyntheticOptions siso = paper_options(3, 40);
+  siso.outputs = 1;
+  print_iterates("SISO 3 x 40", make_synthetic_instance(siso).problem, Options{});
+  SyntheticOptions infeasible = paper_options(3, 40);
+  infeasible.sensitivity_weight = 2.0;
+  print_iterates("3 x 40, infeasible (min-gamma phase I)", make_synthetic_instance(infeasible).problem, Options{});
+  const SyntheticInstance small = make_synthetic_instance(paper_options(3, 40));
+  auto digest = [](const char* name, const SdpaProblem& sp) {
+    std::ostringstream text;
+    write_sdpa(text, sp);
+    std::uint64_t h = 1469598103934665603ull;  // FNV-1a of the %.17g text
+    for (const unsigned char ch : text.str()) h = (h ^ ch) * 1099511628211ull;
+    std::printf("%s: %zu bytes, FNV-1a %016llx\n", name, text.str().size(), static_cast<unsigned long long>(h));
+  };
+  digest("to_sdpa 3 x 40", to_sdpa(small.problem).sdpa);
+  digest("to_sdpa_lifted 3 x 40", to_sdpa_lifted(small.problem));
+}
+
 }  // namespace
 
 int main(int argc, char** argv) {
@@ -306,6 +330,7 @@ int main(int argc, char** argv) {
   if (what.count("sdpa")) sdpa_paper();
   if (what.count("sdpa_sizes")) sdpa_sizes();
   if (what.count("iterates")) iterates();
+  if (what.count("iterates_paths")) iterates_paths();
   if (what.count("profile")) {
     // A short paper-size run to profile (perf): THREADS (default 1), ITERS (default 12), VERBOSE,
     // STEP_FRACTION, WARM_HEAP (a short solve first).

@@ -23,6 +23,14 @@ add_library(engine
   src/sdp/options.cpp
   src/sdp/problem.cpp
   src/sdp/sdpa_format.cpp
+  src/sdp/frequency_block.cpp
+  src/sdp/frequency_kernels_store.cpp
+  src/sdp/frequency_kernels_start.cpp
+  src/sdp/frequency_kernels_residual.cpp
+  src/sdp/frequency_kernels_schur.cpp
+  src/sdp/frequency_kernels_direction.cpp
+  src/sdp/frequency_map.cpp
+  src/sdp/frequency_sdpa.cpp
   src/sdp/frequency_lmi.cpp
   src/excitation.cpp
   src/frf_estimation.cpp
