@@ -1,0 +1,110 @@
+// uPlot wrappers: log-frequency Bode / σ plots with many series, bands, linked zoom and cursor
+// (cursor.sync), a readout of frequency and value under the cursor, and a legend.
+import uPlot from '../vendor/uplot/uPlot.esm.js';
+
+/** n distinct colours (one per operating point), hue around the circle. */
+export function palette(n) {
+  return Array.from({ length: n }, (_, i) => `hsl(${Math.round((360 * i) / Math.max(n, 1))} 70% 42%)`);
+}
+
+const fmt = (v, digits = 4) => (v == null || !Number.isFinite(v) ? '–' : Number(v).toPrecision(digits));
+
+/**
+ * A line plot in `el`. opts: {title, xlabel, ylabel, logX (default true), series: [{label, y, color,
+ * dash, width, point}], bands: [[upperIndex, lowerIndex, fill]] (series indices, 1-based), sync
+ * (cursor-sync key), readout (element), height, onDraw}. x is one shared array.
+ */
+export function linePlot(el, x, opts) {
+  const series = [{ label: opts.xlabel }];
+  const data = [x];
+  for (const s of opts.series) {
+    series.push({
+      label: s.label, stroke: s.color, width: s.width || 1.25, dash: s.dash, fill: s.fill,
+      points: { show: !!s.point, size: 5 }, show: s.show !== false,
+    });
+    data.push(s.y);
+  }
+  const width = Math.max(280, el.clientWidth || 480);
+  const plot = new uPlot({
+    title: opts.title,
+    width,
+    height: opts.height || 240,
+    legend: { show: false },
+    cursor: { sync: opts.sync ? { key: opts.sync, setSeries: false } : undefined, drag: { x: true, y: false } },
+    scales: { x: { time: false, distr: opts.logX === false ? 1 : 3 }, y: opts.yRange ? { range: opts.yRange } : {} },
+    axes: [{ label: opts.xlabel }, { label: opts.ylabel, size: 60 }],
+    bands: (opts.bands || []).map(([a, b, fill]) => ({ series: [a, b], fill })),
+    series,
+    hooks: {
+      setCursor: [(u) => { if (opts.readout) readout(u, opts); }],
+      draw: [(u) => { el.dataset.drawn = String(Number(el.dataset.drawn || 0) + 1); opts.onDraw?.(u); }],
+      setScale: [(u, key) => { if (key === 'x') propagateZoom(u, opts.sync); }],
+    },
+  }, data, el);
+  plot.fdtuneSync = opts.sync;
+  el.dataset.series = String(opts.series.length);
+  plots.add(plot);
+  return plot;
+}
+
+function readout(u, opts) {
+  const i = u.cursor.idx;
+  if (i == null) { opts.readout.textContent = ''; return; }
+  const x = u.data[0][i];
+  let best = null;
+  const top = u.posToVal(u.cursor.top, 'y');
+  for (let s = 1; s < u.series.length; ++s) {
+    if (!u.series[s].show || !u.series[s].label) continue;
+    const v = u.data[s][i];
+    if (v == null || !Number.isFinite(v)) continue;
+    if (!best || Math.abs(v - top) < Math.abs(best.v - top)) best = { v, label: u.series[s].label };
+  }
+  opts.readout.textContent = `${opts.xlabel}: ${fmt(x)}` + (best ? ` · ${best.label}: ${fmt(best.v)} ${opts.yunit || ''}` : '');
+}
+
+// Linked zoom: a change of one plot's x range applies to every plot with the same sync key.
+const plots = new Set();
+let propagating = false;
+function propagateZoom(u, key) {
+  if (!key || propagating) return;
+  propagating = true;
+  const { min, max } = u.scales.x;
+  for (const p of plots) {
+    if (p === u || p.fdtuneSync !== key || !p.root.isConnected) continue;
+    p.setScale('x', { min, max });
+  }
+  propagating = false;
+}
+
+/** Forgets plots whose elements left the page (views call this when they are rendered anew). */
+export function prune() {
+  for (const p of plots) if (!p.root.isConnected) { p.destroy(); plots.delete(p); }
+}
+
+/** A legend of coloured swatches: entries [{label, color, dash}]. */
+export function legend(entries) {
+  const ul = document.createElement('ul');
+  ul.className = 'legend';
+  for (const e of entries) {
+    const li = document.createElement('li');
+    const sw = document.createElement('span');
+    sw.className = 'swatch';
+    sw.style.borderTop = `3px ${e.dash ? 'dashed' : 'solid'} ${e.color}`;
+    li.append(sw, document.createTextNode(e.label));
+    ul.append(li);
+  }
+  return ul;
+}
+
+/** Magnitude band |G| ± std (dB) from magnitudes and variances in dB (10 log10 var). */
+export function varianceBand(magDb, varDb) {
+  const up = new Float64Array(magDb.length), lo = new Float64Array(magDb.length);
+  for (let k = 0; k < magDb.length; ++k) {
+    const g = 10 ** (magDb[k] / 20), s = 10 ** (varDb[k] / 20);
+    up[k] = 20 * Math.log10(g + s);
+    lo[k] = g > s ? 20 * Math.log10(g - s) : magDb[k] - 40;
+  }
+  return [up, lo];
+}
+
+export { uPlot };

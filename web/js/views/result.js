@@ -1,0 +1,125 @@
+// Design result: σ of each channel per operating point against the bound 1/|W|, margins per
+// loop, stability per point, worst H∞ ratio, downloads; drag a weight to re-tune (the server
+// re-solves warm, newest request wins), release keeps, undo goes back.
+import { get, href, events } from '../api.js';
+import { linePlot, palette, legend } from '../plot.js';
+import { weightEditor } from '../weights.js';
+import { h, fmt } from '../ui.js';
+
+/** Series of one σ channel: every singular value per point (one colour per point), the bound. */
+export function sigmaSeries(ch, points, colors, { dash, suffix = '' } = {}) {
+  const s = [];
+  ch.points.forEach((p, i) => p.sigma_db.forEach((y, k) => s.push({ label: `${points[i].name}${suffix}${k ? ` σ${k + 1}` : ''}`, y, color: colors[i], dash, width: k ? 0.8 : 1.4 })));
+  if (ch.norm === 'Hinf') s.push({ label: `bound 1/|W|${suffix}`, y: ch.bound_db, color: '#000', dash: dash || [6, 4], width: 2 });
+  return s;
+}
+
+export function drawSigma(host, sigma, colors, extra) {
+  const plots = new Map();
+  for (const ch of sigma.channels) {
+    const el = h('div', { class: 'plot sigma', role: 'img', 'aria-label': `singular values of ${ch.channel}`, dataset: { channel: ch.channel } });
+    host.append(el);
+    plots.set(ch.channel, linePlot(el, sigma.frequency, { title: `σ(${ch.channel}) ${ch.norm === 'Hinf' ? 'against 1/|W|' : '(H2 objective)'}`, xlabel: 'frequency (rad/s)', ylabel: 'singular value (dB)', yunit: 'dB',
+      sync: 'sigma', readout: host.readout, series: sigmaSeries(ch, sigma.points, colors).concat(extra?.(ch) || []) }));
+  }
+  return plots;
+}
+
+function marginsTable(points) {
+  const rows = [];
+  for (const p of points) for (const m of p.margins || []) rows.push(h('tr', {}, h('td', {}, p.name), h('td', {}, String(m.channel)), h('td', {}, fmt(m.gain_margin_db, 3)),
+    h('td', {}, fmt(m.phase_margin_deg, 3)), h('td', {}, fmt(m.crossover_rad_s, 4)), h('td', {}, fmt(m.delay_margin_samples, 3))));
+  return h('table', { 'aria-label': 'margins per loop' }, h('thead', {}, h('tr', {}, ...['point', 'loop', 'gain margin (dB)', 'phase margin (deg)', 'crossover (rad/s)', 'delay margin (samples)'].map((t) => h('th', {}, t)))), h('tbody', {}, rows));
+}
+function verdictTable(points) {
+  return h('table', { 'aria-label': 'stability per operating point' }, h('thead', {}, h('tr', {}, ...['point', 'closed loop', 'max |S| (dB)'].map((t) => h('th', {}, t)))),
+    h('tbody', {}, points.map((p) => h('tr', {}, h('td', {}, p.name), h('td', { class: p.stable ? 'ok' : 'error' }, p.stable ? 'stable' : 'UNSTABLE'), h('td', {}, fmt(p.max_sensitivity != null ? 20 * Math.log10(p.max_sensitivity) : null, 3))))));
+}
+
+export async function render(root, [id]) {
+  if (!id) { location.hash = '#/workspace'; return; }
+  const [summary, design, sigma, ctrls] = await Promise.all([get(`/designs/${id}`).then(() => get('/designs').then((l) => l.items.find((d) => d.id === id))), get(`/designs/${id}`), get(`/designs/${id}/sigma`), get(`/designs/${id}/controllers`).catch(() => null)]);
+  const colors = palette(sigma.points.length);
+  root.append(h('h2', {}, `Design ${summary?.name || id}`));
+  const info = h('p', {}, `status ${design.status}${design.message ? ` (${design.message})` : ''} · objective ${fmt(design.objective)} · feedforward objective ${fmt(design.feedforward_objective)} · worst H∞ ratio ${fmt(design.worst_hinf_check)}`,
+    design.worst_hinf_where ? ` at ${typeof design.worst_hinf_where === 'string' ? design.worst_hinf_where : JSON.stringify(design.worst_hinf_where)}` : '', design.min_gamma != null ? ` · min γ ${fmt(design.min_gamma)}` : '');
+  const points = (ctrls?.items || ctrls?.controllers || design.operating_points || []).map((p, i) => p.name || design.operating_points[i]?.name);
+  const downloads = h('div', { class: 'toolbar' }, 'Download:', h('a', { href: href(`/designs/${id}`), download: `${id}.json` }, 'design JSON'),
+    h('a', { href: href(`/designs/${id}/header`), download: 'fdtune_controller.h' }, 'C header'),
+    ...design.operating_points.map((p, i) => h('a', { href: href(`/designs/${id}/controllers/${encodeURIComponent(points[i] || p.name)}`), download: `${p.name}.ss.json` }, `K ${p.name} (fdtune.ss/1)`)),
+    h('a', { href: `#/compare/${id}` }, 'compare…'), h('a', { href: `#/simulate?design=${id}` }, 'simulate…'));
+  const readout = h('div', { class: 'readout' });
+  const sigmaHost = h('div', { class: 'grid-2', id: 'sigma-plots' });
+  sigmaHost.readout = readout;
+  const margins = h('div', {}, verdictTable(design.operating_points), marginsTable(design.operating_points));
+  const tuneHost = h('div');
+  const tuneStatus = h('div', { role: 'status', 'aria-live': 'polite', id: 'retune-status' });
+  root.append(info, downloads, legend(sigma.points.map((p, i) => ({ label: p.name, color: colors[i] })).concat([{ label: 'bound 1/|W|', color: '#000', dash: true }])), readout,
+    h('div', { class: 'columns' }, h('div', {}, sigmaHost, h('h3', {}, 'Stability and margins'), margins), h('div', {}, h('h3', {}, 'Drag to re-tune'), tuneStatus, tuneHost)));
+  let plots = drawSigma(sigmaHost, sigma, colors);
+
+  // Re-tuning needs the design's spec: the stored spec the design was made from.
+  const spec = summary?.spec ? await get(`/specs/${summary.spec}`).catch(() => null) : null;
+  if (!spec) { tuneHost.append(h('p', {}, 'This design was made from an inline spec; re-tuning needs a stored spec.')); return; }
+  const frf = await get('/frfs').then((l) => l.items.find((f) => f.id === summary.frf));
+  const ts = frf?.sample_time || 1e-3;
+  const range = [Math.max(sigma.frequency[0], 1e-2), sigma.frequency[sigma.frequency.length - 1]];
+  const change = { weights: {}, bounds: {} };
+  const undo = [];
+  let sent = 0, shown = 0;
+  const stream = events();
+  stream.subscribe(`design:${id}`);
+  const sendRetune = () => {
+    const c = {};
+    if (Object.keys(change.weights).length) c.weights = change.weights;
+    if (Object.keys(change.bounds).length) c.bounds = change.bounds;
+    sent = stream.send({ type: 'retune', design: id, change: structuredClone(c) });
+    sigmaHost.dataset.pending = String(sent);
+    tuneStatus.textContent = `re-tuning (request ${sent})…`;
+  };
+  const off = stream.on('retune', (m) => {
+    if (m.design !== id || m.request == null || m.request < shown) return;
+    shown = m.request;
+    for (const ch of m.sigma.channels) {
+      const p = plots.get(ch.channel);
+      if (!p) continue;
+      const data = [m.sigma.frequency, ...sigmaSeries(ch, m.sigma.points, colors).map((s) => s.y)];
+      p.setData(data);
+    }
+    sigmaHost.dataset.updated = String(m.request);
+    const byName = new Map((m.margins || []).map((x) => [x.name, x]));
+    const pts = design.operating_points.map((p) => ({ ...p, ...(byName.get(p.name) || {}) }));
+    margins.replaceChildren(verdictTable(pts), marginsTable(pts));
+    tuneStatus.textContent = `re-tuned (request ${m.request}): ${m.status}, objective ${fmt(m.objective)}`;
+  });
+  const undoBtn = h('button', { type: 'button', disabled: true, onclick: () => {
+    const prev = undo.pop();
+    if (!prev) return;
+    Object.assign(change, prev.change);
+    for (const e of editors) { const o = allObjectives[e.index]; replaceWith(o.weight, prev.weights[e.index]); e.editor.refresh(); }
+    undoBtn.disabled = !undo.length;
+    sendRetune();
+  } }, 'Undo');
+  const allObjectives = [...spec.objectives, ...(spec.feedforward?.objectives || [])];
+  const editors = [];
+  let before = null;
+  allObjectives.forEach((o, index) => {
+    o.weight ||= { type: 'constant', gain: 1 };
+    const editor = weightEditor({ spec: o.weight, path: `/change/${o.norm === 'Hinf' ? 'bounds' : 'weights'}/${o.channel}`, label: `${o.channel} ${o.norm === 'Hinf' ? 'bound weight (1/|W|)' : 'weight'}`, ts, range,
+      onChange: (w, phase) => {
+        if (!before) before = { change: structuredClone(change), weights: allObjectives.map((x) => structuredClone(x.weight)) };
+        (o.norm === 'Hinf' ? change.bounds : change.weights)[o.channel] = structuredClone(w);
+        if (phase === 'release' || phase === 'edit') { undo.push(before); before = null; undoBtn.disabled = false; }
+        sendRetune();
+      } });
+    editors.push({ index, editor });
+    tuneHost.append(editor.element);
+  });
+  tuneHost.prepend(h('div', { class: 'toolbar' }, undoBtn, h('span', {}, 'Drag on a weight plot: left/right moves the corner, up/down the gain.')));
+  return () => off();
+}
+
+function replaceWith(target, source) {
+  for (const k of Object.keys(target)) delete target[k];
+  Object.assign(target, structuredClone(source));
+}

@@ -1,0 +1,184 @@
+// Weight specs (engine/…/weights.h forms): magnitude on a frequency grid, and the editor with its
+// live magnitude plot whose corner (cutoff) and gain can be dragged.
+import { linePlot } from './plot.js';
+
+const c = (re, im = 0) => ({ re, im });
+const mul = (a, b) => c(a.re * b.re - a.im * b.im, a.re * b.im + a.im * b.re);
+const div = (a, b) => { const d = b.re * b.re + b.im * b.im; return c((a.re * b.re + a.im * b.im) / d, (a.im * b.re - a.re * b.im) / d); };
+const add = (a, b) => c(a.re + b.re, a.im + b.im);
+const abs = (a) => Math.hypot(a.re, a.im);
+const poly = (coef, x) => coef.reduce((acc, k) => add(mul(acc, x), c(k)), c(0));
+
+/** W at one frequency w (rad/s) for sample time ts (s); continuous kinds are evaluated at s = jw. */
+export function weightAt(spec, w, ts) {
+  const s = c(0, w), z = c(Math.cos(w * ts), Math.sin(w * ts));
+  const inv = (v) => (spec.inverse ? div(c(1), v) : v);
+  const k = spec.gain ?? 1;
+  switch (spec.type) {
+    case 'constant': return c(k);
+    case 'integrator': return div(z, add(z, c(-1)));
+    case 'double_integrator': { const d = add(z, c(-1)); return div(c(1), mul(d, d)); }
+    case 'lowpass1': return inv(div(c(k * spec.cutoff_rad_s), add(s, c(spec.cutoff_rad_s))));
+    case 'lowpass2': {
+      const wc = spec.cutoff_rad_s, zeta = spec.damping ?? 0.7;
+      return inv(div(c(k * wc * wc), poly([1, 2 * zeta * wc, wc * wc], s)));
+    }
+    case 'product': return (spec.factors || []).reduce((acc, f) => mul(acc, weightAt(f, w, ts)), c(1));
+    case 'tf': return div(poly(spec.num || [1], spec.domain === 's' ? s : z), poly(spec.den || [1], spec.domain === 's' ? s : z));
+    default: return c(1);  // notch: drawn flat (its magnitude is the engine's)
+  }
+}
+
+export const weightDb = (spec, freqs, ts) => Array.from(freqs, (w) => 20 * Math.log10(abs(weightAt(spec, w, ts))));
+
+export const logGrid = (lo, hi, n = 200) => Array.from({ length: n }, (_, i) => lo * (hi / lo) ** (i / (n - 1)));
+
+const PARAMS = {
+  constant: [['gain', '', 1]],
+  integrator: [],
+  double_integrator: [],
+  lowpass1: [['cutoff_rad_s', 'rad/s', 100], ['gain', '', 1], ['inverse', 'bool', false]],
+  lowpass2: [['cutoff_rad_s', 'rad/s', 100], ['damping', '', 0.7], ['gain', '', 1], ['inverse', 'bool', false]],
+};
+export const WEIGHT_TYPES = [...Object.keys(PARAMS), 'product'];
+
+/** The first factor a drag acts on: a lowpass (corner and gain) or a constant (gain). */
+function draggable(spec) {
+  if (spec.type === 'lowpass1' || spec.type === 'lowpass2' || spec.type === 'constant') return spec;
+  if (spec.type === 'product') for (const f of spec.factors || []) { const d = draggable(f); if (d) return d; }
+  return null;
+}
+
+let uid = 0;
+/**
+ * A weight editor: type select, parameter fields (units shown), live magnitude plot. `path` is the
+ * spec's JSON pointer of this weight (fields get data-pointer for API error messages).
+ * onChange(spec, phase) with phase 'edit' | 'drag' | 'release'.
+ */
+export function weightEditor({ spec, path, label, ts, range, onChange }) {
+  const box = document.createElement('fieldset');
+  box.className = 'weight';
+  const legendEl = document.createElement('legend');
+  legendEl.textContent = label;
+  box.append(legendEl);
+  const form = document.createElement('div');
+  form.className = 'weight-fields';
+  const plotEl = document.createElement('div');
+  plotEl.className = 'plot weight-plot';
+  plotEl.setAttribute('role', 'img');
+  plotEl.setAttribute('aria-label', `${label} magnitude`);
+  box.append(form, plotEl);
+  const freqs = logGrid(range[0], range[1]);
+  let plot = null;
+
+  const redraw = () => {
+    const y = weightDb(spec, freqs, ts);
+    if (!plot) {
+      plot = linePlot(plotEl, freqs, { xlabel: 'frequency (rad/s)', ylabel: '|W| (dB)', height: 160,
+        series: [{ label: '|W|', y, color: '#1f5fbf', width: 2 }] });
+      attachDrag();
+    } else plot.setData([freqs, y]);
+    plotEl.dataset.magnitude = y.map((v) => v.toFixed(3)).join(',');
+  };
+
+  const fields = (s, at, host, depth = 0) => {
+    const id = `w${++uid}`;
+    const row = document.createElement('div');
+    row.className = 'row';
+    const lab = document.createElement('label');
+    lab.htmlFor = id;
+    lab.textContent = depth ? 'factor type' : 'type';
+    const sel = document.createElement('select');
+    sel.id = id;
+    sel.dataset.pointer = `${at}/type`;
+    for (const t of WEIGHT_TYPES) sel.append(new Option(t, t, false, t === s.type));
+    sel.onchange = () => {
+      for (const k of Object.keys(s)) delete s[k];
+      s.type = sel.value;
+      if (s.type === 'product') s.factors = [{ type: 'lowpass1', cutoff_rad_s: 100 }];
+      for (const [name, , def] of PARAMS[s.type] || []) if (name !== 'inverse') s[name] = def;
+      rebuild(); changed('edit');
+    };
+    row.append(lab, sel);
+    host.append(row);
+    if (s.type === 'product') {
+      (s.factors || []).forEach((f, i) => {
+        const sub = document.createElement('div');
+        sub.className = 'factor';
+        fields(f, `${at}/factors/${i}`, sub, depth + 1);
+        host.append(sub);
+      });
+      return;
+    }
+    for (const [name, unit, def] of PARAMS[s.type] || []) {
+      const fid = `w${++uid}`;
+      const r = document.createElement('div');
+      r.className = 'row';
+      const l = document.createElement('label');
+      l.htmlFor = fid;
+      l.textContent = unit && unit !== 'bool' ? `${name} (${unit})` : name;
+      const input = document.createElement('input');
+      input.id = fid;
+      input.dataset.pointer = `${at}/${name}`;
+      if (unit === 'bool') {
+        input.type = 'checkbox';
+        input.checked = !!s[name];
+        input.onchange = () => { s[name] = input.checked; changed('edit'); };
+      } else {
+        input.type = 'number';
+        input.step = 'any';
+        input.value = s[name] ?? def;
+        input.oninput = () => { if (input.value !== '') { s[name] = Number(input.value); changed('edit'); } };
+      }
+      r.append(l, input);
+      host.append(r);
+    }
+  };
+  const rebuild = () => { form.replaceChildren(); fields(spec, path, form); };
+  const changed = (phase) => { redraw(); onChange?.(spec, phase); };
+  const syncInputs = () => {
+    for (const input of form.querySelectorAll('input[type=number]')) {
+      const keys = input.dataset.pointer.slice(path.length).split('/').filter(Boolean);
+      let v = spec;
+      for (const k of keys) v = v?.[k];
+      if (typeof v === 'number') input.value = Number(v.toPrecision(5));
+    }
+  };
+
+  // Drag on the plot: horizontal moves the corner frequency, vertical the gain (of the first
+  // lowpass or constant factor).
+  function attachDrag() {
+    const over = plot.over;
+    over.style.cursor = 'grab';
+    let start = null;
+    over.addEventListener('pointerdown', (e) => {
+      const target = draggable(spec);
+      if (!target) return;
+      e.preventDefault();
+      e.stopPropagation();
+      over.setPointerCapture(e.pointerId);
+      const r = over.getBoundingClientRect();
+      start = { target, x: e.clientX - r.left, y: e.clientY - r.top, cutoff: target.cutoff_rad_s, gain: target.gain ?? 1,
+        db: plot.posToVal(e.clientY - r.top, 'y') };
+    }, true);
+    over.addEventListener('pointermove', (e) => {
+      if (!start) return;
+      const r = over.getBoundingClientRect();
+      const x = e.clientX - r.left, y = e.clientY - r.top;
+      const t = start.target;
+      if (t.cutoff_rad_s !== undefined) t.cutoff_rad_s = Number(plot.posToVal(x, 'x').toPrecision(5));
+      const ddb = plot.posToVal(y, 'y') - start.db;
+      const sign = t.inverse ? -1 : 1;
+      t.gain = Number((start.gain * 10 ** ((sign * ddb) / 20)).toPrecision(5));
+      syncInputs();
+      changed('drag');
+    });
+    const end = () => { if (start) { start = null; onChange?.(spec, 'release'); } };
+    over.addEventListener('pointerup', end);
+    over.addEventListener('pointercancel', end);
+  }
+
+  rebuild();
+  requestAnimationFrame(redraw);
+  return { element: box, refresh: () => { rebuild(); redraw(); } };
+}
