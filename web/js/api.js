@@ -28,7 +28,7 @@ export async function request(method, path, body, contentType = 'application/jso
   const init = { method, headers: {}, credentials: 'same-origin' };
   if (body !== undefined) {
     init.headers['Content-Type'] = contentType;
-    init.body = contentType === 'application/json' && typeof body !== 'string' ? JSON.stringify(body) : body;
+    init.body = typeof body === 'string' || body instanceof Blob ? body : JSON.stringify(body);
   }
   return parse(await fetch(BASE + path, init));
 }
