@@ -13,6 +13,7 @@ build_pkgs=(
 )
 test_pkgs=(
   octave octave-control coinor-csdp sdpa
+  chromium nodejs
 )
 
 want=("${build_pkgs[@]}")

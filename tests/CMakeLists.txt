@@ -13,6 +13,7 @@ add_subdirectory(synthesis)
 add_subdirectory(models)
 add_subdirectory(server)
 add_subdirectory(cli)
+add_subdirectory(web)
 
 # Docs, code, tests and benchmark text describe the software, not the history of its making.
 add_test(NAME docs.history_words COMMAND bash ${PROJECT_SOURCE_DIR}/tests/docs/history_words_test.sh ${PROJECT_SOURCE_DIR})

@@ -212,7 +212,8 @@ async function main() {
       const box = await over.boundingBox();
       await page.mouse.move(box.x + box.width * 0.4, box.y + box.height * 0.5);
       await page.mouse.down();
-      for (let k = 1; k <= 5; ++k) await page.mouse.move(box.x + box.width * (0.4 + 0.04 * k), box.y + box.height * 0.5 - 4 * k);
+      // Right and down: a higher corner and a lower |W|, a looser bound that stays feasible.
+      for (let k = 1; k <= 5; ++k) await page.mouse.move(box.x + box.width * (0.4 + 0.04 * k), box.y + box.height * 0.5 + 2 * k);
       await page.mouse.up();
       await page.waitForFunction(() => {
         const h = document.getElementById('sigma-plots');

@@ -158,16 +158,17 @@ export function weightEditor({ spec, path, label, ts, range, onChange }) {
       e.stopPropagation();
       over.setPointerCapture(e.pointerId);
       const r = over.getBoundingClientRect();
-      start = { target, x: e.clientX - r.left, y: e.clientY - r.top, cutoff: target.cutoff_rad_s, gain: target.gain ?? 1,
-        db: plot.posToVal(e.clientY - r.top, 'y') };
+      // The y scale re-ranges as the curve moves: the dB per pixel is taken once, at the press.
+      const dbPerPx = (plot.posToVal(0, 'y') - plot.posToVal(over.clientHeight, 'y')) / over.clientHeight;
+      start = { target, y: e.clientY - r.top, gain: target.gain ?? 1, dbPerPx };
     }, true);
     over.addEventListener('pointermove', (e) => {
       if (!start) return;
       const r = over.getBoundingClientRect();
-      const x = e.clientX - r.left, y = e.clientY - r.top;
+      const x = e.clientX - r.left, y = e.clientY - r.top;  // x: the log frequency scale stays fixed
       const t = start.target;
       if (t.cutoff_rad_s !== undefined) t.cutoff_rad_s = Number(plot.posToVal(x, 'x').toPrecision(5));
-      const ddb = plot.posToVal(y, 'y') - start.db;
+      const ddb = (start.y - y) * start.dbPerPx;
       const sign = t.inverse ? -1 : 1;
       t.gain = Number((start.gain * 10 ** ((sign * ddb) / 20)).toPrecision(5));
       syncInputs();

@@ -38,15 +38,15 @@ function verdictTable(points) {
 
 export async function render(root, [id]) {
   if (!id) { location.hash = '#/workspace'; return; }
-  const [summary, design, sigma, ctrls] = await Promise.all([get(`/designs/${id}`).then(() => get('/designs').then((l) => l.items.find((d) => d.id === id))), get(`/designs/${id}`), get(`/designs/${id}/sigma`), get(`/designs/${id}/controllers`).catch(() => null)]);
+  const [summary, design, sigma] = await Promise.all([get('/designs').then((l) => l.items.find((d) => d.id === id)), get(`/designs/${id}`), get(`/designs/${id}/sigma`)]);
   const colors = palette(sigma.points.length);
   root.append(h('h2', {}, `Design ${summary?.name || id}`));
   const info = h('p', {}, `status ${design.status}${design.message ? ` (${design.message})` : ''} · objective ${fmt(design.objective)} · feedforward objective ${fmt(design.feedforward_objective)} · worst H∞ ratio ${fmt(design.worst_hinf_check)}`,
     design.worst_hinf_where ? ` at ${typeof design.worst_hinf_where === 'string' ? design.worst_hinf_where : JSON.stringify(design.worst_hinf_where)}` : '', design.min_gamma != null ? ` · min γ ${fmt(design.min_gamma)}` : '');
-  const points = (ctrls?.items || ctrls?.controllers || design.operating_points || []).map((p, i) => p.name || design.operating_points[i]?.name);
   const downloads = h('div', { class: 'toolbar' }, 'Download:', h('a', { href: href(`/designs/${id}`), download: `${id}.json` }, 'design JSON'),
     h('a', { href: href(`/designs/${id}/header`), download: 'fdtune_controller.h' }, 'C header'),
-    ...design.operating_points.map((p, i) => h('a', { href: href(`/designs/${id}/controllers/${encodeURIComponent(points[i] || p.name)}`), download: `${p.name}.ss.json` }, `K ${p.name} (fdtune.ss/1)`)),
+    ...design.operating_points.map((p) => h('a', { href: href(`/designs/${id}/controllers/${encodeURIComponent(p.name)}`), download: `K_${p.name}.ss.json` }, `K ${p.name} (fdtune.ss/1)`)),
+    ...design.operating_points.filter((p) => p.feedforward).map((p) => h('a', { href: href(`/designs/${id}/controllers/${encodeURIComponent(p.name)}?controller=F`), download: `F_${p.name}.ss.json` }, `F ${p.name} (fdtune.ss/1)`)),
     h('a', { href: `#/compare/${id}` }, 'compare…'), h('a', { href: `#/simulate?design=${id}` }, 'simulate…'));
   const readout = h('div', { class: 'readout' });
   const sigmaHost = h('div', { class: 'grid-2', id: 'sigma-plots' });
@@ -92,6 +92,25 @@ export async function render(root, [id]) {
     margins.replaceChildren(verdictTable(pts), marginsTable(pts));
     tuneStatus.textContent = `re-tuned (request ${m.request}): ${m.status}, objective ${fmt(m.objective)}`;
   });
+  // A re-tune that fails (an infeasible bound, say) publishes no retune event: its job says why.
+  const lane = new Map();
+  const offAccepted = stream.on('retune_accepted', (m) => { if (m.design === id) lane.set(m.job, m.request); });
+  const offJob = stream.on('job', (m) => {
+    const request = lane.get(m.job.id);
+    if (request == null || !['failed', 'cancelled'].includes(m.job.state)) return;
+    lane.delete(m.job.id);
+    if (m.job.state === 'failed' && request >= shown) {
+      shown = request;
+      sigmaHost.dataset.updated = String(request);
+      tuneStatus.textContent = `re-tune failed (request ${request}): ${m.job.error}`;
+    }
+  });
+  const offError = stream.on('error', (m) => {
+    if (m.request == null || m.request !== sent) return;
+    shown = m.request;
+    sigmaHost.dataset.updated = String(m.request);
+    tuneStatus.textContent = `re-tune refused: ${m.message}`;
+  });
   const undoBtn = h('button', { type: 'button', disabled: true, onclick: () => {
     const prev = undo.pop();
     if (!prev) return;
@@ -116,7 +135,7 @@ export async function render(root, [id]) {
     tuneHost.append(editor.element);
   });
   tuneHost.prepend(h('div', { class: 'toolbar' }, undoBtn, h('span', {}, 'Drag on a weight plot: left/right moves the corner, up/down the gain.')));
-  return () => off();
+  return () => { off(); offAccepted(); offJob(); offError(); };
 }
 
 function replaceWith(target, source) {
