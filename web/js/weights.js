@@ -157,18 +157,20 @@ export function weightEditor({ spec, path, label, ts, range, onChange }) {
       e.preventDefault();
       e.stopPropagation();
       over.setPointerCapture(e.pointerId);
-      const r = over.getBoundingClientRect();
       // The y scale re-ranges as the curve moves: the dB per pixel is taken once, at the press.
       const dbPerPx = (plot.posToVal(0, 'y') - plot.posToVal(over.clientHeight, 'y')) / over.clientHeight;
-      start = { target, y: e.clientY - r.top, gain: target.gain ?? 1, dbPerPx };
+      const x0 = plot.posToVal(e.clientX - over.getBoundingClientRect().left, 'x');
+      start = { target, clientY: e.clientY, gain: target.gain ?? 1, cutoff: target.cutoff_rad_s, x0, dbPerPx };
     }, true);
     over.addEventListener('pointermove', (e) => {
       if (!start) return;
       const r = over.getBoundingClientRect();
-      const x = e.clientX - r.left, y = e.clientY - r.top;  // x: the log frequency scale stays fixed
+      const x = e.clientX - r.left;  // the log frequency scale stays fixed
       const t = start.target;
-      if (t.cutoff_rad_s !== undefined) t.cutoff_rad_s = Number(plot.posToVal(x, 'x').toPrecision(5));
-      const ddb = (start.y - y) * start.dbPerPx;
+      // The corner moves by the frequency ratio under the pointer since the press.
+      if (start.cutoff !== undefined) t.cutoff_rad_s = Number((start.cutoff * (plot.posToVal(x, 'x') / start.x0)).toPrecision(5));
+      // Vertical motion from the press in page pixels: the plot may move on the page meanwhile.
+      const ddb = (start.clientY - e.clientY) * start.dbPerPx;
       const sign = t.inverse ? -1 : 1;
       t.gain = Number((start.gain * 10 ** ((sign * ddb) / 20)).toPrecision(5));
       syncInputs();

@@ -40,13 +40,14 @@ export async function render(root, [id], query) {
   root.append(h('div', { class: 'toolbar' }, field('frequency unit', unitSel).row, field('frequency axis', scaleSel).row,
     field('variance band', bandBox).row), readout);
 
-  const received = performance.now();
   const data = await bode(id, unit);
+  const received = performance.now();  // data decoded: the draw time is measured from here
   const plots = h('div', { class: 'grid-2', id: 'bode-plots' });
   const colors = palette(data.points.length);
   root.append(legend(data.points.map((p, i) => ({ label: p.name, color: colors[i] }))), plots);
   drawBode(plots, data, { unit, logX, band: bandBox.checked, colors, readout });
-  root.dataset.drawMs = String(performance.now() - received);
+  await new Promise(requestAnimationFrame);  // uPlot commits its first draw before the next frame
+  root.dataset.drawMs = (performance.now() - received).toFixed(1);
 }
 
 /** Draws magnitude and phase plots of every channel of a Bode payload into `host`. */

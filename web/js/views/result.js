@@ -75,6 +75,7 @@ export async function render(root, [id]) {
     if (Object.keys(change.bounds).length) c.bounds = change.bounds;
     sent = stream.send({ type: 'retune', design: id, change: structuredClone(c) });
     sigmaHost.dataset.pending = String(sent);
+    performance.mark(`retune-sent-${sent}`);
     tuneStatus.textContent = `re-tuning (request ${sent})…`;
   };
   const off = stream.on('retune', (m) => {
@@ -87,6 +88,8 @@ export async function render(root, [id]) {
       p.setData(data);
     }
     sigmaHost.dataset.updated = String(m.request);
+    const drawn = m.request;
+    requestAnimationFrame(() => performance.mark(`retune-drawn-${drawn}`));
     const byName = new Map((m.margins || []).map((x) => [x.name, x]));
     const pts = design.operating_points.map((p) => ({ ...p, ...(byName.get(p.name) || {}) }));
     margins.replaceChildren(verdictTable(pts), marginsTable(pts));
