@@ -5,6 +5,7 @@
 //     pointer move → the σ plots redrawn with that move's re-tune (ms, p50/p95 over the moves
 //     whose re-tune was drawn; superseded ones are never drawn).
 //   node bench/web/bench.mjs [--fdtune build/bin/fdtune] [--moves 40]
+import fs from 'node:fs';
 import { startServer, launch } from '../../tests/web/run.mjs';
 
 const arg = (name, def) => { const i = process.argv.indexOf(name); return i > 0 ? process.argv[i + 1] : def; };
@@ -82,4 +83,5 @@ try {
   const exited = new Promise((r) => server.child.once('exit', r));
   server.child.kill('SIGINT');
   await exited;
+  fs.rmSync(server.workspace, { recursive: true, force: true });
 }

@@ -41,7 +41,7 @@ fi
 keep=()
 for f in "${files[@]}"; do
   case "$f" in
-    tests/golden/*.json | */third_party/* | *.mat | *.png | *.ico) ;;
+    tests/golden/*.json | */third_party/* | web/vendor/* | *.mat | *.png | *.ico) ;;
     *) [[ -f "$f" ]] && keep+=("$f") ;;
   esac
 done

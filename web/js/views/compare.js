@@ -21,7 +21,7 @@ export async function render(root, [a, b]) {
   const host = h('div', { class: 'grid-2', id: 'compare-plots' });
   host.readout = readout;
   const nameOf = (id) => designs.find((d) => d.id === id)?.name || id;
-  root.append(legend([...sa.points.map((p, i) => ({ label: p.name, color: colors[i] })), { label: `A: ${nameOf(a)}`, color: '#555' }, { label: `B: ${nameOf(b)}`, color: '#555', dash: true }]), readout, host);
+  root.append(legend([...sa.points.map((p, i) => ({ label: p.name, color: colors[i] })), { label: `A: ${nameOf(a)}`, color: 'dimgray' }, { label: `B: ${nameOf(b)}`, color: 'dimgray', dash: true }]), readout, host);
   const sameGrid = sa.frequency.length === sb.frequency.length;
   drawSigma(host, sa, colors, (ch) => {
     const other = sb.channels.find((c) => c.channel === ch.channel);

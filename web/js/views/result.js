@@ -10,7 +10,7 @@ import { h, fmt } from '../ui.js';
 export function sigmaSeries(ch, points, colors, { dash, suffix = '' } = {}) {
   const s = [];
   ch.points.forEach((p, i) => p.sigma_db.forEach((y, k) => s.push({ label: `${points[i].name}${suffix}${k ? ` σ${k + 1}` : ''}`, y, color: colors[i], dash, width: k ? 0.8 : 1.4 })));
-  if (ch.norm === 'Hinf') s.push({ label: `bound 1/|W|${suffix}`, y: ch.bound_db, color: '#000', dash: dash || [6, 4], width: 2 });
+  if (ch.norm === 'Hinf') s.push({ label: `bound 1/|W|${suffix}`, y: ch.bound_db, color: 'black', dash: dash || [6, 4], width: 2 });
   return s;
 }
 
@@ -54,7 +54,7 @@ export async function render(root, [id]) {
   const margins = h('div', {}, verdictTable(design.operating_points), marginsTable(design.operating_points));
   const tuneHost = h('div');
   const tuneStatus = h('div', { role: 'status', 'aria-live': 'polite', id: 'retune-status' });
-  root.append(info, downloads, legend(sigma.points.map((p, i) => ({ label: p.name, color: colors[i] })).concat([{ label: 'bound 1/|W|', color: '#000', dash: true }])), readout,
+  root.append(info, downloads, legend(sigma.points.map((p, i) => ({ label: p.name, color: colors[i] })).concat([{ label: 'bound 1/|W|', color: 'black', dash: true }])), readout,
     h('div', { class: 'columns' }, h('div', {}, sigmaHost, h('h3', {}, 'Stability and margins'), margins), h('div', {}, h('h3', {}, 'Drag to re-tune'), tuneStatus, tuneHost)));
   let plots = drawSigma(sigmaHost, sigma, colors);
 

@@ -65,7 +65,7 @@ async function showRuns(host, ids, runs, designs) {
   svg.setAttribute('role', 'img'); svg.setAttribute('aria-label', 'path in tool space, desired and actual');
   const paths = [];
   const xy = (t, rn, thn) => { const r = sig(t, rn), th = sig(t, thn); const n = Math.min(r.value.length, th.value.length); return Array.from({ length: n }, (_, k) => [r.value[k] * Math.cos(th.value[k]), r.value[k] * Math.sin(th.value[k])]); };
-  paths.push({ pts: xy(traces[0], 'r_ref', 'theta_ref'), color: '#000', dash: '5 4', label: 'desired' });
+  paths.push({ pts: xy(traces[0], 'r_ref', 'theta_ref'), color: 'black', dash: '5 4', label: 'desired' });
   traces.forEach((t, i) => paths.push({ pts: xy(t, 'r', 'theta'), color: colors[i], label: label(ids[i]) }));
   const all = paths.flatMap((p) => p.pts);
   const [x0, x1] = [Math.min(...all.map((p) => p[0])), Math.max(...all.map((p) => p[0]))];
