@@ -49,6 +49,8 @@ export function showError(root, err, fallback) {
     target.setAttribute('aria-describedby', msg.id);
     (target.closest('.row') || target).after(msg);
     target.focus();
+    // The message stands until the field is edited.
+    target.addEventListener('input', () => { msg.remove(); target.classList.remove('invalid'); target.removeAttribute('aria-invalid'); }, { once: true });
   } else (fallback || root).append(msg);
   return msg;
 }

@@ -127,7 +127,7 @@ export function specForm(spec, frfs, frf) {
         const ed = weightEditor({ spec: o.weight, path: `${p}/weight`, label: `weight of ${o.channel} (${o.norm}${o.norm === 'Hinf' ? ': bound 1/|W|' : ''})`, ts, range });
         box.append(head, ed.element);
       });
-      box.append(h('button', { type: 'button', onclick: () => { list.push({ channel: channels[0], norm: 'H2', weight: { type: 'constant', gain: 1 } }); draw(); } }, `Add ${title.toLowerCase().replace(/s$/, '')}`));
+      box.append(h('button', { type: 'button', onclick: () => { list.push({ channel: channels[0], norm: 'H2', weight: { type: 'constant', gain: 1 } }); draw(); } }, title.startsWith('Feedforward') ? 'Add feedforward objective' : 'Add objective or constraint'));
     };
     draw();
     return box;
