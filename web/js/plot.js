@@ -24,7 +24,7 @@ export function linePlot(el, x, opts) {
     });
     data.push(s.y);
   }
-  const width = Math.max(280, el.clientWidth || 480);
+  const width = opts.width || Math.max(280, el.clientWidth || 480);  // a given width spares a layout per plot
   const plot = new uPlot({
     title: opts.title,
     width,

@@ -54,6 +54,11 @@ export async function render(root, [id], query) {
 export function drawBode(host, data, { unit, logX = true, band = true, colors, readout, sync = 'bode', extra }) {
   const xlabel = `frequency (${unit})`;
   const out = [];
+  // One layout for all plots: the grid's column width, read once.
+  const probe = h('div', { class: 'plot' });
+  host.append(probe);
+  const width = Math.max(280, probe.clientWidth || 480);
+  probe.remove();
   for (const ch of data.channels) {
     const name = `${ch.output} / ${ch.input}`;
     const magSeries = ch.magnitude_db.map((y, p) => ({ label: data.points[p].name, y, color: colors[p] }));
@@ -69,8 +74,8 @@ export function drawBode(host, data, { unit, logX = true, band = true, colors, r
     const magEl = h('div', { class: 'plot', role: 'img', 'aria-label': `magnitude ${name}` });
     const phEl = h('div', { class: 'plot', role: 'img', 'aria-label': `phase ${name}` });
     host.append(h('div', {}, magEl, phEl));
-    out.push(linePlot(magEl, data.frequency, { title: `|${name}|`, xlabel, ylabel: 'magnitude (dB)', yunit: 'dB', logX, sync, readout, bands, series: magSeries.concat(extra?.(ch, 'magnitude') || []) }));
-    out.push(linePlot(phEl, data.frequency, { title: `∠ ${name}`, xlabel, ylabel: 'phase (deg)', yunit: '°', logX, sync, readout, height: 180,
+    out.push(linePlot(magEl, data.frequency, { title: `|${name}|`, xlabel, ylabel: 'magnitude (dB)', yunit: 'dB', logX, sync, readout, bands, width, series: magSeries.concat(extra?.(ch, 'magnitude') || []) }));
+    out.push(linePlot(phEl, data.frequency, { title: `∠ ${name}`, xlabel, ylabel: 'phase (deg)', yunit: '°', logX, sync, readout, height: 180, width,
       series: ch.phase_deg.map((y, p) => ({ label: data.points[p].name, y, color: colors[p] })).concat(extra?.(ch, 'phase') || []) }));
   }
   return out;
