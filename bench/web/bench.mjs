@@ -1,9 +1,10 @@
 // Web page benchmarks in headless Chromium against a live `fdtune serve`:
 //  1. the 15 × 500 × 9 Bode set (15 points, 500 frequencies, 3 × 3 channels, with variances)
 //     drawn: from the decoded payload to the frame after the last of the 18 plots (ms);
-//  2. drag-to-redraw latency on the demo design: a weight dragged at 20 Hz on its plot, each
-//     pointer move → the σ plots redrawn with that move's re-tune (ms, p50/p95 over the moves
-//     whose re-tune was drawn; superseded ones are never drawn).
+//  2. drag-to-redraw latency on the demo design: a weight dragged at 20 Hz on its plot; the page
+//     keeps one re-tune in flight and sends the newest change when it is answered, so each
+//     request carries the moves since the last; latency = the oldest move a request carries →
+//     the frame after the σ plots were redrawn with its answer (ms, p50/p95 over the requests).
 //   node bench/web/bench.mjs [--fdtune build/bin/fdtune] [--moves 40]
 import fs from 'node:fs';
 import { startServer, launch } from '../../tests/web/run.mjs';
@@ -77,7 +78,7 @@ try {
     for (const [name, t] of marks) if (name.startsWith('retune-drawn-')) { const sent = marks.get(name.replace('drawn', 'sent')); if (sent != null) out.push(t - sent); }
     return out;
   });
-  console.log(`drag-to-redraw latency (ms) over ${lat.length} drawn of ${moves + 1} requests: p50 ${quantile(lat, 0.5).toFixed(1)}, p95 ${quantile(lat, 0.95).toFixed(1)}`);
+  console.log(`drag-to-redraw latency (ms), ${moves} pointer moves at 20 Hz, ${lat.length} re-tunes drawn: p50 ${quantile(lat, 0.5).toFixed(1)}, p95 ${quantile(lat, 0.95).toFixed(1)}`);
 } finally {
   await context.close();
   const exited = new Promise((r) => server.child.once('exit', r));

@@ -69,13 +69,23 @@ export async function render(root, [id]) {
   let sent = 0, shown = 0;
   const stream = events();
   stream.subscribe(`design:${id}`);
+  // One re-tune in flight: the server cancels a running re-tune when a newer one arrives, so
+  // sending every pointer move would let none finish while the drag lasts. Moves meanwhile only
+  // mark the change pending; the newest is sent when the one in flight has been answered.
+  let pending = false, firstMove = null;  // the oldest pointer move the next request carries
+  const requestRetune = () => {
+    firstMove ??= performance.now();
+    if (sent > shown) pending = true; else sendRetune();
+  };
+  const answered = () => { if (pending && sent <= shown) { pending = false; sendRetune(); } };
   const sendRetune = () => {
     const c = {};
     if (Object.keys(change.weights).length) c.weights = change.weights;
     if (Object.keys(change.bounds).length) c.bounds = change.bounds;
     sent = stream.send({ type: 'retune', design: id, change: structuredClone(c) });
     sigmaHost.dataset.pending = String(sent);
-    performance.mark(`retune-sent-${sent}`);
+    performance.mark(`retune-sent-${sent}`, { startTime: firstMove ?? performance.now() });  // move → redraw latency
+    firstMove = null;
     tuneStatus.textContent = `re-tuning (request ${sent})…`;
   };
   const off = stream.on('retune', (m) => {
@@ -94,6 +104,7 @@ export async function render(root, [id]) {
     const pts = design.operating_points.map((p) => ({ ...p, ...(byName.get(p.name) || {}) }));
     margins.replaceChildren(verdictTable(pts), marginsTable(pts));
     tuneStatus.textContent = `re-tuned (request ${m.request}): ${m.status}, objective ${fmt(m.objective)}`;
+    answered();
   });
   // A re-tune that fails (an infeasible bound, say) publishes no retune event: its job says why.
   const lane = new Map();
@@ -102,10 +113,11 @@ export async function render(root, [id]) {
     const request = lane.get(m.job.id);
     if (request == null || !['failed', 'cancelled'].includes(m.job.state)) return;
     lane.delete(m.job.id);
-    if (m.job.state === 'failed' && request >= shown) {
+    if (request >= shown) {
       shown = request;
       sigmaHost.dataset.updated = String(request);
-      tuneStatus.textContent = `re-tune failed (request ${request}): ${m.job.error}`;
+      tuneStatus.textContent = `re-tune ${m.job.state} (request ${request}): ${m.job.error}`;
+      answered();
     }
   });
   const offError = stream.on('error', (m) => {
@@ -113,6 +125,7 @@ export async function render(root, [id]) {
     shown = m.request;
     sigmaHost.dataset.updated = String(m.request);
     tuneStatus.textContent = `re-tune refused: ${m.message}`;
+    answered();
   });
   const undoBtn = h('button', { type: 'button', disabled: true, onclick: () => {
     const prev = undo.pop();
@@ -120,7 +133,7 @@ export async function render(root, [id]) {
     Object.assign(change, prev.change);
     for (const e of editors) { const o = allObjectives[e.index]; replaceWith(o.weight, prev.weights[e.index]); e.editor.refresh(); }
     undoBtn.disabled = !undo.length;
-    sendRetune();
+    requestRetune();
   } }, 'Undo');
   const allObjectives = [...spec.objectives, ...(spec.feedforward?.objectives || [])];
   const editors = [];
@@ -132,7 +145,7 @@ export async function render(root, [id]) {
         if (!before) before = { change: structuredClone(change), weights: allObjectives.map((x) => structuredClone(x.weight)) };
         (o.norm === 'Hinf' ? change.bounds : change.weights)[o.channel] = structuredClone(w);
         if (phase === 'release' || phase === 'edit') { undo.push(before); before = null; undoBtn.disabled = false; }
-        sendRetune();
+        requestRetune();
       } });
     editors.push({ index, editor });
     tuneHost.append(editor.element);
