@@ -15,6 +15,7 @@ build_pkgs=(
 test_pkgs=(
   octave octave-control coinor-csdp sdpa
   curl jq python3
+  chromium nodejs
 )
 
 want=("${build_pkgs[@]}")

@@ -1,6 +1,6 @@
 #pragma once
 // One WebSocket client of /api/v1/stream. It subscribes to the service's events with a sink that
-// posts each payload to this session's strand; text messages go to
+// posts each payload to this WebSocket session's strand; text messages go to
 // Service::handle_stream_message and the reply is queued. Writes go through a queue with one
 // async_write in flight; a client that lets ws_queue_max bytes pile up is closed (1008).
 // Pings and timeouts: Beast's suggested server settings. permessage-deflate is off.
