@@ -174,12 +174,18 @@ std::string to_csv(const FrequencyResponseSet& set) {
   return out;
 }
 
-FrequencyResponseSet frf_set_from_csv(const std::string& text) {
+namespace {
+
+/// The lines of a CSV text sorted by kind: metadata, operating points, the header row, data rows.
+struct CsvSections {
   std::map<std::string, Meta> meta;
   std::vector<Meta> point_lines;
-  std::vector<std::pair<std::string, std::size_t>> rows;  // data lines after the header
+  std::vector<std::pair<std::string, std::size_t>> rows;  // data lines after the header, with their numbers
   std::optional<Meta> header;
+};
 
+CsvSections scan_csv(const std::string& text) {
+  CsvSections s;
   std::size_t line_no = 0, begin = 0;
   while (begin <= text.size()) {
     std::size_t end = text.find('\n', begin);
@@ -198,22 +204,27 @@ FrequencyResponseSet frf_set_from_csv(const std::string& text) {
       Meta m{split_record(body, line_no), line_no};
       const std::string key = m.fields.front();
       if (key == "operating_point") {
-        point_lines.push_back(std::move(m));
+        s.point_lines.push_back(std::move(m));
       } else if (key == "schema" || key == "sample_time" || key == "frequency_unit" || key == "inputs" ||
                  key == "outputs") {
-        if (meta.count(key))
+        if (s.meta.count(key))
           throw_invalid("line " + std::to_string(line_no), "duplicate '# " + key + "' line (first on line " +
-                                                               std::to_string(meta[key].line) + ")");
-        meta[key] = std::move(m);
+                                                               std::to_string(s.meta[key].line) + ")");
+        s.meta[key] = std::move(m);
       }  // other comment lines are free text
-    } else if (!header) {
-      header = Meta{split_record(line, line_no), line_no};
+    } else if (!s.header) {
+      s.header = Meta{split_record(line, line_no), line_no};
     } else {
-      rows.emplace_back(std::move(line), line_no);
+      s.rows.emplace_back(std::move(line), line_no);
     }
     if (end == text.size()) break;
   }
 
+  return s;
+}
+
+/// Schema, sample time, frequency unit and channel names from the '# key,...' lines.
+void read_csv_meta(const std::map<std::string, Meta>& meta, FrequencyResponseSet& set) {
   const auto required = [&](const std::string& key) -> const Meta& {
     const auto it = meta.find(key);
     if (it == meta.end()) throw_invalid(key, "missing '# " + key + ",...' line in the CSV header");
@@ -227,7 +238,6 @@ FrequencyResponseSet frf_set_from_csv(const std::string& text) {
     return {m.fields[1], m.line};
   };
 
-  FrequencyResponseSet set;
   const auto [schema, schema_line] = single("schema");
   if (schema != FrequencyResponseSet::kSchema)
     throw_invalid(location(schema_line, 2) + " (schema)",
@@ -241,6 +251,10 @@ FrequencyResponseSet frf_set_from_csv(const std::string& text) {
   if (set.inputs.empty()) throw_invalid("line " + std::to_string(required("inputs").line), "no input names");
   if (set.outputs.empty()) throw_invalid("line " + std::to_string(required("outputs").line), "no output names");
 
+}
+
+/// The '# operating_point,name,key=value,...' lines; returns each name's index.
+std::map<std::string, std::size_t> read_csv_points(const std::vector<Meta>& point_lines, FrequencyResponseSet& set) {
   std::map<std::string, std::size_t> point_index;
   for (const Meta& m : point_lines) {
     if (m.fields.size() < 2) throw_invalid(location(m.line, 2), "operating point name missing");
@@ -261,10 +275,15 @@ FrequencyResponseSet frf_set_from_csv(const std::string& text) {
     set.operating_points.push_back(std::move(op));
   }
 
+  return point_index;
+}
+
+/// The header row checked against the columns the channels imply (with or without variance).
+Columns read_csv_header(const std::optional<Meta>& header, const FrequencyResponseSet& set) {
   if (!header) throw_invalid("CSV", "no header row (operating_point," + unit_column(set.frequency_unit) + ",...)");
   const Columns plain = columns(set, set.frequency_unit, false);
   const Columns with_var = columns(set, set.frequency_unit, true);
-  const Columns& cols = header->fields.size() == with_var.names.size() ? with_var : plain;
+  const Columns cols = header->fields.size() == with_var.names.size() ? with_var : plain;
   if (header->fields.size() != cols.names.size())
     throw_invalid("line " + std::to_string(header->line),
                   "header has " + std::to_string(header->fields.size()) + " columns, expected " +
@@ -276,9 +295,16 @@ FrequencyResponseSet frf_set_from_csv(const std::string& text) {
       throw_invalid(location(header->line, c + 1),
                     "expected header \"" + cols.names[c] + "\", got \"" + header->fields[c] + "\"");
 
+  return cols;
+}
+
+/// The data rows: each point's grid (with line numbers), responses and variances.
+void read_csv_rows(const std::vector<std::pair<std::string, std::size_t>>& rows, const Columns& cols,
+                   const std::map<std::string, std::size_t>& point_index, FrequencyResponseSet& set,
+                   std::vector<std::vector<double>>& grids, std::vector<std::vector<std::size_t>>& grid_lines) {
   const Eigen::Index ny = set.ny(), nu = set.nu();
-  std::vector<std::vector<double>> grids(set.operating_points.size());
-  std::vector<std::vector<std::size_t>> grid_lines(set.operating_points.size());
+  grids.assign(set.operating_points.size(), {});
+  grid_lines.assign(set.operating_points.size(), {});
   std::vector<int> variance_state(set.operating_points.size(), -1);  // -1 unknown, 0 absent, 1 present
   for (const auto& [line, number] : rows) {
     const std::vector<std::string> f = split_record(line, number);
@@ -323,6 +349,11 @@ FrequencyResponseSet frf_set_from_csv(const std::string& text) {
     }
   }
 
+}
+
+/// Every operating point has the first one's frequency grid, which becomes the set's.
+void read_csv_grid(const std::vector<std::vector<double>>& grids, const std::vector<std::vector<std::size_t>>& grid_lines,
+                   FrequencyResponseSet& set) {
   if (!set.operating_points.empty()) {
     set.frequencies = grids[0];
     for (std::size_t p = 1; p < grids.size(); ++p) {
@@ -339,6 +370,20 @@ FrequencyResponseSet frf_set_from_csv(const std::string& text) {
                             "); all operating points share one grid");
     }
   }
+}
+
+}  // namespace
+
+FrequencyResponseSet frf_set_from_csv(const std::string& text) {
+  const CsvSections sections = scan_csv(text);
+  FrequencyResponseSet set;
+  read_csv_meta(sections.meta, set);
+  const std::map<std::string, std::size_t> point_index = read_csv_points(sections.point_lines, set);
+  const Columns cols = read_csv_header(sections.header, set);
+  std::vector<std::vector<double>> grids;
+  std::vector<std::vector<std::size_t>> grid_lines;
+  read_csv_rows(sections.rows, cols, point_index, set, grids, grid_lines);
+  read_csv_grid(grids, grid_lines, set);
   set.validate();
   return set;
 }
