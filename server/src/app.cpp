@@ -211,6 +211,7 @@ json design_summary(const std::string& id, const json& record) {
                 {"header", base + "/header"},
                 {"controllers", base + "/controllers"},
                 {"sigma", base + "/sigma"},
+                {"spec", base + "/spec"},
                 {"retune", base + "/retune"}};
   return s;
 }
@@ -404,6 +405,7 @@ struct App::Impl {
   Response design_controllers(Ctx&);
   Response design_controller(Ctx&);
   Response design_sigma(Ctx&);
+  Response design_spec(Ctx&);
   Response design_retune(Ctx&);
   Response list_runs(Ctx&);
   Response get_run(Ctx&);
@@ -446,6 +448,7 @@ const std::vector<App::Impl::Route>& App::Impl::routes() {
       {"GET", "/api/v1/designs/{id}/controllers", &Impl::design_controllers},
       {"GET", "/api/v1/designs/{id}/controllers/{point}", &Impl::design_controller},
       {"GET", "/api/v1/designs/{id}/sigma", &Impl::design_sigma},
+      {"GET", "/api/v1/designs/{id}/spec", &Impl::design_spec},
       {"POST", "/api/v1/designs/{id}/retune", &Impl::design_retune},
       {"GET", "/api/v1/runs", &Impl::list_runs},
       {"GET", "/api/v1/runs/{id}", &Impl::get_run},
@@ -554,9 +557,13 @@ json App::Impl::retune(const std::string& design_id, const json& change, const j
     const auto warm = warm_of(design_id);
     DesignOutput out = run_design(engine_spec(spec, frf_id), set, design.get(), ctx, warm.get());
     if (ctx.cancelled()) throw Cancelled();
-    keep_warm(design_id, out.result);
+    // An infeasible change leaves no controller: its result is the status and min_gamma, no σ, and
+    // the next re-tune starts from the last controller.
+    const bool has_controller = !out.design.value("operating_points", json::array()).empty();
+    if (has_controller) keep_warm(design_id, out.result);
     json result = {{"design", design_id}, {"request", request_no}, {"status", out.status},
                    {"objective", out.design.contains("objective") ? out.design["objective"] : json(nullptr)},
+                   {"min_gamma", out.design.contains("min_gamma") ? out.design["min_gamma"] : json(nullptr)},
                    {"margins", design_margins(out.design)}};
     if (save) {
       const std::string id = ws->new_id("designs");
@@ -569,7 +576,7 @@ json App::Impl::retune(const std::string& design_id, const json& change, const j
     json event = result;
     event["type"] = "retune";
     event["job"] = job_id;
-    event["sigma"] = sigma_payload(out.design, set);
+    if (has_controller) event["sigma"] = sigma_payload(out.design, set);
     publish("design:" + design_id, event);
     return result;
   };
@@ -952,6 +959,13 @@ Response App::Impl::design_controller(Ctx& c) {
 Response App::Impl::design_sigma(Ctx& c) {
   const json record = record_or_404("designs", c.param("id"));
   return json_response(200, sigma_payload(record.at("design"), load_frf(record.value("frf", ""))));
+}
+
+Response App::Impl::design_spec(Ctx& c) {
+  const json record = record_or_404("designs", c.param("id"));
+  if (!record.contains("spec") || !record.at("spec").is_object())
+    fail(404, "", "designs/" + c.param("id") + "/spec: the design record holds no spec");
+  return json_response(200, record.at("spec"));
 }
 
 Response App::Impl::design_retune(Ctx& c) {

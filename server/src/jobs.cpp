@@ -112,10 +112,7 @@ json JobManager::submit(const std::string& id, const std::string& kind, const js
     if (stopping_) throw QueueFull(5);
     if (!lane.empty())
       for (const auto& [other_id, other] : jobs_)
-        if (other->lane == lane && other->finished.empty()) {
-          cancel_locked(other, "superseded by a newer request", superseded);
-          if (other->state == "running") superseded.push_back(other);  // publish its cancelling
-        }
+        if (other->lane == lane && other->state == "queued") cancel_locked(other, "superseded by a newer request", superseded);
     if (static_cast<int>(queue_.size()) >= queue_capacity_) {
       const int retry = static_cast<int>(std::clamp<std::size_t>(queue_.size() / std::max<std::size_t>(workers_.size(), 1), 1, 60));
       throw QueueFull(retry);
@@ -248,10 +245,12 @@ void JobManager::worker_loop() {
     std::shared_ptr<Job> job;
     {
       std::unique_lock lock(mutex_);
-      work_cv_.wait(lock, [&] { return stopping_ || !queue_.empty(); });
+      work_cv_.wait(lock, [&] { return stopping_ || next_runnable_locked() != queue_.end(); });
       if (stopping_) return;
-      job = queue_.front();
-      queue_.pop_front();
+      const auto next = next_runnable_locked();
+      job = *next;
+      queue_.erase(next);
+      if (!job->lane.empty()) busy_lanes_.insert(job->lane);
       job->state = "running";
       job->stage = "starting";
       job->started = utc_now();
@@ -260,6 +259,10 @@ void JobManager::worker_loop() {
     changed(job);
     run(job);
   }
+}
+
+std::deque<std::shared_ptr<JobManager::Job>>::iterator JobManager::next_runnable_locked() {
+  return std::find_if(queue_.begin(), queue_.end(), [&](const auto& job) { return job->lane.empty() || !busy_lanes_.count(job->lane); });
 }
 
 void JobManager::run(const std::shared_ptr<Job>& job) {
@@ -324,7 +327,9 @@ void JobManager::finish(const std::shared_ptr<Job>& job, const std::string& stat
       job->stage = state == "cancelled" ? error : "failed";
     }
     job->work = nullptr;  // release captured documents
+    if (!job->lane.empty()) busy_lanes_.erase(job->lane);
   }
+  if (!job->lane.empty()) work_cv_.notify_all();  // the lane's queued job may start
   changed(job);
 }
 

@@ -16,6 +16,7 @@
 #include <memory>
 #include <mutex>
 #include <optional>
+#include <set>
 #include <stdexcept>
 #include <string>
 #include <thread>
@@ -46,8 +47,9 @@ class JobManager {
   JobManager(int workers, int queue_capacity, std::chrono::seconds time_limit, Hooks hooks);
   ~JobManager();  ///< shutdown()
 
-  /// Queues a job; returns its record. `lane` non-empty: queued and running jobs of the same lane
-  /// are cancelled first ("superseded"), so the newest request wins. `persistent` jobs are
+  /// Queues a job; returns its record. `lane` non-empty: jobs of one lane run one at a time, and a
+  /// queued (not yet started) job of the same lane is cancelled first ("superseded"), so a lane
+  /// holds at most one running and one queued job; a running one finishes. `persistent` jobs are
   /// written through Hooks::persist at every state change. Throws QueueFull.
   nlohmann::json submit(const std::string& id, const std::string& kind, const nlohmann::json& params, Work work,
                         bool persistent, const std::string& lane = "");
@@ -77,6 +79,8 @@ class JobManager {
   nlohmann::json record_locked(const Job& job) const;
   void changed(const std::shared_ptr<Job>& job);  ///< persist + publish the job's state (outside the lock)
   void trim_locked();
+  /// The first queued job whose lane has no running job (queue_.end() if none).
+  std::deque<std::shared_ptr<Job>>::iterator next_runnable_locked();
 
   const int queue_capacity_;
   const std::chrono::seconds time_limit_;
@@ -87,6 +91,7 @@ class JobManager {
   std::map<std::string, std::shared_ptr<Job>> jobs_;
   std::vector<std::string> order_;  ///< ids in creation order
   std::deque<std::shared_ptr<Job>> queue_;
+  std::set<std::string> busy_lanes_;  ///< lanes with a running job
   bool stopping_ = false;
   std::vector<std::thread> workers_;
   std::thread watchdog_;

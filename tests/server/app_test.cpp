@@ -348,38 +348,50 @@ TEST_F(AppTest, DesignJobRetuneAndSimulate) {
   EXPECT_EQ(sigma.at("kind"), "sigma");
   EXPECT_FALSE(sigma.at("channels").empty());
 
-  // Re-tune: a bad change names its field; two quick requests: the first is superseded.
+  // Re-tune: a bad change names its field. Three quick requests while the first runs: the first
+  // finishes, the second (queued) is superseded by the third, which runs after the first.
   Response bad = call("POST", "/api/v1/designs/" + design + "/retune", R"({"change":{"gain":1}})");
   EXPECT_EQ(bad.status, 422);
   EXPECT_EQ(json::parse(bad.body).at("field"), "/change/gain");
   EventLog design_log(app().events(), {"design:" + design});
-  const json first = post_json("/api/v1/designs/" + design + "/retune", {{"change", {{"iterations", 1}}}, {"request", 1}}, 202);
-  const json second = post_json("/api/v1/designs/" + design + "/retune",
-                                {{"change", {{"iterations", 1}}}, {"request", 2}, {"save", true}}, 202);
-  const json first_done = wait_job(first.at("id"));
-  EXPECT_EQ(first_done.at("state"), "cancelled");
-  EXPECT_THAT(first_done.at("error").get<std::string>(), HasSubstr("superseded"));
+  const json first = post_json("/api/v1/designs/" + design + "/retune", {{"change", {{"iterations", 2}}}, {"request", 1}}, 202);
+  ASSERT_EQ(wait_state(first.at("id"), "running").at("state"), "running");
+  const json second = post_json("/api/v1/designs/" + design + "/retune", {{"change", {{"iterations", 1}}}, {"request", 2}}, 202);
+  const json third = post_json("/api/v1/designs/" + design + "/retune",
+                               {{"change", {{"iterations", 1}}}, {"request", 3}, {"save", true}}, 202);
+  EXPECT_EQ(get_json("/api/v1/jobs/" + third.at("id").get<std::string>()).at("state"), "queued")
+      << "one re-tune of a design runs at a time";
   const json second_done = wait_job(second.at("id"));
-  ASSERT_EQ(second_done.at("state"), "succeeded") << second_done.dump();
-  const auto retunes = design_log.wait_for("retune", 1);
-  ASSERT_EQ(retunes.size(), 1u) << "only the newest request streams its result";
-  EXPECT_EQ(retunes[0].at("request"), 2);
-  EXPECT_FALSE(retunes[0].at("sigma").at("channels").empty());
-  EXPECT_EQ(retunes[0].at("margins").size(), 3u);
-  const std::string saved = second_done.at("result").at("saved_design");
+  EXPECT_EQ(second_done.at("state"), "cancelled");
+  EXPECT_THAT(second_done.at("error").get<std::string>(), HasSubstr("superseded"));
+  EXPECT_TRUE(second_done.at("started").is_null()) << "the superseded request never ran";
+  const json first_done = wait_job(first.at("id"));
+  ASSERT_EQ(first_done.at("state"), "succeeded") << first_done.dump();
+  const json third_done = wait_job(third.at("id"));
+  ASSERT_EQ(third_done.at("state"), "succeeded") << third_done.dump();
+  EXPECT_GE(third_done.at("started").get<std::string>(), first_done.at("finished").get<std::string>());
+  const auto retunes = design_log.wait_for("retune", 2);
+  ASSERT_EQ(retunes.size(), 2u) << "the first and the third stream their results";
+  for (std::size_t i = 0; i < retunes.size(); ++i) {
+    EXPECT_EQ(retunes[i].at("request"), i == 0 ? 1 : 3);
+    EXPECT_EQ(retunes[i].at("job"), (i == 0 ? first : third).at("id"));
+    EXPECT_FALSE(retunes[i].at("sigma").at("channels").empty());
+    EXPECT_EQ(retunes[i].at("margins").size(), 3u);
+  }
+  const std::string saved = third_done.at("result").at("saved_design");
   EXPECT_EQ(get_json("/api/v1/designs/" + saved).at("schema"), "fdtune.design/1");
 
   // The same over the stream: the reply names the job, and the client gets the design's topic.
   EventLog ws_client(app().events(), {});
   const json reply = json::parse(app().handle_stream_message(
-      ws_client.id, json{{"type", "retune"}, {"design", design}, {"change", {{"iterations", 1}}}, {"request", 3}}.dump()));
+      ws_client.id, json{{"type", "retune"}, {"design", design}, {"change", {{"iterations", 1}}}, {"request", 4}}.dump()));
   ASSERT_EQ(reply.at("type"), "retune_accepted") << reply.dump();
-  EXPECT_EQ(reply.at("request"), 3);
+  EXPECT_EQ(reply.at("request"), 4);
   EXPECT_EQ(wait_job(reply.at("job")).at("state"), "succeeded");
   const auto streamed = ws_client.wait_for("retune", 1);
   ASSERT_EQ(streamed.size(), 1u);
   EXPECT_EQ(streamed[0].at("topic"), "design:" + design);
-  EXPECT_EQ(streamed[0].at("request"), 3);
+  EXPECT_EQ(streamed[0].at("request"), 4);
 
   // Simulate (the open loop: the demo design is not made for the simulated arm): a stored run
   // with its decimated trace.
@@ -394,6 +406,35 @@ TEST_F(AppTest, DesignJobRetuneAndSimulate) {
   EXPECT_EQ(get_json("/api/v1/runs").at("items").size(), 1u);
   EXPECT_EQ(call("DELETE", "/api/v1/runs/" + run).status, 204);
   EXPECT_EQ(call("DELETE", "/api/v1/designs/" + saved).status, 204);
+}
+
+TEST_F(AppTest, ADesignFromAnInlineSpecServesItsSpecAndAnInfeasibleRetuneIsAResult) {
+  const std::string frf = upload_demo_frf();
+  const json spec = demo_spec(frf);
+  const json job = post_json("/api/v1/jobs", {{"kind", "design"}, {"spec", spec}}, 202);
+  const json done = wait_job(job.at("id"));
+  ASSERT_EQ(done.at("state"), "succeeded") << done.dump();
+  const std::string design = done.at("result").at("design");
+  EXPECT_EQ(get_json("/api/v1/designs/" + design + "/spec"), spec);
+  EXPECT_EQ(get_json("/api/v1/designs").at("items").at(0).at("links").at("spec"), "/api/v1/designs/" + design + "/spec");
+  EXPECT_EQ(call("GET", "/api/v1/designs/nope/spec").status, 404);
+
+  // |T| <= 1/100 at every frequency cannot hold with integral action (T -> 1 at low frequency).
+  EventLog design_log(app().events(), {"design:" + design});
+  const json tight = {{"bounds", {{"T", {{"type", "constant"}, {"gain", 100.0}}}}}};
+  const json retune = post_json("/api/v1/designs/" + design + "/retune", {{"change", tight}, {"request", 7}}, 202);
+  const json retuned = wait_job(retune.at("id"));
+  ASSERT_EQ(retuned.at("state"), "succeeded") << retuned.dump();
+  EXPECT_EQ(retuned.at("result").at("status"), "infeasible");
+  ASSERT_TRUE(retuned.at("result").at("min_gamma").is_number()) << retuned.dump();
+  EXPECT_GT(retuned.at("result").at("min_gamma").get<double>(), 1.0) << "gamma* > 1: the bound is off";
+  const auto events = design_log.wait_for("retune", 1);
+  ASSERT_EQ(events.size(), 1u);
+  EXPECT_EQ(events[0].at("status"), "infeasible");
+  EXPECT_EQ(events[0].at("request"), 7);
+  EXPECT_EQ(events[0].at("min_gamma"), retuned.at("result").at("min_gamma"));
+  EXPECT_FALSE(events[0].contains("sigma"));
+  EXPECT_EQ(get_json("/api/v1/designs/" + design + "/spec"), spec) << "a re-tune leaves the stored spec";
 }
 
 TEST_F(AppTest, CancelStopsARunningJobWithinOneSecondAndAQueuedOneAtOnce) {

@@ -45,7 +45,7 @@ struct JobContext {
   /// A streamed event of the job, e.g. {"type":"step","stage":"feedback","step":2,"objective":...}
   /// or {"type":"iteration",...}; the App adds the job id and topic.
   std::function<void(const nlohmann::json& event)> event;
-  /// Set by DELETE /jobs/{id}, a superseding re-tune, the time limit or shutdown; the work stops
+  /// Set by DELETE /jobs/{id}, the time limit or shutdown; the work stops
   /// within 1 s of it and returns with status "cancelled".
   const std::atomic<bool>* cancel = nullptr;
   bool cancelled() const { return cancel != nullptr && cancel->load(std::memory_order_relaxed); }
