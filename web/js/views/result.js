@@ -1,6 +1,7 @@
 // Design result: σ of each channel per operating point against the bound 1/|W|, margins per
 // loop, stability per point, worst H∞ ratio, downloads; drag a weight to re-tune (the server
-// re-solves warm, newest request wins), release keeps, undo goes back.
+// re-solves warm; a running re-tune finishes, a newer request replaces only a waiting one),
+// release keeps, undo goes back.
 import { get, href, events } from '../api.js';
 import { linePlot, palette, legend } from '../plot.js';
 import { weightEditor } from '../weights.js';
@@ -91,6 +92,12 @@ export async function render(root, [id]) {
   const off = stream.on('retune', (m) => {
     if (m.design !== id || m.request == null || m.request < shown) return;
     shown = m.request;
+    if (!m.sigma) {  // infeasible: a result with min γ and no controller to plot
+      sigmaHost.dataset.updated = String(m.request);
+      tuneStatus.textContent = `re-tune ${m.status} (request ${m.request}): min γ ${fmt(m.min_gamma)}; the plots keep the last solvable design`;
+      answered();
+      return;
+    }
     for (const ch of m.sigma.channels) {
       const p = plots.get(ch.channel);
       if (!p) continue;
@@ -106,7 +113,7 @@ export async function render(root, [id]) {
     tuneStatus.textContent = `re-tuned (request ${m.request}): ${m.status}, objective ${fmt(m.objective)}`;
     answered();
   });
-  // A re-tune that fails (an infeasible bound, say) publishes no retune event: its job says why.
+  // A re-tune that fails or is superseded publishes no retune event: its job says why.
   const lane = new Map();
   const offAccepted = stream.on('retune_accepted', (m) => { if (m.design === id) lane.set(m.job, m.request); });
   const offJob = stream.on('job', (m) => {
