@@ -168,7 +168,8 @@ class DesignRun {
     report("pid", 0, 0, nullptr, 0);
     StateSpace Kc;
     if (spec_.initial.pid) {
-      Kc = tune_pid(frf_, spec_.initial.bandwidth_rad_s, spec_.initial.phase_margin_deg).controller;
+      const PlantPoles plant{.unstable = spec_.plant_unstable_poles};
+      Kc = tune_pid(frf_, spec_.initial.bandwidth_rad_s, spec_.initial.phase_margin_deg, plant).controller;
     } else {
       Kc = spec_.initial.state_space;
       if (Kc.inputs() != ny_ || Kc.outputs() != nu_)

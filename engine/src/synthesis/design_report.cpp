@@ -3,7 +3,7 @@
 
 #include "../parallel.h"
 
-#include "fdtune/engine/analysis.h"
+#include "fdtune/engine/loop_analysis.h"
 #include "fdtune/engine/reduction.h"
 #include "fdtune/engine/types.h"
 #include "fdtune/engine/weights.h"
@@ -13,7 +13,6 @@
 #include <algorithm>
 #include <cmath>
 #include <exception>
-#include <limits>
 #include <optional>
 #include <stdexcept>
 #include <string>
@@ -97,32 +96,27 @@ class PointAnalysis {
     o.hinf = hinf;
     o.where = pr.name + "/" + where;
     const FrequencyResponse Pf = frf_.response(p);
-    const FrequencyResponse Kf = frequency_response(pr.controller, om_all_);
-    FrequencyResponse L = Pf;
-    for (size_t k = 0; k < L.data.size(); ++k) L.data[k] = Pf.data[k] * Kf.data[k];
-    const PoleCount pc = count_poles(pr.controller);
-    const NyquistResult nq = nyquist_stability(L, spec_.plant_unstable_poles + pc.unstable, pc.integrators);
-    pr.stable = nq.stable;
-    pr.closed_loop_unstable = nq.closed_loop_unstable;
-    pr.margins = loop_at_a_time_margins(Pf, Kf);
-    const SensitivityPeaks sp = sensitivity_peaks(Pf, Kf);
-    pr.max_sensitivity = std::pow(10.0, sp.max_sensitivity_db / 20);
-    pr.max_complementary = std::pow(10.0, sp.max_complementary_db / 20);
-    if (spec_.reduction_order > 0) o.reduction = reduce(pr, P, Pf, h2, hinf, o.note);
+    const LoopReport loop = analyze_loop(Pf, pr.controller, loop_options());
+    pr.stable = loop.stable();
+    pr.closed_loop_unstable = loop.nyquist.closed_loop_unstable;
+    pr.margins = loop.margins;
+    pr.max_sensitivity = std::pow(10.0, loop.peaks.max_sensitivity_db / 20);
+    pr.max_complementary = std::pow(10.0, loop.peaks.max_complementary_db / 20);
+    if (spec_.reduction_order > 0) o.reduction = reduce(pr, loop, P, Pf, h2, hinf, o.note);
     return o;
   }
 
  private:
   /// Balanced truncation of the point's controller to spec.reduction_order (at least its unstable
   /// part and integrators), compared before and after on the measured grid.
-  ReductionReport reduce(const PointReport& pr, const std::vector<MatrixXcd>& P, const FrequencyResponse& Pf, double h2, double hinf,
-                         std::string& note) const {
+  ReductionReport reduce(const PointReport& pr, const LoopReport& loop, const std::vector<MatrixXcd>& P, const FrequencyResponse& Pf,
+                         double h2, double hinf, std::string& note) const {
     ReductionReport rr;
     rr.point = pr.name;
     rr.order_before = static_cast<int>(pr.controller.states());
     rr.objective_before = h2;
     rr.hinf_before = hinf;
-    rr.min_phase_margin_before = min_phase_margin(pr.margins);
+    rr.min_phase_margin_before = loop.min_phase_margin_deg();
     const PoleCount pk = count_poles(pr.controller);
     const Eigen::Index order = std::clamp<Eigen::Index>(spec_.reduction_order, pk.unstable + pk.integrators, pr.controller.states());
     try {
@@ -133,12 +127,9 @@ class PointAnalysis {
       metrics(bt.reduced, pr.feedforward, P, h2r, hinfr, nullptr, nullptr, nullptr);
       rr.objective_after = h2r;
       rr.hinf_after = hinfr;
-      const FrequencyResponse Kr = frequency_response(bt.reduced, om_all_);
-      rr.min_phase_margin_after = min_phase_margin(loop_at_a_time_margins(Pf, Kr));
-      FrequencyResponse Lr = Pf;
-      for (size_t k = 0; k < Lr.data.size(); ++k) Lr.data[k] = Pf.data[k] * Kr.data[k];
-      const PoleCount pr2 = count_poles(bt.reduced);
-      rr.stable_after = nyquist_stability(Lr, spec_.plant_unstable_poles + pr2.unstable, pr2.integrators).stable;
+      const LoopReport reduced = analyze_loop(Pf, bt.reduced, loop_options());
+      rr.min_phase_margin_after = reduced.min_phase_margin_deg();
+      rr.stable_after = reduced.stable();
     } catch (const std::invalid_argument& e) {
       rr.order_after = rr.order_before;
       note = std::string("reduction at ") + pr.name + ": " + e.what();
@@ -146,11 +137,8 @@ class PointAnalysis {
     return rr;
   }
 
-  static double min_phase_margin(const std::vector<Margins>& ms) {
-    double v = std::numeric_limits<double>::infinity();
-    for (const Margins& m : ms) v = std::min(v, m.phase_margin_deg);
-    return v;
-  }
+  /// The plant's unstable poles the FRF cannot show (the spec's count).
+  LoopOptions loop_options() const { return {.plant = {.unstable = spec_.plant_unstable_poles}}; }
 
   LoopValues loop_values(const StateSpace& K, const std::optional<StateSpace>& F, const std::vector<MatrixXcd>& P) const {
     LoopValues lv;

@@ -2,7 +2,7 @@
 // Internal: the design's per-point report (controller and feedforward at each operating point,
 // the weighted channels on the design and the measured grid, Nyquist stability, margins,
 // sensitivity peaks) and the balanced-truncation reduction with its before/after comparison.
-// The loop quantities (L = P K, Nyquist, margins, peaks) come from analysis.h.
+// The loop quantities (L = P K, Nyquist, margins, peaks) come from analyze_loop (loop_analysis.h).
 #include "convex_step.h"
 
 #include "fdtune/engine/frequency_response.h"
