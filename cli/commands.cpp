@@ -81,13 +81,6 @@ std::string fmt(double v) {
   return buffer;
 }
 
-/// JSON value for a possibly non-finite number: +inf → "inf", -inf → "-inf", NaN → null.
-json number_or_marker(double v) {
-  if (std::isnan(v)) return nullptr;
-  if (std::isinf(v)) return v > 0 ? "inf" : "-inf";
-  return v;
-}
-
 std::string scheduling_text(const OperatingPoint& point) {
   std::string s;
   for (const auto& [key, value] : point.scheduling) s += (s.empty() ? "" : ", ") + key + "=" + fmt(value);
@@ -191,18 +184,6 @@ int frf_convert(const Parsed& p, std::ostream& out) {
 
 // ------------------------------------------------------------------ analyze
 
-json margins_json(const Margins& m, std::size_t channel, double ts) {
-  json j;
-  j["channel"] = channel + 1;
-  j["gain_margin_db"] = number_or_marker(m.gain_margin_db);
-  j["phase_crossover_rad_s"] = number_or_marker(m.phase_crossover_rad_s);
-  j["phase_margin_deg"] = number_or_marker(m.phase_margin_deg);
-  j["crossover_rad_s"] = number_or_marker(m.crossover_rad_s);
-  j["delay_margin_s"] = number_or_marker(m.delay_margin_s);
-  j["delay_margin_samples"] = ts > 0.0 ? number_or_marker(m.delay_margin_samples) : json(nullptr);
-  return j;
-}
-
 int analyze(const Parsed& p, std::ostream& out) {
   if (!p.positional.empty()) throw UsageError("unexpected argument \"" + p.positional[0] + "\"");
   const auto frf_it = p.values.find("--frf");
@@ -235,38 +216,17 @@ int analyze(const Parsed& p, std::ostream& out) {
   const int open_loop_unstable = loops.front().open_loop_unstable;
   const bool siso = set.ny() == 1 && set.nu() == 1;
 
-  json report;
-  report["schema"] = "fdtune.analysis/1";
-  report["frf"] = frf_it->second;
-  report["controller"] = k_it->second;
-  report["sample_time"] = ts;
-  report["open_loop_unstable_poles"] = open_loop_unstable;
-  report["integrators"] = loops.front().integrators;
-  report["loop"] = siso ? "siso" : "loop-at-a-time";
-  report["operating_points"] = json::array();
+  if (p.flags.count("--json")) {
+    json report = analysis_to_json(set, loops);
+    report["frf"] = frf_it->second;
+    report["controller"] = k_it->second;
+    out << dump_json_checked(report, 2) << "\n";
+    return 0;
+  }
   for (std::size_t i = 0; i < set.operating_points.size(); ++i) {
     const NyquistResult& nyquist = loops[i].nyquist;
     const std::vector<Margins>& margins_per_channel = loops[i].margins;
     const SensitivityPeaks& peaks = loops[i].peaks;
-
-    json op;
-    op["name"] = set.operating_points[i].point.name;
-    op["scheduling"] = json::object();
-    for (const auto& [key, value] : set.operating_points[i].point.scheduling) op["scheduling"][key] = value;
-    op["stable"] = nyquist.stable;
-    op["encirclements"] = nyquist.encirclements;
-    op["closed_loop_unstable"] = nyquist.closed_loop_unstable;
-    op["min_distance"] = number_or_marker(nyquist.min_distance);
-    op["channels"] = json::array();
-    for (std::size_t c = 0; c < margins_per_channel.size(); ++c)
-      op["channels"].push_back(margins_json(margins_per_channel[c], c, ts));
-    op["max_sensitivity_db"] = number_or_marker(peaks.max_sensitivity_db);
-    op["max_sensitivity_rad_s"] = number_or_marker(peaks.max_sensitivity_rad_s);
-    op["max_complementary_db"] = number_or_marker(peaks.max_complementary_db);
-    op["max_complementary_rad_s"] = number_or_marker(peaks.max_complementary_rad_s);
-    report["operating_points"].push_back(std::move(op));
-
-    if (p.flags.count("--json")) continue;
     const std::string sched = scheduling_text(set.operating_points[i].point);
     out << "operating point " << set.operating_points[i].point.name << (sched.empty() ? "" : " (" + sched + ")")
         << ":\n";
@@ -284,7 +244,6 @@ int analyze(const Parsed& p, std::ostream& out) {
         << " rad/s, max_complementary_db " << fmt(peaks.max_complementary_db) << " at "
         << fmt(peaks.max_complementary_rad_s) << " rad/s\n";
   }
-  if (p.flags.count("--json")) out << dump_json_checked(report, 2) << "\n";
   return 0;
 }
 

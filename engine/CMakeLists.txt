@@ -10,6 +10,7 @@ add_library(engine
   src/analysis.cpp
   src/loop_analysis.cpp
   src/weights.cpp
+  src/codec_analysis.cpp
   src/codec_json.cpp
   src/codec_csv.cpp
   src/codec_mat.cpp

@@ -1,5 +1,8 @@
 #include "fdtune/engine/analysis.h"
+#include "fdtune/engine/codecs.h"
 #include "fdtune/engine/loop_analysis.h"
+
+#include <nlohmann/json.hpp>
 
 #include <gmock/gmock.h>
 #include <gtest/gtest.h>
@@ -497,6 +500,51 @@ TEST(LoopAnalysis, Rejections) {
               HasSubstr("controller: is 2x1, expected 1x1"));
   EXPECT_THAT(error_of([&] { analyze_loop(p, StateSpace::gain(one, 0.01)); }),
               HasSubstr("controller.sample_time: must equal the plant's, got 0.01 vs 0"));
+}
+
+// The fdtune.analysis/1 document holds each report's numbers, with the markers for non-finite ones.
+TEST(LoopAnalysis, JsonOfTheReports) {
+  MatrixXd one = MatrixXd::Ones(1, 1);
+  const VectorXd w = log_grid(0.01, 100.0, 200);
+  FrequencyResponseSet set;
+  set.frequencies.assign(w.data(), w.data() + w.size());
+  set.inputs = {"u"};
+  set.outputs = {"y"};
+  for (int p = 0; p < 2; ++p) {  // P = 1/(s + a), K = 4 + 1/s: no phase crossover, an infinite gain margin
+    OperatingPointResponse op;
+    op.point.name = "p" + std::to_string(p);
+    op.point.scheduling["a"] = 1.0 + p;
+    op.response = frequency_response(StateSpace(-(1.0 + p) * one, one, one, 0 * one), w).data;
+    set.operating_points.push_back(std::move(op));
+  }
+  std::vector<LoopReport> loops = analyze_loop(set, StateSpace(0 * one, one, one, 4 * one));
+  const nlohmann::json j = analysis_to_json(set, loops);
+  EXPECT_EQ(j["schema"], "fdtune.analysis/1");
+  EXPECT_EQ(j["loop"], "siso");
+  EXPECT_EQ(j["integrators"], 1);
+  EXPECT_EQ(j["open_loop_unstable_poles"], 0);
+  ASSERT_EQ(j["operating_points"].size(), 2u);
+  for (std::size_t p = 0; p < 2; ++p) {
+    const nlohmann::json& op = j["operating_points"][p];
+    EXPECT_EQ(op["name"], set.operating_points[p].point.name);
+    EXPECT_EQ(op["scheduling"]["a"], 1.0 + p);
+    EXPECT_FALSE(op.contains("integrators"));
+    EXPECT_EQ(op["stable"], loops[p].stable());
+    EXPECT_EQ(op["min_distance"], loops[p].nyquist.min_distance);
+    EXPECT_EQ(op["max_sensitivity_db"], loops[p].peaks.max_sensitivity_db);
+    ASSERT_EQ(op["channels"].size(), 1u);
+    ASSERT_TRUE(std::isfinite(loops[p].margins[0].phase_margin_deg));
+    EXPECT_EQ(op["channels"][0]["phase_margin_deg"], loops[p].margins[0].phase_margin_deg);
+    EXPECT_EQ(op["channels"][0]["gain_margin_db"], "inf");
+    EXPECT_TRUE(op["channels"][0]["delay_margin_samples"].is_null()) << "continuous data";
+  }
+  loops[1].open_loop_unstable = 1;  // counts that differ between the points are given per point
+  const nlohmann::json k = analysis_to_json(set, loops);
+  EXPECT_FALSE(k.contains("open_loop_unstable_poles"));
+  EXPECT_EQ(k["operating_points"][0]["open_loop_unstable_poles"], 0);
+  EXPECT_EQ(k["operating_points"][1]["open_loop_unstable_poles"], 1);
+  loops.pop_back();
+  EXPECT_THAT(error_of([&] { analysis_to_json(set, loops); }), HasSubstr("loops: expected one report per operating point (2), got 1"));
 }
 
 }  // namespace

@@ -1,12 +1,14 @@
 #pragma once
-// Readers and writers for FRF sets and state-space models: native JSON, CSV and MATLAB .mat.
-// These are the engine's only I/O. All writers write atomically (temp file, fsync, rename).
+// Readers and writers for FRF sets and state-space models: native JSON, CSV and MATLAB .mat;
+// the JSON of a loop analysis. These are the engine's only I/O. All writers write atomically
+// (temp file, fsync, rename).
 
 #include "fdtune/engine/frequency_response.h"
 #include "fdtune/engine/lti.h"
 
 #include <nlohmann/json_fwd.hpp>
 #include <string>
+#include <vector>
 
 namespace fdtune {
 
@@ -18,6 +20,17 @@ nlohmann::json to_json(const StateSpace& sys);
 StateSpace state_space_from_json(const nlohmann::json& j);
 /// A matrix as a JSON array of rows (the layout of the `fdtune.ss/1` matrices).
 nlohmann::json matrix_to_json(const MatrixXd& m);
+
+struct LoopReport;
+/// `fdtune.analysis/1` JSON (docs/CLI.md) of `loops`, the reports of analyze_loop at the operating
+/// points of `plant` in order: schema, sample_time, loop ("siso" / "loop-at-a-time") and per point
+/// its name, scheduling values, Nyquist verdict, margins per channel and sensitivity peaks. The
+/// open-loop counts (`open_loop_unstable_poles`, `integrators`) are top-level when every point has
+/// the same (always for one controller), else in each point. Throws std::invalid_argument
+/// ("loops") unless there is one report per point.
+nlohmann::json analysis_to_json(const FrequencyResponseSet& plant, const std::vector<LoopReport>& loops);
+/// A possibly non-finite number as the analysis JSON writes it: +inf "inf", −inf "-inf", NaN null.
+nlohmann::json number_or_marker(double v);
 
 /// CSV layout documented in docs/FORMATS.md.
 std::string to_csv(const FrequencyResponseSet& set);
