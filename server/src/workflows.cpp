@@ -3,7 +3,7 @@
 
 #include "fdtune/engine/analysis.h"
 #include "fdtune/engine/codecs.h"
-#include "fdtune/engine/interconnect.h"
+#include "fdtune/engine/loop_analysis.h"
 #include "fdtune/engine/synthesis/design.h"
 #include "fdtune/engine/synthesis/design_json.h"
 #include "fdtune/engine/synthesis/export.h"
@@ -20,8 +20,6 @@
 #include <cctype>
 #include <cmath>
 #include <cstdlib>
-#include <limits>
-#include <map>
 #include <mutex>
 #include <optional>
 
@@ -119,19 +117,6 @@ models::CylindricalArmParameters cylindrical_model(const json& params) {
 }
 
 double bounded(double fraction) { return std::clamp(fraction, 0.0, 1.0); }
-
-/// JSON of a possibly non-finite number, as `fdtune analyze --json` writes it.
-json number_or_marker(double v) {
-  if (std::isnan(v)) return nullptr;
-  if (std::isinf(v)) return v > 0 ? "inf" : "-inf";
-  return v;
-}
-
-json scheduling_json(const OperatingPoint& point) {
-  json s = json::object();
-  for (const auto& [key, value] : point.scheduling) s[key] = value;
-  return s;
-}
 
 }  // namespace
 
@@ -239,6 +224,7 @@ std::string design_stage_text(const synthesis::DesignProgress& p) {
   if (p.stage == "feedback" || p.stage == "feedforward") {
     std::string s = p.stage + " step " + std::to_string(p.step) + "/" + std::to_string(p.max_steps);
     if (p.solver) s += ", solver iteration " + std::to_string(p.solver->iteration);
+    if (p.finished) s += " finished";
     return s;
   }
   if (p.stage == "pid") return "PID start";
@@ -278,52 +264,31 @@ DesignOutput run_design(const json& spec_doc, const FrequencyResponseSet& frf, c
   options.cancel = ctx.cancel;
   options.warm = warm_result != nullptr ? warm_result : stored ? &*stored : nullptr;
   double fraction = 0;
-  // A convex step's event waits for the best objective of its stage after it: the next step's
-  // report of the same stage, the analysis report (feedback), or the result.
-  struct Pending {
-    int step = 0;
-    sdp::IterationInfo info;
-  };
-  std::map<std::string, Pending> pending;
-  auto emit_step = [&](const std::string& stage, double best) {
-    const auto it = pending.find(stage);
-    if (it == pending.end()) return;
-    if (ctx.event)
-      ctx.event({{"type", "step"},
-                 {"stage", stage},
-                 {"step", it->second.step},
-                 {"solver_iterations", it->second.info.iteration},
-                 {"solver_objective", it->second.info.primal_objective},
-                 {"solver_gap", it->second.info.gap},
-                 {"best_objective", number_or_marker(best)}});
-    pending.erase(it);
-  };
   options.progress = [&](const synthesis::DesignProgress& p) {
-    if (p.solver) {
-      if (const auto it = pending.find(p.stage); it != pending.end() && it->second.step < p.step) emit_step(p.stage, p.best_objective);
-      pending[p.stage] = Pending{p.step, *p.solver};
-      if (ctx.event)
-        ctx.event({{"type", "iteration"},
-                   {"stage", p.stage},
-                   {"step", p.step},
-                   {"max_steps", p.max_steps},
-                   {"iteration", p.solver->iteration},
-                   {"primal_objective", p.solver->primal_objective},
-                   {"dual_objective", p.solver->dual_objective},
-                   {"gap", p.solver->gap},
-                   {"primal_residual", p.solver->primal_residual},
-                   {"dual_residual", p.solver->dual_residual},
-                   {"elapsed_s", p.solver->elapsed_s},
-                   {"best_objective", number_or_marker(p.best_objective)}});
-    } else if (p.stage == "analysis") {
-      emit_step("feedback", p.best_objective);
+    if (ctx.event && p.finished) {
+      json step = synthesis::to_json(*p.finished);
+      step["type"] = "step";
+      step["max_steps"] = p.max_steps;
+      step["best_objective"] = number_or_marker(p.best_objective);
+      ctx.event(step);
+    } else if (ctx.event && p.solver) {
+      ctx.event({{"type", "iteration"},
+                 {"stage", p.stage},
+                 {"step", p.step},
+                 {"max_steps", p.max_steps},
+                 {"iteration", p.solver->iteration},
+                 {"primal_objective", p.solver->primal_objective},
+                 {"dual_objective", p.solver->dual_objective},
+                 {"gap", p.solver->gap},
+                 {"primal_residual", p.solver->primal_residual},
+                 {"dual_residual", p.solver->dual_residual},
+                 {"elapsed_s", p.solver->elapsed_s},
+                 {"best_objective", number_or_marker(p.best_objective)}});
     }
     fraction = std::max(fraction, design_fraction(p));
     if (ctx.progress) ctx.progress(fraction, design_stage_text(p));
   };
   synthesis::DesignResult result = with_pointer("", [&] { return synthesis::design(frf, spec, options); });
-  emit_step("feedback", result.objective);
-  emit_step("feedforward", result.feedforward ? result.feedforward_objective : std::numeric_limits<double>::quiet_NaN());
 
   DesignOutput out;
   out.status = synthesis::to_string(result.status);
@@ -497,7 +462,6 @@ json run_analyze(const json& params, const FrequencyResponseSet& frf, const json
   const int plant_unstable = integer_at(params, "plant_unstable_poles", 0, 0, 100000, "/plant_unstable_poles");
   const int plant_integrators = integer_at(params, "plant_integrators", 0, 0, 100000, "/plant_integrators");
   if (!controller.is_object()) invalid("/controller", "expected a fdtune.ss/1 or fdtune.design/1 object");
-  const double ts = frf.sample_time;
   // K per operating point: the same fdtune.ss/1 everywhere, or the design's K(σ) at the point.
   std::optional<StateSpace> fixed;
   std::optional<synthesis::LpvFactors> lpv;
@@ -507,64 +471,35 @@ json run_analyze(const json& params, const FrequencyResponseSet& frf, const json
   } else {
     fixed = with_pointer("/controller", [&] { return state_space_from_json(controller); });
   }
-  auto controller_at = [&](std::size_t i) {
-    if (fixed) return *fixed;
-    if (lpv->degree() == 0) return lpv->quotient(0.0);
-    const auto& s = frf.operating_points[i].point.scheduling;
-    const auto it = s.find(lpv->scheduling.variable);
-    if (it == s.end())
-      invalid("/controller/feedback/scheduling/variable", "\"" + lpv->scheduling.variable + "\" is not a scheduling value of operating point \"" +
-                                                               frf.operating_points[i].point.name + "\"");
-    return lpv->at_value(it->second);
+  const LoopOptions options{.plant = {.unstable = plant_unstable, .integrators = plant_integrators}};
+  // Such a K gives no Nyquist verdict (LoopReport::controller_boundary_poles): rejected.
+  auto check_boundary = [](const LoopReport& loop) {
+    if (loop.controller_boundary_poles > 0) invalid("/controller", "has poles on the stability boundary away from z = 1");
   };
-  const VectorXd grid = frf.frequencies_rad_s();
-  const bool siso = frf.ny() == 1 && frf.nu() == 1;
-  json report = {{"schema", "fdtune.analysis/1"}, {"sample_time", ts}, {"loop", siso ? "siso" : "loop-at-a-time"},
-                 {"operating_points", json::array()}};
-  for (std::size_t i = 0; i < frf.operating_points.size(); ++i) {
-    if (ctx.cancelled()) throw Cancelled();
-    const StateSpace k = controller_at(i);
-    if (std::abs(k.sample_time - ts) > 1e-12 * std::max(std::abs(ts), std::abs(k.sample_time)) || (k.sample_time > 0.0) != (ts > 0.0))
-      invalid("/controller/sample_time", "differs from the FRF's (" + format_number(ts) + " s)");
-    if (k.inputs() != frf.ny() || k.outputs() != frf.nu())
-      invalid("/controller", "is " + std::to_string(k.outputs()) + "x" + std::to_string(k.inputs()) + " (outputs x inputs), expected " +
-                                 std::to_string(frf.nu()) + "x" + std::to_string(frf.ny()));
-    const PoleCount poles = count_poles(k);
-    if (poles.other_boundary > 0) invalid("/controller", "has poles on the stability boundary away from z = 1");
-    const FrequencyResponse plant = frf.response(i);
-    const FrequencyResponse kf = frequency_response(k, grid);
-    const FrequencyResponse loop = series(kf, plant);  // L = P K
-    const int unstable = plant_unstable + poles.unstable, integrators = plant_integrators + poles.integrators;
-    const NyquistResult nyquist = nyquist_stability(loop, unstable, integrators);
-    const std::vector<Margins> ms = siso ? std::vector<Margins>{margins(loop)} : loop_at_a_time_margins(plant, kf);
-    const SensitivityPeaks peaks = sensitivity_peaks(plant, kf);
-    json channels = json::array();
-    for (std::size_t c = 0; c < ms.size(); ++c)
-      channels.push_back({{"channel", c + 1},
-                          {"gain_margin_db", number_or_marker(ms[c].gain_margin_db)},
-                          {"phase_crossover_rad_s", number_or_marker(ms[c].phase_crossover_rad_s)},
-                          {"phase_margin_deg", number_or_marker(ms[c].phase_margin_deg)},
-                          {"crossover_rad_s", number_or_marker(ms[c].crossover_rad_s)},
-                          {"delay_margin_s", number_or_marker(ms[c].delay_margin_s)},
-                          {"delay_margin_samples", ts > 0.0 ? number_or_marker(ms[c].delay_margin_samples) : json(nullptr)}});
-    report["operating_points"].push_back({{"name", frf.operating_points[i].point.name},
-                                          {"scheduling", scheduling_json(frf.operating_points[i].point)},
-                                          {"open_loop_unstable_poles", unstable},
-                                          {"integrators", integrators},
-                                          {"stable", nyquist.stable},
-                                          {"encirclements", nyquist.encirclements},
-                                          {"closed_loop_unstable", nyquist.closed_loop_unstable},
-                                          {"min_distance", number_or_marker(nyquist.min_distance)},
-                                          {"channels", channels},
-                                          {"max_sensitivity_db", number_or_marker(peaks.max_sensitivity_db)},
-                                          {"max_sensitivity_rad_s", number_or_marker(peaks.max_sensitivity_rad_s)},
-                                          {"max_complementary_db", number_or_marker(peaks.max_complementary_db)},
-                                          {"max_complementary_rad_s", number_or_marker(peaks.max_complementary_rad_s)}});
-    if (ctx.progress)
-      ctx.progress(static_cast<double>(i + 1) / static_cast<double>(frf.operating_points.size()),
-                   "analysed point " + std::to_string(i + 1) + "/" + std::to_string(frf.operating_points.size()));
+  const std::size_t n = frf.operating_points.size();
+  std::vector<LoopReport> loops;
+  if (fixed || lpv->degree() == 0) {  // one K at every point: evaluated and its poles counted once
+    const StateSpace k = fixed ? *fixed : lpv->quotient(0.0);
+    loops = with_pointer("", [&] { return analyze_loop(frf, k, options); });
+    for (const LoopReport& loop : loops) check_boundary(loop);
+    if (ctx.progress) ctx.progress(1.0, "analysed " + std::to_string(n) + " points");
+  } else {
+    for (std::size_t i = 0; i < n; ++i) {
+      if (ctx.cancelled()) throw Cancelled();
+      const auto& s = frf.operating_points[i].point.scheduling;
+      const auto it = s.find(lpv->scheduling.variable);
+      if (it == s.end())
+        invalid("/controller/feedback/scheduling/variable", "\"" + lpv->scheduling.variable +
+                                                                 "\" is not a scheduling value of operating point \"" +
+                                                                 frf.operating_points[i].point.name + "\"");
+      const StateSpace k = lpv->at_value(it->second);
+      loops.push_back(with_pointer("", [&] { return analyze_loop(frf.response(i), k, options); }));
+      check_boundary(loops.back());
+      if (ctx.progress)
+        ctx.progress(static_cast<double>(i + 1) / static_cast<double>(n), "analysed point " + std::to_string(i + 1) + "/" + std::to_string(n));
+    }
   }
-  return report;
+  return analysis_to_json(frf, loops);
 }
 
 }  // namespace fdtune::server

@@ -4,6 +4,7 @@
 #include "fdtune/server/workflows.h"
 
 #include "fdtune/engine/codecs.h"
+#include "fdtune/engine/loop_analysis.h"
 #include "fdtune/engine/synthesis/design.h"
 #include "fdtune/models/workflows.h"
 
@@ -385,8 +386,21 @@ TEST_F(WorkflowRuns, DesignsWithEventsAndWarmStartsFromTheStoredDesign) {
   EXPECT_EQ(steps, 2) << "one feedback and one feedforward convex step";
   EXPECT_EQ(history, 1);
   const json& first_step = *std::find_if(events.begin(), events.end(), [](const json& e) { return e["type"] == "step"; });
-  EXPECT_EQ(first_step["solver_iterations"], out.design["history"][0]["solver_iterations"]);
   EXPECT_DOUBLE_EQ(first_step["best_objective"].get<double>(), out.design["objective"].get<double>());
+  // Each step event is its history record, sent before the next step's solver iterations.
+  std::size_t record = 0;
+  for (std::size_t i = 0; i < events.size(); ++i) {
+    if (events[i]["type"] != "step") continue;
+    json e = events[i];
+    for (const char* key : {"type", "max_steps", "best_objective"}) e.erase(key);
+    ASSERT_LT(record, out.design["history"].size());
+    EXPECT_EQ(e, out.design["history"][record++]);
+    ASSERT_LT(i + 1, events.size());
+    const json& next = events[i + 1];
+    EXPECT_TRUE(next["type"] != "iteration" || next["stage"] != events[i]["stage"] || next["step"] == events[i]["step"].get<int>() + 1)
+        << next.dump();
+  }
+  EXPECT_EQ(record, out.design["history"].size());
 
   // Warm start from the stored document: the first step starts at the stored controller, so the
   // initial objective is the stored design's objective (same spec, same data).
@@ -460,6 +474,7 @@ TEST_F(WorkflowRuns, AnalyzeMatchesTheDesignsOwnStabilityVerdicts) {
   const json pid = parse_json(read_file(kSource + "/models/examples/demo_pid.json"));
   const json b = run_analyze({{"plant_unstable_poles", 0}}, frf, pid, ctx);
   EXPECT_EQ(b["operating_points"].size(), 3u);
+  EXPECT_EQ(b, analysis_to_json(frf, analyze_loop(frf, state_space_from_json(pid)))) << "the document of fdtune analyze --json";
   EXPECT_THAT(error_of([&] { run_analyze({{"plant_unstable_poles", -1}}, frf, pid, ctx); }), StartsWith("/plant_unstable_poles: "));
   json wrong = pid;
   wrong["sample_time"] = 0.002;

@@ -68,6 +68,13 @@ LpvFactors lpv_factors_from_json(const nlohmann::json& j) {
   return f;
 }
 
+nlohmann::json to_json(const StepRecord& s) {
+  return {{"stage", s.stage}, {"step", s.step}, {"solver_status", sdp::to_string(s.solver_status)},
+          {"objective", s.objective}, {"convex_bound", number_or_null(s.convex_bound)}, {"hinf_worst", s.hinf_worst},
+          {"min_gamma", number_or_null(s.min_gamma)}, {"solver_iterations", s.solver_iterations},
+          {"time_s", s.time_s}, {"accepted", s.accepted}, {"near_optimal", s.near_optimal}, {"solver_gap", s.solver_gap}};
+}
+
 nlohmann::json to_json(const DesignResult& r) {
   using nlohmann::json;
   json j;
@@ -87,11 +94,7 @@ nlohmann::json to_json(const DesignResult& r) {
   j["feedback"] = r.feedback.A.size() || r.feedback.D1.size() ? to_json(r.feedback) : json(nullptr);
   j["feedforward"] = r.feedforward ? to_json(*r.feedforward) : json(nullptr);
   j["history"] = json::array();
-  for (const StepRecord& s : r.history)
-    j["history"].push_back({{"stage", s.stage}, {"step", s.step}, {"solver_status", sdp::to_string(s.solver_status)},
-                            {"objective", s.objective}, {"convex_bound", number_or_null(s.convex_bound)}, {"hinf_worst", s.hinf_worst},
-                            {"min_gamma", number_or_null(s.min_gamma)}, {"solver_iterations", s.solver_iterations},
-                            {"time_s", s.time_s}, {"accepted", s.accepted}, {"near_optimal", s.near_optimal}, {"solver_gap", s.solver_gap}});
+  for (const StepRecord& s : r.history) j["history"].push_back(to_json(s));
   auto vec = [](const VectorXd& v) { return json(std::vector<double>(v.data(), v.data() + v.size())); };
   j["design_frequencies_rad_s"] = vec(r.design_frequencies);
   j["check_frequencies_rad_s"] = vec(r.check_frequencies);

@@ -82,10 +82,12 @@ struct DesignOutput {
 /// uses a warm start only when the parametrisation has the same size (same orders, degree,
 /// outputs). Progress per solver iteration; events: {"type":"iteration", stage, step, max_steps,
 /// iteration, primal_objective, dual_objective, gap, primal_residual, dual_residual, elapsed_s,
-/// best_objective} per solver iteration, {"type":"step", stage, step, solver_iterations,
-/// solver_objective, solver_gap, best_objective} when a convex step ends, and {"type":"history",
-/// "history": [...], status, objective, worst_hinf_check} (the design's step records with
-/// hinf_worst and min_gamma) at the end. Cancelled: status "cancelled" (the best controller so
+/// best_objective} per solver iteration, {"type":"step", max_steps, best_objective and the step's
+/// history record: stage, step, solver_status, objective, convex_bound, hinf_worst, min_gamma,
+/// solver_iterations, time_s, accepted, near_optimal, solver_gap} as soon as a convex step ends
+/// (objective: the true sampled objective of its controller; best_objective: the stage's best
+/// after it), and {"type":"history", "history": [...], status, objective, worst_hinf_check} (all
+/// step records) at the end. Cancelled: status "cancelled" (the best controller so
 /// far, if any, is in the design).
 DesignOutput run_design(const nlohmann::json& spec, const FrequencyResponseSet& frf,
                         const nlohmann::json* warm, JobContext& ctx,
@@ -114,9 +116,10 @@ nlohmann::json apply_retune(const nlohmann::json& spec, const nlohmann::json& ch
 nlohmann::json run_simulate(const nlohmann::json& params, const nlohmann::json* design,
                             const FrequencyResponseSet* frf, JobContext& ctx);
 
-/// Analyze job: the loop analysis of `fdtune analyze` (fdtune.analysis/1: per operating point
-/// Nyquist stability, loop-at-a-time margins, sensitivity peaks) of a controller on an FRF set.
-/// `controller`: fdtune.ss/1, or fdtune.design/1 (K(σ) at each point's scheduling value).
+/// Analyze job: the loop analysis of `fdtune analyze` (analyze_loop; the fdtune.analysis/1 JSON of
+/// analysis_to_json: per operating point Nyquist stability, margins, sensitivity peaks) of a
+/// controller on an FRF set. `controller`: fdtune.ss/1, or fdtune.design/1 (K(σ) at each point's
+/// scheduling value). A controller with poles on the stability boundary away from z = 1 is rejected.
 /// params: {"plant_unstable_poles": 0, "plant_integrators": 0}. Throws Cancelled when cancelled.
 nlohmann::json run_analyze(const nlohmann::json& params, const FrequencyResponseSet& frf,
                            const nlohmann::json& controller, JobContext& ctx);

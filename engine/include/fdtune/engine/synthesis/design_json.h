@@ -10,6 +10,9 @@ namespace fdtune::synthesis {
 
 /// `fdtune.design/1` JSON (checked for non-finite numbers on dump).
 nlohmann::json to_json(const DesignResult& result);
+/// One record of the design's `history` (stage, step, solver_status, objective, convex_bound,
+/// hinf_worst, min_gamma, solver_iterations, time_s, accepted, near_optimal, solver_gap).
+nlohmann::json to_json(const StepRecord& step);
 /// `fdtune.lpv/1` JSON of factors (schema, sample_time, scheduling map, A, B, C_X, C_Y, D1, D2).
 nlohmann::json to_json(const LpvFactors& factors);
 /// Inverse of to_json(LpvFactors); throws std::invalid_argument naming the field.
