@@ -6,9 +6,11 @@ add_library(cli_commands
   rig_commands.cpp
   design_command.cpp
   design_progress.cpp
+  serve_command.cpp
+  reproduce_command.cpp
 )
 target_include_directories(cli_commands PUBLIC ${CMAKE_CURRENT_SOURCE_DIR})
-target_link_libraries(cli_commands PUBLIC fdtune::engine fdtune::models PRIVATE fdtune_warnings)
+target_link_libraries(cli_commands PUBLIC fdtune::engine fdtune::models PRIVATE fdtune::server fdtune_warnings)
 
 # Header-only start-up helper of the programs (malloc_setup.h), shared with bench/.
 add_library(fdtune_startup INTERFACE)
