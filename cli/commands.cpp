@@ -314,6 +314,7 @@ int run_cli(const std::vector<std::string>& args, std::ostream& out, std::ostrea
     if (args[0] == "serve" || args[0] == "healthcheck") {
       command = args[0];
       return (args[0] == "serve" ? run_serve_command : run_healthcheck_command)({args.begin() + 1, args.end()}, out, err);
+    }
     if (args[0] == "reproduce") {
       command = "reproduce";
       return run_reproduce_command({args.begin() + 1, args.end()}, out, err);

@@ -2,6 +2,7 @@
 // simulated arm (models::reproduce_arm), Table 1 on stdout and report.json in DIR.
 #include "fdtune/engine/codecs.h"
 #include "fdtune/engine/synthesis/design.h"
+#include "fdtune/engine/synthesis/design_json.h"
 #include "fdtune/models/reproduce_arm.h"
 #include "options.h"
 
