@@ -1,5 +1,6 @@
 #include "fdtune/models/reproduce_arm.h"
 
+#include "fdtune/engine/loop_analysis.h"
 #include "fdtune/engine/lti.h"
 #include "fdtune/engine/reduction.h"
 #include "fdtune/engine/synthesis/spec.h"
@@ -35,14 +36,12 @@ std::vector<double> spread_over_points(const FrequencyResponseSet& frf) {
   return out;
 }
 
-/// Smallest margins of K on the points [first, last) of the set.
-Margins worst_margins(const FrequencyResponseSet& frf, const StateSpace& k, std::size_t first = 0,
-                      std::size_t last = std::numeric_limits<std::size_t>::max()) {
-  const FrequencyResponse kf = frequency_response(k, frf.frequencies_rad_s());
+/// Smallest margins over the channels of the loops.
+Margins worst_margins(const std::vector<LoopReport>& loops) {
   Margins w;
   w.crossover_rad_s = std::numeric_limits<double>::infinity();
-  for (std::size_t p = first; p < std::min(last, frf.operating_points.size()); ++p)
-    for (const Margins& m : loop_at_a_time_margins(frf.response(p), kf)) {
+  for (const LoopReport& loop : loops)
+    for (const Margins& m : loop.margins) {
       w.phase_margin_deg = std::min(w.phase_margin_deg, m.phase_margin_deg);
       w.gain_margin_db = std::min(w.gain_margin_db, m.gain_margin_db);
       w.gain_margin = std::min(w.gain_margin, m.gain_margin);
@@ -150,7 +149,7 @@ ReproduceArmResult reproduce_arm(const CylindricalArmParameters& arm, const json
     report("pid", static_cast<int>(i), static_cast<int>(bandwidths.size()));
     res.pid_bandwidth_rad_s = bandwidths[i];
     res.pid = synthesis::tune_pid(res.frf, bandwidths[i], options.pid_phase_margin_deg);
-    res.pid_worst = worst_margins(res.frf, res.pid.controller);
+    res.pid_worst = worst_margins(analyze_loop(res.frf, res.pid.controller));
     if (res.pid.stable && res.pid_worst.gain_margin_db >= options.pid_min_gain_margin_db &&
         res.pid_worst.phase_margin_deg >= options.pid_min_phase_margin_deg)
       break;
@@ -187,18 +186,14 @@ ReproduceArmResult reproduce_arm(const CylindricalArmParameters& arm, const json
     const Eigen::Index index = scheduling_index(res.lpv.feedback.scheduling.variable, "feedback.scheduling.variable");
     for (std::size_t p = 0; p < off.size(); ++p) {
       const StateSpace k = minimal_realization(res.lpv.feedback.at_value(off[p].u0[index]));
-      const FrequencyResponse pf = offf.response(p), kf = frequency_response(k, offf.frequencies_rad_s());
-      FrequencyResponse l = pf;
-      for (std::size_t i = 0; i < l.data.size(); ++i) l.data[i] = pf.data[i] * kf.data[i];
-      const PoleCount pc = count_poles(k);
-      const NyquistResult nq = nyquist_stability(l, pc.unstable, pc.integrators);
+      const LoopReport loop = analyze_loop(offf.response(p), k);
       OffGridCheck c;
       c.name = off[p].point.name;
       c.pose = off[p].u0;
-      c.stable = nq.stable;
-      c.closed_loop_unstable = nq.closed_loop_unstable;
-      c.min_distance = nq.min_distance;
-      c.worst = worst_margins(offf, k, p, p + 1);
+      c.stable = loop.stable();
+      c.closed_loop_unstable = loop.nyquist.closed_loop_unstable;
+      c.min_distance = loop.nyquist.min_distance;
+      c.worst = worst_margins({loop});
       res.lpv_off_grid.push_back(c);
     }
   }
