@@ -269,6 +269,7 @@ DesignOutput run_design(const json& spec_doc, const FrequencyResponseSet& frf, c
       json step = synthesis::to_json(*p.finished);
       step["type"] = "step";
       step["max_steps"] = p.max_steps;
+      step["solver_objective"] = step["convex_bound"];
       step["best_objective"] = number_or_marker(p.best_objective);
       ctx.event(step);
     } else if (ctx.event && p.solver) {

@@ -392,7 +392,8 @@ TEST_F(WorkflowRuns, DesignsWithEventsAndWarmStartsFromTheStoredDesign) {
   for (std::size_t i = 0; i < events.size(); ++i) {
     if (events[i]["type"] != "step") continue;
     json e = events[i];
-    for (const char* key : {"type", "max_steps", "best_objective"}) e.erase(key);
+    EXPECT_EQ(e["solver_objective"], e["convex_bound"]);
+    for (const char* key : {"type", "max_steps", "best_objective", "solver_objective"}) e.erase(key);
     ASSERT_LT(record, out.design["history"].size());
     EXPECT_EQ(e, out.design["history"][record++]);
     ASSERT_LT(i + 1, events.size());
