@@ -17,8 +17,21 @@ add_library(engine
   src/file_io.cpp
   src/parallel.cpp
   src/sdp/ipm_core.cpp
+  src/sdp/interior_point.cpp
+  src/sdp/interior_point_start.cpp
+  src/sdp/interior_point_step.cpp
+  src/sdp/lane_buffer.cpp
+  src/sdp/options.cpp
   src/sdp/problem.cpp
   src/sdp/sdpa_format.cpp
+  src/sdp/frequency_block.cpp
+  src/sdp/frequency_kernels_store.cpp
+  src/sdp/frequency_kernels_start.cpp
+  src/sdp/frequency_kernels_residual.cpp
+  src/sdp/frequency_kernels_schur.cpp
+  src/sdp/frequency_kernels_direction.cpp
+  src/sdp/frequency_map.cpp
+  src/sdp/frequency_sdpa.cpp
   src/sdp/frequency_lmi.cpp
   src/excitation.cpp
   src/frf_estimation.cpp

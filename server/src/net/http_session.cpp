@@ -237,7 +237,7 @@ void HttpSession::answer(BeastRequest&& beast_request) {
 }
 
 void HttpSession::upgrade(BeastRequest&& request) {
-  // The socket leaves this session (which ends) for a WebSocket session.
+  // The socket leaves this HTTP session (which ends) for a WebSocket session.
   closing_ = true;
   std::make_shared<WebSocketSession>(stream_.release_socket(), state_)->run(std::move(request));
 }
