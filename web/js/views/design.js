@@ -64,7 +64,7 @@ export async function render(root, [specId]) {
     };
     offs.push(events().on('step', (m) => {
       if (m.job !== job.id) return;
-      steps.push(m.solver_objective ?? m.objective ?? null);
+      steps.push(m.objective ?? null);  // the step controller's true sampled objective, in the units of best
       best.push(m.best_objective ?? null);
       drawSteps();
     }));
