@@ -7,7 +7,7 @@
 #include "fdtune/models/control_loop.h"
 #include "fdtune/models/experiment.h"
 #include "fdtune/models/hilbert_reference.h"
-#include "fdtune/models/reproduce_arm.h"
+#include "fdtune/models/workflows.h"
 
 #include <chrono>
 #include <cstdio>
@@ -78,11 +78,11 @@ int main(int argc, char** argv) {
   }
   if (what == "all" || what == "campaign") {
     CylindricalRigPlant plant(p, options(p, Path::CompiledRK4));
-    MultisineExperimentOptions ms = arm_multisine();
+    MultisineExperimentOptions ms = campaign_multisine();
     ms.max_bin = 400;
     const std::vector<CampaignPoint> grid = default_cylindrical_grid(p.l1);
     const auto t0 = Clock::now();
-    const fdtune::FrequencyResponseSet set = measure_campaign(plant, grid, ms, {"u_r", "u_theta", "u_h"}, {"r", "theta", "h"});
+    const fdtune::FrequencyResponseSet set = measure_campaign(plant, grid, ms, rig_inputs(), rig_outputs());
     const double wall = std::chrono::duration<double>(Clock::now() - t0).count();
     const double simulated = static_cast<double>(grid.size()) * 3 * static_cast<double>(ms.realisations) *
                              static_cast<double>(ms.transient_periods + ms.periods) * static_cast<double>(ms.period_samples) * 1e-3;

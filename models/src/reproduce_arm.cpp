@@ -5,7 +5,6 @@
 #include "fdtune/engine/synthesis/spec.h"
 #include "fdtune/engine/types.h"
 #include "fdtune/models/hilbert_reference.h"
-#include "fdtune/models/kinematic_compensation.h"
 
 #include <nlohmann/json.hpp>
 
@@ -69,51 +68,6 @@ json design_summary(const synthesis::DesignResult& d) {
 
 }  // namespace
 
-CylindricalRigOptions arm_rig_options(const CylindricalArmParameters& parameters) {
-  CylindricalRigOptions o;
-  o.gains = default_driver_gains(parameters);
-  o.simulation.fixed_step = o.outer_sample_time / o.driver_ticks_per_sample;
-  o.simulation.dynamics = CylindricalArmSimulation::Dynamics::Compiled;
-  return o;
-}
-
-MultisineExperimentOptions arm_multisine(std::uint32_t seed) {
-  MultisineExperimentOptions ms;
-  ms.period_samples = 1000;
-  ms.max_bin = 0;
-  ms.transient_periods = 1;
-  ms.periods = 2;
-  ms.realisations = 2;
-  ms.peak = Eigen::Vector3d(1e-4, 2e-4, 1e-4);
-  ms.seed = seed;
-  return ms;
-}
-
-std::array<KinematicErrorModel, 3> calibrate_and_compensate(CylindricalRig& rig) {
-  const std::array<KinematicErrorModel, 3> fit = calibrate_kinematic_error(rig);
-  rig.set_compensation(kinematic_compensation(fit));
-  return fit;
-}
-
-Eigen::Index scheduling_index(const std::string& variable, const std::string& field) {
-  if (variable == "r") return 0;
-  if (variable == "theta") return 1;
-  if (variable == "h") return 2;
-  throw_invalid(field, "expected \"r\", \"theta\" or \"h\" (a measured output), got \"" + variable + "\"");
-}
-
-std::unique_ptr<ScheduledController> lpv_controller(const synthesis::LpvFactors& feedback,
-                                                    const std::optional<synthesis::LpvFactors>& feedforward, int preview_horizon) {
-  const bool scheduled = feedback.degree() > 0 || (feedforward && feedforward->degree() > 0);
-  const Eigen::Index index = scheduled ? scheduling_index(feedback.scheduling.variable, "feedback.scheduling.variable") : 0;
-  const auto schedule = [index, scheduled](const synthesis::LpvFactors& f) {
-    return [f, index, scheduled](const Eigen::Vector3d& y) { return scheduled ? f.at_value(y[index]) : f.quotient(0.0); };
-  };
-  std::optional<ScheduledController::Schedule> ff;
-  if (feedforward) ff = schedule(*feedforward);
-  return std::make_unique<ScheduledController>(schedule(feedback), ff, feedback.sample_time, preview_horizon);
-}
-
 ReproduceArmResult reproduce_arm(const CylindricalArmParameters& arm, const json& robust_spec, const json& lpv_spec,
                                  const ReproduceArmOptions& options, const ReproduceProgress& progress, const std::atomic<bool>* cancel) {
   if (!(options.pid_bandwidth_rad_s >= 0)) throw_invalid("pid_bandwidth_rad_s", "must be ≥ 0 (0: search), got " + format_number(options.pid_bandwidth_rad_s));
@@ -128,14 +82,16 @@ ReproduceArmResult reproduce_arm(const CylindricalArmParameters& arm, const json
     res.total_time_s = seconds_since(start);
     return std::move(res);
   };
-  CylindricalRigPlant plant(arm, arm_rig_options(arm));
+  CylindricalRigPlant plant(arm, standard_rig_options(arm));
   report("calibration", 0, 1);
-  res.calibration = calibrate_and_compensate(plant.rig());
+  KinematicCalibrationOptions calibration;
+  calibration.cancel = cancel;
+  res.calibration = calibrate_and_compensate(plant.rig(), calibration);
   if (stopped(cancel)) return finish(true);
 
   const auto t_measure = Clock::now();
   const std::vector<CampaignPoint> points = default_cylindrical_grid(arm.l1);
-  res.frf = measure_campaign(plant, points, arm_multisine(options.seed), {"u_r", "u_theta", "u_h"}, {"r", "theta", "h"},
+  res.frf = measure_campaign(plant, points, campaign_multisine(options.seed), rig_inputs(), rig_outputs(),
                              [&](std::size_t done, std::size_t total) { report("measure", static_cast<int>(done), static_cast<int>(total)); });
   res.measure_time_s = seconds_since(t_measure);
   res.frf_spread = spread_over_points(res.frf);
@@ -182,7 +138,7 @@ ReproduceArmResult reproduce_arm(const CylindricalArmParameters& arm, const json
       c.point.scheduling = {{"r", q[0]}, {"h", q[2]}};
       off.push_back(c);
     }
-    const FrequencyResponseSet offf = measure_campaign(plant, off, arm_multisine(options.seed + 1000), {"u_r", "u_theta", "u_h"}, {"r", "theta", "h"},
+    const FrequencyResponseSet offf = measure_campaign(plant, off, campaign_multisine(options.seed + 1000), rig_inputs(), rig_outputs(),
                                                        [&](std::size_t done, std::size_t total) { report("off-grid check", static_cast<int>(done), static_cast<int>(total)); });
     const Eigen::Index index = scheduling_index(res.lpv.feedback.scheduling.variable, "feedback.scheduling.variable");
     for (std::size_t p = 0; p < off.size(); ++p) {

@@ -1,10 +1,8 @@
 #include "fdtune/models/workflows.h"
 
 #include "fdtune/engine/codecs.h"
-#include "fdtune/engine/synthesis/design.h"
 #include "fdtune/engine/synthesis/design_json.h"
 #include "fdtune/engine/types.h"
-#include "fdtune/models/kinematic_compensation.h"
 
 #include <chrono>
 #include <cmath>
@@ -54,9 +52,8 @@ bool calibrate(CylindricalRig& rig, const CalibrationStep& step, const WorkflowP
     if (progress) progress(share * joints / 3.0, "kinematic calibration: joint " + std::to_string(joints) + "/3 swept");
   };
   if (progress) progress(0.0, "kinematic calibration: sweeping 3 joints");
-  const std::array<KinematicErrorModel, 3> fit = calibrate_kinematic_error(rig, o);
+  const std::array<KinematicErrorModel, 3> fit = calibrate_and_compensate(rig, o);
   if (is_set(cancel)) return false;
-  rig.set_compensation(kinematic_compensation(fit));
   if (step.fitted) step.fitted(fit);
   return true;
 }
@@ -81,10 +78,8 @@ const std::vector<std::string>& rig_outputs() {
   return names;
 }
 
-CampaignPlan default_campaign(const CylindricalArmParameters& parameters) {
-  CampaignPlan plan;
-  plan.points = default_cylindrical_grid(parameters.l1);
-  MultisineExperimentOptions& ms = plan.multisine;
+MultisineExperimentOptions campaign_multisine(std::uint32_t seed) {
+  MultisineExperimentOptions ms;
   ms.period_samples = 1000;  // 1 s: bins every 2π rad/s
   ms.max_bin = 0;            // bins 1..N/2 − 1: up to 3135 rad/s, next to Nyquist (3142 rad/s), so
                              // that a Nyquist count on the measured FRF sees the whole contour
@@ -92,8 +87,21 @@ CampaignPlan default_campaign(const CylindricalArmParameters& parameters) {
   ms.periods = 2;
   ms.realisations = 2;
   ms.peak = Eigen::Vector3d(1e-4, 2e-4, 1e-4);  // m, rad, m
-  ms.seed = 1;
+  ms.seed = seed;
+  return ms;
+}
+
+CampaignPlan default_campaign(const CylindricalArmParameters& parameters) {
+  CampaignPlan plan;
+  plan.points = default_cylindrical_grid(parameters.l1);
+  plan.multisine = campaign_multisine(1);
   return plan;
+}
+
+std::array<KinematicErrorModel, 3> calibrate_and_compensate(CylindricalRig& rig, const KinematicCalibrationOptions& options) {
+  const std::array<KinematicErrorModel, 3> fit = calibrate_kinematic_error(rig, options);
+  if (!is_set(options.cancel)) rig.set_compensation(kinematic_compensation(fit));
+  return fit;
 }
 
 std::vector<CampaignPoint> parse_campaign_points(const json& list, const std::string& pointer) {
@@ -202,6 +210,25 @@ CampaignRunResult run_campaign(const CylindricalArmParameters& parameters, const
   return result;
 }
 
+Eigen::Index scheduling_index(const std::string& variable, const std::string& field) {
+  if (variable == "r") return 0;
+  if (variable == "theta") return 1;
+  if (variable == "h") return 2;
+  throw_invalid(field, "expected \"r\", \"theta\" or \"h\" (a measured output), got \"" + variable + "\"");
+}
+
+std::unique_ptr<ScheduledController> lpv_controller(const synthesis::LpvFactors& feedback,
+                                                    const std::optional<synthesis::LpvFactors>& feedforward, int preview_horizon) {
+  const bool scheduled = feedback.degree() > 0 || (feedforward && feedforward->degree() > 0);
+  const Eigen::Index index = scheduled ? scheduling_index(feedback.scheduling.variable, "/feedback/scheduling/variable") : 0;
+  const auto schedule = [index, scheduled](const synthesis::LpvFactors& f) -> ScheduledController::Schedule {
+    return [f, index, scheduled](const Eigen::Vector3d& y) { return scheduled ? f.at_value(y[index]) : f.quotient(0.0); };
+  };
+  std::optional<ScheduledController::Schedule> ff;
+  if (feedforward) ff = schedule(*feedforward);
+  return std::make_unique<ScheduledController>(schedule(feedback), ff, feedback.sample_time, preview_horizon);
+}
+
 std::unique_ptr<TrackingController> design_tracking_controller(const json& doc) {
   if (!doc.is_object() || !doc.contains("feedback") || doc.at("feedback").is_null())
     throw_invalid("/feedback", "the design has no controller (status \"" +
@@ -209,23 +236,7 @@ std::unique_ptr<TrackingController> design_tracking_controller(const json& doc) 
   const synthesis::LpvFactors k = synthesis::lpv_factors_from_json(doc.at("feedback"));
   std::optional<synthesis::LpvFactors> f;
   if (doc.contains("feedforward") && !doc.at("feedforward").is_null()) f = synthesis::lpv_factors_from_json(doc.at("feedforward"));
-  const int preview = doc.value("preview_horizon", 0);
-  const bool scheduled = k.degree() > 0 || (f && f->degree() > 0);
-  Eigen::Index index = 0;  // of the scheduling variable in y = [r; θ; h]
-  if (scheduled) {
-    const std::string& v = k.scheduling.variable;
-    if (v == "r") index = 0;
-    else if (v == "theta") index = 1;
-    else if (v == "h") index = 2;
-    else
-      throw_invalid("/feedback/scheduling/variable", "expected \"r\", \"theta\" or \"h\" (a measured output), got \"" + v + "\"");
-  }
-  ScheduledController::Schedule kk = [k, index, scheduled](const Eigen::Vector3d& y) {
-    return scheduled ? k.at_value(y[index]) : k.quotient(0.0);
-  };
-  std::optional<ScheduledController::Schedule> ff;
-  if (f) ff = [f = *f, index, scheduled](const Eigen::Vector3d& y) { return scheduled ? f.at_value(y[index]) : f.quotient(0.0); };
-  return std::make_unique<ScheduledController>(kk, ff, k.sample_time, preview);
+  return lpv_controller(k, f, doc.value("preview_horizon", 0));
 }
 
 TrackingRunResult run_hilbert_tracking(const CylindricalArmParameters& parameters, TrackingController& controller,

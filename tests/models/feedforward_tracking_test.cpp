@@ -6,7 +6,7 @@
 #include "fdtune/engine/lti.h"
 #include "fdtune/engine/synthesis/spec.h"
 #include "fdtune/models/hilbert_reference.h"
-#include "fdtune/models/reproduce_arm.h"
+#include "fdtune/models/workflows.h"
 
 #include <gtest/gtest.h>
 
@@ -19,10 +19,10 @@ const std::string kSource = FDTUNE_SOURCE_DIR;
 
 TEST(Feedforward, DesignedFTracksAPieceOfTheHilbertCurveBetterThanIdentity) {
   const CylindricalArmParameters p = load_cylindrical_arm(kSource + "/models/cylindrical_arm.json");
-  CylindricalRigPlant plant(p, arm_rig_options(p));
+  CylindricalRigPlant plant(p, standard_rig_options(p));
   calibrate_and_compensate(plant.rig());
   const std::vector<CampaignPoint> points = default_cylindrical_grid(p.l1);
-  const FrequencyResponseSet frf = measure_campaign(plant, points, arm_multisine(), {"u_r", "u_theta", "u_h"}, {"r", "theta", "h"});
+  const FrequencyResponseSet frf = measure_campaign(plant, points, campaign_multisine(), rig_inputs(), rig_outputs());
 
   const std::string spec_path = kSource + "/models/examples/arm_design_spec_lpv.json";
   synthesis::DesignSpec spec = synthesis::parse_design_spec(parse_json(read_file(spec_path), spec_path), frf.sample_time);

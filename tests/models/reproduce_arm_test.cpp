@@ -40,7 +40,9 @@ TEST(ReproduceArm, QuickRunOrdersTheControllersAsTable1) {
     EXPECT_FALSE(r.rows[i].run.saturated) << names[i];
     EXPECT_EQ(r.rows[i].run.y.rows(), 12000) << names[i];
     std::cout << names[i] << ": delta L2 " << r.rows[i].run.l2 << " m, RMS " << r.rows[i].run.rms * 1e3 << " mm\n";
-    if (i > 0) EXPECT_GT(r.rows[i - 1].run.l2, r.rows[i].run.l2) << names[i - 1] << " vs " << names[i];
+    if (i > 0) {
+      EXPECT_GT(r.rows[i - 1].run.l2, r.rows[i].run.l2) << names[i - 1] << " vs " << names[i];
+    }
   }
   const nlohmann::json rep = reproduce_arm_report(r, o, robust, lpv, "test");
   EXPECT_TRUE(rep.at("ordering_holds").get<bool>());

@@ -1,25 +1,30 @@
 #pragma once
-// The rig workflows of `fdtune measure` and `fdtune simulate`, shared with the server's jobs: the
-// standard rig, the operating-grid campaign from a JSON description, kinematic calibration, the
-// campaign and the Hilbert tracking run with progress and cancellation, the controller of a
-// fdtune.design/1 document, and the fdtune.run/1 document of a run.
+// The rig workflows of `fdtune measure`, `fdtune simulate` and `fdtune reproduce`, shared with the
+// server's jobs: the standard rig and campaign multisine, the operating-grid campaign from a JSON
+// description, kinematic calibration with its compensation, the campaign and the Hilbert tracking
+// run with progress and cancellation, a designed K(σ), F(σ) (or a fdtune.design/1 document) as the
+// loop's controller, and the fdtune.run/1 document of a run.
 //
 // JSON errors name the field as a JSON pointer below the `pointer` argument
 // ("/grid/points/2/r_m: expected a number").
 
 #include "fdtune/engine/frequency_response.h"
 #include "fdtune/engine/kinematic_error.h"
+#include "fdtune/engine/synthesis/design.h"
 #include "fdtune/models/control_loop.h"
 #include "fdtune/models/cylindrical_arm.h"
 #include "fdtune/models/experiment.h"
 #include "fdtune/models/hilbert_reference.h"
+#include "fdtune/models/kinematic_compensation.h"
 
 #include <nlohmann/json.hpp>
 
 #include <array>
 #include <atomic>
+#include <cstdint>
 #include <functional>
 #include <memory>
+#include <optional>
 #include <string>
 #include <vector>
 
@@ -39,9 +44,12 @@ struct CampaignPlan {
   MultisineExperimentOptions multisine;
 };
 
-/// The paper's campaign: default_cylindrical_grid(l1) with a 1 s multisine period (bins every
-/// 2π rad/s up to next to Nyquist), 1 transient + 2 kept periods, 2 realisations, peaks
-/// [0.1 mm, 0.2 mrad, 0.1 mm], seed 1.
+/// The campaign's multisine: period 1000 samples (1 s, bins every 2π rad/s) on bins 1..N/2 − 1 (up
+/// to next to Nyquist), 1 transient + 2 kept periods, 2 realisations, peaks
+/// [1e-4 m, 2e-4 rad, 1e-4 m], the given seed.
+MultisineExperimentOptions campaign_multisine(std::uint32_t seed = 1);
+
+/// The paper's campaign: default_cylindrical_grid(l1) with campaign_multisine(1).
 CampaignPlan default_campaign(const CylindricalArmParameters& parameters);
 
 /// Operating points from [{"name"?, "r_m", "theta_rad"?, "h_m"}, ...] (non-empty; default names
@@ -63,8 +71,11 @@ nlohmann::json campaign_json(const CampaignPlan& plan);
 /// Progress of a workflow: fraction done in [0, 1] (of its simulated time) and a stage text.
 using WorkflowProgress = std::function<void(double fraction, const std::string& stage)>;
 
-/// Kinematic calibration before a campaign or a run: the three slow sweeps (kinematic_compensation.h)
-/// and the compensation installed on the rig.
+/// Calibrates the kinematic error (the three slow sweeps, eq. 5-7) and installs φ(v) = −ε̂(v) on
+/// `rig`; when options.cancel stops the sweeps, the fit is returned and nothing is installed.
+std::array<KinematicErrorModel, 3> calibrate_and_compensate(CylindricalRig& rig, const KinematicCalibrationOptions& options = {});
+
+/// Kinematic calibration before a campaign or a run: calibrate_and_compensate on the workflow's rig.
 struct CalibrationStep {
   bool enabled = true;
   /// Called with the fitted models once the compensation is installed (may be empty).
@@ -88,9 +99,18 @@ struct CampaignRunResult {
 /// option's name), so that a run cancelled from the start only validates.
 CampaignRunResult run_campaign(const CylindricalArmParameters& parameters, const CampaignPlan& plan, const CampaignRunOptions& options);
 
-/// K(σ), F(σ) of a fdtune.design/1 document scheduled on the measured output its feedback names
-/// (r, theta or h; robust designs: σ = 0), with the design's preview horizon. Errors name
-/// "/feedback" (no controller) or "/feedback/scheduling/variable".
+/// Index of a scheduling variable in y = [r; θ; h] ("r", "theta", "h"); throws
+/// std::invalid_argument naming `field` otherwise.
+Eigen::Index scheduling_index(const std::string& variable, const std::string& field);
+
+/// K(σ) = feedback, F(σ) = feedforward (absent: F = I) as the loop's controller, σ the measured
+/// output the feedback's scheduling variable names (r, theta or h; a fixed pair: σ = 0 always),
+/// with `preview_horizon` samples of preview. Errors name "/feedback/scheduling/variable".
+std::unique_ptr<ScheduledController> lpv_controller(const synthesis::LpvFactors& feedback,
+                                                    const std::optional<synthesis::LpvFactors>& feedforward, int preview_horizon);
+
+/// lpv_controller of a fdtune.design/1 document (its feedback, feedforward and preview horizon).
+/// Errors name "/feedback" (no controller) or "/feedback/scheduling/variable".
 std::unique_ptr<TrackingController> design_tracking_controller(const nlohmann::json& design);
 
 struct TrackingRunOptions {
