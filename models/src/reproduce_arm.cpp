@@ -91,11 +91,13 @@ ReproduceArmResult reproduce_arm(const CylindricalArmParameters& arm, const json
 
   const auto t_measure = Clock::now();
   const std::vector<CampaignPoint> points = default_cylindrical_grid(arm.l1);
-  res.frf = measure_campaign(plant, points, campaign_multisine(options.seed), rig_inputs(), rig_outputs(),
+  MultisineExperimentOptions multisine = campaign_multisine(options.seed);
+  multisine.cancel = cancel;
+  res.frf = measure_campaign(plant, points, multisine, rig_inputs(), rig_outputs(),
                              [&](std::size_t done, std::size_t total) { report("measure", static_cast<int>(done), static_cast<int>(total)); });
   res.measure_time_s = seconds_since(t_measure);
-  res.frf_spread = spread_over_points(res.frf);
   if (stopped(cancel)) return finish(true);
+  res.frf_spread = spread_over_points(res.frf);
 
   std::vector<double> bandwidths{options.pid_bandwidth_rad_s};
   if (options.pid_bandwidth_rad_s == 0) {
@@ -138,8 +140,11 @@ ReproduceArmResult reproduce_arm(const CylindricalArmParameters& arm, const json
       c.point.scheduling = {{"r", q[0]}, {"h", q[2]}};
       off.push_back(c);
     }
-    const FrequencyResponseSet offf = measure_campaign(plant, off, campaign_multisine(options.seed + 1000), rig_inputs(), rig_outputs(),
+    MultisineExperimentOptions off_multisine = campaign_multisine(options.seed + 1000);
+    off_multisine.cancel = cancel;
+    const FrequencyResponseSet offf = measure_campaign(plant, off, off_multisine, rig_inputs(), rig_outputs(),
                                                        [&](std::size_t done, std::size_t total) { report("off-grid check", static_cast<int>(done), static_cast<int>(total)); });
+    if (stopped(cancel)) return finish(true);
     const Eigen::Index index = scheduling_index(res.lpv.feedback.scheduling.variable, "feedback.scheduling.variable");
     for (std::size_t p = 0; p < off.size(); ++p) {
       const StateSpace k = minimal_realization(res.lpv.feedback.at_value(off[p].u0[index]));

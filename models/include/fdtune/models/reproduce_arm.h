@@ -85,7 +85,7 @@ using ReproduceProgress = std::function<void(const std::string& stage, int done,
 /// per-axis PID from the FRF diagonal with F = I, the 2DoF robust and the 2DoF LPV designs of the
 /// given fdtune.design_spec/1 documents (their "frf" field is ignored: the measured set is used) —
 /// and one Hilbert run of each on the same reference. `cancel` stops between and inside stages
-/// (result marked cancelled).
+/// (within 100 simulated samples while the rig runs; result marked cancelled).
 ReproduceArmResult reproduce_arm(const CylindricalArmParameters& arm, const nlohmann::json& robust_spec, const nlohmann::json& lpv_spec,
                                  const ReproduceArmOptions& options, const ReproduceProgress& progress = {},
                                  const std::atomic<bool>* cancel = nullptr);
