@@ -594,6 +594,11 @@ Response App::Impl::post_job(Ctx& c) {
     };
     return accepted(submit_job(kind, body, work));
   }
+  if (kind == "reproduce") {
+    probe([&](JobContext& ctx) { run_reproduce(params, ctx); });
+    auto work = [params](const std::string&, JobContext& ctx) { return json{{"report", run_reproduce(params, ctx)}}; };
+    return accepted(submit_job(kind, body, work));
+  }
   if (kind == "design") {
     check_members(body, "", {"kind", "name", "spec"});
     std::string spec_id;
@@ -664,7 +669,7 @@ Response App::Impl::post_job(Ctx& c) {
     };
     return accepted(submit_job(kind, body, work));
   }
-  fail(422, "/kind", "/kind: expected \"measure\", \"design\", \"simulate\" or \"analyze\", got \"" + kind + "\"");
+  fail(422, "/kind", "/kind: expected \"measure\", \"design\", \"simulate\", \"analyze\" or \"reproduce\", got \"" + kind + "\"");
 }
 
 Response App::Impl::list_jobs(Ctx& c) {

@@ -79,12 +79,13 @@ json schemas() {
                            {{"schema", {{"const", "fdtune.design_spec/1"}}},
                             {"frf", object({"id"}, {{"id", str}})},
                             {"objectives", arr}});
-  s["JobRequest"] = object({"kind"}, {{"kind", {{"enum", json::array({"measure", "design", "simulate", "analyze"})}}},
+  s["JobRequest"] = object({"kind"}, {{"kind", {{"enum", json::array({"measure", "design", "simulate", "analyze", "reproduce"})}}},
                                       {"name", str}, {"spec", {{"oneOf", json::array({str, ref("DesignSpec")})}}},
-                                      {"design", str}, {"frf", str}});
+                                      {"design", str}, {"frf", str}, {"paper", {{"enum", json::array({"arm"})}}},
+                                      {"quick", {{"type", "boolean"}}}, {"seed", {{"type", "integer"}, {"minimum", 0}, {"maximum", 4294967295LL}}}});
   s["Job"] = object({"id", "kind", "state", "progress", "stage", "created", "started", "finished", "params", "result", "error"},
                     {{"id", str},
-                     {"kind", {{"enum", json::array({"measure", "design", "simulate", "analyze", "retune"})}}},
+                     {"kind", {{"enum", json::array({"measure", "design", "simulate", "analyze", "retune", "reproduce"})}}},
                      {"state", {{"enum", json::array({"queued", "running", "succeeded", "failed", "cancelled"})}}},
                      {"progress", {{"type", "number"}, {"minimum", 0}, {"maximum", 1}}},
                      {"stage", str}, {"created", str}, {"started", nullable_str}, {"finished", nullable_str},
@@ -142,7 +143,7 @@ json openapi_document() {
       {"DELETE", "/api/v1/specs/{id}", "delete a design spec", 204, nullptr, "", nullptr, {404}},
       {"GET", "/api/v1/jobs", "jobs in creation order", 200, ref("List"), "application/json", nullptr, {},
        {query_parameter("state", "only jobs in this state")}},
-      {"POST", "/api/v1/jobs", "queue a measure, design, simulate or analyze job", 202, ref("Job"), "application/json",
+      {"POST", "/api/v1/jobs", "queue a measure, design, simulate, analyze or reproduce job", 202, ref("Job"), "application/json",
        content("application/json", ref("JobRequest")), {400, 413, 415, 422, 429}},
       {"GET", "/api/v1/jobs/{id}", "a job: state, progress, stage, times, result links", 200, ref("Job")},
       {"DELETE", "/api/v1/jobs/{id}", "cancel a queued or running job", 202, ref("Job"), "application/json", nullptr, {404, 409}},

@@ -12,6 +12,7 @@
 #include "fdtune/models/cylindrical_arm.h"
 #include "fdtune/models/elastic_arm.h"
 #include "fdtune/models/elastic_arm_plant.h"
+#include "fdtune/models/reproduce_arm.h"
 #include "fdtune/models/workflows.h"
 
 #include <unistd.h>
@@ -565,6 +566,47 @@ json run_analyze(const json& params, const FrequencyResponseSet& frf, const json
                    "analysed point " + std::to_string(i + 1) + "/" + std::to_string(frf.operating_points.size()));
   }
   return report;
+}
+
+// ------------------------------------------------------------------------------ reproduce
+
+json run_reproduce(const json& params, JobContext& ctx) {
+  check_keys(params, {"paper", "quick", "seed"});
+  const std::string paper = string_at(params, "paper", "arm");
+  if (paper != "arm") invalid("/paper", "expected \"arm\" (the robotic-arm paper), got \"" + paper + "\"");
+  models::ReproduceArmOptions options;
+  options.quick = bool_at(params, "quick", false);
+  if (params.contains("seed")) {
+    const json& v = params.at("seed");
+    if (!v.is_number_integer() || v.get<long long>() < 0 || v.get<long long>() > 0xffffffffLL)
+      invalid("/seed", "expected an integer in 0..4294967295, got " + v.dump());
+    options.seed = static_cast<std::uint32_t>(v.get<long long>());
+  }
+  const models::CylindricalArmParameters arm = cylindrical_model(json::object());
+  const auto example = [](const std::string& name) {
+    const std::string path = (data_dir() / "models" / "examples" / ("arm_design_spec_" + name + ".json")).string();
+    return parse_json(read_file(path), path);
+  };
+  const json robust_spec = example("robust"), lpv_spec = example("lpv");
+  if (ctx.cancelled()) throw Cancelled();
+  // Share of the whole run at the start of each stage (by the stages' wall time on the full run).
+  static const std::vector<std::pair<std::string, double>> starts = {
+      {"calibration", 0.0},  {"measure", 0.05},   {"pid", 0.35},     {"design robust", 0.37}, {"design lpv", 0.55},
+      {"off-grid check", 0.75}, {"run OL", 0.85}, {"run PID", 0.8875}, {"run 2DoF robust", 0.925}, {"run 2DoF LPV", 0.9625}};
+  double reached = 0;
+  const auto progress = [&](const std::string& stage, int done, int total) {
+    if (!ctx.progress) return;
+    for (std::size_t i = 0; i < starts.size(); ++i) {
+      if (stage.rfind(starts[i].first, 0) != 0) continue;
+      const double end = i + 1 < starts.size() ? starts[i + 1].second : 1.0;
+      const double within = total > 0 ? static_cast<double>(done) / total : 0.0;
+      reached = std::max(reached, starts[i].second + (end - starts[i].second) * bounded(within));
+    }
+    ctx.progress(reached, stage + " " + std::to_string(done) + "/" + std::to_string(total));
+  };
+  const models::ReproduceArmResult result = models::reproduce_arm(arm, robust_spec, lpv_spec, options, progress, ctx.cancel);
+  if (result.cancelled || ctx.cancelled()) throw Cancelled();
+  return models::reproduce_arm_report(result, options, robust_spec, lpv_spec, "unknown");
 }
 
 }  // namespace fdtune::server

@@ -415,6 +415,28 @@ TEST_F(AppTest, CancelStopsARunningJobWithinOneSecondAndAQueuedOneAtOnce) {
   std::cout << "cancel to stop: " << stop_s << " s\n";
 }
 
+TEST_F(AppTest, AReproduceJobRunsThePaperAndStopsWithinOneSecondOfItsCancel) {
+  const json job = post_json("/api/v1/jobs", {{"kind", "reproduce"}, {"paper", "arm"}, {"quick", true}, {"seed", 1}}, 202);
+  EXPECT_EQ(job.at("kind"), "reproduce");
+  const std::string id = job.at("id");
+  ASSERT_EQ(wait_state(id, "running").at("state"), "running");
+  std::this_thread::sleep_for(std::chrono::milliseconds(300));  // inside the calibration sweeps or the campaign
+  const json running = get_json("/api/v1/jobs/" + id);
+  const std::string stage = running.at("stage");
+  EXPECT_TRUE(stage.rfind("calibration", 0) == 0 || stage.rfind("measure", 0) == 0) << stage;
+  EXPECT_LT(running.at("progress").get<double>(), 0.35) << "calibration and measurement are the first 35 %";
+  EXPECT_EQ(running.at("params").at("quick"), true);
+  const auto start = Clock::now();
+  EXPECT_EQ(call("DELETE", "/api/v1/jobs/" + id).status, 202);
+  const json done = wait_job(id, 10);
+  const double stop_s = std::chrono::duration<double>(Clock::now() - start).count();
+  EXPECT_EQ(done.at("state"), "cancelled");
+  EXPECT_EQ(done.at("error"), "cancelled by request");
+  EXPECT_TRUE(done.at("result").is_null()) << done.dump();
+  EXPECT_LT(stop_s, 1.0) << "the reproduction stops within 1 s of the cancel";
+  std::cout << "reproduce: cancel to stop " << stop_s << " s\n";
+}
+
 TEST_F(AppTest, AFullQueueAnswers429WithRetryAfterAndShutdownRecordsCancelled) {
   std::vector<std::string> ids;
   for (int i = 0; i < 4; ++i) ids.push_back(post_json("/api/v1/jobs", small_measure(), 202).at("id"));  // 1 running + 3 queued
@@ -563,6 +585,9 @@ TEST_F(AppTest, BadInputCatalogue) {
       {"POST", "/api/v1/jobs", "application/json", "{}", 422, "missing", "/kind"},
       {"POST", "/api/v1/jobs", "application/json", R"({"kind":"dance"})", 422, "\"dance\"", "/kind"},
       {"POST", "/api/v1/jobs", "application/json", R"({"kind":"measure","seed":3})", 422, "unknown key", "/seed"},
+      {"POST", "/api/v1/jobs", "application/json", R"({"kind":"reproduce","paper":"elastic"})", 422, "\"elastic\"", "/paper"},
+      {"POST", "/api/v1/jobs", "application/json", R"({"kind":"reproduce","seed":-1})", 422, "0..4294967295", "/seed"},
+      {"POST", "/api/v1/jobs", "application/json", R"({"kind":"reproduce","quick":1})", 422, "true or false", "/quick"},
       {"POST", "/api/v1/jobs", "application/json", R"({"kind":"measure","grid":[{"r_m":"far","h_m":0.3}]})", 422, "expected a number", "/grid/0/r_m"},
       {"POST", "/api/v1/jobs", "application/json", R"({"kind":"measure","multisine":{"periods":-1}})", 422, "", "/multisine/periods"},
       {"POST", "/api/v1/jobs", "application/json", R"({"kind":"measure","model":"elastic"})", 422, "elastic", "/model"},
