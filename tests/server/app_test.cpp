@@ -1,7 +1,8 @@
 // The App through App::handle and App::handle_stream_message, without sockets: every resource's
-// CRUD, the job lifecycle (small measure grid, small design, re-tune, simulate), cancellation,
-// restart on the same workspace, damaged and newer files, a bad-input catalogue, the OpenAPI
-// document against the routes and the responses actually served, and the stream protocol.
+// CRUD, the job lifecycle (small measure grid, small design, re-tune, simulate), cancellation (of a
+// measurement and of a reproduction), restart on the same workspace, damaged and newer files, a
+// bad-input catalogue, the OpenAPI document against the routes and the responses actually served,
+// and the stream protocol.
 
 #include "fdtune/engine/codecs.h"
 #include "fdtune/server/app.h"
