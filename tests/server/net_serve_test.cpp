@@ -152,7 +152,8 @@ TEST(ServeBinary, ServesTheAppAndStopsCleanlyOnSigterm) {
     auto page = c.request(make_request(http::verb::get, "/", port));
     ASSERT_TRUE(page);
     EXPECT_EQ(page->result_int(), 200);
-    EXPECT_NE(page->body().find("/api/v1/openapi.json"), std::string::npos);
+    EXPECT_NE(page->body().find("<title>fdtune</title>"), std::string::npos);  // the page of web/
+    EXPECT_NE(page->body().find("js/app.js"), std::string::npos);
     auto rebound = make_request(http::verb::get, "/api/v1/models", port);
     rebound.set(http::field::host, "attacker.example:" + std::to_string(port));
     auto refused = c.request(rebound);
