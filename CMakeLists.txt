@@ -21,6 +21,15 @@ set(CMAKE_ARCHIVE_OUTPUT_DIRECTORY ${PROJECT_BINARY_DIR}/lib)
 
 option(FDTUNE_BUILD_TESTS "Build the GoogleTest suites" ON)
 option(FDTUNE_BUILD_BENCH "Build the benchmark programs (use Release)" ON)
+# libFuzzer build (clang): every target with ASan/UBSan and coverage, plus fuzz/request_fuzz.
+option(FDTUNE_FUZZ "Build the libFuzzer targets in fuzz/ (clang only)" OFF)
+if(FDTUNE_FUZZ)
+  if(NOT CMAKE_CXX_COMPILER_ID MATCHES "Clang")
+    message(FATAL_ERROR "FDTUNE_FUZZ: needs clang (CXX=clang++), not ${CMAKE_CXX_COMPILER_ID}")
+  endif()
+  add_compile_options(-fsanitize=address,undefined -fsanitize=fuzzer-no-link -fno-omit-frame-pointer)
+  add_link_options(-fsanitize=address,undefined)
+endif()
 
 # Compile for the build machine's instruction set (AVX2/AVX-512 for the SDP solver's small
 # fixed-size complex kernels and its SIMD lanes). Off by default because binaries
@@ -52,6 +61,9 @@ if(FDTUNE_BUILD_TESTS OR FDTUNE_BUILD_BENCH)
 endif()
 if(FDTUNE_BUILD_BENCH)
   add_subdirectory(bench)
+endif()
+if(FDTUNE_FUZZ)
+  add_subdirectory(fuzz)
 endif()
 if(FDTUNE_BUILD_TESTS)
   enable_testing()

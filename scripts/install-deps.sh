@@ -14,7 +14,7 @@ build_pkgs=(
 )
 test_pkgs=(
   octave octave-control coinor-csdp sdpa
-  curl jq python3
+  curl jq python3 wrk
   chromium nodejs
 )
 

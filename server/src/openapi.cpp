@@ -17,7 +17,7 @@ json object(std::vector<std::string> required, json properties) {
 
 json content(const std::string& media, const json& schema) { return {{media, {{"schema", schema}}}}; }
 
-json problem_responses(std::initializer_list<int> statuses) {
+json problem_responses(const std::vector<int>& statuses) {
   json r = json::object();
   for (const int s : statuses)
     r[std::to_string(s)] = {{"description", "problem details (RFC 9457)"}, {"content", content("application/problem+json", ref("Problem"))}};
@@ -32,7 +32,7 @@ struct Op {
   json response_schema;  ///< null: no body
   const char* response_media = "application/json";
   json request = nullptr;  ///< requestBody content
-  std::initializer_list<int> errors = {404};
+  std::vector<int> errors = {404};  ///< problem+json statuses (a vector: an initializer_list member would dangle)
   std::vector<json> query = {};
 };
 
