@@ -21,6 +21,7 @@
 #include <algorithm>
 #include <atomic>
 #include <cmath>
+#include <condition_variable>
 #include <cstdio>
 #include <cstdlib>
 #include <filesystem>
@@ -225,65 +226,129 @@ std::string demo_design(Fixture& f) {
   return done.at("result").at("design");
 }
 
-void bench_retune(Fixture& f) {
-  std::printf("### Live re-tune of the demo design: POST /designs/{id}/retune at 20 Hz for 10 s, T_yv bound gain 2.0 + 0.3 sin(2 pi t / 4 s)\n\n");
-  std::printf("load average before: %s\n", load_average().c_str());
-  const std::string design = demo_design(f);
-  WsClient ws(f.port, {}, std::chrono::milliseconds(60000));
-  if (!ws.open()) throw std::runtime_error("stream: " + ws.error.message());
-  ws.send(json{{"type", "subscribe"}, {"topics", {"design:" + design}}}.dump());
-  ws.receive();  // "subscribed"
+/// The re-tune change of tick i (20 Hz): the T_yv bound's gain 2.0 + 0.3 sin(2 pi t / 4 s).
+json retune_body(int i) {
+  const double gain = 2.0 + 0.3 * std::sin(2 * M_PI * 0.05 * i / 4.0);
+  const json bound = {{"type", "product"},
+                      {"factors",
+                       {{{"type", "lowpass1"}, {"cutoff_rad_s", 125.66}, {"gain", gain}, {"inverse", true}},
+                        {{"type", "lowpass1"}, {"cutoff_rad_s", 1256.6}}}}};
+  return {{"change", {{"bounds", {{"T_yv", bound}}}}}, {"request", i}};
+}
 
-  const int n = 200;
-  std::vector<Clock::time_point> sent(n);
+/// The stream client of one re-tune run: records when each finished re-tune's event arrived.
+struct RetuneListener {
+  WsClient ws;
   std::mutex mutex;
-  std::map<int, std::pair<Clock::time_point, std::string>> done;  // request -> (last byte, status)
-  std::atomic<bool> stop{false};
-  std::thread reader([&] {
-    while (!stop) {
-      const auto msg = ws.receive();
-      if (!msg) return;
-      const auto t = Clock::now();
-      const json e = json::parse(*msg);
-      if (e.value("type", "") != "retune") continue;
-      std::lock_guard<std::mutex> lock(mutex);
-      done[e.at("request").get<int>()] = {t, e.value("status", "")};
-      if (e.at("request").get<int>() == n - 1) return;
-    }
-  });
-  Connection c(f.port, std::chrono::milliseconds(60000));
-  int rejected = 0;
-  const auto start = Clock::now();
-  for (int i = 0; i < n; ++i) {
-    std::this_thread::sleep_until(start + std::chrono::milliseconds(50 * i));
-    const double gain = 2.0 + 0.3 * std::sin(2 * M_PI * 0.05 * i / 4.0);
-    const json bound = {{"type", "product"},
-                        {"factors",
-                         {{{"type", "lowpass1"}, {"cutoff_rad_s", 125.66}, {"gain", gain}, {"inverse", true}},
-                          {{"type", "lowpass1"}, {"cutoff_rad_s", 1256.6}}}}};
-    HttpRequest req = make_request(http::verb::post, "/api/v1/designs/" + design + "/retune", f.port,
-                                   json{{"change", {{"bounds", {{"T_yv", bound}}}}}, {"request", i}}.dump());
-    req.set(http::field::content_type, "application/json");
-    sent[i] = Clock::now();
-    const auto res = c.request(req);
-    if (!res || res->result_int() != 202) ++rejected;
+  std::condition_variable cv;
+  std::map<int, std::pair<Clock::time_point, std::string>> done;  // request -> (last byte, design status)
+  std::thread reader;
+
+  RetuneListener(unsigned short port, const std::string& design, int last) : ws(port, {}, std::chrono::milliseconds(120000)) {
+    if (!ws.open()) throw std::runtime_error("stream: " + ws.error.message());
+    ws.send(json{{"type", "subscribe"}, {"topics", {"design:" + design}}}.dump());
+    ws.receive();  // "subscribed"
+    reader = std::thread([this, last] {
+      while (const auto msg = ws.receive()) {
+        const auto t = Clock::now();
+        const json e = json::parse(*msg);
+        if (e.value("type", "") != "retune") continue;
+        const int r = e.at("request").get<int>();
+        {
+          std::lock_guard<std::mutex> lock(mutex);
+          done[r] = {t, e.value("status", "")};
+        }
+        cv.notify_all();
+        if (r == last) return;
+      }
+    });
   }
-  const double sending = ms_between(start, Clock::now()) / 1000;
-  reader.join();
-  stop = true;
-  std::vector<double> lat;
+  ~RetuneListener() {
+    reader.join();
+    ws.close();
+  }
+  bool finished(int r) {
+    std::lock_guard<std::mutex> lock(mutex);
+    return done.count(r) != 0;
+  }
+};
+
+void print_retune(const char* what, int changes, int sent, int rejected, double seconds, const std::map<int, std::pair<Clock::time_point, std::string>>& done,
+                  const std::map<int, Clock::time_point>& sent_at, const std::map<int, Clock::time_point>& oldest_change) {
+  std::vector<double> lat, since_change;
   std::map<std::string, int> statuses;
   for (const auto& [r, v] : done) {
-    lat.push_back(ms_between(sent[r], v.first));
+    lat.push_back(ms_between(sent_at.at(r), v.first));
+    if (oldest_change.count(r)) since_change.push_back(ms_between(oldest_change.at(r), v.first));
     ++statuses[v.second];
   }
-  std::printf("\n%d requests in %.1f s (%d not answered 202); finished re-tunes %zu, superseded %zu\n", n, sending, rejected, done.size(),
-              n - done.size());
-  std::printf("design status of the finished ones:");
+  std::printf("\n%s: %d changes, %d requests sent in %.1f s (%d not answered 202); finished re-tunes %zu, superseded %zu; design status:", what,
+              changes, sent, seconds, rejected, done.size(), sent - done.size());
   for (const auto& [s, k] : statuses) std::printf(" %s %d", s.c_str(), k);
-  std::printf("\nrequest to last byte of the re-tune event: p50 %.0f ms, p95 %.0f ms, max %.0f ms\nload average after: %s\n\n",
-              quantile(lat, 0.5), quantile(lat, 0.95), lat.empty() ? NAN : *std::max_element(lat.begin(), lat.end()), load_average().c_str());
-  ws.close();
+  std::printf("\n  request to last byte of the re-tune event: p50 %.0f ms, p95 %.0f ms, max %.0f ms\n", quantile(lat, 0.5), quantile(lat, 0.95),
+              lat.empty() ? NAN : *std::max_element(lat.begin(), lat.end()));
+  if (!since_change.empty())
+    std::printf("  oldest change a request carries to last byte: p50 %.0f ms, p95 %.0f ms\n", quantile(since_change, 0.5), quantile(since_change, 0.95));
+}
+
+void bench_retune(Fixture& f) {
+  std::printf("### Live re-tune of the demo design: changes at 20 Hz for 10 s (T_yv bound gain 2.0 + 0.3 sin(2 pi t / 4 s)), POST /designs/{id}/retune\n\n");
+  std::printf("load average before: %s\n", load_average().c_str());
+  const std::string design = demo_design(f);
+  const int n = 200;
+  const std::string target = "/api/v1/designs/" + design + "/retune";
+  auto post = [&](Connection& c, int i) {
+    HttpRequest req = make_request(http::verb::post, target, f.port, retune_body(i).dump());
+    req.set(http::field::content_type, "application/json");
+    const auto res = c.request(req);
+    return res && res->result_int() == 202;
+  };
+  {  // every change posted at once: the newest wins, a running older one is cancelled
+    RetuneListener listener(f.port, design, n - 1);
+    Connection c(f.port, std::chrono::milliseconds(60000));
+    std::map<int, Clock::time_point> sent;
+    int rejected = 0;
+    const auto start = Clock::now();
+    for (int i = 0; i < n; ++i) {
+      std::this_thread::sleep_until(start + std::chrono::milliseconds(50 * i));
+      sent[i] = Clock::now();
+      if (!post(c, i)) ++rejected;
+    }
+    const double seconds = ms_between(start, Clock::now()) / 1000;
+    std::unique_lock<std::mutex> lock(listener.mutex);
+    listener.cv.wait_for(lock, std::chrono::seconds(60), [&] { return listener.done.count(n - 1) != 0; });
+    print_retune("every change posted (20 Hz requests)", n, n, rejected, seconds, listener.done, sent, {});
+  }
+  {  // the web page's way: one re-tune in flight, the newest change sent when it is answered
+    RetuneListener listener(f.port, design, n - 1);
+    Connection c(f.port, std::chrono::milliseconds(60000));
+    std::map<int, Clock::time_point> sent, oldest;
+    int rejected = 0, in_flight = -1, latest = -1, oldest_unsent = -1;
+    const auto start = Clock::now();
+    for (;;) {
+      const int tick = std::min(n - 1, static_cast<int>(ms_between(start, Clock::now()) / 50));
+      if (tick > latest) {
+        if (oldest_unsent < 0) oldest_unsent = latest + 1;
+        latest = tick;
+      }
+      if (in_flight >= 0 && listener.finished(in_flight)) in_flight = -1;
+      if (in_flight < 0 && oldest_unsent >= 0) {
+        sent[latest] = Clock::now();
+        oldest[latest] = start + std::chrono::milliseconds(50 * oldest_unsent);
+        if (!post(c, latest)) ++rejected;
+        in_flight = latest;
+        oldest_unsent = -1;
+      }
+      if (in_flight == n - 1 || (in_flight >= 0 && ms_between(sent[in_flight], Clock::now()) > 60000)) break;  // (a re-tune that failed sends no event)
+      std::this_thread::sleep_for(std::chrono::milliseconds(2));
+    }
+    const double seconds = ms_between(start, Clock::now()) / 1000;
+    std::unique_lock<std::mutex> lock(listener.mutex);
+    listener.cv.wait_for(lock, std::chrono::seconds(60), [&] { return listener.done.count(n - 1) != 0; });
+    print_retune("one re-tune in flight, the newest change sent when it finishes (the web page)", n, static_cast<int>(sent.size()), rejected,
+                 seconds, listener.done, sent, oldest);
+  }
+  std::printf("load average after: %s\n\n", load_average().c_str());
 }
 
 /// `clients` threads of keep-alive GETs of `target` until `stop`; latencies (ms) and errors.
