@@ -6,6 +6,7 @@
 //   warm:  3 operating points x 200 frequencies, order 6 (2 per output): design, change one
 //          weight (T_yv bound gain 2 -> 2.2), re-solve one feedback step from the warm start.
 #include "malloc_setup.h"
+#include "load_average.h"
 #include "fdtune/engine/synthesis/design.h"
 #include "fdtune/testing/plant_family.h"
 #include "fdtune/engine/synthesis/spec.h"
@@ -26,15 +27,9 @@ using nlohmann::json;
 
 namespace {
 
-double now() { return std::chrono::duration<double>(std::chrono::steady_clock::now().time_since_epoch()).count(); }
+using fdtune::bench::load_average;
 
-std::string load_average() {
-  double l[3] = {0, 0, 0};
-  if (getloadavg(l, 3) != 3) return "n/a";
-  char buf[64];
-  std::snprintf(buf, sizeof buf, "%.2f %.2f %.2f", l[0], l[1], l[2]);
-  return buf;
-}
+double now() { return std::chrono::duration<double>(std::chrono::steady_clock::now().time_since_epoch()).count(); }
 
 json spec_json(int order, int iterations, bool feedforward, double tv_gain) {
   json j = {{"schema", "fdtune.design_spec/1"},

@@ -10,6 +10,7 @@
 //           on PATH, and a Beast client loop).
 // Usage: bench_server [bode] [retune] [load]   (default: all three). Build in Release.
 #include "net_client.h"
+#include "load_average.h"
 
 #include "fdtune/engine/codecs.h"
 #include "fdtune/server/app.h"
@@ -38,6 +39,8 @@
 
 namespace {
 
+using fdtune::bench::load_average;
+
 namespace fs = std::filesystem;
 using nlohmann::json;
 using Clock = std::chrono::steady_clock;
@@ -49,14 +52,6 @@ using fdtune::server::test::WsClient;
 namespace http = fdtune::server::test::http;
 
 double ms_between(Clock::time_point a, Clock::time_point b) { return std::chrono::duration<double, std::milli>(b - a).count(); }
-
-std::string load_average() {
-  double l[3] = {0, 0, 0};
-  if (getloadavg(l, 3) != 3) return "n/a";
-  char buf[64];
-  std::snprintf(buf, sizeof buf, "%.2f %.2f %.2f", l[0], l[1], l[2]);
-  return buf;
-}
 
 /// The q-quantile (0..1) of `v` by the nearest rank.
 double quantile(std::vector<double> v, double q) {
