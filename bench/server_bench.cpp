@@ -6,9 +6,9 @@
 //           over POST /designs/{id}/retune with a changing T_yv bound gain; latency from sending a
 //           request to the last byte of its finished re-tune event on the stream.
 //   load:   a paper-size design job (15 x 500, 3x3, order 18 with feedforward) while 50 WebSocket
-//           clients follow every event and an HTTP load runs on GET /api/v1/frfs (wrk when it is
-//           on PATH, and a Beast client loop).
-// Usage: bench_server [bode] [retune] [load]   (default: all three). Build in Release.
+//           clients follow every event and an HTTP load runs on GET PATH (wrk when it is on PATH,
+//           and a Beast client loop).
+// Usage: bench_server [bode] [retune] [load [PATH]]   (default: all three; PATH /api/v1/frfs). Build in Release.
 #include "net_client.h"
 #include "load_average.h"
 
@@ -394,8 +394,8 @@ std::string run(const std::string& command) {
   return out;
 }
 
-void bench_load(Fixture& f) {
-  std::printf("### 50 WebSocket clients on every event + HTTP load on GET /api/v1/frfs while a paper-size design runs\n\n");
+void bench_load(Fixture& f, const std::string& endpoint) {
+  std::printf("### 50 WebSocket clients on every event + HTTP load on GET %s while a paper-size design runs\n\n", endpoint.c_str());
   std::printf("design: the bench_design \"paper\" spec through the API (15 points x 500 frequencies with variances, 3x3, order 18, LPV degree 1, "
               "5 feedback steps + feedforward, solver threads 2)\nload average before: %s\n", load_average().c_str());
   const std::string frf = f.upload_frf(synthetic_grid(), "paper-grid");
@@ -424,13 +424,13 @@ void bench_load(Fixture& f) {
   const std::string job = f.post_design_job(spec);
   std::atomic<bool> stop{false};
   LoadResult beast;
-  std::thread loader([&] { beast = beast_load(f.port, "/api/v1/frfs", 4, stop); });
+  std::thread loader([&] { beast = beast_load(f.port, endpoint, 4, stop); });
   const bool have_wrk = !run("command -v wrk").empty();
   std::vector<std::string> wrk_runs;
   json record;
   for (;;) {
     if (have_wrk)
-      wrk_runs.push_back(run("wrk -t1 -c8 -d10s --latency http://127.0.0.1:" + std::to_string(f.port) + "/api/v1/frfs 2>&1"));
+      wrk_runs.push_back(run("wrk -t1 -c8 -d10s --latency http://127.0.0.1:" + std::to_string(f.port) + endpoint + " 2>&1"));
     else
       std::this_thread::sleep_for(std::chrono::milliseconds(500));
     record = f.job(job);
@@ -456,7 +456,7 @@ void bench_load(Fixture& f) {
               quantile(beast.latency, 0.99), beast.latency.empty() ? NAN : *std::max_element(beast.latency.begin(), beast.latency.end()),
               beast.errors);
   for (std::size_t i = 0; i < wrk_runs.size(); ++i)
-    std::printf("\nwrk -t1 -c8 -d10s --latency .../api/v1/frfs, run %zu of %zu during the design:\n```\n%s```\n", i + 1, wrk_runs.size(),
+    std::printf("\nwrk -t1 -c8 -d10s --latency ...%s, run %zu of %zu during the design:\n```\n%s```\n", endpoint.c_str(), i + 1, wrk_runs.size(),
                 wrk_runs[i].c_str());
   std::printf("load average after: %s\n\n", load_average().c_str());
   f.server->stop();  // closes the stream clients (1001), which ends the readers
@@ -472,12 +472,13 @@ int main(int argc, char** argv) {
     Fixture f;
     std::printf("server on 127.0.0.1:%u, %u hardware threads, load average %s\n\n", f.port, std::thread::hardware_concurrency(),
                 load_average().c_str());
-    for (const std::string& s : a) {
+    for (std::size_t i = 0; i < a.size(); ++i) {
+      const std::string& s = a[i];
       if (s == "bode") bench_bode(f);
       else if (s == "retune") bench_retune(f);
-      else if (s == "load") bench_load(f);
+      else if (s == "load") bench_load(f, i + 1 < a.size() && a[i + 1][0] == '/' ? a[++i] : "/api/v1/frfs");
       else {
-        std::fprintf(stderr, "usage: bench_server [bode] [retune] [load]\n");
+        std::fprintf(stderr, "usage: bench_server [bode] [retune] [load [PATH]]\n");
         return 2;
       }
       std::fflush(stdout);
