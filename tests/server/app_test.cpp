@@ -481,8 +481,9 @@ TEST_F(AppTest, AReproduceJobRunsThePaperAndStopsWithinOneSecondOfItsCancel) {
 
 TEST_F(AppTest, AFullQueueAnswers429WithRetryAfterAndShutdownRecordsCancelled) {
   std::vector<std::string> ids;
-  for (int i = 0; i < 4; ++i) ids.push_back(post_json("/api/v1/jobs", small_measure(), 202).at("id"));  // 1 running + 3 queued
-  ASSERT_EQ(wait_state(ids[0], "running").at("state"), "running");
+  ids.push_back(post_json("/api/v1/jobs", small_measure(), 202).at("id"));
+  ASSERT_EQ(wait_state(ids[0], "running").at("state"), "running");  // the one worker is busy
+  for (int i = 0; i < 3; ++i) ids.push_back(post_json("/api/v1/jobs", small_measure(), 202).at("id"));  // 3 queued: full
   Response r = call("POST", "/api/v1/jobs", small_measure().dump());
   EXPECT_EQ(r.status, 429);
   EXPECT_THAT(json::parse(r.body).at("detail").get<std::string>(), HasSubstr("queue is full"));
