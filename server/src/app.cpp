@@ -477,7 +477,7 @@ App::Impl::Impl(AppConfig c) : config(std::move(c)) {
   hooks.persist = [this](const json& job) { ws->put("jobs", job.at("id").get<std::string>(), job); };
   hooks.publish = [this](const std::string& topic, const json& event) { publish(topic, event); };
   jobs = std::make_unique<JobManager>(config.workers, config.queue_capacity, config.job_time_limit, hooks);
-  for (auto& [id, record] : ws->list("jobs")) jobs->restore(record);
+  for (const auto& [id, record] : ws->list("jobs")) jobs->restore(*record);
   if (config.create_demo && ws->was_empty()) {
     try {
       create_demo();
@@ -724,7 +724,7 @@ Response App::Impl::openapi(Ctx&) { return json_response(200, openapi_document()
 
 Response App::Impl::workspace_info(Ctx&) {
   json counts = json::object(), damaged = json::array();
-  for (const auto& kind : Workspace::kinds()) counts[kind] = ws->list(kind).size();
+  for (const auto& kind : Workspace::kinds()) counts[kind] = ws->count(kind);
   for (const auto& d : ws->damaged())
     damaged.push_back({{"kind", d.kind}, {"file", fs::path(d.file).filename().string()}, {"reason", d.reason}});
   return json_response(200, {{"counts", counts}, {"damaged", damaged}});
@@ -745,7 +745,7 @@ Response App::Impl::list_of(const std::string& kind, json (*summary)(const std::
   json items = json::array(), damaged = json::array();
   for (const auto& [id, record] : ws->list(kind)) {
     try {
-      items.push_back(summary(id, record));
+      items.push_back(summary(id, *record));
     } catch (const std::exception& e) {
       damaged.push_back({{"file", id + ".json"}, {"reason", std::string("damaged: ") + e.what()}});
     }
@@ -855,9 +855,9 @@ Response App::Impl::delete_frf(Ctx& c) {
   const std::string id = c.param("id");
   record_or_404("frfs", id);
   for (const auto& [sid, spec] : ws->list("specs"))
-    if (spec.value("frf", "") == id) fail(409, "", "frfs/" + id + ": spec \"" + sid + "\" references it; delete or change the spec first");
+    if (spec->value("frf", "") == id) fail(409, "", "frfs/" + id + ": spec \"" + sid + "\" references it; delete or change the spec first");
   for (const auto& [did, design] : ws->list("designs"))
-    if (design.value("frf", "") == id) fail(409, "", "frfs/" + id + ": design \"" + did + "\" was made on it; delete the design first");
+    if (design->value("frf", "") == id) fail(409, "", "frfs/" + id + ": design \"" + did + "\" was made on it; delete the design first");
   return delete_resource("frfs", id);
 }
 

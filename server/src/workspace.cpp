@@ -92,7 +92,7 @@ Workspace::Workspace(fs::path root) : root_(std::move(root)) {
         continue;
       }
       try {
-        records.emplace(id, read_record(entry.path(), kind, id));
+        records.emplace(id, std::make_shared<const json>(read_record(entry.path(), kind, id)));
       } catch (const std::exception& e) {
         damaged_.push_back({kind, entry.path().string(), e.what()});
       }
@@ -105,7 +105,7 @@ void Workspace::put(const std::string& kind, const std::string& id, const json& 
   const std::string text = encode(kind, id, data);
   std::lock_guard lock(mutex_);
   write_file_atomic(file_of(kind, id).string(), text);  // std::system_error on I/O failure
-  records_[kind][id] = data;
+  records_[kind][id] = std::make_shared<const json>(data);
 }
 
 std::optional<json> Workspace::get(const std::string& kind, const std::string& id) const {
@@ -114,15 +114,21 @@ std::optional<json> Workspace::get(const std::string& kind, const std::string& i
   if (k == records_.end()) return std::nullopt;
   const auto it = k->second.find(id);
   if (it == k->second.end()) return std::nullopt;
-  return it->second;
+  return *it->second;
 }
 
-std::vector<std::pair<std::string, json>> Workspace::list(const std::string& kind) const {
+std::vector<std::pair<std::string, Workspace::Shared>> Workspace::list(const std::string& kind) const {
   std::lock_guard lock(mutex_);
-  std::vector<std::pair<std::string, json>> out;
+  std::vector<std::pair<std::string, Shared>> out;
   if (const auto k = records_.find(kind); k != records_.end())
     for (const auto& [id, data] : k->second) out.emplace_back(id, data);
   return out;
+}
+
+std::size_t Workspace::count(const std::string& kind) const {
+  std::lock_guard lock(mutex_);
+  const auto k = records_.find(kind);
+  return k == records_.end() ? 0 : k->second.size();
 }
 
 bool Workspace::remove(const std::string& kind, const std::string& id) {

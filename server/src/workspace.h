@@ -7,6 +7,7 @@
 
 #include <filesystem>
 #include <map>
+#include <memory>
 #include <mutex>
 #include <optional>
 #include <string>
@@ -39,8 +40,12 @@ class Workspace {
   /// Writes the record atomically and caches it. Throws std::runtime_error on I/O failure.
   void put(const std::string& kind, const std::string& id, const nlohmann::json& data);
   std::optional<nlohmann::json> get(const std::string& kind, const std::string& id) const;
-  /// All records of a kind in id order.
-  std::vector<std::pair<std::string, nlohmann::json>> list(const std::string& kind) const;
+  /// A stored record, shared read-only (a put replaces the pointer, never the document).
+  using Shared = std::shared_ptr<const nlohmann::json>;
+  /// All records of a kind in id order, without copying the documents.
+  std::vector<std::pair<std::string, Shared>> list(const std::string& kind) const;
+  /// How many records of a kind there are.
+  std::size_t count(const std::string& kind) const;
   /// Removes the record file; false if there was none.
   bool remove(const std::string& kind, const std::string& id);
   std::vector<DamagedRecord> damaged(const std::string& kind = "") const;
@@ -62,7 +67,7 @@ class Workspace {
   std::filesystem::path root_;
   bool was_empty_ = true;
   mutable std::mutex mutex_;
-  std::map<std::string, std::map<std::string, nlohmann::json>> records_;
+  std::map<std::string, std::map<std::string, Shared>> records_;
   std::vector<DamagedRecord> damaged_;
 };
 

@@ -53,8 +53,8 @@ TEST(AppStore, RecordsRoundTripAndAreListedAfterReopen) {
   const auto specs = again.list("specs");
   ASSERT_EQ(specs.size(), 2u);
   EXPECT_EQ(specs[0].first, "a");
-  EXPECT_EQ(specs[0].second.at("value"), 3);
-  EXPECT_EQ(specs[1].second.at("value"), 2);
+  EXPECT_EQ(specs[0].second->at("value"), 3);
+  EXPECT_EQ(specs[1].second->at("value"), 2);
   EXPECT_TRUE(again.damaged().empty());
   EXPECT_TRUE(again.remove("specs", "a"));
   EXPECT_FALSE(again.remove("specs", "a"));
