@@ -176,10 +176,13 @@ std::string string_member(const json& object, const std::string& key, const std:
 
 json frf_summary(const std::string& id, const json& record) {
   const json& f = record.at("frf");
+  // json::value() returns a copy: read the (large) arrays through references.
+  static const json kNone = json::array();
+  const json& ops = f.contains("operating_points") ? f.at("operating_points") : kNone;
+  const json& freq = f.contains("frequencies") ? f.at("frequencies") : kNone;
   json points = json::array();
-  for (const auto& p : f.value("operating_points", json::array()))
+  for (const auto& p : ops)
     points.push_back({{"name", p.value("name", "")}, {"scheduling", p.value("scheduling", json::object())}});
-  const auto& freq = f.value("frequencies", json::array());
   json s = {{"id", id},
             {"name", record.value("name", id)},
             {"created", record.value("created", "")},
