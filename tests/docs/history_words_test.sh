@@ -1,8 +1,8 @@
 #!/usr/bin/env bash
 # Docs, code, tests and benchmark text describe the software, not the history of its making.
-# Fails on words that narrate that history: numbered issues or work sessions ("issue 4",
-# "session 19's run", "#12"), work periods, sprints, the virtual machines it was measured on
-# ("the VM", "this machine"). Git keeps the history; BENCHMARKS.md states each table's machine as
+# Fails on words that narrate that history: numbered tickets or work sessions, work periods,
+# sprints, the virtual machines it was measured on (the patterns below). Git keeps the history;
+# BENCHMARKS.md states each table's machine as
 # hardware (CPU, cores). A genuine software meaning that matches a pattern goes into ALLOW below.
 # Usage: history_words_test.sh [SOURCE_DIR]   (default: the repository holding this script)
 set -uo pipefail
@@ -11,10 +11,10 @@ cd "$src" || exit 2
 
 # Case-insensitive patterns (extended regular expressions).
 patterns_i=(
-  '\bissues? ?#?[0-9]+'                          # issue 4, issue #4, issues 3
+  '\bissues? ?#?[0-9]+'                          # the word, an optional #, a number
   '\bissue-[a-z]'                                # issue-cleanup (a note's name)
   '(^|[^&[:alnum:]#/_-])#[0-9]+\b'               # #12 (a ticket or pull request); not &#12; or ##
-  '\bsessions? ?-?[0-9]+'                        # session 19, sessions 7-15, session-6
+  '\bsessions? ?-?[0-9]+'                        # the word, an optional hyphen, a number
   '\b(this|last|previous|earlier|next) session\b'
   '\bwork periods?\b'
   '\b(sprint|milestone|iteration) ?[0-9]+ of the work\b'
@@ -23,7 +23,7 @@ patterns_i=(
   '\bthis (machine|box|host)\b'
   '\b(sdp-split|srv-app|srv-net)\b'              # the names of the work's branches
 )
-# Case-sensitive patterns: VM as a word (lower-case "vm" is a variable, e.g. F_vm).
+# Case-sensitive patterns: the upper-case abbreviation as a word (lower case is a variable, e.g. F_vm).
 patterns_c=(
   '\bVMs?\b'
 )

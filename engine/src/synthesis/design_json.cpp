@@ -10,11 +10,6 @@
 
 namespace fdtune::synthesis {
 namespace {
-nlohmann::json number_or_null(double v) {
-  if (std::isnan(v)) return nullptr;
-  if (std::isinf(v)) return v > 0 ? "inf" : "-inf";
-  return v;
-}
 
 MatrixXd matrix_from_json(const nlohmann::json& j, const std::string& field) {
   if (!j.is_array()) throw_invalid(field, "expected an array of rows");
@@ -70,8 +65,8 @@ LpvFactors lpv_factors_from_json(const nlohmann::json& j) {
 
 nlohmann::json to_json(const StepRecord& s) {
   return {{"stage", s.stage}, {"step", s.step}, {"solver_status", sdp::to_string(s.solver_status)},
-          {"objective", s.objective}, {"convex_bound", number_or_null(s.convex_bound)}, {"hinf_worst", s.hinf_worst},
-          {"min_gamma", number_or_null(s.min_gamma)}, {"solver_iterations", s.solver_iterations},
+          {"objective", s.objective}, {"convex_bound", number_or_marker(s.convex_bound)}, {"hinf_worst", s.hinf_worst},
+          {"min_gamma", number_or_marker(s.min_gamma)}, {"solver_iterations", s.solver_iterations},
           {"time_s", s.time_s}, {"accepted", s.accepted}, {"near_optimal", s.near_optimal}, {"solver_gap", s.solver_gap}};
 }
 
@@ -82,7 +77,7 @@ nlohmann::json to_json(const DesignResult& r) {
   j["status"] = to_string(r.status);
   j["status_meaning"] = meaning(r.status);
   j["message"] = r.message;
-  j["min_gamma"] = number_or_null(r.min_gamma);
+  j["min_gamma"] = number_or_marker(r.min_gamma);
   j["preview_horizon"] = r.preview_horizon;
   j["initial_objective"] = r.initial_objective;
   j["objective"] = r.objective;
@@ -120,10 +115,10 @@ nlohmann::json to_json(const DesignResult& r) {
     pj["margins"] = json::array();
     for (size_t c = 0; c < p.margins.size(); ++c) {
       const Margins& m = p.margins[c];
-      pj["margins"].push_back({{"channel", c + 1}, {"gain_margin_db", number_or_null(m.gain_margin_db)},
-                               {"phase_margin_deg", number_or_null(m.phase_margin_deg)},
-                               {"crossover_rad_s", number_or_null(m.crossover_rad_s)},
-                               {"delay_margin_samples", number_or_null(m.delay_margin_samples)}});
+      pj["margins"].push_back({{"channel", c + 1}, {"gain_margin_db", number_or_marker(m.gain_margin_db)},
+                               {"phase_margin_deg", number_or_marker(m.phase_margin_deg)},
+                               {"crossover_rad_s", number_or_marker(m.crossover_rad_s)},
+                               {"delay_margin_samples", number_or_marker(m.delay_margin_samples)}});
     }
     pj["design_grid"] = channels(p.design_grid);
     pj["check_grid"] = channels(p.check_grid);
@@ -132,10 +127,10 @@ nlohmann::json to_json(const DesignResult& r) {
   j["reduction"] = json::array();
   for (const ReductionReport& rr : r.reduction)
     j["reduction"].push_back({{"point", rr.point}, {"order_before", rr.order_before}, {"order_after", rr.order_after},
-                              {"error_bound", number_or_null(rr.error_bound)}, {"objective_before", rr.objective_before},
+                              {"error_bound", number_or_marker(rr.error_bound)}, {"objective_before", rr.objective_before},
                               {"objective_after", rr.objective_after}, {"hinf_before", rr.hinf_before}, {"hinf_after", rr.hinf_after},
-                              {"min_phase_margin_before", number_or_null(rr.min_phase_margin_before)},
-                              {"min_phase_margin_after", number_or_null(rr.min_phase_margin_after)}, {"stable_after", rr.stable_after}});
+                              {"min_phase_margin_before", number_or_marker(rr.min_phase_margin_before)},
+                              {"min_phase_margin_after", number_or_marker(rr.min_phase_margin_after)}, {"stable_after", rr.stable_after}});
   return j;
 }
 
