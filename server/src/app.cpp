@@ -333,9 +333,9 @@ struct App::Impl {
   }
   json record_or_404(const std::string& kind, const std::string& id) {
     if (!Workspace::valid_id(id)) fail(404, "", kind + "/" + id + ": no such resource (not a valid id)");
-    auto r = ws->get(kind, id);
+    const Workspace::Shared r = ws->get(kind, id);
     if (!r) fail(404, "", kind + "/" + id + ": no such resource");
-    return std::move(*r);
+    return *r;
   }
   json parse_body(const Request& request) {
     if (request.body.size() > config.max_body_bytes)

@@ -108,13 +108,13 @@ void Workspace::put(const std::string& kind, const std::string& id, const json& 
   records_[kind][id] = std::make_shared<const json>(data);
 }
 
-std::optional<json> Workspace::get(const std::string& kind, const std::string& id) const {
+Workspace::Shared Workspace::get(const std::string& kind, const std::string& id) const {
   std::lock_guard lock(mutex_);
   const auto k = records_.find(kind);
-  if (k == records_.end()) return std::nullopt;
+  if (k == records_.end()) return nullptr;
   const auto it = k->second.find(id);
-  if (it == k->second.end()) return std::nullopt;
-  return *it->second;
+  if (it == k->second.end()) return nullptr;
+  return it->second;
 }
 
 std::vector<std::pair<std::string, Workspace::Shared>> Workspace::list(const std::string& kind) const {

@@ -9,7 +9,6 @@
 #include <map>
 #include <memory>
 #include <mutex>
-#include <optional>
 #include <string>
 #include <vector>
 
@@ -39,9 +38,10 @@ class Workspace {
 
   /// Writes the record atomically and caches it. Throws std::runtime_error on I/O failure.
   void put(const std::string& kind, const std::string& id, const nlohmann::json& data);
-  std::optional<nlohmann::json> get(const std::string& kind, const std::string& id) const;
   /// A stored record, shared read-only (a put replaces the pointer, never the document).
   using Shared = std::shared_ptr<const nlohmann::json>;
+  /// The record, or null when there is none (no copy of the document).
+  Shared get(const std::string& kind, const std::string& id) const;
   /// All records of a kind in id order, without copying the documents.
   std::vector<std::pair<std::string, Shared>> list(const std::string& kind) const;
   /// How many records of a kind there are.
