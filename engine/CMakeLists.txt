@@ -36,6 +36,9 @@ add_library(engine
   src/excitation.cpp
   src/frf_estimation.cpp
   src/kinematic_error.cpp
+  src/identification/levenberg_marquardt.cpp
+  src/identification/elastic_joint.cpp
+  src/identification/uncertainty.cpp
   src/synthesis/spec.cpp
   src/synthesis/pid_tune.cpp
   src/synthesis/parametrization.cpp
