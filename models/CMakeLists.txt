@@ -20,6 +20,7 @@ add_library(models
   src/reproduce_arm.cpp
   src/elastic_arm_parameters.cpp
   src/elastic_arm_plant.cpp
+  src/elastic_identification.cpp
   src/compiled_arm.cpp
   src/workflows.cpp
   ${SIMBODY_SOURCES}
