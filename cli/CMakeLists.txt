@@ -8,6 +8,7 @@ add_library(cli_commands
   design_progress.cpp
   serve_command.cpp
   reproduce_command.cpp
+  elastic_commands.cpp
 )
 target_include_directories(cli_commands PUBLIC ${CMAKE_CURRENT_SOURCE_DIR})
 target_link_libraries(cli_commands PUBLIC fdtune::engine fdtune::models PRIVATE fdtune::server fdtune_warnings)

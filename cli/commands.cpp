@@ -1,5 +1,6 @@
 // fdtune CLI commands: frf info, frf convert, analyze. See docs/CLI.md.
 #include "commands.h"
+#include "elastic_commands.h"
 #include "options.h"
 
 #include "fdtune/engine/loop_analysis.h"
@@ -33,7 +34,7 @@ constexpr const char* kMainHelp =
     "  sdp solve FILE.dat-s [--json] [--threads N]\n"
     "                                    Solve an SDPA-format SDP with the interior-point core\n"
     "  measure --model MODEL --grid GRID|default --out FRF\n"
-    "                                    Multisine FRF campaign on the simulated cylindrical arm\n"
+    "                                    Multisine FRF campaign on a simulated arm (cylindrical or elastic)\n"
     "  simulate --model MODEL --controller CTRL --reference hilbert --out RUN\n"
     "                                    Hilbert-curve tracking run of the sampled 2DoF loop\n"
     "  design --spec SPEC --out DESIGN [--iterations N] [--export-sdpa FILE] [--header FILE] [--verbose] [--log FILE]\n"
@@ -41,6 +42,8 @@ constexpr const char* kMainHelp =
     "  serve [--host 127.0.0.1] [--port 8080] [--workspace DIR] [--token TOKEN] [--workers N]\n"
     "                                    HTTP/WebSocket server: REST API, event stream, web page\n"
     "  healthcheck [--url URL]           Exit 0 if the server's health endpoint answers 200\n"
+    "  identify elastic --out DIR [--quick] [--seed N]\n"
+    "                                    The elastic-joint paper's identification (FRFs, K/F_v/F_vm, W_Delta)\n"
     "  reproduce arm --out DIR [--quick] [--seed N]\n"
     "                                    The robotic-arm paper's Table 1 end to end on the simulated arm\n"
     "\n"
@@ -314,6 +317,10 @@ int run_cli(const std::vector<std::string>& args, std::ostream& out, std::ostrea
     if (args[0] == "serve" || args[0] == "healthcheck") {
       command = args[0];
       return (args[0] == "serve" ? run_serve_command : run_healthcheck_command)({args.begin() + 1, args.end()}, out, err);
+    }
+    if (args[0] == "identify") {
+      command = "identify";
+      return run_identify_command({args.begin() + 1, args.end()}, out, err);
     }
     if (args[0] == "reproduce") {
       command = "reproduce";

@@ -45,4 +45,20 @@ Parsed parse_options(const std::vector<std::string>& args, std::size_t begin, co
 }
 
 
+std::uint32_t parse_seed(const Parsed& a, std::uint32_t fallback) {
+  const auto it = a.values.find("--seed");
+  if (it == a.values.end()) return fallback;
+  const std::string& s = it->second;
+  std::size_t used = 0;
+  unsigned long v = 0;
+  try {
+    v = std::stoul(s, &used);
+  } catch (const std::exception&) {
+    used = 0;
+  }
+  if (used != s.size() || s.empty() || s[0] == '-' || v > 0xffffffffUL)
+    throw UsageError("--seed: expected an integer in 0..4294967295, got \"" + s + "\"");
+  return static_cast<std::uint32_t>(v);
+}
+
 }  // namespace fdtune

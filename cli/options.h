@@ -2,6 +2,7 @@
 // Option parsing shared by the fdtune commands (cli/commands.cpp, cli/rig_commands.cpp).
 
 #include <cstddef>
+#include <cstdint>
 #include <map>
 #include <stdexcept>
 #include <string>
@@ -27,5 +28,9 @@ struct Parsed {
 /// unknown option, a missing or repeated value, or a value given to a flag.
 Parsed parse_options(const std::vector<std::string>& args, std::size_t begin, const std::vector<std::string>& with_value,
                      const std::vector<std::string>& flags);
+
+/// The value of `--seed` in `a` (an integer in 0..2³²−1), or `fallback` when absent; throws
+/// UsageError otherwise.
+std::uint32_t parse_seed(const Parsed& a, std::uint32_t fallback);
 
 }  // namespace fdtune

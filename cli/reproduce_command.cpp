@@ -65,18 +65,7 @@ int run_reproduce_command(const std::vector<std::string>& args, std::ostream& ou
   const std::string dir = a.values.at("--out");
   models::ReproduceArmOptions o;
   o.quick = a.flags.count("--quick") > 0;
-  if (a.values.count("--seed")) {
-    const std::string& s = a.values.at("--seed");
-    std::size_t used = 0;
-    unsigned long v = 0;
-    try {
-      v = std::stoul(s, &used);
-    } catch (const std::exception&) {
-      used = 0;
-    }
-    if (used != s.size() || s.empty() || v > 0xffffffffUL) throw UsageError("--seed: expected an integer in 0..4294967295, got \"" + s + "\"");
-    o.seed = static_cast<std::uint32_t>(v);
-  }
+  o.seed = parse_seed(a, o.seed);
   if (a.values.count("--pid-bandwidth")) {
     const std::string& s = a.values.at("--pid-bandwidth");
     std::size_t used = 0;

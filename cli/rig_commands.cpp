@@ -1,5 +1,6 @@
 // fdtune measure / fdtune simulate: the experiment pipeline and the tracking benchmark on the
 // built-in simulated cylindrical arm (models/). See docs/CLI.md.
+#include "elastic_commands.h"
 #include "options.h"
 
 #include "fdtune/engine/codecs.h"
@@ -32,6 +33,7 @@ using nlohmann::json;
 
 constexpr const char* kMeasureHelp =
     "Usage: fdtune measure --model MODEL --grid GRID|default --out FRF [--no-compensation] [--quiet]\n"
+    "       fdtune measure --model ELASTIC --grid default --out FRF [--quick] [--seed N] [--quiet]\n"
     "\n"
     "Runs the multisine campaign of the robotic-arm paper (Section 4) on the simulated cylindrical\n"
     "arm: at every operating point of GRID one experiment per input direction, several periods and\n"
@@ -40,7 +42,12 @@ constexpr const char* kMeasureHelp =
     "parameter file (models/cylindrical_arm.json). GRID is a fdtune.grid/1 file (docs/CLI.md) or\n"
     "'default': the paper's 15 points {r} x {h} at theta = 0 with the default multisine. Unless\n"
     "--no-compensation, the kinematic error is calibrated first (slow sweeps, eq. 5-7) and\n"
-    "compensated during the experiments. Progress goes to stderr.\n";
+    "compensated during the experiments. Progress goes to stderr.\n"
+    "With a fdtune.elastic_arm/1 file (models/elastic_arm.json) it runs the elastic-joint paper's\n"
+    "closed-loop campaign instead (Section III: PD-held arm under the rigid linearising inner loop,\n"
+    "designed odd multisines per joint, 7 configurations; see 'fdtune identify elastic --help'):\n"
+    "operating points with scheduling q1, q2 (rad), channels u_1, u_2 (rad/s^2) -> theta_1, theta_2\n"
+    "(rad). --quick: 3 configurations, N_p = 1024, 2 realisations; --seed: multisine seed (default 1).\n";
 
 constexpr const char* kSimulateHelp =
     "Usage: fdtune simulate --model MODEL --controller CTRL --reference hilbert --out RUN\n"
@@ -84,10 +91,14 @@ bool ends_with(const std::string& s, const std::string& suffix) {
   return s.size() >= suffix.size() && s.compare(s.size() - suffix.size(), suffix.size(), suffix) == 0;
 }
 
+std::string model_schema(const std::string& path) {
+  const json doc = parse_json(read_file(path), path);
+  return doc.is_object() ? doc.value("schema", std::string()) : std::string();
+}
+
 models::CylindricalArmParameters load_model(const std::string& path) {
   const std::string text = read_file(path);
-  const json doc = parse_json(text, path);
-  const std::string schema = doc.is_object() ? doc.value("schema", std::string()) : std::string();
+  const std::string schema = model_schema(path);
   if (schema != "fdtune.cylindrical_arm/1")
     throw std::invalid_argument("--model: " + path + ": schema \"" + schema + "\" is not supported (expected \"fdtune.cylindrical_arm/1\")");
   try {
@@ -117,6 +128,8 @@ int measure(const Parsed& a, std::ostream& out, std::ostream& err) {
   const std::string& grid = required(a, "--grid");
   const std::string& out_path = required(a, "--out");
   const bool quiet = a.flags.count("--quiet") > 0;
+  if (model_schema(model) == "fdtune.elastic_arm/1") return measure_elastic(a, model, out, err);
+  if (a.flags.count("--quick") || a.values.count("--seed")) throw UsageError("--quick and --seed apply to the elastic arm only");
   const models::CylindricalArmParameters p = load_model(model);
   models::CampaignPlan plan = models::default_campaign(p);
   if (grid != "default") {
@@ -220,7 +233,7 @@ int simulate(const Parsed& a, std::ostream& out, std::ostream& err) {
 /// and input errors propagate (UsageError, std::invalid_argument) to run_cli, which reports them.
 int run_rig_command(const std::string& command, const std::vector<std::string>& args, std::ostream& out, std::ostream& err) {
   if (command == "measure") {
-    const Parsed a = parse(args, {"--model", "--grid", "--out"}, {"--no-compensation", "--quiet"});
+    const Parsed a = parse(args, {"--model", "--grid", "--out", "--seed"}, {"--no-compensation", "--quiet", "--quick"});
     if (a.help) {
       out << kMeasureHelp;
       return 0;

@@ -130,6 +130,10 @@ void ElasticIdentificationOptions::validate() const {
   for (std::size_t c = 0; c < configurations.size(); ++c)
     for (std::size_t i = 0; i < 2; ++i)
       if (!std::isfinite(configurations[c][i])) throw_invalid("configurations[" + std::to_string(c) + "]", "is not finite");
+  for (std::size_t c = 1; c < configurations.size(); ++c)
+    for (std::size_t d = 0; d < c; ++d)
+      if (configuration_name(configurations[c]) == configuration_name(configurations[d]))
+        throw_invalid("configurations[" + std::to_string(c) + "]", "repeats configurations[" + std::to_string(d) + "]");
   if (period_samples < 4 || period_samples % 2 != 0) throw_invalid("period_samples", "must be even and ≥ 4, got " + str(period_samples));
   if (transient_periods < 0) throw_invalid("transient_periods", "must be ≥ 0, got " + str(transient_periods));
   if (periods < 1) throw_invalid("periods", "must be ≥ 1, got " + str(periods));
@@ -237,7 +241,7 @@ ElasticIdentification identify_elastic_arm(const ElasticArmParameters& plant, co
                                               o.plant.simulation.inner_loop));
     if (o.progress) o.progress(c + 1, o.configurations.size());
   }
-  out.frf = make_frf_set(points, estimates, {"u_j1", "u_j2"}, {"theta_j1", "theta_j2"}, o.plant.sample_time);
+  out.frf = make_frf_set(points, estimates, {"u_1", "u_2"}, {"theta_1", "theta_2"}, o.plant.sample_time);
   return out;
 }
 
@@ -253,6 +257,130 @@ identification::GrayBoxFitResult fit_elastic_arm(const ElasticIdentification& id
   d.response = id.frf.operating_points[point].response;
   d.variance = id.frf.operating_points[point].variance;
   return identification::fit_flexible_parameters({d}, initial, options);
+}
+
+ElasticIdentificationOptions quick_identification_options() {
+  ElasticIdentificationOptions o;
+  o.configurations = {{0.0, 0.0}, {std::numbers::pi / 2, 0.0}, {0.0, -std::numbers::pi / 2}};
+  o.period_samples = 1024;
+  o.realisations = 2;
+  return o;
+}
+
+FlexibleParameters initial_flexible_parameters(const ElasticJointLinearModel& model, const std::array<IdentificationPrior, 2>& prior) {
+  model.validate();
+  if (model.joints() != 2) throw_invalid("model", "must have 2 joints, got " + str(model.joints()));
+  FlexibleParameters f{Eigen::Vector2d::Zero(), Eigen::Vector2d::Ones(), Eigen::Vector2d::Constant(10.0)};
+  for (Eigen::Index i = 0; i < 2; ++i) {
+    const double wa = prior[static_cast<std::size_t>(i)].antiresonance;
+    f.stiffness[i] = model.link_inertia(i, i) * wa * wa;
+  }
+  return f;
+}
+
+ElasticIdentificationSummary identify_and_fit_elastic_arm(const ElasticArmParameters& plant, const ElasticArmParameters& rigid_model,
+                                                          const ElasticIdentificationOptions& options, int weight_order,
+                                                          const identification::GrayBoxFitOptions& fit_options) {
+  ElasticIdentificationSummary s;
+  const std::string nominal = configuration_name({0.0, 0.0});
+  bool found = false;
+  for (std::size_t c = 0; c < options.configurations.size() && !found; ++c)
+    if (configuration_name(options.configurations[c]) == nominal) s.nominal = c, found = true;
+  if (!found) throw_invalid("configurations", "must contain the nominal configuration (0, 0)");
+  if (weight_order < 1) throw_invalid("weight_order", "must be ≥ 1, got " + std::to_string(weight_order));
+  s.identification = identify_elastic_arm(plant, rigid_model, options);
+  s.truth = flexible_parameters(plant);
+  if (s.identification.cancelled) return s;
+  s.initial = initial_flexible_parameters(s.identification.models[s.nominal], options.prior);
+  s.fit = fit_elastic_arm(s.identification, s.nominal, s.initial, fit_options);
+  if (options.configurations.size() >= 2) {
+    s.uncertainty = identification::additive_uncertainty(s.identification.frf, nominal);
+    identification::UncertaintyWeightOptions wo;
+    wo.order = weight_order;
+    for (Eigen::Index j = 0; j < 2; ++j)
+      s.weights.push_back(identification::fit_uncertainty_weight(s.uncertainty->frequencies, s.uncertainty->entry(j, j), wo));
+  }
+  return s;
+}
+
+namespace {
+
+nlohmann::json numbers(const VectorXd& v) { return std::vector<double>(v.data(), v.data() + v.size()); }
+
+nlohmann::json complex_numbers(const Eigen::VectorXcd& v) {
+  nlohmann::json a = nlohmann::json::array();
+  for (const cd& z : v) a.push_back({z.real(), z.imag()});
+  return a;
+}
+
+}  // namespace
+
+nlohmann::json elastic_identification_json(const ElasticIdentificationSummary& s, const ElasticIdentificationOptions& o) {
+  using nlohmann::json;
+  json configurations = json::array();
+  for (const Vector2& q : o.configurations) configurations.push_back({{"q1_rad", q[0]}, {"q2_rad", q[1]}});
+  json doc = {{"schema", "fdtune.elastic_identification/1"},
+              {"campaign",
+               {{"configurations", configurations},
+                {"nominal", configuration_name({0.0, 0.0})},
+                {"period_samples", o.period_samples},
+                {"transient_periods", o.transient_periods},
+                {"periods", o.periods},
+                {"realisations", o.realisations},
+                {"band_hz", {o.min_frequency_hz, o.max_frequency_hz}},
+                {"reference_peak_rad_s2", {o.reference_peak[0], o.reference_peak[1]}},
+                {"pd", {{"kp", {o.gains.kp[0], o.gains.kp[1]}}, {"kd", {o.gains.kd[0], o.gains.kd[1]}}}},
+                {"sample_time_s", o.plant.sample_time},
+                {"seed", o.seed},
+                {"estimator", "joint input-output (period-averaged U, Y of u and theta)"},
+                {"bins", s.identification.frf.nf()},
+                {"saturated", s.identification.saturated},
+                {"max_excursion_rad", s.identification.max_excursion},
+                {"cancelled", s.identification.cancelled}}}};
+  if (s.identification.cancelled) return doc;
+  json table = json::array();
+  const char* names[] = {"K", "F_v", "F_vm"};
+  const char* units[] = {"N*m/rad", "N*m*s/rad", "N*m*s/rad"};
+  const VectorXd* fitted[] = {&s.fit.parameters.stiffness, &s.fit.parameters.joint_friction, &s.fit.parameters.motor_friction};
+  const VectorXd* truth[] = {&s.truth.stiffness, &s.truth.joint_friction, &s.truth.motor_friction};
+  const VectorXd* start[] = {&s.initial.stiffness, &s.initial.joint_friction, &s.initial.motor_friction};
+  for (int k = 0; k < 3; ++k)
+    for (Eigen::Index j = 0; j < 2; ++j)
+      table.push_back({{"parameter", names[k]},
+                       {"joint", j + 1},
+                       {"unit", units[k]},
+                       {"initial", (*start[k])[j]},
+                       {"fitted", (*fitted[k])[j]},
+                       {"true", (*truth[k])[j]},
+                       {"relative_error", (*fitted[k])[j] / (*truth[k])[j] - 1.0}});
+  doc["fit"] = {{"status", identification::to_string(s.fit.status)},
+                {"iterations", s.fit.iterations},
+                {"initial_cost", s.fit.initial_cost},
+                {"cost", s.fit.cost},
+                {"terms", s.fit.residuals},
+                {"weighting", "1/sigma (eq. 16)"},
+                {"parameters", table}};
+  if (s.uncertainty) {
+    json joints = json::array();
+    for (std::size_t j = 0; j < s.weights.size(); ++j) {
+      const identification::UncertaintyWeight& w = s.weights[j];
+      joints.push_back({{"joint", j + 1},
+                        {"delta_g", numbers(s.uncertainty->entry(static_cast<Eigen::Index>(j), static_cast<Eigen::Index>(j)))},
+                        {"weight",
+                         {{"numerator", numbers(w.weight.num[0][0])},
+                          {"denominator", numbers(w.weight.den[0][0])},
+                          {"zeros", complex_numbers(w.zeros)},
+                          {"poles", complex_numbers(w.poles)},
+                          {"min_ratio", w.min_ratio},
+                          {"max_ratio", w.max_ratio},
+                          {"log_rms", w.log_rms}}}});
+    }
+    doc["uncertainty"] = {{"nominal", s.uncertainty->nominal},
+                          {"others", s.uncertainty->others},
+                          {"frequencies_rad_s", numbers(s.uncertainty->frequencies)},
+                          {"joints", joints}};
+  }
+  return doc;
 }
 
 }  // namespace fdtune::models

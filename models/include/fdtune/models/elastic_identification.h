@@ -23,10 +23,12 @@
 #include "fdtune/models/experiment.h"
 
 #include <Eigen/Core>
+#include <nlohmann/json.hpp>
 
 #include <atomic>
 #include <cstdint>
 #include <functional>
+#include <optional>
 #include <numbers>
 #include <string>
 #include <vector>
@@ -91,7 +93,7 @@ std::string configuration_name(const Vector2& q);
 
 /// Settings of the campaign (defaults: the paper's Section III-C).
 struct ElasticIdentificationOptions {
-  std::vector<Vector2> configurations = paper_configurations();  ///< (q1, q2), rad; non-empty
+  std::vector<Vector2> configurations = paper_configurations();  ///< (q1, q2), rad; non-empty, distinct
   Eigen::Index period_samples = 4096;  ///< N_p, even
   Eigen::Index transient_periods = 1;  ///< discarded at the start of each experiment, ≥ 0
   Eigen::Index periods = 1;            ///< kept periods per experiment, ≥ 1
@@ -100,10 +102,11 @@ struct ElasticIdentificationOptions {
   double max_frequency_hz = 50.0;      ///< < 1/(2 Ts)
   Vector2 reference_peak{20.0, 20.0};  ///< peak |r_e| of the multisine on joint e, rad/s², > 0
   PdGains gains;
-  /// G_ident per joint for eq. 10 (preliminary knowledge of the modes; defaults near the model
-  /// file's modes at q = 0).
-  std::array<IdentificationPrior, 2> prior{IdentificationPrior{2 * std::numbers::pi * 4.0, 2 * std::numbers::pi * 6.0, 0.05},
-                                           IdentificationPrior{2 * std::numbers::pi * 12.0, 2 * std::numbers::pi * 20.0, 0.05}};
+  /// G_ident per joint for eq. 10: preliminary knowledge of the modes. Defaults: anti-resonances
+  /// from the one-joint estimate sqrt(K/M_L,ii) with the model file's values at q = 0 (4.5 Hz,
+  /// 13 Hz), resonances at the coupled modes of the linearised arm there (5.9 Hz, 28 Hz).
+  std::array<IdentificationPrior, 2> prior{IdentificationPrior{2 * std::numbers::pi * 4.5, 2 * std::numbers::pi * 5.9, 0.1},
+                                           IdentificationPrior{2 * std::numbers::pi * 13.0, 2 * std::numbers::pi * 28.0, 0.1}};
   /// Desired plant-input spectrum Φ_u(ω) (ω in rad/s, relative units; the multisine is scaled to
   /// reference_peak afterwards). Empty: flat.
   std::function<double(double)> input_spectrum;
@@ -155,5 +158,40 @@ identification::FlexibleParameters flexible_parameters(const ElasticArmParameter
 identification::GrayBoxFitResult fit_elastic_arm(const ElasticIdentification& id, std::size_t point,
                                                  const identification::FlexibleParameters& initial,
                                                  const identification::GrayBoxFitOptions& options = {});
+
+/// Settings for a run of seconds: configurations (0, 0), (π/2, 0), (0, −π/2); N_p = 1024 (bins
+/// every 0.24 Hz); 2 realisations; otherwise the defaults.
+ElasticIdentificationOptions quick_identification_options();
+
+/// A start for the fit from the prior knowledge only: K_i = M_L,ii(q0)·ω_a,i² (the one-joint
+/// anti-resonance), F_v,i = 1 and F_vm,i = 10 N·m·s/rad.
+identification::FlexibleParameters initial_flexible_parameters(const identification::ElasticJointLinearModel& model,
+                                                               const std::array<IdentificationPrior, 2>& prior);
+
+/// Section III end to end: the campaign, the gray-box fit at the nominal configuration, Δ_G
+/// around it and W_Δ per joint (diagonal entries).
+struct ElasticIdentificationSummary {
+  ElasticIdentification identification;
+  std::size_t nominal = 0;                    ///< index of the configuration q = (0, 0)
+  identification::FlexibleParameters initial; ///< the fit's start
+  identification::FlexibleParameters truth;   ///< the simulated plant's K, F_v, F_vm
+  identification::GrayBoxFitResult fit;
+  /// Δ_G and W_Δ of joints 1, 2; absent with a single configuration.
+  std::optional<identification::AdditiveUncertainty> uncertainty;
+  std::vector<identification::UncertaintyWeight> weights;
+};
+
+/// Runs identify_elastic_arm, fit_elastic_arm at the configuration (0, 0) (which must be one of
+/// options.configurations) from initial_flexible_parameters, and, with two or more
+/// configurations, additive_uncertainty and fit_uncertainty_weight of `weight_order` per joint.
+/// A cancelled campaign returns the summary with identification.cancelled and nothing fitted.
+ElasticIdentificationSummary identify_and_fit_elastic_arm(const ElasticArmParameters& plant, const ElasticArmParameters& rigid_model,
+                                                          const ElasticIdentificationOptions& options, int weight_order = 4,
+                                                          const identification::GrayBoxFitOptions& fit_options = {});
+
+/// The summary as JSON (schema "fdtune.elastic_identification/1"): campaign settings, the fit's
+/// status and the table of fitted against true values with relative errors, and per joint Δ_G on
+/// the grid and W_Δ (numerator, denominator, poles, zeros, |W_Δ|/Δ_G range).
+nlohmann::json elastic_identification_json(const ElasticIdentificationSummary& summary, const ElasticIdentificationOptions& options);
 
 }  // namespace fdtune::models
