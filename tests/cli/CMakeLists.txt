@@ -8,3 +8,5 @@ add_test(NAME cli_binary_usage_error
          COMMAND ${CMAKE_COMMAND} -DFDTUNE=$<TARGET_FILE:fdtune> -P ${CMAKE_CURRENT_SOURCE_DIR}/expect_usage_error.cmake)
 fdtune_test(test_rig_cli rig_cli_test.cpp)
 target_link_libraries(test_rig_cli PRIVATE cli_commands GTest::gmock)
+fdtune_test(test_elastic_cli elastic_cli_test.cpp)
+target_link_libraries(test_elastic_cli PRIVATE cli_commands GTest::gmock)
