@@ -8,8 +8,6 @@
 #include <gtest/gtest.h>
 #include <nlohmann/json.hpp>
 
-#include <unistd.h>
-
 #include <complex>
 #include <filesystem>
 #include <fstream>
@@ -17,24 +15,12 @@
 namespace fdtune {
 namespace {
 
-namespace fs = std::filesystem;
 using ::testing::HasSubstr;
 using nlohmann::json;
 
 const std::string kModel = std::string(FDTUNE_SOURCE_DIR) + "/models/elastic_arm.json";
 
-class ElasticCliTest : public ::testing::Test {
- protected:
-  void SetUp() override {
-    dir_ = fs::temp_directory_path() / ("fdtune_elasticcli_" + std::to_string(::getpid()) + "_" +
-                                        ::testing::UnitTest::GetInstance()->current_test_info()->name());
-    fs::remove_all(dir_);
-    fs::create_directories(dir_);
-  }
-  void TearDown() override { fs::remove_all(dir_); }
-  std::string file(const std::string& name) const { return (dir_ / name).string(); }
-  fs::path dir_;
-};
+using ElasticCliTest = CliDirectoryTest;
 
 std::complex<double> polyval(const json& p, std::complex<double> s) {
   std::complex<double> v = 0.0;
