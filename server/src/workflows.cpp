@@ -12,6 +12,7 @@
 #include "fdtune/models/cylindrical_arm.h"
 #include "fdtune/models/elastic_arm.h"
 #include "fdtune/models/elastic_arm_plant.h"
+#include "fdtune/models/elastic_identification.h"
 #include "fdtune/models/reproduce_arm.h"
 #include "fdtune/models/workflows.h"
 
@@ -101,6 +102,14 @@ int integer_at(const json& j, const std::string& key, int fallback, int lo, int 
   return v.get<int>();
 }
 
+std::uint32_t seed_at(const json& j, std::uint32_t fallback) {
+  if (!j.contains("seed")) return fallback;
+  const json& v = j.at("seed");
+  if (!v.is_number_integer() || v.get<long long>() < 0 || v.get<long long>() > 0xffffffffLL)
+    invalid("/seed", "expected an integer in 0..4294967295, got " + v.dump());
+  return static_cast<std::uint32_t>(v.get<long long>());
+}
+
 std::string string_at(const json& j, const std::string& key, const std::string& fallback) {
   if (!j.contains(key)) return fallback;
   if (!j.at(key).is_string()) invalid("/" + key, "expected a string");
@@ -109,10 +118,10 @@ std::string string_at(const json& j, const std::string& key, const std::string& 
 
 std::filesystem::path model_file(const std::string& id) { return data_dir() / "models" / (id + "_arm.json"); }
 
-/// The cylindrical arm named by params "model" (the only arm with a rig to measure and run on).
+/// The cylindrical arm named by params "model" (the only arm with a rig and a Hilbert run).
 models::CylindricalArmParameters cylindrical_model(const json& params) {
   const std::string id = string_at(params, "model", "cylindrical");
-  if (id == "elastic") invalid("/model", "the elastic arm has no measurement rig or Hilbert run; use \"cylindrical\"");
+  if (id == "elastic") invalid("/model", "the elastic arm has no Hilbert run; use \"cylindrical\"");
   if (id != "cylindrical") invalid("/model", "unknown model \"" + id + "\" (expected \"cylindrical\")");
   return models::load_cylindrical_arm(model_file(id).string());
 }
@@ -161,15 +170,40 @@ json model_catalogue() {
                   {"sample_time", elastic_plant.sample_time},
                   {"inputs", signals({"u_1", "u_2"}, {"rad/s^2", "rad/s^2"})},
                   {"outputs", signals({"theta_1", "theta_2"}, {"rad", "rad"})},
-                  {"scheduling", json::array()},
+                  {"scheduling", {"q1", "q2"}},
                   {"default_grid", nullptr},
-                  {"jobs", json::array()}};
+                  {"jobs", {"measure"}}};
   return json::array({cylindrical, elastic});
 }
 
 // ------------------------------------------------------------------------------ measure
 
+namespace {
+
+// The elastic arm's closed-loop campaign (models::identify_elastic_arm).
+FrequencyResponseSet run_measure_elastic(const json& params, JobContext& ctx) {
+  check_keys(params, {"model", "grid", "quick", "seed"});
+  if (params.contains("grid") && params.at("grid") != "default")
+    invalid("/grid", "the elastic arm is measured in its paper's configurations: expected \"default\"");
+  models::ElasticIdentificationOptions o =
+      bool_at(params, "quick", false) ? models::quick_identification_options() : models::ElasticIdentificationOptions{};
+  o.seed = seed_at(params, o.seed);
+  o.cancel = ctx.cancel;
+  if (ctx.progress)
+    o.progress = [&](std::size_t done, std::size_t total) {
+      ctx.progress(bounded(static_cast<double>(done) / static_cast<double>(total)),
+                   "measured configuration " + std::to_string(done) + "/" + std::to_string(total));
+    };
+  const models::ElasticArmParameters p = models::load_elastic_arm(model_file("elastic").string());
+  const models::ElasticIdentification id = models::identify_elastic_arm(p, p, o);
+  if (id.cancelled || ctx.cancelled()) throw Cancelled();
+  return id.frf;
+}
+
+}  // namespace
+
 FrequencyResponseSet run_measure(const json& params, JobContext& ctx) {
+  if (params.is_object() && string_at(params, "model", "cylindrical") == "elastic") return run_measure_elastic(params, ctx);
   check_keys(params, {"model", "grid", "multisine", "compensation"});
   const models::CylindricalArmParameters p = cylindrical_model(params);
   models::CampaignPlan plan = models::default_campaign(p);
@@ -512,12 +546,7 @@ json run_reproduce(const json& params, JobContext& ctx) {
   if (paper != "arm") invalid("/paper", "expected \"arm\" (the robotic-arm paper), got \"" + paper + "\"");
   models::ReproduceArmOptions options;
   options.quick = bool_at(params, "quick", false);
-  if (params.contains("seed")) {
-    const json& v = params.at("seed");
-    if (!v.is_number_integer() || v.get<long long>() < 0 || v.get<long long>() > 0xffffffffLL)
-      invalid("/seed", "expected an integer in 0..4294967295, got " + v.dump());
-    options.seed = static_cast<std::uint32_t>(v.get<long long>());
-  }
+  options.seed = seed_at(params, options.seed);
   const models::CylindricalArmParameters arm = cylindrical_model(json::object());
   const auto example = [](const std::string& name) {
     const std::string path = (data_dir() / "models" / "examples" / ("arm_design_spec_" + name + ".json")).string();

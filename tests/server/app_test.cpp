@@ -633,7 +633,7 @@ TEST_F(AppTest, BadInputCatalogue) {
       {"POST", "/api/v1/jobs", "application/json", R"({"kind":"reproduce","quick":1})", 422, "true or false", "/quick"},
       {"POST", "/api/v1/jobs", "application/json", R"({"kind":"measure","grid":[{"r_m":"far","h_m":0.3}]})", 422, "expected a number", "/grid/0/r_m"},
       {"POST", "/api/v1/jobs", "application/json", R"({"kind":"measure","multisine":{"periods":-1}})", 422, "", "/multisine/periods"},
-      {"POST", "/api/v1/jobs", "application/json", R"({"kind":"measure","model":"elastic"})", 422, "elastic", "/model"},
+      {"POST", "/api/v1/jobs", "application/json", R"({"kind":"measure","model":"elastic","grid":"x"})", 422, "default", "/grid"},
       {"POST", "/api/v1/jobs", "application/json", R"({"kind":"measure","grid":NaN})", 400, "invalid JSON", ""},
       {"POST", "/api/v1/jobs", "application/json", R"({"kind":"design"})", 422, "missing", "/spec"},
       {"POST", "/api/v1/jobs", "application/json", R"({"kind":"design","spec":"no-such-spec"})", 422, "no spec", "/spec"},

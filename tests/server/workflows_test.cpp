@@ -314,7 +314,10 @@ TEST_F(WorkflowRuns, MeasuresAOnePointGridWithMonotoneProgress) {
               AllOf(StartsWith("/grid/1: "), HasSubstr("out of reach")));
   EXPECT_THAT(error_of([&] { run_measure({{"multisine", {{"period_samples", 301}}}}, quiet); }), StartsWith("/multisine/period_samples: "));
   EXPECT_THAT(error_of([&] { run_measure({{"multisine", {{"periods", -1}}}}, quiet); }), StartsWith("/multisine/periods: "));
-  EXPECT_THAT(error_of([&] { run_measure({{"model", "elastic"}}, quiet); }), StartsWith("/model: "));
+  EXPECT_THAT(error_of([&] { run_measure({{"model", "elastic"}, {"grid", "x"}}, quiet); }), StartsWith("/grid: "));
+  EXPECT_THAT(error_of([&] { run_measure({{"model", "elastic"}, {"seed", -1}}, quiet); }), StartsWith("/seed: "));
+  EXPECT_THAT(error_of([&] { run_measure({{"model", "elastic"}, {"multisine", json::object()}}, quiet); }), StartsWith("/multisine: unknown key"));
+  EXPECT_THROW(run_measure({{"model", "elastic"}}, quiet), Cancelled);
   EXPECT_THAT(error_of([&] { run_measure({{"seed", 3}}, quiet); }), StartsWith("/seed: unknown key"));
 }
 
@@ -330,6 +333,29 @@ double seconds_to_stop(std::atomic<bool>& cancel, std::atomic<bool>& started, Wo
   cancel.store(true);
   done.get();
   return std::chrono::duration<double>(Clock::now() - t0).count();
+}
+
+// The elastic arm's measure job is its closed-loop campaign (quick: 3 configurations), with the
+// catalogue's channels and scheduling q1, q2.
+TEST_F(WorkflowRuns, MeasuresTheElasticArmInItsConfigurations) {
+  ProgressLog log;
+  JobContext ctx = log.context();
+  const FrequencyResponseSet set = run_measure({{"model", "elastic"}, {"quick", true}, {"seed", 2}}, ctx);
+  ASSERT_EQ(set.operating_points.size(), 3u);
+  const json c = model_catalogue();
+  EXPECT_EQ(c[1]["jobs"], json::array({"measure"}));
+  for (std::size_t i = 0; i < 2; ++i) {
+    EXPECT_EQ(set.inputs[i], c[1]["inputs"][i]["name"]);
+    EXPECT_EQ(set.outputs[i], c[1]["outputs"][i]["name"]);
+  }
+  for (const auto& p : set.operating_points) {
+    EXPECT_EQ(p.point.scheduling.size(), 2u);
+    EXPECT_TRUE(p.point.scheduling.count("q1") && p.point.scheduling.count("q2"));
+    EXPECT_EQ(p.variance.size(), p.response.size());
+  }
+  log.expect_monotone();
+  EXPECT_DOUBLE_EQ(log.values.back(), 1.0);
+  EXPECT_THAT(log.stages.back(), HasSubstr("configuration 3/3"));
 }
 
 TEST_F(WorkflowRuns, ACancelledMeasurementStopsWithinOneSecond) {

@@ -59,7 +59,10 @@ nlohmann::json model_catalogue();
 /// "h_m"}, ...] | {"points"?: [...], "multisine"?: {...}} (a fdtune.grid/1 body), "multisine"?:
 /// {"period_samples", "max_bin", "transient_periods", "periods", "realisations", "seed", "gamma",
 /// "peak": [r_m, theta_rad, h_m]} (overrides), "compensation": true (kinematic calibration
-/// first)}. Returns the measured FRF set with variance; throws Cancelled when cancelled.
+/// first)}, or {"model": "elastic", "grid"?: "default", "quick"?: false, "seed"?: 1} (the
+/// elastic-joint paper's closed-loop campaign in its 7 configurations, models/elastic_identification.h;
+/// quick: 3 configurations, N_p = 1024, 2 realisations). Returns the measured FRF set with variance;
+/// throws Cancelled when cancelled.
 FrequencyResponseSet run_measure(const nlohmann::json& params, JobContext& ctx);
 
 /// What a design job produces; the App stores each piece as its own resource/download.
