@@ -72,7 +72,10 @@ TEST_F(ElasticCliTest, MeasureRunsTheClosedLoopCampaign) {
 }
 
 TEST_F(ElasticCliTest, BadInputExitsTwoNamingTheOption) {
-  Result r = RunCli({"identify", "cylindrical", "--out", dir_.string()});
+  Result r = RunCli({"identify", "elastic", "--help"});
+  EXPECT_EQ(r.code, 0);
+  EXPECT_THAT(r.out, ::testing::StartsWith("Usage: fdtune identify elastic --out DIR"));
+  r = RunCli({"identify", "cylindrical", "--out", dir_.string()});
   EXPECT_EQ(r.code, 2);
   EXPECT_THAT(r.err, HasSubstr("fdtune: identify: expected the target \"elastic\""));
   r = RunCli({"identify", "elastic", "--out", dir_.string(), "--weight-order", "0", "--model", kModel});
