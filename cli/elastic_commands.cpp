@@ -22,10 +22,10 @@ constexpr const char* kIdentifyHelp =
     "joint excited separately, 6 realisations, N_p = 4096, in the 7 configurations (q1, q2) in\n"
     "{(0,0), (+-pi/2,0), (0,+-pi/2), (-pi/2,pi/2), (pi/2,-pi/2)}; the FRF u -> theta by the joint\n"
     "input-output estimator with its sample variance (eq. 13-14); the gray-box fit of K, F_v, F_vm\n"
-    "at q = 0 (eq. 15-16, weights 1/sigma); Delta_G around q = 0 and a stable, minimum-phase W_Delta\n"
-    "per joint that overbounds it (Section III-D). Prints the fitted values next to the simulator's\n"
-    "and writes DIR/frf.json (fdtune.frf/1, scheduling q1, q2) and DIR/identification.json\n"
-    "(fdtune.elastic_identification/1).\n"
+    "at q = 0 (eq. 15-16, weights 1/sigma); Delta_G = max_i |G0 - G_i| with G0 the fitted model at\n"
+    "q = 0 and a stable, minimum-phase W_Delta per joint that overbounds it (Section III-D). Prints\n"
+    "the fitted values next to the simulator's and writes DIR/frf.json (fdtune.frf/1, scheduling\n"
+    "q1, q2) and DIR/identification.json (fdtune.elastic_identification/1).\n"
     "  --quick            3 configurations, N_p = 1024, 2 realisations (seconds)\n"
     "  --seed N           multisine seed (default 1)\n"
     "  --model MODEL      default models/elastic_arm.json\n"
@@ -120,7 +120,7 @@ int run_identify_command(const std::vector<std::string>& args, std::ostream& out
     const VectorXd d = s.uncertainty->entry(static_cast<Eigen::Index>(j), static_cast<Eigen::Index>(j));
     out << (j == 0 ? "\n" : "") << "W_Delta joint " << j + 1 << " (order " << order << "): max Delta_G " << d.maxCoeff()
         << ", |W_Delta|/Delta_G in [" << s.weights[j].min_ratio << ", " << s.weights[j].max_ratio << "] over "
-        << s.uncertainty->others.size() << " configurations around q = (0, 0)\n";
+        << s.uncertainty->others.size() << " configurations around the fitted model at q = (0, 0)\n";
   }
   out << "wrote " << dir << "/frf.json and " << dir << "/identification.json (" << wall << " s)\n";
   return 0;

@@ -294,7 +294,11 @@ ElasticIdentificationSummary identify_and_fit_elastic_arm(const ElasticArmParame
   s.initial = initial_flexible_parameters(s.identification.models[s.nominal], options.prior);
   s.fit = fit_elastic_arm(s.identification, s.nominal, s.initial, fit_options);
   if (options.configurations.size() >= 2) {
-    s.uncertainty = identification::additive_uncertainty(s.identification.frf, nominal);
+    // The paper's G0: the fitted parametric model at the nominal configuration; the maximum runs
+    // over every configuration's estimate, the nominal one included.
+    const std::vector<MatrixXcd> g0 = identification::elastic_joint_response(s.identification.models[s.nominal], s.fit.parameters,
+                                                                             s.identification.frf.frequencies_rad_s());
+    s.uncertainty = identification::additive_uncertainty(s.identification.frf, g0, "fitted model at " + nominal);
     identification::UncertaintyWeightOptions wo;
     wo.order = weight_order;
     for (Eigen::Index j = 0; j < 2; ++j)

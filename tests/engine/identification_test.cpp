@@ -180,6 +180,20 @@ TEST(AdditiveUncertainty, IsTheEntryWiseMaximumOverTheOtherPoints) {
         EXPECT_DOUBLE_EQ(all.bound[k](i, j), expect_all);
         EXPECT_DOUBLE_EQ(two.bound[k](i, j), expect_two);
       }
+  // Around a given G0 over every point: with G0 = Ĝ at bend0 it is the same bound (bend0 adds
+  // zeros); with G0 = 1.1·Ĝ(bend0) every entry is at least 0.1·|Ĝ(bend0)|.
+  const AdditiveUncertainty same = additive_uncertainty(s, s.operating_points[0].response, "G0");
+  std::vector<MatrixXcd> scaled = s.operating_points[0].response;
+  for (MatrixXcd& g : scaled) g *= 1.1;
+  const AdditiveUncertainty around = additive_uncertainty(s, scaled, "1.1 G0");
+  EXPECT_EQ(same.others.size(), 4u);
+  EXPECT_EQ(around.nominal, "1.1 G0");
+  for (std::size_t k = 0; k < s.frequencies.size(); ++k) {
+    EXPECT_EQ(same.bound[k], all.bound[k]);
+    EXPECT_TRUE((around.bound[k].array() >= 0.1 * s.operating_points[0].response[k].cwiseAbs().array() * (1 - 1e-12)).all());
+  }
+  scaled.pop_back();
+  EXPECT_THROW(additive_uncertainty(s, scaled, "short"), std::invalid_argument);
   EXPECT_THROW(additive_uncertainty(s, "nominal"), std::invalid_argument);
   EXPECT_THROW(additive_uncertainty(s, "bend0", {"bend0"}), std::invalid_argument);
 }

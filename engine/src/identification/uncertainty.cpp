@@ -76,6 +76,24 @@ VectorXd AdditiveUncertainty::entry(Eigen::Index row, Eigen::Index col) const {
   return v;
 }
 
+namespace {
+
+AdditiveUncertainty bound_over(const FrequencyResponseSet& set, const std::vector<MatrixXcd>& g0, const std::string& label,
+                               const std::vector<std::size_t>& points) {
+  AdditiveUncertainty out;
+  out.frequencies = set.frequencies_rad_s();
+  out.nominal = label;
+  out.bound.assign(g0.size(), MatrixXd::Zero(set.ny(), set.nu()));
+  for (std::size_t i : points) {
+    out.others.push_back(set.operating_points[i].point.name);
+    const std::vector<MatrixXcd>& gi = set.operating_points[i].response;
+    for (std::size_t k = 0; k < g0.size(); ++k) out.bound[k] = out.bound[k].cwiseMax((g0[k] - gi[k]).cwiseAbs());
+  }
+  return out;
+}
+
+}  // namespace
+
 AdditiveUncertainty additive_uncertainty(const FrequencyResponseSet& set, const std::string& nominal,
                                          const std::vector<std::string>& others) {
   set.validate();
@@ -92,17 +110,25 @@ AdditiveUncertainty additive_uncertainty(const FrequencyResponseSet& set, const 
       idx.push_back(i);
     }
   }
-  AdditiveUncertainty out;
-  out.frequencies = set.frequencies_rad_s();
-  out.nominal = nominal;
-  const std::vector<MatrixXcd>& g0 = set.operating_points[i0].response;
-  out.bound.assign(g0.size(), MatrixXd::Zero(set.ny(), set.nu()));
-  for (std::size_t i : idx) {
-    out.others.push_back(set.operating_points[i].point.name);
-    const std::vector<MatrixXcd>& gi = set.operating_points[i].response;
-    for (std::size_t k = 0; k < g0.size(); ++k) out.bound[k] = out.bound[k].cwiseMax((g0[k] - gi[k]).cwiseAbs());
+  return bound_over(set, set.operating_points[i0].response, nominal, idx);
+}
+
+AdditiveUncertainty additive_uncertainty(const FrequencyResponseSet& set, const std::vector<MatrixXcd>& nominal,
+                                         const std::string& label, const std::vector<std::string>& points) {
+  set.validate();
+  if (set.operating_points.empty()) throw_invalid("set.operating_points", "is empty");
+  if (nominal.size() != static_cast<std::size_t>(set.nf()))
+    throw_invalid("nominal", "must have one matrix per frequency (" + std::to_string(set.nf()) + "), got " + std::to_string(nominal.size()));
+  for (std::size_t k = 0; k < nominal.size(); ++k)
+    if (nominal[k].rows() != set.ny() || nominal[k].cols() != set.nu() || !nominal[k].allFinite())
+      throw_invalid("nominal[" + std::to_string(k) + "]", "must be a finite " + std::to_string(set.ny()) + "×" + std::to_string(set.nu()) + " matrix");
+  std::vector<std::size_t> idx;
+  if (points.empty()) {
+    for (std::size_t i = 0; i < set.operating_points.size(); ++i) idx.push_back(i);
+  } else {
+    for (const std::string& name : points) idx.push_back(set.find(name));
   }
-  return out;
+  return bound_over(set, nominal, label, idx);
 }
 
 UncertaintyWeight fit_uncertainty_weight(const VectorXd& w, const VectorXd& bound, const UncertaintyWeightOptions& o) {

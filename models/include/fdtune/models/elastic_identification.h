@@ -183,7 +183,8 @@ struct ElasticIdentificationSummary {
 
 /// Runs identify_elastic_arm, fit_elastic_arm at the configuration (0, 0) (which must be one of
 /// options.configurations) from initial_flexible_parameters, and, with two or more
-/// configurations, additive_uncertainty and fit_uncertainty_weight of `weight_order` per joint.
+/// configurations, Δ_G = max_i |G0 − Ĝ_i| with G0 the fitted model at (0, 0) and i over every
+/// configuration (the paper's definition) and fit_uncertainty_weight of `weight_order` per joint.
 /// A cancelled campaign returns the summary with identification.cancelled and nothing fitted.
 ElasticIdentificationSummary identify_and_fit_elastic_arm(const ElasticArmParameters& plant, const ElasticArmParameters& rigid_model,
                                                           const ElasticIdentificationOptions& options, int weight_order = 4,

@@ -11,12 +11,11 @@
 
 namespace fdtune::identification {
 
-/// Δ_G(ω_k) = max_i |G0(ω_k) − Ĝ_i(ω_k)| entry-wise over the operating points i other than the
-/// nominal one.
+/// Δ_G(ω_k) = max_i |G0(ω_k) − Ĝ_i(ω_k)| entry-wise over operating points i.
 struct AdditiveUncertainty {
   VectorXd frequencies;            ///< rad/s, nf (the set's grid)
   std::vector<MatrixXd> bound;     ///< nf entries ny×nu, ≥ 0 (in the response's units)
-  std::string nominal;             ///< name of the nominal operating point
+  std::string nominal;             ///< what G0 is: the nominal operating point's name, or the given label
   std::vector<std::string> others; ///< names of the points the maximum runs over
 
   /// Entry (i, j) over frequency (nf), e.g. the diagonal element of one joint.
@@ -28,6 +27,14 @@ struct AdditiveUncertainty {
 /// std::invalid_argument for an unknown name or a set with fewer than two points.
 AdditiveUncertainty additive_uncertainty(const FrequencyResponseSet& set, const std::string& nominal,
                                          const std::vector<std::string>& others = {});
+
+/// Δ_G around a given nominal response G0 (nf matrices ny×nu on the set's grid), e.g. the fitted
+/// parametric model at the nominal configuration as in the paper; the maximum runs over the
+/// points named in `points`, or over every point of the set (the nominal one included) when it
+/// is empty. `label` names G0 in the result. Throws std::invalid_argument for a size mismatch or
+/// an unknown name.
+AdditiveUncertainty additive_uncertainty(const FrequencyResponseSet& set, const std::vector<MatrixXcd>& nominal,
+                                         const std::string& label, const std::vector<std::string>& points = {});
 
 struct UncertaintyWeightOptions {
   /// Number of poles = number of zeros of W_Δ (biproper), ≥ 1. Realised as ⌊order/2⌋ second-order
