@@ -55,8 +55,10 @@ struct IdentificationPrior {
 
 /// The arm under the inner loop (ElasticArmPlant) with F_ident closed around it, as a SampledPlant:
 /// reset(u0) takes the configuration q0 (2, rad) and puts the arm at rest there; step(r) applies
-/// the reference r (2, rad/s²) with the PD feedback and returns θ (2, rad). last_command() is the
-/// u the arm received, which the identification records.
+/// the reference r (2, rad/s²) with the PD feedback and returns θ (2, rad). command(r) is the u the
+/// arm receives, which the identification records. (reset()'s argument is the configuration, not
+/// an input level; and measure_multisine on this plant would record r and so estimate the closed
+/// loop r → θ: identify_elastic_arm records u to estimate G.)
 class ElasticArmClosedLoop final : public SampledPlant {
  public:
   ElasticArmClosedLoop(const ElasticArmParameters& plant, const ElasticArmParameters& rigid_model,
@@ -71,8 +73,9 @@ class ElasticArmClosedLoop final : public SampledPlant {
 
   /// u (2, rad/s²) that step() will apply for reference r given the current output.
   Eigen::VectorXd command(const Eigen::VectorXd& r) const;
-  /// θ0 (2, rad) and u_hold (2, rad/s²) of the last reset().
+  /// θ0 (2, rad), measured at the last reset().
   const Eigen::VectorXd& rest_output() const { return theta0_; }
+  /// u_hold (2, rad/s²) of the last reset(): the command that keeps the arm at rest.
   Eigen::VectorXd hold_command() const { return plant_.hold_command(); }
   const ElasticArmPlant& plant() const { return plant_; }
 
@@ -120,6 +123,7 @@ struct ElasticIdentificationOptions {
 
   /// Throws std::invalid_argument naming the option.
   void validate() const;
+  /// The plant options above: ElasticArmPlantOptions with a 1 ms RK4 step.
   static ElasticArmPlantOptions default_plant() {
     ElasticArmPlantOptions p;
     p.simulation.step = 1e-3;
@@ -127,8 +131,8 @@ struct ElasticIdentificationOptions {
   }
 };
 
-/// The result: one operating point per configuration (scheduling q1, q2 in rad; channels u_j1,
-/// u_j2 in rad/s² → theta_j1, theta_j2 in rad; response at z = exp(jωTs)) with the variance of
+/// The result: one operating point per configuration (scheduling q1, q2 in rad; channels u_1,
+/// u_2 in rad/s² → theta_1, theta_2 in rad; response at z = exp(jωTs)) with the variance of
 /// eq. 14, and the linearised model of each configuration for the gray-box fit.
 struct ElasticIdentification {
   FrequencyResponseSet frf;  ///< no operating points when cancelled
