@@ -35,25 +35,6 @@ std::vector<double> spread_over_points(const FrequencyResponseSet& frf) {
   return out;
 }
 
-/// Smallest margins over the channels of the loops.
-Margins worst_margins(const std::vector<LoopReport>& loops) {
-  Margins w;
-  w.crossover_rad_s = std::numeric_limits<double>::infinity();
-  for (const LoopReport& loop : loops)
-    for (const Margins& m : loop.margins) {
-      w.phase_margin_deg = std::min(w.phase_margin_deg, m.phase_margin_deg);
-      w.gain_margin_db = std::min(w.gain_margin_db, m.gain_margin_db);
-      w.gain_margin = std::min(w.gain_margin, m.gain_margin);
-      w.delay_margin_s = std::min(w.delay_margin_s, m.delay_margin_s);
-      w.delay_margin_samples = std::min(w.delay_margin_samples, m.delay_margin_samples);
-      if (std::isfinite(m.crossover_rad_s)) w.crossover_rad_s = std::min(w.crossover_rad_s, m.crossover_rad_s);
-      if (std::isfinite(m.phase_crossover_rad_s))
-        w.phase_crossover_rad_s = std::isfinite(w.phase_crossover_rad_s) ? std::min(w.phase_crossover_rad_s, m.phase_crossover_rad_s)
-                                                                         : m.phase_crossover_rad_s;
-    }
-  return w;
-}
-
 json number_or_null(double v) { return std::isfinite(v) ? json(v) : json(nullptr); }
 
 json design_summary(const synthesis::DesignResult& d) {
@@ -107,7 +88,7 @@ ReproduceArmResult reproduce_arm(const CylindricalArmParameters& arm, const json
     report("pid", static_cast<int>(i), static_cast<int>(bandwidths.size()));
     res.pid_bandwidth_rad_s = bandwidths[i];
     res.pid = synthesis::tune_pid(res.frf, bandwidths[i], options.pid_phase_margin_deg);
-    res.pid_worst = worst_margins(analyze_loop(res.frf, res.pid.controller));
+    res.pid_worst = synthesis::worst_margins(analyze_loop(res.frf, res.pid.controller));
     if (res.pid.stable && res.pid_worst.gain_margin_db >= options.pid_min_gain_margin_db &&
         res.pid_worst.phase_margin_deg >= options.pid_min_phase_margin_deg)
       break;
@@ -154,7 +135,7 @@ ReproduceArmResult reproduce_arm(const CylindricalArmParameters& arm, const json
       c.stable = loop.stable();
       c.closed_loop_unstable = loop.nyquist.closed_loop_unstable;
       c.min_distance = loop.nyquist.min_distance;
-      c.worst = worst_margins({loop});
+      c.worst = synthesis::worst_margins({loop});
       res.lpv_off_grid.push_back(c);
     }
   }

@@ -1,5 +1,8 @@
 // PID tuning on plants with open-loop unstable poles, which their FRFs cannot show: the tuner's
 // verdict against the closed-loop eigenvalues of the parametric plant with the tuned controller.
+// The servo filters (roll-off, notch) and the margin search on a family of lightly damped
+// resonances: the margins it reports hold by exact state-space analysis and on a denser grid.
+#include "fdtune/engine/analysis.h"
 #include "fdtune/engine/discretize.h"
 #include "fdtune/engine/interconnect.h"
 #include "fdtune/engine/loop_analysis.h"
@@ -18,18 +21,18 @@ namespace {
 
 constexpr double kTs = 1e-3;
 
-/// 400 log-spaced frequencies from 0.1 rad/s to the Nyquist frequency.
-VectorXd grid() {
-  VectorXd w(400);
+/// `n` log-spaced frequencies from 0.1 rad/s to the Nyquist frequency.
+VectorXd grid(Eigen::Index n = 400) {
+  VectorXd w(n);
   const double hi = std::numbers::pi / kTs;
   for (Eigen::Index i = 0; i < w.size(); ++i) w(i) = 0.1 * std::pow(hi / 0.1, static_cast<double>(i) / (w.size() - 1));
   w(w.size() - 1) = hi;
   return w;
 }
 
-/// FRF set of the sampled models, one operating point each, on grid().
-FrequencyResponseSet frf_of(const std::vector<StateSpace>& models) {
-  const VectorXd w = grid();
+/// FRF set of the sampled models, one operating point each, on grid(n).
+FrequencyResponseSet frf_of(const std::vector<StateSpace>& models, Eigen::Index n = 400) {
+  const VectorXd w = grid(n);
   FrequencyResponseSet set;
   set.sample_time = kTs;
   set.frequencies.assign(w.data(), w.data() + w.size());
@@ -126,6 +129,139 @@ TEST(PidTune, UnstablePoleAboveTheCrossoverIsNotStabilised) {
                 a, ok.stable, pid.stable, eig, radius, pid.axes[0].kp, pid.axes[0].ki, pid.axes[0].kd);
     EXPECT_EQ(pid.stable, eig) << "a " << a << ": spectral radius " << radius;
   }
+}
+
+/// A position-servoed axis as the arm's outer loop sees it: P(s) = 1 at low frequency, a 300 rad/s
+/// drive loop ω_d²/(s² + 1.4 ω_d s + ω_d²) and a gear resonance ω_r²/(s² + 2·0.02 ω_r s + ω_r²)
+/// (peak ≈ 25, 28 dB), ZOH-sampled; the family spreads ω_r over `resonances`. `axes` = 2 couples
+/// the axes' inputs with weight 0.1 (the second axis's resonance 1.3 times higher).
+std::vector<StateSpace> resonant_family(const std::vector<double>& resonances, int axes = 1) {
+  std::vector<StateSpace> out;
+  for (double wr : resonances) {
+    const Eigen::Index na = axes, nx = 4 * na;
+    MatrixXd a = MatrixXd::Zero(nx, nx), b = MatrixXd::Zero(nx, na), c = MatrixXd::Zero(na, nx);
+    for (Eigen::Index i = 0; i < na; ++i) {
+      const double w = wr * (i == 0 ? 1.0 : 1.3), wd = 300.0;
+      const Eigen::Index x = 4 * i;
+      // drive: x0' = x1, x1' = −wd² x0 − 1.4 wd x1 + wd² u; resonance driven by x0.
+      a(x, x + 1) = 1;
+      a(x + 1, x) = -wd * wd;
+      a(x + 1, x + 1) = -1.4 * wd;
+      a(x + 2, x + 3) = 1;
+      a(x + 3, x + 2) = -w * w;
+      a(x + 3, x + 3) = -2 * 0.02 * w;
+      a(x + 3, x) = w * w;
+      c(i, x + 2) = 1;
+      for (Eigen::Index j = 0; j < na; ++j) b(x + 1, j) = (i == j ? 1.0 : 0.1) * wd * wd;
+    }
+    out.push_back(discretize(StateSpace(a, b, c, MatrixXd::Zero(na, na)), kTs));
+  }
+  return out;
+}
+
+// The resonances set the gain margin of a plain PI: the margin search with roll-off and notch
+// finds a higher crossover than without filters, and the loop it accepts meets 45° / 6 dB at every
+// member of the family by the exact state-space margins and on a 10 times denser FRF grid, with
+// closed-loop eigenvalues inside the unit circle.
+TEST(PidTune, FiltersMeetTheStatedMarginsOnAResonantFamily) {
+  for (int axes : {1, 2}) {
+    const std::vector<StateSpace> family = resonant_family({90.0, 120.0, 160.0}, axes);
+    const FrequencyResponseSet frf = frf_of(family, 600);
+    PidMarginTargets t;
+    t.max_bandwidth_rad_s = 60;
+    const PidMarginSearchResult found = tune_pid_for_margins(frf, t);
+    PidMarginTargets plain = t;
+    plain.rolloff_ratios = {0};
+    plain.notch_from_frf = false;
+    const PidMarginSearchResult unfiltered = tune_pid_for_margins(frf, plain);
+    std::printf("axes %d: filtered %d at %.2f rad/s (roll-off %.1f rad/s, notch %s; PM %.1f deg, GM %.2f dB, %d candidates); "
+                "unfiltered %d at %.2f rad/s (PM %.1f, GM %.2f)\n",
+                axes, found.met, found.bandwidth_rad_s, found.pid.filters.rolloff_rad_s,
+                found.pid.filters.notch_rad_s.empty() ? "none" : std::to_string(found.pid.filters.notch_rad_s[0]).c_str(),
+                found.worst.phase_margin_deg, found.worst.gain_margin_db, found.candidates, unfiltered.met,
+                unfiltered.bandwidth_rad_s, unfiltered.worst.phase_margin_deg, unfiltered.worst.gain_margin_db);
+    ASSERT_TRUE(found.met) << "axes " << axes;
+    EXPECT_GE(found.worst.phase_margin_deg, 45.0);
+    EXPECT_GE(found.worst.gain_margin_db, 6.0);
+    EXPECT_TRUE(!unfiltered.met || unfiltered.bandwidth_rad_s < found.bandwidth_rad_s) << "axes " << axes;
+
+    const FrequencyResponseSet dense = frf_of(family, 6000);
+    const Margins w = worst_margins(analyze_loop(dense, found.pid.controller));
+    EXPECT_GE(w.phase_margin_deg, 45.0 - 0.5) << "axes " << axes;
+    EXPECT_GE(w.gain_margin_db, 6.0 - 0.2) << "axes " << axes;
+    for (std::size_t p = 0; p < family.size(); ++p) {
+      double radius = 0;
+      EXPECT_TRUE(closed_loop_stable(family[p], found.pid.controller, &radius)) << "axes " << axes << " point " << p << ": radius " << radius;
+      if (axes == 1) {
+        const Margins exact = margins(series(found.pid.controller, family[p]));
+        EXPECT_GE(exact.phase_margin_deg, 45.0 - 0.5) << "point " << p;
+        EXPECT_GE(exact.gain_margin_db, 6.0 - 0.2) << "point " << p;
+      }
+    }
+  }
+}
+
+// The series filters are what their parameters say: unit static gain, the roll-off's magnitude
+// 1/(2ζ) at ω_n and the notch's depth ζ_z/ζ_p at its frequency (each Tustin prewarped there, so
+// exact), and the tuner matches |P K| = 1 at ω_c with the filters in (the PI's phase is clipped at
+// −85° on this plant, so only the magnitude is common).
+TEST(PidTune, SeriesFiltersHaveTheirStatedResponse) {
+  const FrequencyResponseSet frf = frf_of(first_order_family({-20.0}, 20.0));
+  const cd at_wc = evaluate(tune_pid(frf, 10.0, 60.0).controller, frequency_point(10.0, kTs))(0, 0);
+  // The filter of a tuned controller: K / (kp + ki·Ts·z/(z−1) + kd·c·(z−1)/(z−a)).
+  const auto filter_at = [](const PidTuneResult& k, double w) {
+    const PidGains& g = k.axes[0];
+    const cd z = frequency_point(w, kTs);
+    const double a = g.filter_pole, c = (1 - a) / kTs;
+    return evaluate(k.controller, z)(0, 0) / (g.kp + g.ki * kTs * z / (z - 1.0) + g.kd * c * (z - 1.0) / (z - a));
+  };
+  PidFilters rolloff;
+  rolloff.rolloff_rad_s = 150;
+  rolloff.rolloff_damping = 0.4;
+  PidFilters notch;
+  notch.notch_rad_s = {400};
+  notch.notch_zero_damping = 0.02;
+  notch.notch_pole_damping = 0.4;
+  for (const PidFilters& f : {rolloff, notch}) {
+    const PidTuneResult k = tune_pid(frf, 10.0, 60.0, {}, f);
+    ASSERT_TRUE(k.stable);
+    EXPECT_EQ(k.controller.states(), 4);
+    const cd wc = evaluate(k.controller, frequency_point(10.0, kTs))(0, 0);
+    EXPECT_NEAR(std::abs(wc) / std::abs(at_wc), 1.0, 1e-9);
+    EXPECT_NEAR(std::abs(filter_at(k, 1e-3)), 1.0, 1e-6);
+  }
+  EXPECT_NEAR(std::abs(filter_at(tune_pid(frf, 10.0, 60.0, {}, rolloff), 150.0)), 1.0 / (2 * 0.4), 1e-9);
+  EXPECT_NEAR(std::abs(filter_at(tune_pid(frf, 10.0, 60.0, {}, notch), 400.0)), 0.02 / 0.4, 1e-9);
+}
+
+TEST(PidTune, RejectsBadFiltersAndTargetsNamingTheField) {
+  const FrequencyResponseSet frf = frf_of(first_order_family({-20.0}, 20.0));
+  const auto field_of = [&](auto&& call) -> std::string {
+    try {
+      call();
+    } catch (const std::invalid_argument& e) {
+      return e.what();
+    }
+    return "no throw";
+  };
+  PidFilters f;
+  f.rolloff_rad_s = 5000;
+  EXPECT_NE(field_of([&] { tune_pid(frf, 10, 60, {}, f); }).find("filters.rolloff_rad_s"), std::string::npos);
+  f = {};
+  f.notch_rad_s = {100, 200};
+  EXPECT_NE(field_of([&] { tune_pid(frf, 10, 60, {}, f); }).find("filters.notch_rad_s"), std::string::npos);
+  f.notch_rad_s = {100};
+  f.notch_zero_damping = 0.6;
+  EXPECT_NE(field_of([&] { tune_pid(frf, 10, 60, {}, f); }).find("filters.notch_zero_damping"), std::string::npos);
+  PidMarginTargets t;
+  t.min_gain_margin_db = 0;
+  EXPECT_NE(field_of([&] { tune_pid_for_margins(frf, t); }).find("min_gain_margin_db"), std::string::npos);
+  t = {};
+  t.rolloff_ratios = {0.5};
+  EXPECT_NE(field_of([&] { tune_pid_for_margins(frf, t); }).find("rolloff_ratios[0]"), std::string::npos);
+  t = {};
+  t.min_bandwidth_rad_s = 100;
+  EXPECT_NE(field_of([&] { tune_pid_for_margins(frf, t); }).find("min_bandwidth_rad_s"), std::string::npos);
 }
 
 }  // namespace
