@@ -8,6 +8,7 @@
 
 #include <nlohmann/json.hpp>
 
+#include <algorithm>
 #include <array>
 #include <cmath>
 #include <cstdio>
@@ -22,7 +23,7 @@ namespace {
 
 constexpr const char* kReproduceHelp =
     "Usage: fdtune reproduce arm --out DIR [--quick] [--seed N] [--model MODEL] [--spec-robust SPEC]\n"
-    "                            [--spec-lpv SPEC] [--pid-bandwidth RAD_S] [--quiet]\n"
+    "                            [--spec-lpv SPEC] [--pid-bandwidth RAD_S] [--pid-unfiltered] [--quiet]\n"
     "\n"
     "The robotic-arm paper end to end on the simulated cylindrical arm: kinematic calibration and\n"
     "compensation, multisine FRFs on the 15-point {r, h} grid, then open loop, the per-axis PID (F = I),\n"
@@ -35,9 +36,11 @@ constexpr const char* kReproduceHelp =
     "  --model MODEL      default models/cylindrical_arm.json\n"
     "  --spec-robust SPEC, --spec-lpv SPEC\n"
     "                     default models/examples/arm_design_spec_{robust,lpv}.json (their \"frf\" is ignored)\n"
-    "  --pid-bandwidth R  PID crossover target, rad/s (default 20; phase margin 60 deg; 0: the highest of\n"
-    "                     40*0.8^k rad/s with worst gain margin >= 6 dB and phase margin >= 45 deg)\n"
-    "Exit status 0 when the report was written, 2 on usage or input errors.\n";
+    "  --pid-bandwidth R  PID crossover target, rad/s, no filters (default 0: the highest of 40*0.9^k rad/s\n"
+    "                     whose PID with a roll-off and/or notches chosen from the FRFs has worst\n"
+    "                     gain margin >= 6 dB and phase margin >= 45 deg at every point; 60 deg at the crossover)\n"
+    "  --pid-unfiltered   the search without roll-off and notch\n"
+"Exit status 0 when the report was written, 2 on usage or input errors.\n";
 
 std::string current_commit() {
   std::string out;
@@ -54,7 +57,7 @@ std::string current_commit() {
 
 /// Runs `fdtune reproduce <args...>`; see kReproduceHelp.
 int run_reproduce_command(const std::vector<std::string>& args, std::ostream& out, std::ostream& err) {
-  const Parsed a = parse_options(args, 0, {"--out", "--seed", "--model", "--spec-robust", "--spec-lpv", "--pid-bandwidth"}, {"--quick", "--quiet"});
+  const Parsed a = parse_options(args, 0, {"--out", "--seed", "--model", "--spec-robust", "--spec-lpv", "--pid-bandwidth"}, {"--quick", "--quiet", "--pid-unfiltered"});
   if (a.help) {
     out << kReproduceHelp;
     return 0;
@@ -88,6 +91,7 @@ int run_reproduce_command(const std::vector<std::string>& args, std::ostream& ou
     if (used != s.size() || !(o.pid_bandwidth_rad_s >= 0) || !std::isfinite(o.pid_bandwidth_rad_s))
       throw UsageError("--pid-bandwidth: expected a number >= 0 (rad/s; 0: search), got \"" + s + "\"");
   }
+  o.pid_filters = a.flags.count("--pid-unfiltered") == 0;
   const bool quiet = a.flags.count("--quiet") > 0;
   const std::string model = get("--model", "models/cylindrical_arm.json");
   const std::string robust_path = get("--spec-robust", "models/examples/arm_design_spec_robust.json");
@@ -117,21 +121,24 @@ int run_reproduce_command(const std::vector<std::string>& args, std::ostream& ou
   write_file_atomic(dir + "/design_lpv.json", dump_json_checked(synthesis::to_json(r.lpv)) + "\n");
 
   out << "Table 1 on the simulated arm" << (o.quick ? " (--quick: the curve's first 12 s)" : "") << ", seed " << o.seed << "\n\n";
-  out << "| controller | delta L2 (m) | RMS (mm) | max (mm) | L2 / LPV | paper | design (s) |\n";
-  out << "|---|---|---|---|---|---|---|\n";
+  out << "| controller | delta L2 (m) | RMS (mm) | max (mm) | L2 / LPV | paper | longest saturation (ms) | design (s) |\n";
+  out << "|---|---|---|---|---|---|---|---|\n";
   char line[256];
   for (const nlohmann::json& row : report.at("table1")) {
     const double ratio = row.at("ratio_to_lpv").is_null() ? std::nan("") : row.at("ratio_to_lpv").get<double>();
-    std::snprintf(line, sizeof line, "| %s | %.4g | %.4f | %.4f | %.2f | %.2f | %.1f |%s\n", row.at("controller").get<std::string>().c_str(),
+    double longest = 0;
+    for (const nlohmann::json& v : row.at("longest_saturation_s")) longest = std::max(longest, v.get<double>());
+    std::snprintf(line, sizeof line, "| %s | %.4g | %.4f | %.4f | %.2f | %.2f | %.2f | %.1f |\n", row.at("controller").get<std::string>().c_str(),
                   row.at("l2_m").get<double>(), row.at("rms_m").get<double>() * 1e3, row.at("max_m").get<double>() * 1e3, ratio,
-                  row.at("paper_ratio_to_lpv").get<double>(), row.at("design_time_s").get<double>(),
-                  row.at("saturated").get<bool>() ? " (a driver saturated)" : "");
+                  row.at("paper_ratio_to_lpv").get<double>(), longest * 1e3, row.at("design_time_s").get<double>());
     out << line;
   }
   out << "\nordering OL > PID > 2DoF robust > 2DoF LPV: " << (report.at("ordering_holds").get<bool>() ? "holds" : "DOES NOT HOLD") << "\n";
-  out << "PID: crossover target " << report["pid"]["bandwidth_rad_s"].dump() << " rad/s, worst phase margin " << report["pid"]["worst_phase_margin_deg"].dump() << " deg, gain margin "
-      << report["pid"]["worst_gain_margin_db"].dump() << " dB, lowest crossover " << report["pid"]["lowest_crossover_rad_s"].dump()
-      << " rad/s\n";
+  const nlohmann::json& pid = report.at("pid");
+  out << "PID: crossover target " << pid["bandwidth_rad_s"].dump() << " rad/s, roll-off " << pid["filters"]["rolloff_rad_s"].dump()
+      << " rad/s, notches " << pid["filters"]["notch_rad_s"].dump() << " rad/s; worst phase margin " << pid["worst_phase_margin_deg"].dump()
+      << " deg, gain margin " << pid["worst_gain_margin_db"].dump() << " dB (targets " << (pid["margins_met"].get<bool>() ? "met" : "NOT met")
+      << "), lowest crossover " << pid["lowest_crossover_rad_s"].dump() << " rad/s\n";
   int stable = 0;
   for (const models::OffGridCheck& c : r.lpv_off_grid) stable += c.stable ? 1 : 0;
   out << "LPV off the design grid: stable at " << stable << " of " << r.lpv_off_grid.size() << " poses (Nyquist on FRFs measured there)\n";

@@ -122,6 +122,7 @@ TrackingRun run_tracking(CylindricalRig& rig, TrackingController& controller, co
   run.rms = done > 0 ? run.l2 / std::sqrt(static_cast<double>(done)) : 0.0;
   run.max = done > 0 ? run.deviation.maxCoeff() : 0.0;
   run.saturated = rig.saturated();
+  run.longest_saturation_s = rig.longest_saturation_s();
   return run;
 }
 

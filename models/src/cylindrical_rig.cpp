@@ -2,6 +2,7 @@
 
 #include "fdtune/engine/types.h"
 
+#include <algorithm>
 #include <cmath>
 
 namespace fdtune::models {
@@ -114,6 +115,8 @@ void CylindricalRig::reset_joints(const Eigen::Vector3d& q_ref) {
   }
   rest = simulation_.equilibrium(q, &hold);
   saturated_ = false;
+  saturation_ticks_ = {};
+  longest_saturation_ticks_ = {};
   simulation_.reset(rest, 0.0);
   simulation_.set_motor_torques(hold);
   const std::array<double, 3> v = read_encoders(rest.v, true);
@@ -135,12 +138,22 @@ Eigen::Vector3d CylindricalRig::step_joints(const Eigen::Vector3d& q_ref) {
     for (std::size_t i = 0; i < 3; ++i) {
       const ArmJointParameters& j = parameters_.joints[i];
       torque[i] = drivers_[i].update(j.gear_ratio * q_ref[static_cast<Eigen::Index>(i)] + phi[i], measured[i]);
-      if (std::abs(torque[i]) >= j.torque_limit) saturated_ = true;
+      const bool at_limit = std::abs(torque[i]) >= j.torque_limit;
+      saturated_ = saturated_ || at_limit;
+      saturation_ticks_[i] = at_limit ? saturation_ticks_[i] + 1 : 0;
+      longest_saturation_ticks_[i] = std::max(longest_saturation_ticks_[i], saturation_ticks_[i]);
     }
     simulation_.set_motor_torques(torque);
     simulation_.advance(dt);
   }
   return measured_joint_angles();
+}
+
+std::array<double, 3> CylindricalRig::longest_saturation_s() const {
+  const double dt = options_.outer_sample_time / options_.driver_ticks_per_sample;
+  std::array<double, 3> out{};
+  for (std::size_t i = 0; i < 3; ++i) out[i] = longest_saturation_ticks_[i] * dt;
+  return out;
 }
 
 }  // namespace fdtune::models

@@ -79,20 +79,31 @@ ReproduceArmResult reproduce_arm(const CylindricalArmParameters& arm, const json
   if (stopped(cancel)) return finish(true);
   res.frf_spread = spread_over_points(res.frf);
 
-  std::vector<double> bandwidths{options.pid_bandwidth_rad_s};
-  if (options.pid_bandwidth_rad_s == 0) {
-    bandwidths.clear();
-    for (int k = 0; k <= 16; ++k) bandwidths.push_back(40.0 * std::pow(0.8, k));
-  }
-  for (std::size_t i = 0; i < bandwidths.size(); ++i) {
-    report("pid", static_cast<int>(i), static_cast<int>(bandwidths.size()));
-    res.pid_bandwidth_rad_s = bandwidths[i];
-    res.pid = synthesis::tune_pid(res.frf, bandwidths[i], options.pid_phase_margin_deg);
+  report("pid", 0, 1);
+  if (options.pid_bandwidth_rad_s > 0) {
+    res.pid_bandwidth_rad_s = options.pid_bandwidth_rad_s;
+    res.pid = synthesis::tune_pid(res.frf, options.pid_bandwidth_rad_s, options.pid_phase_margin_deg);
     res.pid_worst = synthesis::worst_margins(analyze_loop(res.frf, res.pid.controller));
-    if (res.pid.stable && res.pid_worst.gain_margin_db >= options.pid_min_gain_margin_db &&
-        res.pid_worst.phase_margin_deg >= options.pid_min_phase_margin_deg)
-      break;
+    res.pid_candidates = 1;
+    res.pid_margins_met = res.pid.stable && res.pid_worst.gain_margin_db >= options.pid_min_gain_margin_db &&
+                          res.pid_worst.phase_margin_deg >= options.pid_min_phase_margin_deg;
+  } else {
+    synthesis::PidMarginTargets t;
+    t.min_phase_margin_deg = options.pid_min_phase_margin_deg;
+    t.min_gain_margin_db = options.pid_min_gain_margin_db;
+    t.phase_margin_deg = options.pid_phase_margin_deg;
+    if (!options.pid_filters) {
+      t.rolloff_ratios = {0};
+      t.notch_from_frf = false;
+    }
+    const synthesis::PidMarginSearchResult found = synthesis::tune_pid_for_margins(res.frf, t);
+    res.pid = found.pid;
+    res.pid_bandwidth_rad_s = found.bandwidth_rad_s;
+    res.pid_worst = found.worst;
+    res.pid_margins_met = found.met;
+    res.pid_candidates = found.candidates;
   }
+  report("pid", 1, 1);
 
   const auto run_design = [&](const json& doc, const std::string& stage) {
     synthesis::DesignSpec spec = synthesis::parse_design_spec(doc, res.frf.sample_time);
@@ -195,6 +206,7 @@ json reproduce_arm_report(const ReproduceArmResult& r, const ReproduceArmOptions
                      {"paper_ratio_to_lpv", row.paper_ratio},
                      {"ratio_over_paper", number_or_null(ratio / row.paper_ratio)},
                      {"saturated", row.run.saturated},
+                     {"longest_saturation_s", row.run.longest_saturation_s},
                      {"samples", row.run.y.rows()},
                      {"design_time_s", row.design_time_s}});
   }
@@ -215,7 +227,7 @@ json reproduce_arm_report(const ReproduceArmResult& r, const ReproduceArmOptions
           {"commit", commit},
           {"seed", o.seed},
           {"options",
-           {{"quick", o.quick}, {"pid_bandwidth_rad_s", o.pid_bandwidth_rad_s}, {"pid_phase_margin_deg", o.pid_phase_margin_deg},
+           {{"quick", o.quick}, {"pid_bandwidth_rad_s", o.pid_bandwidth_rad_s}, {"pid_filters", o.pid_filters}, {"pid_phase_margin_deg", o.pid_phase_margin_deg},
             {"pid_min_gain_margin_db", o.pid_min_gain_margin_db}, {"pid_min_phase_margin_deg", o.pid_min_phase_margin_deg},
             {"settle_samples", o.settle_samples}, {"hilbert_order", o.hilbert_order}, {"max_speed_m_per_s", o.max_speed}}},
           {"cancelled", r.cancelled},
@@ -226,7 +238,11 @@ json reproduce_arm_report(const ReproduceArmResult& r, const ReproduceArmOptions
             {"kinematic_calibration", calibration}}},
           {"frf_spread", {{"frequencies_rad_s", std::vector<double>(om.data(), om.data() + om.size())}, {"max_relative", r.frf_spread}}},
           {"pid",
-           {{"bandwidth_rad_s", r.pid_bandwidth_rad_s}, {"axes", axes}, {"kp_scale", r.pid.kp_scale}, {"gain_scale", r.pid.gain_scale}, {"nyquist_stable", r.pid.stable},
+           {{"bandwidth_rad_s", r.pid_bandwidth_rad_s}, {"axes", axes}, {"margins_met", r.pid_margins_met}, {"candidates", r.pid_candidates},
+            {"filters",
+             {{"rolloff_rad_s", r.pid.filters.rolloff_rad_s}, {"rolloff_damping", r.pid.filters.rolloff_damping},
+              {"notch_rad_s", r.pid.filters.notch_rad_s}, {"notch_zero_damping", r.pid.filters.notch_zero_damping},
+              {"notch_pole_damping", r.pid.filters.notch_pole_damping}}}, {"kp_scale", r.pid.kp_scale}, {"gain_scale", r.pid.gain_scale}, {"nyquist_stable", r.pid.stable},
             {"worst_phase_margin_deg", number_or_null(r.pid_worst.phase_margin_deg)},
             {"worst_gain_margin_db", number_or_null(r.pid_worst.gain_margin_db)},
             {"lowest_crossover_rad_s", number_or_null(r.pid_worst.crossover_rad_s)},

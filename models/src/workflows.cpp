@@ -280,6 +280,7 @@ json tracking_run_json(const TrackingRunResult& result, const std::string& contr
   j["kinematic_compensation"] = options.calibration.enabled;
   j["deviation"] = {{"l2_m", run.l2}, {"rms_m", run.rms}, {"max_m", run.max}};
   j["saturated"] = run.saturated;
+  j["longest_saturation_s"] = run.longest_saturation_s;
   j["cancelled"] = run.cancelled;
   j["time_s"] = std::vector<double>(run.time.data(), run.time.data() + run.time.size());
   j["reference_rthetah"] = matrix_to_json(run.reference);

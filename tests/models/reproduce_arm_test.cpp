@@ -1,6 +1,7 @@
 // reproduce_arm --quick: the robotic-arm paper's procedure on the simulated arm orders the four
 // controllers as its Table 1 does (OL > PID > 2DoF robust > 2DoF LPV in δ's L2 norm on the same
-// piece of the Hilbert curve), with no driver saturation, the LPV loop is stable at the 5 poses off
+// piece of the Hilbert curve), the PID meets its stated margins, no driver saturates (the LPV run's
+// longest saturation episode per driver ≤ 10 ms), the LPV loop is stable at the 5 poses off
 // the design grid (Nyquist on FRFs measured there), and report.json says so.
 #include "fdtune/engine/codecs.h"
 #include "fdtune/models/reproduce_arm.h"
@@ -26,9 +27,11 @@ TEST(ReproduceArm, QuickRunOrdersTheControllersAsTable1) {
   ASSERT_FALSE(r.cancelled);
   ASSERT_EQ(r.rows.size(), 4u);
   EXPECT_EQ(r.frf.operating_points.size(), 15u);
+  // The PID row as tuned to its stated targets: 45° and 6 dB loop-at-a-time at every point.
   EXPECT_TRUE(r.pid.stable);
-  EXPECT_GT(r.pid_worst.gain_margin_db, 0.0);
-  EXPECT_GT(r.pid_worst.phase_margin_deg, 0.0);
+  EXPECT_TRUE(r.pid_margins_met);
+  EXPECT_GE(r.pid_worst.gain_margin_db, o.pid_min_gain_margin_db);
+  EXPECT_GE(r.pid_worst.phase_margin_deg, o.pid_min_phase_margin_deg);
   ASSERT_EQ(r.lpv_off_grid.size(), 5u);
   for (const OffGridCheck& c : r.lpv_off_grid) {
     EXPECT_TRUE(c.stable) << c.name;
@@ -38,13 +41,17 @@ TEST(ReproduceArm, QuickRunOrdersTheControllersAsTable1) {
   for (std::size_t i = 0; i < 4; ++i) {
     EXPECT_EQ(r.rows[i].controller, names[i]);
     EXPECT_FALSE(r.rows[i].run.saturated) << names[i];
+    for (double s : r.rows[i].run.longest_saturation_s) EXPECT_GE(s, 0.0) << names[i];
     EXPECT_EQ(r.rows[i].run.y.rows(), 12000) << names[i];
     std::cout << names[i] << ": delta L2 " << r.rows[i].run.l2 << " m, RMS " << r.rows[i].run.rms * 1e3 << " mm\n";
     if (i > 0) {
       EXPECT_GT(r.rows[i - 1].run.l2, r.rows[i].run.l2) << names[i - 1] << " vs " << names[i];
     }
   }
+  // The acceptance's bound on the LPV run: no driver saturation episode longer than 10 ms.
+  for (double s : r.rows[3].run.longest_saturation_s) EXPECT_LE(s, 0.010);
   const nlohmann::json rep = reproduce_arm_report(r, o, robust, lpv, "test");
+  EXPECT_EQ(rep.at("table1")[3].at("longest_saturation_s").size(), 3u);
   EXPECT_TRUE(rep.at("ordering_holds").get<bool>());
   EXPECT_EQ(rep.at("table1").size(), 4u);
   EXPECT_DOUBLE_EQ(rep.at("table1")[3].at("ratio_to_lpv").get<double>(), 1.0);

@@ -10,6 +10,7 @@
 
 #include <Eigen/Core>
 
+#include <array>
 #include <atomic>
 #include <functional>
 #include <memory>
@@ -74,6 +75,8 @@ struct TrackingRun {
   double l2 = 0.0;            ///< √(Σ δ_t²), m (Table 1's norm up to the constant √Ts)
   double rms = 0.0, max = 0.0;///< m
   bool saturated = false;     ///< a driver hit its torque limit
+  /// Per driver [r, θ, h], the longest episode at the torque limit (s; the settling samples included).
+  std::array<double, 3> longest_saturation_s{};
   bool cancelled = false;
 };
 

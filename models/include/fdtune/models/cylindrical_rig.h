@@ -59,6 +59,9 @@ class CylindricalRig {
   double outer_sample_time() const { return options_.outer_sample_time; }
   /// Whether any driver's torque reached its limit since the last reset().
   bool saturated() const { return saturated_; }
+  /// Per driver, the longest run of consecutive driver ticks at the torque limit since the last
+  /// reset() (s; 0: never saturated).
+  std::array<double, 3> longest_saturation_s() const;
   const CylindricalArmParameters& parameters() const { return parameters_; }
   const CylindricalArmSimulation& simulation() const { return simulation_; }
   CylindricalArmSimulation& simulation() { return simulation_; }
@@ -73,6 +76,7 @@ class CylindricalRig {
   std::array<MotorDriver, 3> drivers_;
   std::function<std::array<double, 3>(const std::array<double, 3>&)> compensation_;
   bool saturated_ = false;
+  std::array<int, 3> saturation_ticks_{}, longest_saturation_ticks_{};  // current and longest run per driver
 
   /// Angles as the motor (motor = true) or joint encoders read them.
   std::array<double, 3> read_encoders(const std::array<double, 3>& angles, bool motor) const;

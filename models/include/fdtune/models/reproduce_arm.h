@@ -28,10 +28,12 @@ namespace fdtune::models {
 struct ReproduceArmOptions {
   bool quick = false;                 ///< design grids of 40 log frequencies, the Hilbert curve's first 12 s
   std::uint32_t seed = 1;             ///< campaign_multisine seed (operating point p uses seed + p)
-  /// Per-axis PID crossover target (rad/s; the tuner detunes until Nyquist-stable at every point);
-  /// 0: the highest of 40·0.8^k rad/s (k = 0..16) whose PID meets the loop-at-a-time margins below
-  /// (else the last).
-  double pid_bandwidth_rad_s = 20.0;
+  /// Per-axis PID: 0 (default) searches the highest crossover of 40·0.9^k rad/s (down to 1 rad/s)
+  /// whose PID, with a second-order roll-off and/or a notch per axis chosen from the measured FRFs
+  /// (synthesis::tune_pid_for_margins), meets the worst loop-at-a-time margins below at every
+  /// point; > 0: that crossover target with no filters (tune_pid, detuned until Nyquist-stable).
+  double pid_bandwidth_rad_s = 0.0;
+  bool pid_filters = true;                ///< search: allow the roll-off and the notch (false: plain PI(D))
   double pid_phase_margin_deg = 60.0;     ///< the tuner's target at the crossover
   double pid_min_gain_margin_db = 6.0;    ///< search: worst gain margin over points and axes
   double pid_min_phase_margin_deg = 45.0; ///< search: worst phase margin over points and axes
@@ -67,6 +69,8 @@ struct ReproduceArmResult {
   std::vector<double> frf_spread;
   synthesis::PidTuneResult pid;
   double pid_bandwidth_rad_s = 0;     ///< the crossover target used
+  bool pid_margins_met = false;       ///< the PID meets both margin targets at every point
+  int pid_candidates = 0;             ///< PIDs the search tuned and analysed
   Margins pid_worst;                  ///< smallest loop-at-a-time margins of the PID over points and axes
   synthesis::DesignResult robust, lpv;
   /// The LPV loop at 5 poses off the design grid (θ ≠ 0, r and h between the grid's).

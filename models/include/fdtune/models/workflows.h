@@ -134,7 +134,7 @@ TrackingRunResult run_hilbert_tracking(const CylindricalArmParameters& parameter
 
 /// The fdtune.run/1 document: controller label, reference {kind, order, max_speed_m_per_s,
 /// duration_s}, sample_time, kinematic_compensation, deviation {l2_m, rms_m, max_m}, saturated,
-/// cancelled, and per sample time_s, reference_rthetah, y_rthetah, u_rthetah, deviation_m.
+/// longest_saturation_s (per driver), cancelled, and per sample time_s, reference_rthetah, y_rthetah, u_rthetah, deviation_m.
 nlohmann::json tracking_run_json(const TrackingRunResult& result, const std::string& controller, const TrackingRunOptions& options);
 /// The same samples as CSV (time_s, r_ref_m, theta_ref_rad, h_ref_m, r_m, theta_rad, h_m, u_r_m,
 /// u_theta_rad, u_h_m, deviation_m).
