@@ -201,6 +201,31 @@ TEST(PidTune, FiltersMeetTheStatedMarginsOnAResonantFamily) {
   }
 }
 
+// One resonance frequency at every point (no spread): the notch the search places from the FRFs
+// sits at it and buys a higher crossover than the roll-off alone, with the margins holding by the
+// exact state-space analysis and the closed-loop eigenvalues inside the unit circle.
+TEST(PidTune, NotchFromTheFrfRaisesTheCrossoverOnOneResonance) {
+  const std::vector<StateSpace> family = resonant_family({100.0});
+  const FrequencyResponseSet frf = frf_of(family, 600);
+  PidMarginTargets t;
+  t.max_bandwidth_rad_s = 60;
+  PidMarginTargets rolloff_only = t;
+  rolloff_only.notch_from_frf = false;
+  const PidMarginSearchResult with = tune_pid_for_margins(frf, t), without = tune_pid_for_margins(frf, rolloff_only);
+  std::printf("notch: %d at %.2f rad/s (notch %s rad/s, roll-off %.1f); roll-off only: %d at %.2f rad/s\n", with.met, with.bandwidth_rad_s,
+              with.pid.filters.notch_rad_s.empty() ? "none" : std::to_string(with.pid.filters.notch_rad_s[0]).c_str(),
+              with.pid.filters.rolloff_rad_s, without.met, without.bandwidth_rad_s);
+  ASSERT_TRUE(with.met);
+  ASSERT_TRUE(without.met);
+  EXPECT_GT(with.bandwidth_rad_s, without.bandwidth_rad_s);
+  ASSERT_EQ(with.pid.filters.notch_rad_s.size(), 1u);
+  EXPECT_NEAR(with.pid.filters.notch_rad_s[0], 100.0, 3.0);
+  const Margins exact = margins(series(with.pid.controller, family[0]));
+  EXPECT_GE(exact.phase_margin_deg, 45.0 - 0.5);
+  EXPECT_GE(exact.gain_margin_db, 6.0 - 0.2);
+  EXPECT_TRUE(closed_loop_stable(family[0], with.pid.controller));
+}
+
 // The series filters are what their parameters say: unit static gain, the roll-off's magnitude
 // 1/(2ζ) at ω_n and the notch's depth ζ_z/ζ_p at its frequency (each Tustin prewarped there, so
 // exact), and the tuner matches |P K| = 1 at ω_c with the filters in (the PI's phase is clipped at

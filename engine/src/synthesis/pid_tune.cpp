@@ -288,19 +288,20 @@ PidMarginSearchResult tune_pid_for_margins(const FrequencyResponseSet& frf, cons
     return out.met;
   };
   for (double wc = t.max_bandwidth_rad_s; wc >= t.min_bandwidth_rad_s * (1 - 1e-12); wc *= t.bandwidth_ratio) {
-    for (double ratio : t.rolloff_ratios) {
-      PidFilters f;
-      f.rolloff_rad_s = ratio > 0 ? std::min(ratio * wc, 0.9 * kPi / ts) : 0.0;
-      f.rolloff_damping = t.rolloff_damping;
-      const PidTuneResult plain = tune_pid(frf, wc, t.phase_margin_deg, t.plant, f);
-      if (meets(plain, wc)) return out;
-      if (!t.notch_from_frf) continue;
-      f.notch_rad_s = loop_peaks(frf, plain.controller, 2 * wc);
-      for (double& w : f.notch_rad_s) w = std::min(w, 0.9 * kPi / ts);
-      f.notch_zero_damping = t.notch_zero_damping;
-      f.notch_pole_damping = t.notch_pole_damping;
-      if (meets(tune_pid(frf, wc, t.phase_margin_deg, t.plant, f), wc)) return out;
-    }
+    // Roll-offs alone first (the simpler controller), then each with the notches.
+    for (int with_notch = 0; with_notch <= (t.notch_from_frf ? 1 : 0); ++with_notch)
+      for (double ratio : t.rolloff_ratios) {
+        PidFilters f;
+        f.rolloff_rad_s = ratio > 0 ? std::min(ratio * wc, 0.9 * kPi / ts) : 0.0;
+        f.rolloff_damping = t.rolloff_damping;
+        if (with_notch) {
+          f.notch_rad_s = loop_peaks(frf, tune_pid(frf, wc, t.phase_margin_deg, t.plant, f).controller, 2 * wc);
+          for (double& w : f.notch_rad_s) w = std::min(w, 0.9 * kPi / ts);
+          f.notch_zero_damping = t.notch_zero_damping;
+          f.notch_pole_damping = t.notch_pole_damping;
+        }
+        if (meets(tune_pid(frf, wc, t.phase_margin_deg, t.plant, f), wc)) return out;
+      }
   }
   return out;
 }

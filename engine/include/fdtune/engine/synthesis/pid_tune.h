@@ -87,8 +87,8 @@ struct PidMarginSearchResult {
 /// filter choice gives a PID (tune_pid, `phase_margin_deg` at ω_c) that is Nyquist-stable at every
 /// point without detuning (kp_scale = gain_scale = 1) and whose worst loop-at-a-time margins
 /// (analyze_loop) over points and axes meet both targets. At one crossover the candidates are
-/// tried in the order of rolloff_ratios, each without and then (notch_from_frf) with the notch;
-/// the first that meets the targets wins. Throws std::invalid_argument naming the field.
+/// tried in the order of rolloff_ratios without a notch, then (notch_from_frf) again with the
+/// notches of that roll-off's loop: the first, simplest, that meets the targets wins. Throws std::invalid_argument naming the field.
 PidMarginSearchResult tune_pid_for_margins(const FrequencyResponseSet& frf, const PidMarginTargets& targets);
 
 /// Smallest margins over the channels of the loops (crossover: the lowest finite one).
