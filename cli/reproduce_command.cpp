@@ -1,5 +1,5 @@
 // fdtune reproduce arm --out DIR [--quick] [--seed N] ...: the robotic-arm paper end to end on the
-// simulated arm (models::reproduce_arm), Table 1 on stdout and report.json in DIR.
+// simulated arm (models::reproduce_arm), Table 1 on stdout, report.json and report.html in DIR.
 #include "fdtune/engine/codecs.h"
 #include "fdtune/engine/synthesis/design.h"
 #include "fdtune/engine/synthesis/design_json.h"
@@ -23,14 +23,15 @@ namespace {
 
 constexpr const char* kReproduceHelp =
     "Usage: fdtune reproduce arm --out DIR [--quick] [--seed N] [--model MODEL] [--spec-robust SPEC]\n"
-    "                            [--spec-lpv SPEC] [--pid-bandwidth RAD_S] [--pid-unfiltered] [--quiet]\n"
+    "                            [--spec-lpv SPEC] [--pid-bandwidth RAD_S] [--pid-unfiltered] [--spec-start] [--quiet]\n"
     "\n"
     "The robotic-arm paper end to end on the simulated cylindrical arm: kinematic calibration and\n"
     "compensation, multisine FRFs on the 15-point {r, h} grid, then open loop, the per-axis PID (F = I),\n"
     "the 2DoF robust and the 2DoF LPV designs, each tracking the same Hilbert curve (0.5 s settling at\n"
     "the start pose first). Prints Table 1 (delta's L2 norm, RMS, max, ratio to LPV, the paper's\n"
-    "ratio) and writes DIR/report.json (fdtune.reproduce_arm/1: table, times, PID gains and margins,\n"
-    "FRF spread, options, specs, commit), DIR/frf.json and DIR/design_{robust,lpv}.json.\n"
+    "ratio) and writes DIR/report.json (fdtune.reproduce_arm/1: table, times, PID gains, filters and\n"
+    "margins, FRF spread, options, specs, commit, the figures' data), DIR/report.html (Table 1 and the\n"
+    "paper's Figs. 3, 5, 6-8 and 10 as inline SVG, opens offline), DIR/frf.json and DIR/design_{robust,lpv}.json.\n"
     "  --quick            design grids of 40 log frequencies and the curve's first 12 s (CI)\n"
     "  --seed N           multisine seed (default 1)\n"
     "  --model MODEL      default models/cylindrical_arm.json\n"
@@ -40,6 +41,7 @@ constexpr const char* kReproduceHelp =
     "                     whose PID with a roll-off and/or notches chosen from the FRFs has worst\n"
     "                     gain margin >= 6 dB and phase margin >= 45 deg at every point; 60 deg at the crossover)\n"
     "  --pid-unfiltered   the search without roll-off and notch\n"
+    "  --spec-start       the 2DoF designs start from their spec's initial_controller (default: the PID row)\n"
 "Exit status 0 when the report was written, 2 on usage or input errors.\n";
 
 std::string current_commit() {
@@ -57,7 +59,7 @@ std::string current_commit() {
 
 /// Runs `fdtune reproduce <args...>`; see kReproduceHelp.
 int run_reproduce_command(const std::vector<std::string>& args, std::ostream& out, std::ostream& err) {
-  const Parsed a = parse_options(args, 0, {"--out", "--seed", "--model", "--spec-robust", "--spec-lpv", "--pid-bandwidth"}, {"--quick", "--quiet", "--pid-unfiltered"});
+  const Parsed a = parse_options(args, 0, {"--out", "--seed", "--model", "--spec-robust", "--spec-lpv", "--pid-bandwidth"}, {"--quick", "--quiet", "--pid-unfiltered", "--spec-start"});
   if (a.help) {
     out << kReproduceHelp;
     return 0;
@@ -92,6 +94,7 @@ int run_reproduce_command(const std::vector<std::string>& args, std::ostream& ou
       throw UsageError("--pid-bandwidth: expected a number >= 0 (rad/s; 0: search), got \"" + s + "\"");
   }
   o.pid_filters = a.flags.count("--pid-unfiltered") == 0;
+  o.designs_start_from_pid = a.flags.count("--spec-start") == 0;
   const bool quiet = a.flags.count("--quiet") > 0;
   const std::string model = get("--model", "models/cylindrical_arm.json");
   const std::string robust_path = get("--spec-robust", "models/examples/arm_design_spec_robust.json");
@@ -116,6 +119,7 @@ int run_reproduce_command(const std::vector<std::string>& args, std::ostream& ou
   if (!quiet) err << "\n";
   const nlohmann::json report = models::reproduce_arm_report(r, o, robust_spec, lpv_spec, current_commit());
   write_file_atomic(dir + "/report.json", dump_json_checked(report, 1) + "\n");
+  write_file_atomic(dir + "/report.html", models::reproduce_arm_html(report));
   write_frf_file(r.frf, dir + "/frf.json");
   write_file_atomic(dir + "/design_robust.json", dump_json_checked(synthesis::to_json(r.robust)) + "\n");
   write_file_atomic(dir + "/design_lpv.json", dump_json_checked(synthesis::to_json(r.lpv)) + "\n");

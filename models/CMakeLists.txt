@@ -18,6 +18,8 @@ add_library(models
   src/hilbert_reference.cpp
   src/control_loop.cpp
   src/reproduce_arm.cpp
+  src/reproduce_report_html.cpp
+  src/svg_plot.cpp
   src/elastic_arm_parameters.cpp
   src/elastic_arm_plant.cpp
   src/compiled_arm.cpp

@@ -12,6 +12,7 @@
 #include <chrono>
 #include <cmath>
 #include <limits>
+#include <numbers>
 
 namespace fdtune::models {
 namespace {
@@ -46,6 +47,80 @@ json design_summary(const synthesis::DesignResult& d) {
           {"total_time_s", d.total_time_s}, {"steps", steps}};
 }
 
+/// Samples of one run's δ reduced to at most `bins` values: the maximum over each bin, at its first time.
+json binned_deviation(const TrackingRun& run, Eigen::Index bins) {
+  const Eigen::Index n = run.deviation.size(), w = std::max<Eigen::Index>(1, (n + bins - 1) / std::max<Eigen::Index>(bins, 1));
+  std::vector<double> t, d;
+  for (Eigen::Index i = 0; i < n; i += w) {
+    t.push_back(run.time(i));
+    d.push_back(run.deviation.segment(i, std::min(w, n - i)).maxCoeff());
+  }
+  return {{"time_s", t}, {"deviation_m", d}};
+}
+
+json figures(const ReproduceArmResult& r) {
+  json fig3 = json::array();
+  for (std::size_t j = 0; j < 3; ++j) {
+    std::vector<double> v, truth, fit;
+    constexpr int n = 240;
+    double mean = 0;
+    for (int i = 0; i < n; ++i) mean += kinematic_error(r.joints[j], 2 * std::numbers::pi * i / n) / n;
+    for (int i = 0; i < n; ++i) {
+      const double a = 2 * std::numbers::pi * i / n;
+      v.push_back(a);
+      truth.push_back((kinematic_error(r.joints[j], a) - mean) * 1e6);
+      fit.push_back(r.calibration[j](a) * 1e6);
+    }
+    fig3.push_back({{"joint", j + 1}, {"motor_angle_rad", v}, {"true_urad", truth}, {"fit_urad", fit}});
+  }
+  json fig5 = json::array();
+  for (const OperatingPointResponse& op : r.frf.operating_points) {
+    json axes = json::array();
+    for (Eigen::Index i = 0; i < r.frf.ny(); ++i) {
+      std::vector<double> m;
+      for (const MatrixXcd& p : op.response) m.push_back(std::abs(p(i, i)));
+      axes.push_back(m);
+    }
+    fig5.push_back({{"name", op.point.name}, {"diagonal_magnitude", axes}});
+  }
+  const VectorXd om = r.frf.nf() > 0 ? r.frf.frequencies_rad_s() : VectorXd();
+  json sigma = json::object();
+  for (const char* ch : {"T_eyd", "T_yv", "T_yyd"}) {
+    json points = json::array();
+    json freq, bound;
+    for (const synthesis::PointReport& p : r.lpv.points)
+      for (const synthesis::ChannelResponse& c : p.check_grid)
+        if (c.channel == ch) {
+          freq = std::vector<double>(c.frequencies.data(), c.frequencies.data() + c.frequencies.size());
+          bound = std::vector<double>(c.bound.data(), c.bound.data() + c.bound.size());
+          const VectorXd top = c.singular_values.cols() > 0 ? VectorXd(c.singular_values.col(0)) : VectorXd();
+          points.push_back({{"name", p.name}, {"sigma_max", std::vector<double>(top.data(), top.data() + top.size())}});
+        }
+    sigma[ch] = {{"frequencies_rad_s", freq}, {"bound", bound}, {"points", points}};
+  }
+  json runs = json::array();
+  for (const ReproduceArmRow& row : r.rows) {
+    json d = binned_deviation(row.run, 1500);
+    d["controller"] = row.controller;
+    runs.push_back(d);
+  }
+  json path = json::object();
+  if (!r.rows.empty()) {
+    const Eigen::MatrixXd& ref = r.rows.front().run.reference;
+    std::vector<double> x, y, z;
+    for (Eigen::Index i = 0; i < ref.rows(); i += 20) {
+      x.push_back(ref(i, 0) * std::cos(ref(i, 1)));
+      y.push_back(ref(i, 0) * std::sin(ref(i, 1)));
+      z.push_back(ref(i, 2));
+    }
+    path = {{"x_m", x}, {"y_m", y}, {"z_m", z}};
+  }
+  return {{"fig3_kinematic_error", fig3},
+          {"fig5_frf", {{"frequencies_rad_s", std::vector<double>(om.data(), om.data() + om.size())}, {"outputs", r.frf.outputs}, {"points", fig5}}},
+          {"fig6_8_sigma_lpv", sigma},
+          {"fig10_deviation", {{"runs", runs}, {"path", path}}}};
+}
+
 }  // namespace
 
 ReproduceArmResult reproduce_arm(const CylindricalArmParameters& arm, const json& robust_spec, const json& lpv_spec,
@@ -57,6 +132,7 @@ ReproduceArmResult reproduce_arm(const CylindricalArmParameters& arm, const json
     if (progress) progress(stage, done, total);
   };
   ReproduceArmResult res;
+  res.joints = arm.joints;
   const auto finish = [&](bool cancelled) -> ReproduceArmResult {
     res.cancelled = cancelled;
     res.total_time_s = seconds_since(start);
@@ -108,6 +184,10 @@ ReproduceArmResult reproduce_arm(const CylindricalArmParameters& arm, const json
   const auto run_design = [&](const json& doc, const std::string& stage) {
     synthesis::DesignSpec spec = synthesis::parse_design_spec(doc, res.frf.sample_time);
     if (options.quick && spec.grid.log) spec.grid.points = std::min(spec.grid.points, 40);
+    if (options.designs_start_from_pid) {
+      spec.initial.pid = false;
+      spec.initial.state_space = res.pid.controller;
+    }
     synthesis::DesignOptions o;
     o.cancel = cancel;
     o.progress = [&](const synthesis::DesignProgress& p) {
@@ -229,7 +309,7 @@ json reproduce_arm_report(const ReproduceArmResult& r, const ReproduceArmOptions
           {"options",
            {{"quick", o.quick}, {"pid_bandwidth_rad_s", o.pid_bandwidth_rad_s}, {"pid_filters", o.pid_filters}, {"pid_phase_margin_deg", o.pid_phase_margin_deg},
             {"pid_min_gain_margin_db", o.pid_min_gain_margin_db}, {"pid_min_phase_margin_deg", o.pid_min_phase_margin_deg},
-            {"settle_samples", o.settle_samples}, {"hilbert_order", o.hilbert_order}, {"max_speed_m_per_s", o.max_speed}}},
+            {"designs_start_from_pid", o.designs_start_from_pid}, {"settle_samples", o.settle_samples}, {"hilbert_order", o.hilbert_order}, {"max_speed_m_per_s", o.max_speed}}},
           {"cancelled", r.cancelled},
           {"ordering_holds", ordered},
           {"table1", table},
@@ -250,7 +330,8 @@ json reproduce_arm_report(const ReproduceArmResult& r, const ReproduceArmOptions
           {"designs", {{"robust", design_summary(r.robust)}, {"lpv", design_summary(r.lpv)}}},
           {"lpv_off_grid", off_grid},
           {"specs", {{"robust", robust_spec}, {"lpv", lpv_spec}}},
-          {"total_time_s", r.total_time_s}};
+          {"total_time_s", r.total_time_s},
+          {"figures", figures(r)}};
 }
 
 }  // namespace fdtune::models

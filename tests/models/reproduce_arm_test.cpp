@@ -10,6 +10,7 @@
 #include <nlohmann/json.hpp>
 
 #include <string>
+#include <vector>
 
 namespace fdtune::models {
 namespace {
@@ -17,6 +18,30 @@ namespace {
 const std::string kSource = FDTUNE_SOURCE_DIR;
 
 nlohmann::json load(const std::string& relative) { return parse_json(read_file(kSource + "/" + relative), relative); }
+
+/// Whether the markup's tags nest properly (every element closed, in order; <!...>, <?...?>,
+/// self-closing tags and the HTML void element <meta> stand alone). Text is not checked.
+bool tags_balanced(const std::string& s, std::string* where) {
+  std::vector<std::string> open;
+  for (std::size_t i = s.find('<'); i != std::string::npos; i = s.find('<', i + 1)) {
+    const std::size_t end = s.find('>', i);
+    if (end == std::string::npos) return *where = "unterminated tag at " + std::to_string(i), false;
+    const std::string tag = s.substr(i + 1, end - i - 1);
+    if (tag.empty() || tag[0] == '!' || tag[0] == '?' || tag.back() == '/') continue;
+    const bool closing = tag[0] == '/';
+    const std::string name = tag.substr(closing ? 1 : 0, tag.find_first_of(" \n", closing ? 1 : 0) - (closing ? 1 : 0));
+    if (name == "meta") continue;
+    if (!closing) {
+      open.push_back(name);
+    } else if (open.empty() || open.back() != name) {
+      return *where = "</" + name + "> at " + std::to_string(i) + " closes <" + (open.empty() ? "" : open.back()) + ">", false;
+    } else {
+      open.pop_back();
+    }
+  }
+  if (!open.empty()) return *where = "<" + open.back() + "> never closed", false;
+  return true;
+}
 
 TEST(ReproduceArm, QuickRunOrdersTheControllersAsTable1) {
   const CylindricalArmParameters p = load_cylindrical_arm(kSource + "/models/cylindrical_arm.json");
@@ -52,6 +77,23 @@ TEST(ReproduceArm, QuickRunOrdersTheControllersAsTable1) {
   for (double s : r.rows[3].run.longest_saturation_s) EXPECT_LE(s, 0.010);
   const nlohmann::json rep = reproduce_arm_report(r, o, robust, lpv, "test");
   EXPECT_EQ(rep.at("table1")[3].at("longest_saturation_s").size(), 3u);
+
+  // report.html: self-contained (no scripts, no links out), well-formed, every figure and the table.
+  const std::string html = reproduce_arm_html(rep);
+  std::string where;
+  EXPECT_TRUE(tags_balanced(html, &where)) << where;
+  EXPECT_EQ(html.rfind("<!DOCTYPE html>", 0), 0u);
+  EXPECT_EQ(html.find("<script"), std::string::npos);
+  EXPECT_EQ(html.find("href="), std::string::npos);
+  EXPECT_EQ(html.find("src="), std::string::npos);
+  for (const char* id : {"table1", "fig3", "fig5", "fig6", "fig7", "fig8", "fig10"})
+    EXPECT_NE(html.find("id=\"" + std::string(id) + "\""), std::string::npos) << id;
+  std::size_t svgs = 0;
+  for (std::size_t at = html.find("<svg"); at != std::string::npos; at = html.find("<svg", at + 1)) ++svgs;
+  EXPECT_EQ(svgs, 3u + 3u + 3u + 3u) << "Figs. 3 (3 joints), 5 (3 axes), 6-8, 10 (δ and two path views)";
+  EXPECT_EQ(rep.at("figures").at("fig5_frf").at("points").size(), 15u);
+  EXPECT_EQ(rep.at("figures").at("fig6_8_sigma_lpv").at("T_yv").at("points").size(), 15u);
+  EXPECT_EQ(rep.at("figures").at("fig10_deviation").at("runs").size(), 4u);
   EXPECT_TRUE(rep.at("ordering_holds").get<bool>());
   EXPECT_EQ(rep.at("table1").size(), 4u);
   EXPECT_DOUBLE_EQ(rep.at("table1")[3].at("ratio_to_lpv").get<double>(), 1.0);

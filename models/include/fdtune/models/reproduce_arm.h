@@ -37,6 +37,9 @@ struct ReproduceArmOptions {
   double pid_phase_margin_deg = 60.0;     ///< the tuner's target at the crossover
   double pid_min_gain_margin_db = 6.0;    ///< search: worst gain margin over points and axes
   double pid_min_phase_margin_deg = 45.0; ///< search: worst phase margin over points and axes
+  /// Both 2DoF designs start from the PID row's controller (fitted to their parametrisation; the
+  /// paper's pidtune start, Remark 4) instead of their spec's initial_controller.
+  bool designs_start_from_pid = true;
   Eigen::Index settle_samples = 500;  ///< loop samples at the start pose before each run (run_tracking)
   int hilbert_order = 2;
   double max_speed = 0.1;             ///< m/s
@@ -61,6 +64,7 @@ struct ReproduceArmRow {
 };
 
 struct ReproduceArmResult {
+  std::array<ArmJointParameters, 3> joints{};  ///< the simulated arm's joints (their true kinematic error, Fig. 3)
   std::array<KinematicErrorModel, 3> calibration{};
   FrequencyResponseSet frf;
   double measure_time_s = 0;
@@ -95,9 +99,18 @@ ReproduceArmResult reproduce_arm(const CylindricalArmParameters& arm, const nloh
                                  const std::atomic<bool>* cancel = nullptr);
 
 /// report.json ("fdtune.reproduce_arm/1"): Table 1 next to the paper's values (δ L2 norm, RMS, max,
-/// ratio to LPV), design and measurement times, the PID gains and margins, the FRF spread, the
-/// options, both specs and `commit`.
+/// ratio to LPV, longest saturation episode per driver), design and measurement times, the PID
+/// gains, filters and margins, the FRF spread, the options, both specs, `commit` and "figures": the
+/// data of the paper's Figs. 3 (true kinematic error ε and the fit ε̂ over one motor revolution per
+/// joint, µrad), 5 (|P_ii| per point), 6-8 (σ̄ of the LPV loop's T_eyd, T_yv, T_yyd per point and
+/// the bound 1/|W|, check grid) and 10 (δ per controller, the maximum over bins of at most 1500
+/// per run, and the reference path in x, y, z).
 nlohmann::json reproduce_arm_report(const ReproduceArmResult& result, const ReproduceArmOptions& options,
                                     const nlohmann::json& robust_spec, const nlohmann::json& lpv_spec, const std::string& commit);
+
+/// DIR/report.html: one self-contained page (inline SVG, no scripts, no external resources) with
+/// Table 1 next to the paper's values and the figures of `report` ("figures", as written by
+/// reproduce_arm_report).
+std::string reproduce_arm_html(const nlohmann::json& report);
 
 }  // namespace fdtune::models

@@ -1,0 +1,33 @@
+#pragma once
+// Minimal self-contained SVG line plots for offline HTML reports: axes with ticks (linear or
+// log10), a legend, one polyline per series. No external resources.
+
+#include <string>
+#include <vector>
+
+namespace fdtune::models {
+
+struct PlotSeries {
+  std::string label;              ///< legend text (empty: not in the legend)
+  std::vector<double> x, y;       ///< same length; non-finite (or ≤ 0 on a log axis) points break the line
+  std::string color = "#1f77b4";  ///< CSS colour
+  bool dashed = false;
+};
+
+struct PlotOptions {
+  std::string title, x_label, y_label;
+  bool log_x = false, log_y = false;
+  int width = 640, height = 360;  ///< px
+};
+
+/// An <svg> element plotting the series. Throws std::invalid_argument ("series[k].y: ...") when a
+/// series' x and y differ in length.
+std::string svg_line_plot(const std::vector<PlotSeries>& series, const PlotOptions& options);
+
+/// Colour k of `count` evenly spaced hues (hsl), for one line per operating point.
+std::string series_color(std::size_t k, std::size_t count);
+
+/// Text with &, <, >, " escaped for HTML and SVG.
+std::string xml_escape(const std::string& text);
+
+}  // namespace fdtune::models
