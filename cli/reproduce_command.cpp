@@ -23,7 +23,7 @@ namespace {
 
 constexpr const char* kReproduceHelp =
     "Usage: fdtune reproduce arm --out DIR [--quick] [--seed N] [--model MODEL] [--spec-robust SPEC]\n"
-    "                            [--spec-lpv SPEC] [--pid-bandwidth RAD_S] [--pid-unfiltered] [--spec-start] [--quiet]\n"
+    "                            [--spec-lpv SPEC] [--pid-bandwidth RAD_S] [--pid-unfiltered] [--designs-from-pid] [--quiet]\n"
     "\n"
     "The robotic-arm paper end to end on the simulated cylindrical arm: kinematic calibration and\n"
     "compensation, multisine FRFs on the 15-point {r, h} grid, then open loop, the per-axis PID (F = I),\n"
@@ -41,7 +41,7 @@ constexpr const char* kReproduceHelp =
     "                     whose PID with a roll-off and/or notches chosen from the FRFs has worst\n"
     "                     gain margin >= 6 dB and phase margin >= 45 deg at every point; 60 deg at the crossover)\n"
     "  --pid-unfiltered   the search without roll-off and notch\n"
-    "  --spec-start       the 2DoF designs start from their spec's initial_controller (default: the PID row)\n"
+    "  --designs-from-pid the 2DoF designs start from the PID row (default: their spec's initial_controller)\n"
 "Exit status 0 when the report was written, 2 on usage or input errors.\n";
 
 std::string current_commit() {
@@ -59,7 +59,7 @@ std::string current_commit() {
 
 /// Runs `fdtune reproduce <args...>`; see kReproduceHelp.
 int run_reproduce_command(const std::vector<std::string>& args, std::ostream& out, std::ostream& err) {
-  const Parsed a = parse_options(args, 0, {"--out", "--seed", "--model", "--spec-robust", "--spec-lpv", "--pid-bandwidth"}, {"--quick", "--quiet", "--pid-unfiltered", "--spec-start"});
+  const Parsed a = parse_options(args, 0, {"--out", "--seed", "--model", "--spec-robust", "--spec-lpv", "--pid-bandwidth"}, {"--quick", "--quiet", "--pid-unfiltered", "--designs-from-pid"});
   if (a.help) {
     out << kReproduceHelp;
     return 0;
@@ -94,7 +94,7 @@ int run_reproduce_command(const std::vector<std::string>& args, std::ostream& ou
       throw UsageError("--pid-bandwidth: expected a number >= 0 (rad/s; 0: search), got \"" + s + "\"");
   }
   o.pid_filters = a.flags.count("--pid-unfiltered") == 0;
-  o.designs_start_from_pid = a.flags.count("--spec-start") == 0;
+  o.designs_start_from_pid = a.flags.count("--designs-from-pid") > 0;
   const bool quiet = a.flags.count("--quiet") > 0;
   const std::string model = get("--model", "models/cylindrical_arm.json");
   const std::string robust_path = get("--spec-robust", "models/examples/arm_design_spec_robust.json");

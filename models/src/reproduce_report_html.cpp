@@ -19,12 +19,6 @@ std::vector<double> numbers(const json& a) {
   return out;
 }
 
-std::string fmt(const char* f, double v) {
-  char b[64];
-  std::snprintf(b, sizeof b, f, v);
-  return b;
-}
-
 std::string figure(const std::string& id, const std::string& caption, const std::string& svgs) {
   return "<figure id=\"" + id + "\">\n" + svgs + "<figcaption>" + xml_escape(caption) + "</figcaption>\n</figure>\n";
 }
@@ -35,11 +29,11 @@ std::string table1(const json& report) {
   for (const json& row : report.at("table1")) {
     double longest = 0;
     for (const json& v : row.at("longest_saturation_s")) longest = std::max(longest, v.get<double>());
-    const auto cell = [](const json& v, const char* f, double scale = 1) { return v.is_number() ? fmt(f, v.get<double>() * scale) : std::string("–"); };
+    const auto cell = [](const json& v, const char* f, double scale = 1) { return v.is_number() ? format_value(f, v.get<double>() * scale) : std::string("–"); };
     s += "<tr><td>" + xml_escape(row.at("controller").get<std::string>()) + "</td><td>" + cell(row.at("l2_m"), "%.4g") + "</td><td>" +
          cell(row.at("rms_m"), "%.4f", 1e3) + "</td><td>" + cell(row.at("max_m"), "%.4f", 1e3) + "</td><td>" + cell(row.at("ratio_to_lpv"), "%.2f") +
          "</td><td>" + cell(row.at("paper_ratio_to_lpv"), "%.2f") + "</td><td>" + cell(row.at("ratio_over_paper"), "%.2f") + "</td><td>" +
-         fmt("%.2f", longest * 1e3) + "</td><td>" + cell(row.at("design_time_s"), "%.1f") + "</td></tr>\n";
+         format_value("%.2f", longest * 1e3) + "</td><td>" + cell(row.at("design_time_s"), "%.1f") + "</td></tr>\n";
   }
   return s + "</table>\n";
 }
@@ -107,12 +101,12 @@ std::string reproduce_arm_html(const json& report) {
   const json& pid = report.at("pid");
   std::string notes = "<ul>\n<li>ordering OL &gt; PID &gt; 2DoF robust &gt; 2DoF LPV: " +
                       std::string(report.at("ordering_holds").get<bool>() ? "holds" : "does not hold") + "</li>\n";
-  notes += "<li>PID: crossover target " + fmt("%.2f", pid.at("bandwidth_rad_s").get<double>()) + " rad/s, roll-off " +
-           fmt("%.1f", pid.at("filters").at("rolloff_rad_s").get<double>()) + " rad/s, notches " + xml_escape(pid.at("filters").at("notch_rad_s").dump()) +
+  notes += "<li>PID: crossover target " + format_value("%.2f", pid.at("bandwidth_rad_s").get<double>()) + " rad/s, roll-off " +
+           format_value("%.1f", pid.at("filters").at("rolloff_rad_s").get<double>()) + " rad/s, notches " + xml_escape(pid.at("filters").at("notch_rad_s").dump()) +
            " rad/s; worst phase margin " + xml_escape(pid.at("worst_phase_margin_deg").dump()) + "°, gain margin " +
            xml_escape(pid.at("worst_gain_margin_db").dump()) + " dB over the points and axes</li>\n";
   notes += "<li>seed " + report.at("seed").dump() + ", commit " + xml_escape(report.at("commit").get<std::string>()) + ", quick " +
-           report.at("options").at("quick").dump() + ", total " + fmt("%.1f", report.at("total_time_s").get<double>()) + " s</li>\n</ul>\n";
+           report.at("options").at("quick").dump() + ", total " + format_value("%.1f", report.at("total_time_s").get<double>()) + " s</li>\n</ul>\n";
   return "<!DOCTYPE html>\n<html lang=\"en\">\n<head>\n<meta charset=\"utf-8\">\n<title>fdtune reproduce arm</title>\n<style>\n"
          "body{font-family:sans-serif;margin:1.5em;max-width:1400px}table{border-collapse:collapse}td,th{border:1px solid #999;padding:3px 8px;"
          "text-align:right}td:first-child{text-align:left}figure{margin:1.5em 0}svg{margin:4px}\n</style>\n</head>\n<body>\n"

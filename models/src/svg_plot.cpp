@@ -10,17 +10,8 @@
 namespace fdtune::models {
 namespace {
 
-std::string num(double v) {
-  char b[32];
-  std::snprintf(b, sizeof b, "%.1f", v);
-  return b;
-}
-
-std::string tick_label(double v) {
-  char b[32];
-  std::snprintf(b, sizeof b, "%g", v);
-  return b;
-}
+std::string num(double v) { return format_value("%.1f", v); }
+std::string tick_label(double v) { return format_value("%g", v); }
 
 /// One axis: data range mapped to [p0, p1] px, linear or log10.
 struct Axis {
@@ -70,6 +61,12 @@ void fit_range(Axis& a, const std::vector<PlotSeries>& series, bool x) {
 }
 
 }  // namespace
+
+std::string format_value(const char* format, double value) {
+  char b[64];
+  std::snprintf(b, sizeof b, format, value);
+  return b;
+}
 
 std::string xml_escape(const std::string& text) {
   std::string out;

@@ -1,10 +1,13 @@
 #include "fdtune/models/cylindrical_rig.h"
+#include "fdtune/models/workflows.h"
 
 #include "test_utilities.h"
 
 #include <gmock/gmock.h>
 #include <gtest/gtest.h>
 
+#include <algorithm>
+#include <array>
 #include <chrono>
 #include <cmath>
 #include <iostream>
@@ -128,6 +131,35 @@ TEST(CylindricalRig, FixedStepIntegratorMatchesTheVariableStepReference) {
             << a.time() / wall_a << " (variable) vs " << b.time() / wall_b << " (fixed)\n";
   EXPECT_GT(motion, 1e-4);
   EXPECT_LT(worst, 1e-8) << "fixed " << worst << " vs tolerance 1e-8";
+}
+
+// The longest saturation episode per driver: none while the arm is held; a 5 cm step in r drives
+// at least one driver to its torque limit for a whole number of driver ticks, no longer than the
+// run, never shrinking as the run goes on; a reset clears it.
+TEST(CylindricalRig, LongestSaturationEpisodePerDriver) {
+  const CylindricalArmParameters p = load_cylindrical_arm(kModelPath);
+  CylindricalRig rig(p, standard_rig_options(p));
+  const Eigen::Vector3d y0(0.35, 0.0, 0.30);
+  rig.reset(y0);
+  for (int k = 0; k < 100; ++k) rig.step(y0);
+  EXPECT_FALSE(rig.saturated());
+  for (double s : rig.longest_saturation_s()) EXPECT_EQ(s, 0.0);
+  const Eigen::Vector3d far = y0 + Eigen::Vector3d(0.05, 0.0, 0.0);
+  for (int k = 0; k < 20; ++k) rig.step(far);
+  const std::array<double, 3> early = rig.longest_saturation_s();
+  for (int k = 0; k < 280; ++k) rig.step(far);
+  const std::array<double, 3> late = rig.longest_saturation_s();
+  const double tick = rig.outer_sample_time() / standard_rig_options(p).driver_ticks_per_sample;
+  std::cout << "longest saturation after a 5 cm step: " << late[0] * 1e3 << ", " << late[1] * 1e3 << ", " << late[2] * 1e3 << " ms\n";
+  EXPECT_TRUE(rig.saturated());
+  EXPECT_GT(*std::max_element(late.begin(), late.end()), 0.0);
+  for (std::size_t i = 0; i < 3; ++i) {
+    EXPECT_LE(late[i], 0.3 + 1e-12) << i;
+    EXPECT_GE(late[i], early[i]) << i;
+    EXPECT_NEAR(late[i] / tick, std::round(late[i] / tick), 1e-9) << i;
+  }
+  rig.reset(y0);
+  for (double s : rig.longest_saturation_s()) EXPECT_EQ(s, 0.0);
 }
 
 }  // namespace

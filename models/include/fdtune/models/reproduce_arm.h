@@ -37,9 +37,9 @@ struct ReproduceArmOptions {
   double pid_phase_margin_deg = 60.0;     ///< the tuner's target at the crossover
   double pid_min_gain_margin_db = 6.0;    ///< search: worst gain margin over points and axes
   double pid_min_phase_margin_deg = 45.0; ///< search: worst phase margin over points and axes
-  /// Both 2DoF designs start from the PID row's controller (fitted to their parametrisation; the
-  /// paper's pidtune start, Remark 4) instead of their spec's initial_controller.
-  bool designs_start_from_pid = true;
+  /// Both 2DoF designs start from the PID row's controller (fitted to their parametrisation)
+  /// instead of their spec's initial_controller.
+  bool designs_start_from_pid = false;
   Eigen::Index settle_samples = 500;  ///< loop samples at the start pose before each run (run_tracking)
   int hilbert_order = 2;
   double max_speed = 0.1;             ///< m/s

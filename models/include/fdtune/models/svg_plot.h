@@ -27,6 +27,9 @@ std::string svg_line_plot(const std::vector<PlotSeries>& series, const PlotOptio
 /// Colour k of `count` evenly spaced hues (hsl), for one line per operating point.
 std::string series_color(std::size_t k, std::size_t count);
 
+/// `value` printed with a printf format for one double ("%.2f").
+std::string format_value(const char* format, double value);
+
 /// Text with &, <, >, " escaped for HTML and SVG.
 std::string xml_escape(const std::string& text);
 
