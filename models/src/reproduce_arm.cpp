@@ -12,6 +12,7 @@
 #include <chrono>
 #include <cmath>
 #include <limits>
+#include <numbers>
 
 namespace fdtune::models {
 namespace {
@@ -35,25 +36,6 @@ std::vector<double> spread_over_points(const FrequencyResponseSet& frf) {
   return out;
 }
 
-/// Smallest margins over the channels of the loops.
-Margins worst_margins(const std::vector<LoopReport>& loops) {
-  Margins w;
-  w.crossover_rad_s = std::numeric_limits<double>::infinity();
-  for (const LoopReport& loop : loops)
-    for (const Margins& m : loop.margins) {
-      w.phase_margin_deg = std::min(w.phase_margin_deg, m.phase_margin_deg);
-      w.gain_margin_db = std::min(w.gain_margin_db, m.gain_margin_db);
-      w.gain_margin = std::min(w.gain_margin, m.gain_margin);
-      w.delay_margin_s = std::min(w.delay_margin_s, m.delay_margin_s);
-      w.delay_margin_samples = std::min(w.delay_margin_samples, m.delay_margin_samples);
-      if (std::isfinite(m.crossover_rad_s)) w.crossover_rad_s = std::min(w.crossover_rad_s, m.crossover_rad_s);
-      if (std::isfinite(m.phase_crossover_rad_s))
-        w.phase_crossover_rad_s = std::isfinite(w.phase_crossover_rad_s) ? std::min(w.phase_crossover_rad_s, m.phase_crossover_rad_s)
-                                                                         : m.phase_crossover_rad_s;
-    }
-  return w;
-}
-
 json number_or_null(double v) { return std::isfinite(v) ? json(v) : json(nullptr); }
 
 json design_summary(const synthesis::DesignResult& d) {
@@ -63,6 +45,80 @@ json design_summary(const synthesis::DesignResult& d) {
   return {{"status", synthesis::to_string(d.status)}, {"message", d.message}, {"objective", number_or_null(d.objective)},
           {"feedforward_objective", number_or_null(d.feedforward_objective)}, {"preview_horizon", d.preview_horizon},
           {"total_time_s", d.total_time_s}, {"steps", steps}};
+}
+
+/// Samples of one run's δ reduced to at most `bins` values: the maximum over each bin, at its first time.
+json binned_deviation(const TrackingRun& run, Eigen::Index bins) {
+  const Eigen::Index n = run.deviation.size(), w = std::max<Eigen::Index>(1, (n + bins - 1) / std::max<Eigen::Index>(bins, 1));
+  std::vector<double> t, d;
+  for (Eigen::Index i = 0; i < n; i += w) {
+    t.push_back(run.time(i));
+    d.push_back(run.deviation.segment(i, std::min(w, n - i)).maxCoeff());
+  }
+  return {{"time_s", t}, {"deviation_m", d}};
+}
+
+json figures(const ReproduceArmResult& r) {
+  json fig3 = json::array();
+  for (std::size_t j = 0; j < 3; ++j) {
+    std::vector<double> v, truth, fit;
+    constexpr int n = 240;
+    double mean = 0;
+    for (int i = 0; i < n; ++i) mean += kinematic_error(r.joints[j], 2 * std::numbers::pi * i / n) / n;
+    for (int i = 0; i < n; ++i) {
+      const double a = 2 * std::numbers::pi * i / n;
+      v.push_back(a);
+      truth.push_back((kinematic_error(r.joints[j], a) - mean) * 1e6);
+      fit.push_back(r.calibration[j](a) * 1e6);
+    }
+    fig3.push_back({{"joint", j + 1}, {"motor_angle_rad", v}, {"true_urad", truth}, {"fit_urad", fit}});
+  }
+  json fig5 = json::array();
+  for (const OperatingPointResponse& op : r.frf.operating_points) {
+    json axes = json::array();
+    for (Eigen::Index i = 0; i < r.frf.ny(); ++i) {
+      std::vector<double> m;
+      for (const MatrixXcd& p : op.response) m.push_back(std::abs(p(i, i)));
+      axes.push_back(m);
+    }
+    fig5.push_back({{"name", op.point.name}, {"diagonal_magnitude", axes}});
+  }
+  const VectorXd om = r.frf.nf() > 0 ? r.frf.frequencies_rad_s() : VectorXd();
+  json sigma = json::object();
+  for (const char* ch : {"T_eyd", "T_yv", "T_yyd"}) {
+    json points = json::array();
+    json freq, bound;
+    for (const synthesis::PointReport& p : r.lpv.points)
+      for (const synthesis::ChannelResponse& c : p.check_grid)
+        if (c.channel == ch) {
+          freq = std::vector<double>(c.frequencies.data(), c.frequencies.data() + c.frequencies.size());
+          bound = std::vector<double>(c.bound.data(), c.bound.data() + c.bound.size());
+          const VectorXd top = c.singular_values.cols() > 0 ? VectorXd(c.singular_values.col(0)) : VectorXd();
+          points.push_back({{"name", p.name}, {"sigma_max", std::vector<double>(top.data(), top.data() + top.size())}});
+        }
+    sigma[ch] = {{"frequencies_rad_s", freq}, {"bound", bound}, {"points", points}};
+  }
+  json runs = json::array();
+  for (const ReproduceArmRow& row : r.rows) {
+    json d = binned_deviation(row.run, 1500);
+    d["controller"] = row.controller;
+    runs.push_back(d);
+  }
+  json path = json::object();
+  if (!r.rows.empty()) {
+    const Eigen::MatrixXd& ref = r.rows.front().run.reference;
+    std::vector<double> x, y, z;
+    for (Eigen::Index i = 0; i < ref.rows(); i += 20) {
+      x.push_back(ref(i, 0) * std::cos(ref(i, 1)));
+      y.push_back(ref(i, 0) * std::sin(ref(i, 1)));
+      z.push_back(ref(i, 2));
+    }
+    path = {{"x_m", x}, {"y_m", y}, {"z_m", z}};
+  }
+  return {{"fig3_kinematic_error", fig3},
+          {"fig5_frf", {{"frequencies_rad_s", std::vector<double>(om.data(), om.data() + om.size())}, {"outputs", r.frf.outputs}, {"points", fig5}}},
+          {"fig6_8_sigma_lpv", sigma},
+          {"fig10_deviation", {{"runs", runs}, {"path", path}}}};
 }
 
 }  // namespace
@@ -76,6 +132,7 @@ ReproduceArmResult reproduce_arm(const CylindricalArmParameters& arm, const json
     if (progress) progress(stage, done, total);
   };
   ReproduceArmResult res;
+  res.joints = arm.joints;
   const auto finish = [&](bool cancelled) -> ReproduceArmResult {
     res.cancelled = cancelled;
     res.total_time_s = seconds_since(start);
@@ -98,24 +155,39 @@ ReproduceArmResult reproduce_arm(const CylindricalArmParameters& arm, const json
   if (stopped(cancel)) return finish(true);
   res.frf_spread = spread_over_points(res.frf);
 
-  std::vector<double> bandwidths{options.pid_bandwidth_rad_s};
-  if (options.pid_bandwidth_rad_s == 0) {
-    bandwidths.clear();
-    for (int k = 0; k <= 16; ++k) bandwidths.push_back(40.0 * std::pow(0.8, k));
+  report("pid", 0, 1);
+  if (options.pid_bandwidth_rad_s > 0) {
+    res.pid_bandwidth_rad_s = options.pid_bandwidth_rad_s;
+    res.pid = synthesis::tune_pid(res.frf, options.pid_bandwidth_rad_s, options.pid_phase_margin_deg);
+    res.pid_worst = synthesis::worst_margins(analyze_loop(res.frf, res.pid.controller));
+    res.pid_candidates = 1;
+    res.pid_margins_met = res.pid.stable && res.pid_worst.gain_margin_db >= options.pid_min_gain_margin_db &&
+                          res.pid_worst.phase_margin_deg >= options.pid_min_phase_margin_deg;
+  } else {
+    synthesis::PidMarginTargets t;
+    t.min_phase_margin_deg = options.pid_min_phase_margin_deg;
+    t.min_gain_margin_db = options.pid_min_gain_margin_db;
+    t.phase_margin_deg = options.pid_phase_margin_deg;
+    if (!options.pid_filters) {
+      t.rolloff_ratios = {0};
+      t.notch_from_frf = false;
+    }
+    const synthesis::PidMarginSearchResult found = synthesis::tune_pid_for_margins(res.frf, t);
+    res.pid = found.pid;
+    res.pid_bandwidth_rad_s = found.bandwidth_rad_s;
+    res.pid_worst = found.worst;
+    res.pid_margins_met = found.met;
+    res.pid_candidates = found.candidates;
   }
-  for (std::size_t i = 0; i < bandwidths.size(); ++i) {
-    report("pid", static_cast<int>(i), static_cast<int>(bandwidths.size()));
-    res.pid_bandwidth_rad_s = bandwidths[i];
-    res.pid = synthesis::tune_pid(res.frf, bandwidths[i], options.pid_phase_margin_deg);
-    res.pid_worst = worst_margins(analyze_loop(res.frf, res.pid.controller));
-    if (res.pid.stable && res.pid_worst.gain_margin_db >= options.pid_min_gain_margin_db &&
-        res.pid_worst.phase_margin_deg >= options.pid_min_phase_margin_deg)
-      break;
-  }
+  report("pid", 1, 1);
 
   const auto run_design = [&](const json& doc, const std::string& stage) {
     synthesis::DesignSpec spec = synthesis::parse_design_spec(doc, res.frf.sample_time);
     if (options.quick && spec.grid.log) spec.grid.points = std::min(spec.grid.points, 40);
+    if (options.designs_start_from_pid) {
+      spec.initial.pid = false;
+      spec.initial.state_space = res.pid.controller;
+    }
     synthesis::DesignOptions o;
     o.cancel = cancel;
     o.progress = [&](const synthesis::DesignProgress& p) {
@@ -154,7 +226,7 @@ ReproduceArmResult reproduce_arm(const CylindricalArmParameters& arm, const json
       c.stable = loop.stable();
       c.closed_loop_unstable = loop.nyquist.closed_loop_unstable;
       c.min_distance = loop.nyquist.min_distance;
-      c.worst = worst_margins({loop});
+      c.worst = synthesis::worst_margins({loop});
       res.lpv_off_grid.push_back(c);
     }
   }
@@ -214,6 +286,7 @@ json reproduce_arm_report(const ReproduceArmResult& r, const ReproduceArmOptions
                      {"paper_ratio_to_lpv", row.paper_ratio},
                      {"ratio_over_paper", number_or_null(ratio / row.paper_ratio)},
                      {"saturated", row.run.saturated},
+                     {"longest_saturation_s", row.run.longest_saturation_s},
                      {"samples", row.run.y.rows()},
                      {"design_time_s", row.design_time_s}});
   }
@@ -234,9 +307,9 @@ json reproduce_arm_report(const ReproduceArmResult& r, const ReproduceArmOptions
           {"commit", commit},
           {"seed", o.seed},
           {"options",
-           {{"quick", o.quick}, {"pid_bandwidth_rad_s", o.pid_bandwidth_rad_s}, {"pid_phase_margin_deg", o.pid_phase_margin_deg},
+           {{"quick", o.quick}, {"pid_bandwidth_rad_s", o.pid_bandwidth_rad_s}, {"pid_filters", o.pid_filters}, {"pid_phase_margin_deg", o.pid_phase_margin_deg},
             {"pid_min_gain_margin_db", o.pid_min_gain_margin_db}, {"pid_min_phase_margin_deg", o.pid_min_phase_margin_deg},
-            {"settle_samples", o.settle_samples}, {"hilbert_order", o.hilbert_order}, {"max_speed_m_per_s", o.max_speed}}},
+            {"designs_start_from_pid", o.designs_start_from_pid}, {"settle_samples", o.settle_samples}, {"hilbert_order", o.hilbert_order}, {"max_speed_m_per_s", o.max_speed}}},
           {"cancelled", r.cancelled},
           {"ordering_holds", ordered},
           {"table1", table},
@@ -245,7 +318,11 @@ json reproduce_arm_report(const ReproduceArmResult& r, const ReproduceArmOptions
             {"kinematic_calibration", calibration}}},
           {"frf_spread", {{"frequencies_rad_s", std::vector<double>(om.data(), om.data() + om.size())}, {"max_relative", r.frf_spread}}},
           {"pid",
-           {{"bandwidth_rad_s", r.pid_bandwidth_rad_s}, {"axes", axes}, {"kp_scale", r.pid.kp_scale}, {"gain_scale", r.pid.gain_scale}, {"nyquist_stable", r.pid.stable},
+           {{"bandwidth_rad_s", r.pid_bandwidth_rad_s}, {"axes", axes}, {"margins_met", r.pid_margins_met}, {"candidates", r.pid_candidates},
+            {"filters",
+             {{"rolloff_rad_s", r.pid.filters.rolloff_rad_s}, {"rolloff_damping", r.pid.filters.rolloff_damping},
+              {"notch_rad_s", r.pid.filters.notch_rad_s}, {"notch_zero_damping", r.pid.filters.notch_zero_damping},
+              {"notch_pole_damping", r.pid.filters.notch_pole_damping}}}, {"kp_scale", r.pid.kp_scale}, {"gain_scale", r.pid.gain_scale}, {"nyquist_stable", r.pid.stable},
             {"worst_phase_margin_deg", number_or_null(r.pid_worst.phase_margin_deg)},
             {"worst_gain_margin_db", number_or_null(r.pid_worst.gain_margin_db)},
             {"lowest_crossover_rad_s", number_or_null(r.pid_worst.crossover_rad_s)},
@@ -253,7 +330,8 @@ json reproduce_arm_report(const ReproduceArmResult& r, const ReproduceArmOptions
           {"designs", {{"robust", design_summary(r.robust)}, {"lpv", design_summary(r.lpv)}}},
           {"lpv_off_grid", off_grid},
           {"specs", {{"robust", robust_spec}, {"lpv", lpv_spec}}},
-          {"total_time_s", r.total_time_s}};
+          {"total_time_s", r.total_time_s},
+          {"figures", figures(r)}};
 }
 
 }  // namespace fdtune::models
