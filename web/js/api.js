@@ -67,9 +67,13 @@ export function decodeBode(buffer) {
   return { kind: 'bode', unit: header.unit, frequency, points: header.points, has_variance: header.has_variance, channels };
 }
 
+/** The Bode payload of an FRF set; `received` and `decoded` are performance.now() times (ms). */
 export async function bode(frf, unit) {
   const res = await fetch(href(`/frfs/${encodeURIComponent(frf)}/bode?unit=${encodeURIComponent(unit)}&format=float32`));
-  return decodeBode(await parse(res));
+  const buffer = await parse(res);
+  const received = performance.now();
+  const data = decodeBode(buffer);
+  return Object.assign(data, { received, decoded: performance.now() });
 }
 
 /** The event stream: one WebSocket, re-opened when lost; handlers per event type. */

@@ -11,8 +11,8 @@ const fmt = (v, digits = 4) => (v == null || !Number.isFinite(v) ? '–' : Numbe
 
 /**
  * A line plot in `el`. opts: {title, xlabel, ylabel, logX (default true), series: [{label, y, color,
- * dash, width, point}], bands: [[upperIndex, lowerIndex, fill]] (series indices, 1-based), sync
- * (cursor-sync key), readout (element), height, onDraw}. x is one shared array.
+ * dash, width, point}], bands: [{upper, lower, fill}] (arrays on x, filled under the lines), sync
+ * (cursor-sync key), readout (element), height, width, onDraw}. x is one shared array.
  */
 export function linePlot(el, x, opts) {
   const series = [{ label: opts.xlabel }];
@@ -33,9 +33,9 @@ export function linePlot(el, x, opts) {
     cursor: { sync: opts.sync ? { key: opts.sync, setSeries: false } : undefined, drag: { x: true, y: false } },
     scales: { x: { time: false, distr: opts.logX === false ? 1 : 3 }, y: opts.yRange ? { range: opts.yRange } : {} },
     axes: [{ label: opts.xlabel }, { label: opts.ylabel, size: 60 }],
-    bands: (opts.bands || []).map(([a, b, fill]) => ({ series: [a, b], fill })),
     series,
     hooks: {
+      drawClear: opts.bands?.length ? [(u) => drawBands(u, opts.bands)] : [],
       setCursor: [(u) => { if (opts.readout) readout(u, opts); }],
       draw: [(u) => { el.dataset.drawn = String(Number(el.dataset.drawn || 0) + 1); opts.onDraw?.(u); }],
       setScale: [(u, key) => { if (key === 'x') propagateZoom(u, opts.sync); }],
@@ -45,6 +45,31 @@ export function linePlot(el, x, opts) {
   el.dataset.series = String(opts.series.length);
   plots.add(plot);
   return plot;
+}
+
+// Bands as one filled polygon each (upper forwards, lower backwards), clipped to the plot area:
+// far cheaper than two uPlot series and a uPlot band per polygon, and they stay out of the y range.
+function drawBands(u, bands) {
+  const { ctx, bbox } = u;
+  const x = u.data[0];
+  const i0 = Math.max(0, u.valToIdx(u.scales.x.min) - 1), i1 = Math.min(x.length - 1, u.valToIdx(u.scales.x.max) + 1);
+  if (i1 <= i0) return;
+  const px = new Float64Array(i1 - i0 + 1);
+  for (let i = i0; i <= i1; ++i) px[i - i0] = u.valToPos(x[i], 'x', true);
+  ctx.save();
+  ctx.beginPath();
+  ctx.rect(bbox.left, bbox.top, bbox.width, bbox.height);
+  ctx.clip();
+  for (const b of bands) {
+    const path = new Path2D();
+    path.moveTo(px[0], u.valToPos(b.upper[i0], 'y', true));
+    for (let i = i0 + 1; i <= i1; ++i) path.lineTo(px[i - i0], u.valToPos(b.upper[i], 'y', true));
+    for (let i = i1; i >= i0; --i) path.lineTo(px[i - i0], u.valToPos(b.lower[i], 'y', true));
+    path.closePath();
+    ctx.fillStyle = b.fill;
+    ctx.fill(path);
+  }
+  ctx.restore();
 }
 
 function readout(u, opts) {
@@ -98,11 +123,12 @@ export function legend(entries) {
 
 /** Magnitude band |G| ± std (dB) from magnitudes and variances in dB (10 log10 var). */
 export function varianceBand(magDb, varDb) {
-  const up = new Float64Array(magDb.length), lo = new Float64Array(magDb.length);
+  const up = new Float32Array(magDb.length), lo = new Float32Array(magDb.length);
+  const dB = 20 / Math.LN10, toLn = Math.LN10 / 20;
   for (let k = 0; k < magDb.length; ++k) {
-    const g = 10 ** (magDb[k] / 20), s = 10 ** (varDb[k] / 20);
-    up[k] = 20 * Math.log10(g + s);
-    lo[k] = g > s ? 20 * Math.log10(g - s) : magDb[k] - 40;
+    const r = Math.exp((varDb[k] - magDb[k]) * toLn);  // std / |G|: |G| ± std = |G| (1 ± r)
+    up[k] = magDb[k] + dB * Math.log1p(r);
+    lo[k] = r < 1 ? magDb[k] + dB * Math.log1p(-r) : magDb[k] - 40;
   }
   return [up, lo];
 }

@@ -41,17 +41,27 @@ export async function render(root, [id], query) {
     field('variance band', bandBox).row), readout);
 
   const data = await bode(id, unit);
-  const received = performance.now();  // data decoded: the draw time is measured from here
   const plots = h('div', { class: 'grid-2', id: 'bode-plots' });
   const colors = palette(data.points.length);
   root.append(legend(data.points.map((p, i) => ({ label: p.name, color: colors[i] }))), plots);
-  drawBode(plots, data, { unit, logX, band: bandBox.checked, colors, readout });
-  await new Promise(requestAnimationFrame);  // uPlot commits its first draw before the next frame
-  root.dataset.drawMs = (performance.now() - received).toFixed(1);
+  const timing = {};
+  drawBode(plots, data, { unit, logX, band: bandBox.checked, colors, readout, timing });
+  const created = performance.now();
+  await null;  // uPlot draws each plot in a microtask queued when it was created
+  const committed = performance.now();
+  await painted();
+  const done = performance.now();
+  // Draw time from data receipt to the frame that shows the plots, and its parts (ms).
+  root.dataset.drawMs = (done - data.received).toFixed(1);
+  root.dataset.drawBreakdown = JSON.stringify({ decode: data.decoded - data.received, series: timing.series, create: timing.create,
+    canvas: committed - created, frame: done - committed });
 }
 
+/** Resolves after the next frame has been rendered (its animation frame, then a task). */
+export const painted = () => new Promise((resolve) => requestAnimationFrame(() => setTimeout(resolve, 0)));
+
 /** Draws magnitude and phase plots of every channel of a Bode payload into `host`. */
-export function drawBode(host, data, { unit, logX = true, band = true, colors, readout, sync = 'bode', extra }) {
+export function drawBode(host, data, { unit, logX = true, band = true, colors, readout, sync = 'bode', extra, timing = {} }) {
   const xlabel = `frequency (${unit})`;
   const out = [];
   // One layout for all plots: the grid's column width, read once.
@@ -59,24 +69,24 @@ export function drawBode(host, data, { unit, logX = true, band = true, colors, r
   host.append(probe);
   const width = Math.max(280, probe.clientWidth || 480);
   probe.remove();
+  timing.series = timing.create = 0;
   for (const ch of data.channels) {
+    const t0 = performance.now();
     const name = `${ch.output} / ${ch.input}`;
     const magSeries = ch.magnitude_db.map((y, p) => ({ label: data.points[p].name, y, color: colors[p] }));
-    const bands = [];
-    if (band && ch.variance_db) {
-      ch.magnitude_db.forEach((m, p) => {
-        const [up, lo] = varianceBand(m, ch.variance_db[p]);
-        const a = magSeries.length + 1;
-        magSeries.push({ label: '', y: up, color: 'transparent', width: 0 }, { label: '', y: lo, color: 'transparent', width: 0 });
-        bands.push([a, a + 1, colors[p].replace(')', ' / 0.15)')]);
-      });
-    }
+    const bands = band && ch.variance_db ? ch.magnitude_db.map((m, p) => {
+      const [upper, lower] = varianceBand(m, ch.variance_db[p]);
+      return { upper, lower, fill: colors[p].replace(')', ' / 0.15)') };
+    }) : [];
+    const t1 = performance.now();
+    timing.series += t1 - t0;
     const magEl = h('div', { class: 'plot', role: 'img', 'aria-label': `magnitude ${name}` });
     const phEl = h('div', { class: 'plot', role: 'img', 'aria-label': `phase ${name}` });
     host.append(h('div', {}, magEl, phEl));
     out.push(linePlot(magEl, data.frequency, { title: `|${name}|`, xlabel, ylabel: 'magnitude (dB)', yunit: 'dB', logX, sync, readout, bands, width, series: magSeries.concat(extra?.(ch, 'magnitude') || []) }));
     out.push(linePlot(phEl, data.frequency, { title: `∠ ${name}`, xlabel, ylabel: 'phase (deg)', yunit: '°', logX, sync, readout, height: 180, width,
       series: ch.phase_deg.map((y, p) => ({ label: data.points[p].name, y, color: colors[p] })).concat(extra?.(ch, 'phase') || []) }));
+    timing.create += performance.now() - t1;
   }
   return out;
 }
