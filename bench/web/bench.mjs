@@ -1,17 +1,26 @@
-// Web page benchmarks in headless Chromium against a live `fdtune serve`:
+// Web page benchmarks in headless Chromium against a live `fdtune serve` (fresh demo workspace):
 //  1. the 15 × 500 × 9 Bode set (15 points, 500 frequencies, 3 × 3 channels, with variances)
-//     drawn: from the decoded payload to the frame after the last of the 18 plots (ms);
-//  2. drag-to-redraw latency on the demo design: a weight dragged at 20 Hz on its plot; the page
-//     keeps one re-tune in flight and sends the newest change when it is answered, so each
-//     request carries the moves since the last; latency = the oldest move a request carries →
-//     the frame after the σ plots were redrawn with its answer (ms, p50/p95 over the requests).
-//   node bench/web/bench.mjs [--fdtune build/bin/fdtune] [--moves 40]
+//     drawn: from the float32 payload's receipt to the rendered frame showing all 18 plots (ms),
+//     with its parts: decode, series build (variance bands), uPlot creation, canvas drawing,
+//     frame (style, layout, paint);
+//  2. drag-to-redraw latency on the demo design: the T_yv bound weight dragged at 20 Hz on its
+//     plot. Per pointer move, the time until a rendered frame shows (a) the dragged bound 1/|W|
+//     on the σ plot (drawn by the page at once) and (b) the re-solved σ of a result that includes
+//     the move (p50/p95 over the moves), for both sending policies of the page: every change sent
+//     at once (the server runs one re-tune at a time and keeps only the newest waiting one) and
+//     `serial` (one request in flight). Breakdown: the server's solve time per re-tune (job
+//     started → finished) and the page's event → σ redrawn time.
+// The demo's 15-point measurement job is cancelled first so that it does not compete for the CPU.
+//   node bench/web/bench.mjs [--fdtune build/bin/fdtune] [--moves 40] [--loads 5]
 import fs from 'node:fs';
 import { startServer, launch } from '../../tests/web/run.mjs';
 
 const arg = (name, def) => { const i = process.argv.indexOf(name); return i > 0 ? process.argv[i + 1] : def; };
 const moves = Number(arg('--moves', 40));
-const quantile = (a, q) => { const s = [...a].sort((x, y) => x - y); return s[Math.min(s.length - 1, Math.floor(q * s.length))]; };
+const loads = Number(arg('--loads', 5));
+const quantile = (a, q) => { const s = [...a].sort((x, y) => x - y); return s.length ? s[Math.min(s.length - 1, Math.floor(q * s.length))] : NaN; };
+const ms = (v) => (Number.isFinite(v) ? v.toFixed(1) : '–');
+const stats = (a) => `p50 ${ms(quantile(a, 0.5))}, p95 ${ms(quantile(a, 0.95))} (n ${a.length})`;
 
 function bodeSet(points = 15, nf = 500) {
   const f = Array.from({ length: nf }, (_, k) => 1 * 3000 ** (k / (nf - 1)));
@@ -38,51 +47,78 @@ function bodeSet(points = 15, nf = 500) {
   return { schema: 'fdtune.frf/1', sample_time: 0.001, frequency_unit: 'rad/s', frequencies: f, inputs: ['u_r', 'u_theta', 'u_h'], outputs: ['r', 'theta', 'h'], operating_points: ops };
 }
 
+/** Per pointer move: the time to the first frame mark `name` whose detail.move includes it. */
+function moveLatencies(marks, name) {
+  const movesAt = marks.filter((m) => m.name === 'drag-move');
+  const shown = marks.filter((m) => m.name === name);
+  const out = [];
+  for (const mv of movesAt) {
+    const hit = shown.find((s) => s.detail.move >= mv.detail.move && s.startTime >= mv.startTime);
+    if (hit) out.push(hit.startTime - mv.startTime);
+  }
+  return out;
+}
+
 const server = startServer();
 const base = await server.url;
-const { context } = await launch();
+const api = (p, init) => fetch(new URL(`api/v1${p}`, base), init).then((r) => r.json());
+const { context, userDataDir } = await launch();
 const page = context.pages()[0] || (await context.newPage());
+const errors = [];
+page.on('console', (m) => { if (m.type() === 'error') errors.push(m.text()); });
+page.on('pageerror', (e) => errors.push(e.message));
 try {
-  const up = await fetch(new URL('api/v1/frfs?name=bench-15x500x9', base), { method: 'POST', headers: { 'Content-Type': 'application/json' }, body: JSON.stringify(bodeSet()) });
-  const frf = await up.json();
-  const draws = [];
-  for (let k = 0; k < 5; ++k) {
+  const frf = await api('/frfs?name=bench-15x500x9', { method: 'POST', headers: { 'Content-Type': 'application/json' }, body: JSON.stringify(bodeSet()) });
+  // The demo design (ready seconds after the first start); then its measurement job is stopped.
+  let design = null;
+  for (let t = 0; t < 120 && !design; ++t) {
+    design = (await api('/designs')).items.find((d) => d.name === 'Demo LPV design');
+    if (!design) await new Promise((r) => setTimeout(r, 1000));
+  }
+  for (const j of (await api('/jobs')).items) if (j.kind === 'measure' && ['queued', 'running'].includes(j.state)) await api(`/jobs/${j.id}`, { method: 'DELETE' });
+
+  const draws = [], parts = [];
+  for (let k = 0; k < loads; ++k) {
     await page.goto(`${base}#/frf/${frf.id}?r=${k}`);
     await page.locator('#view[data-ready=true]').waitFor({ timeout: 60_000 });
     draws.push(Number(await page.locator('#view').getAttribute('data-draw-ms')));
+    parts.push(JSON.parse(await page.locator('#view').getAttribute('data-draw-breakdown')));
   }
-  console.log(`bode 15x500x9 draw from data receipt (ms), 5 loads: ${draws.join(' ')}; median ${quantile(draws, 0.5)}`);
+  console.log(`bode 15x500x9 drawn from data receipt (ms), ${loads} loads: ${draws.map(ms).join(' ')}; median ${ms(quantile(draws, 0.5))}`);
+  console.log(`  median parts (ms): ${Object.keys(parts[0]).map((k) => `${k} ${ms(quantile(parts.map((p) => p[k]), 0.5))}`).join(', ')}`);
 
-  // The demo design (ready seconds after the first start).
-  let design = null;
-  for (let t = 0; t < 120 && !design; ++t) {
-    design = (await (await fetch(new URL('api/v1/designs', base))).json()).items.find((d) => d.name === 'Demo LPV design');
-    if (!design) await new Promise((r) => setTimeout(r, 1000));
+  for (const policy of ['every', 'serial']) {
+    await page.goto(`${base}#/result/${design.id}?retune=${policy}`);
+    await page.locator('#view[data-ready=true]').waitFor({ timeout: 60_000 });
+    await page.evaluate(() => performance.clearMarks());
+    const over = page.getByRole('img', { name: /T_yv bound weight .* magnitude/ }).locator('.u-over');
+    const box = await over.boundingBox();
+    await page.mouse.move(box.x + box.width * 0.4, box.y + box.height * 0.5);
+    await page.mouse.down();
+    for (let k = 1; k <= moves; ++k) {
+      // Right and down: a higher corner and a lower |W|, a looser bound that stays feasible.
+      await page.mouse.move(box.x + box.width * (0.4 + (0.2 * k) / moves), box.y + box.height * 0.5 + (10 * k) / moves);
+      await page.waitForTimeout(50);  // 20 Hz pointer moves
+    }
+    await page.mouse.up();
+    await page.waitForFunction(() => { const h = document.getElementById('sigma-plots'); return h.dataset.updated && h.dataset.updated === h.dataset.pending; }, null, { timeout: 120_000 });
+    await page.waitForTimeout(300);
+    const marks = await page.evaluate(() => performance.getEntriesByType('mark').map((m) => ({ name: m.name, startTime: m.startTime, detail: m.detail })));
+    const results = marks.filter((m) => m.name === 'retune-drawn');
+    const jobs = await Promise.all(results.map((m) => api(`/jobs/${m.detail.job}`)));
+    const solve = jobs.filter((j) => j.started && j.finished).map((j) => Date.parse(j.finished) - Date.parse(j.started));
+    const client = results.map((m) => m.startTime - m.detail.received);
+    console.log(`drag (${policy}), ${moves} pointer moves at 20 Hz, ${results.length} re-solved results drawn:`);
+    console.log(`  move → bound 1/|W| redrawn on the σ plot (ms): ${stats(moveLatencies(marks, 'bound-drawn'))}`);
+    console.log(`  move → re-solved σ redrawn (ms): ${stats(moveLatencies(marks, 'retune-drawn'))}`);
+    console.log(`  server solve per re-tune (ms): ${stats(solve)}; page, result event → σ redrawn (ms): ${stats(client)}`);
   }
-  await page.goto(`${base}#/result/${design.id}`);
-  await page.locator('#view[data-ready=true]').waitFor({ timeout: 60_000 });
-  const over = page.getByRole('img', { name: /T_yv bound weight .* magnitude/ }).locator('.u-over');
-  const box = await over.boundingBox();
-  await page.mouse.move(box.x + box.width * 0.4, box.y + box.height * 0.5);
-  await page.mouse.down();
-  for (let k = 1; k <= moves; ++k) {
-    await page.mouse.move(box.x + box.width * (0.4 + (0.2 * k) / moves), box.y + box.height * 0.5 + (10 * k) / moves);
-    await page.waitForTimeout(50);  // 20 Hz pointer moves
-  }
-  await page.mouse.up();
-  await page.waitForFunction(() => { const h = document.getElementById('sigma-plots'); return h.dataset.updated && h.dataset.updated === h.dataset.pending; }, null, { timeout: 120_000 });
-  await page.waitForTimeout(200);
-  const lat = await page.evaluate(() => {
-    const marks = new Map(performance.getEntriesByType('mark').map((m) => [m.name, m.startTime]));
-    const out = [];
-    for (const [name, t] of marks) if (name.startsWith('retune-drawn-')) { const sent = marks.get(name.replace('drawn', 'sent')); if (sent != null) out.push(t - sent); }
-    return out;
-  });
-  console.log(`drag-to-redraw latency (ms), ${moves} pointer moves at 20 Hz, ${lat.length} re-tunes drawn: p50 ${quantile(lat, 0.5).toFixed(1)}, p95 ${quantile(lat, 0.95).toFixed(1)}`);
+  if (errors.length) console.log(`console errors: ${errors.join('; ')}`);
 } finally {
   await context.close();
   const exited = new Promise((r) => server.child.once('exit', r));
   server.child.kill('SIGINT');
   await exited;
   fs.rmSync(server.workspace, { recursive: true, force: true });
+  fs.rmSync(userDataDir, { recursive: true, force: true });
 }

@@ -133,4 +133,7 @@ export function varianceBand(magDb, varDb) {
   return [up, lo];
 }
 
+/** Resolves after the next frame has been rendered (its animation frame, then a task). */
+export const painted = () => new Promise((resolve) => requestAnimationFrame(() => setTimeout(resolve, 0)));
+
 export { uPlot };

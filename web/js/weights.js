@@ -9,23 +9,52 @@ const add = (a, b) => c(a.re + b.re, a.im + b.im);
 const abs = (a) => Math.hypot(a.re, a.im);
 const poly = (coef, x) => coef.reduce((acc, k) => add(mul(acc, x), c(k)), c(0));
 
-/** W at one frequency w (rad/s) for sample time ts (s); continuous kinds are evaluated at s = jw. */
+/**
+ * The s at which a continuous prototype is evaluated at frequency w (rad/s): jw when continuous
+ * (ts = 0); otherwise the engine's Tustin discretisation evaluated on the unit circle, which is
+ * the prototype at s = c (z - 1)/(z + 1), z = e^{jwT}: s = j c tan(wT/2), c = wp/tan(wp T/2)
+ * prewarped at wp, or 2/T when wp = 0.
+ */
+function tustinS(w, ts, prewarp = 0) {
+  if (!(ts > 0)) return c(0, w);
+  const k = prewarp > 0 ? prewarp / Math.tan((prewarp * ts) / 2) : 2 / ts;
+  return c(0, k * Math.tan((w * ts) / 2));
+}
+
+/**
+ * W at one frequency w (rad/s), as the engine builds it at sample time ts (s; a spec's own
+ * sample_time wins): discrete kinds at z = e^{jwT}, continuous kinds Tustin-discretised
+ * (prewarped at their corner or notch frequency) when ts > 0, at s = jw when ts = 0.
+ */
 export function weightAt(spec, w, ts) {
-  const s = c(0, w), z = c(Math.cos(w * ts), Math.sin(w * ts));
+  if (spec.sample_time !== undefined) ts = spec.sample_time;
+  const z = c(Math.cos(w * ts), Math.sin(w * ts));
   const inv = (v) => (spec.inverse ? div(c(1), v) : v);
   const k = spec.gain ?? 1;
   switch (spec.type) {
     case 'constant': return c(k);
     case 'integrator': return div(z, add(z, c(-1)));
     case 'double_integrator': { const d = add(z, c(-1)); return div(c(1), mul(d, d)); }
-    case 'lowpass1': return inv(div(c(k * spec.cutoff_rad_s), add(s, c(spec.cutoff_rad_s))));
+    case 'lowpass1': {
+      const wc = spec.cutoff_rad_s;
+      return inv(div(c(k * wc), add(tustinS(w, ts, wc), c(wc))));
+    }
     case 'lowpass2': {
       const wc = spec.cutoff_rad_s, zeta = spec.damping ?? 0.7;
-      return inv(div(c(k * wc * wc), poly([1, 2 * zeta * wc, wc * wc], s)));
+      return inv(div(c(k * wc * wc), poly([1, 2 * zeta * wc, wc * wc], tustinS(w, ts, wc))));
+    }
+    case 'notch': {  // the elastic-joint paper's eq. (24)-(25); |W(jw0)| = 1/eps_max at w0 = sqrt(w1 w2)
+      const w1 = spec.omega_min_rad_s, w2 = spec.omega_max_rad_s, eb = spec.eps_bar, em = spec.eps_max;
+      const alpha = ((w2 - w1) / eb) * Math.sqrt((1 - eb * eb) / (1 - em * em));
+      const s = tustinS(w, ts, Math.sqrt(w1 * w2));
+      return div(poly([1, alpha, w1 * w2], s), poly([1, em * alpha, w1 * w2], s));
     }
     case 'product': return (spec.factors || []).reduce((acc, f) => mul(acc, weightAt(f, w, ts)), c(1));
-    case 'tf': return div(poly(spec.num || [1], spec.domain === 's' ? s : z), poly(spec.den || [1], spec.domain === 's' ? s : z));
-    default: return c(1);  // notch: drawn flat (its magnitude is the engine's)
+    case 'tf': {
+      const x = (spec.domain ?? (ts > 0 ? 'z' : 's')) === 's' ? tustinS(w, ts) : z;
+      return div(poly(spec.num || [1], x), poly(spec.den || [1], x));
+    }
+    default: return c(1);
   }
 }
 
@@ -39,6 +68,7 @@ const PARAMS = {
   double_integrator: [],
   lowpass1: [['cutoff_rad_s', 'rad/s', 100], ['gain', '', 1], ['inverse', 'bool', false]],
   lowpass2: [['cutoff_rad_s', 'rad/s', 100], ['damping', '', 0.7], ['gain', '', 1], ['inverse', 'bool', false]],
+  notch: [['omega_min_rad_s', 'rad/s', 200], ['omega_max_rad_s', 'rad/s', 400], ['eps_bar', '', 0.5], ['eps_max', '', 0.1]],
 };
 export const WEIGHT_TYPES = [...Object.keys(PARAMS), 'product'];
 

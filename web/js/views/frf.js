@@ -2,7 +2,7 @@
 // colour per operating point, variance band, linked zoom and cursor, readout, log/linear, rad/s/Hz.
 import { get, bode, uploadFrf } from '../api.js';
 import { setQuery } from '../app.js';
-import { linePlot, palette, legend, varianceBand } from '../plot.js';
+import { linePlot, palette, legend, varianceBand, painted } from '../plot.js';
 import { h, field, showError } from '../ui.js';
 
 export async function render(root, [id], query) {
@@ -56,9 +56,6 @@ export async function render(root, [id], query) {
   root.dataset.drawBreakdown = JSON.stringify({ decode: data.decoded - data.received, series: timing.series, create: timing.create,
     canvas: committed - created, frame: done - committed });
 }
-
-/** Resolves after the next frame has been rendered (its animation frame, then a task). */
-export const painted = () => new Promise((resolve) => requestAnimationFrame(() => setTimeout(resolve, 0)));
 
 /** Draws magnitude and phase plots of every channel of a Bode payload into `host`. */
 export function drawBode(host, data, { unit, logX = true, band = true, colors, readout, sync = 'bode', extra, timing = {} }) {

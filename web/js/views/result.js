@@ -3,8 +3,8 @@
 // re-solves warm; a running re-tune finishes, a newer request replaces only a waiting one),
 // release keeps, undo goes back.
 import { get, href, events } from '../api.js';
-import { linePlot, palette, legend } from '../plot.js';
-import { weightEditor } from '../weights.js';
+import { linePlot, palette, legend, painted } from '../plot.js';
+import { weightEditor, weightDb } from '../weights.js';
 import { h, fmt } from '../ui.js';
 
 /** Series of one σ channel: every singular value per point (one colour per point), the bound. */
@@ -37,7 +37,7 @@ function verdictTable(points) {
     h('tbody', {}, points.map((p) => h('tr', {}, h('td', {}, p.name), h('td', { class: p.stable ? 'ok' : 'error' }, p.stable ? 'stable' : 'UNSTABLE'), h('td', {}, fmt(p.max_sensitivity != null ? 20 * Math.log10(p.max_sensitivity) : null, 3))))));
 }
 
-export async function render(root, [id]) {
+export async function render(root, [id], query) {
   if (!id) { location.hash = '#/workspace'; return; }
   const [summary, design, sigma] = await Promise.all([get('/designs').then((l) => l.items.find((d) => d.id === id)), get(`/designs/${id}`), get(`/designs/${id}/sigma`)]);
   const colors = palette(sigma.points.length);
@@ -70,27 +70,53 @@ export async function render(root, [id]) {
   let sent = 0, shown = 0;
   const stream = events();
   stream.subscribe(`design:${id}`);
-  // One re-tune in flight: the server cancels a running re-tune when a newer one arrives, so
-  // sending every pointer move would let none finish while the drag lasts. Moves meanwhile only
-  // mark the change pending; the newest is sent when the one in flight has been answered.
-  let pending = false, firstMove = null;  // the oldest pointer move the next request carries
-  const requestRetune = () => {
-    firstMove ??= performance.now();
-    if (sent > shown) pending = true; else sendRetune();
-  };
+  // Latency marks (bench/web/bench.mjs): 'drag-move' per pointer move, 'bound-drawn' and
+  // 'retune-drawn' when a frame shows the bound or the re-solved σ that includes move `detail.move`.
+  let moves = 0;
+  const carried = new Map();  // request → the last pointer move it carries
+  // Sending: every change is sent at once; the server runs one re-tune of the design at a time and
+  // a newer request replaces only the waiting one, so a result comes each time a solve ends.
+  // ?retune=serial keeps one request in flight instead and sends the newest change when it is
+  // answered (a round trip more per result; kept to compare the two).
+  const serial = query?.get('retune') === 'serial';
+  let pending = false;
+  const requestRetune = () => { if (serial && sent > shown) pending = true; else sendRetune(); };
   const answered = () => { if (pending && sent <= shown) { pending = false; sendRetune(); } };
   const sendRetune = () => {
     const c = {};
     if (Object.keys(change.weights).length) c.weights = change.weights;
     if (Object.keys(change.bounds).length) c.bounds = change.bounds;
     sent = stream.send({ type: 'retune', design: id, change: structuredClone(c) });
+    carried.set(sent, moves);
     sigmaHost.dataset.pending = String(sent);
-    performance.mark(`retune-sent-${sent}`, { startTime: firstMove ?? performance.now() });  // move → redraw latency
-    firstMove = null;
     tuneStatus.textContent = `re-tuning (request ${sent})…`;
   };
-  const off = stream.on('retune', (m) => {
+  // The σ data on screen per channel, so that a dragged bound redraws at once over the last σ.
+  const onScreen = new Map(sigma.channels.map((ch) => [ch.channel, [sigma.frequency, ...sigmaSeries(ch, sigma.points, colors).map((x) => x.y)]]));
+  const bounds = new Map();  // channel → 1/|W| (dB) of the weight being dragged, on the σ grid
+  let boundFrame = 0;
+  const drawBounds = (move) => {
+    if (boundFrame) return;
+    boundFrame = requestAnimationFrame(async () => {
+      boundFrame = 0;
+      for (const [channel, y] of bounds) {
+        const data = onScreen.get(channel);
+        if (!data) continue;
+        data[data.length - 1] = y;
+        plots.get(channel)?.setData(data, false);
+      }
+      await painted();
+      performance.mark('bound-drawn', { detail: { move } });
+    });
+  };
+  const previewBound = (o) => {
+    if (o.norm !== 'Hinf' || !onScreen.has(o.channel)) return;
+    bounds.set(o.channel, weightDb(o.weight, sigma.frequency, ts).map((v) => -v));
+    drawBounds(moves);
+  };
+  const off = stream.on('retune', async (m) => {
     if (m.design !== id || m.request == null || m.request < shown) return;
+    const received = performance.now();
     shown = m.request;
     if (!m.sigma) {  // infeasible: a result with min γ and no controller to plot
       sigmaHost.dataset.updated = String(m.request);
@@ -101,17 +127,21 @@ export async function render(root, [id]) {
     for (const ch of m.sigma.channels) {
       const p = plots.get(ch.channel);
       if (!p) continue;
-      const data = [m.sigma.frequency, ...sigmaSeries(ch, m.sigma.points, colors).map((s) => s.y)];
+      const data = [m.sigma.frequency, ...sigmaSeries(ch, m.sigma.points, colors).map((x) => x.y)];
+      // A bound dragged since this request was sent stays where the pointer put it.
+      if (ch.norm === 'Hinf' && bounds.has(ch.channel) && moves > (carried.get(m.request) ?? 0)) data[data.length - 1] = bounds.get(ch.channel);
+      onScreen.set(ch.channel, data);
       p.setData(data);
     }
     sigmaHost.dataset.updated = String(m.request);
-    const drawn = m.request;
-    requestAnimationFrame(() => performance.mark(`retune-drawn-${drawn}`));
     const byName = new Map((m.margins || []).map((x) => [x.name, x]));
     const pts = design.operating_points.map((p) => ({ ...p, ...(byName.get(p.name) || {}) }));
     margins.replaceChildren(verdictTable(pts), marginsTable(pts));
     tuneStatus.textContent = `re-tuned (request ${m.request}): ${m.status}, objective ${fmt(m.objective)}`;
     answered();
+    const move = carried.get(m.request) ?? 0;
+    await painted();
+    performance.mark('retune-drawn', { detail: { move, request: m.request, job: m.job, received } });
   });
   // A re-tune that fails or is superseded publishes no retune event: its job says why.
   const lane = new Map();
@@ -120,6 +150,7 @@ export async function render(root, [id]) {
     const request = lane.get(m.job.id);
     if (request == null || !['failed', 'cancelled'].includes(m.job.state)) return;
     lane.delete(m.job.id);
+    if (m.job.state === 'cancelled' && request < sent) return;  // superseded: a newer request waits
     if (request >= shown) {
       shown = request;
       sigmaHost.dataset.updated = String(request);
@@ -138,7 +169,7 @@ export async function render(root, [id]) {
     const prev = undo.pop();
     if (!prev) return;
     Object.assign(change, prev.change);
-    for (const e of editors) { const o = allObjectives[e.index]; replaceWith(o.weight, prev.weights[e.index]); e.editor.refresh(); }
+    for (const e of editors) { const o = allObjectives[e.index]; replaceWith(o.weight, prev.weights[e.index]); e.editor.refresh(); previewBound(o); }
     undoBtn.disabled = !undo.length;
     requestRetune();
   } }, 'Undo');
@@ -151,6 +182,8 @@ export async function render(root, [id]) {
       onChange: (w, phase) => {
         if (!before) before = { change: structuredClone(change), weights: allObjectives.map((x) => structuredClone(x.weight)) };
         (o.norm === 'Hinf' ? change.bounds : change.weights)[o.channel] = structuredClone(w);
+        if (phase === 'drag') performance.mark('drag-move', { detail: { move: ++moves } });
+        previewBound(o);
         if (phase === 'release' || phase === 'edit') { undo.push(before); before = null; undoBtn.disabled = false; }
         requestRetune();
       } });
