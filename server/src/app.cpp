@@ -214,6 +214,7 @@ json design_summary(const std::string& id, const json& record) {
                 {"header", base + "/header"},
                 {"controllers", base + "/controllers"},
                 {"sigma", base + "/sigma"},
+                {"bode", base + "/bode"},
                 {"spec", base + "/spec"},
                 {"retune", base + "/retune"}};
   return s;
@@ -392,6 +393,9 @@ struct App::Impl {
   Response get_frf(Ctx&);
   Response delete_frf(Ctx&);
   Response frf_bode(Ctx&);
+  Response design_bode(Ctx&);
+  /// The Bode payload of `set()` in the request's unit and format (json | float32).
+  Response bode_response(Ctx&, const std::function<FrequencyResponseSet()>& set);
   Response list_specs(Ctx&);
   Response post_spec(Ctx&);
   Response put_spec(Ctx&);
@@ -451,6 +455,7 @@ const std::vector<App::Impl::Route>& App::Impl::routes() {
       {"GET", "/api/v1/designs/{id}/controllers", &Impl::design_controllers},
       {"GET", "/api/v1/designs/{id}/controllers/{point}", &Impl::design_controller},
       {"GET", "/api/v1/designs/{id}/sigma", &Impl::design_sigma},
+      {"GET", "/api/v1/designs/{id}/bode", &Impl::design_bode},
       {"GET", "/api/v1/designs/{id}/spec", &Impl::design_spec},
       {"POST", "/api/v1/designs/{id}/retune", &Impl::design_retune},
       {"GET", "/api/v1/runs", &Impl::list_runs},
@@ -865,14 +870,25 @@ Response App::Impl::delete_frf(Ctx& c) {
 }
 
 Response App::Impl::frf_bode(Ctx& c) {
+  return bode_response(c, [&] { return load_frf(c.param("id")); });
+}
+
+Response App::Impl::design_bode(Ctx& c) {
+  const std::string of = c.query("of", "loop");
+  if (of != "controller" && of != "loop") fail(400, "/query/of", "of: expected controller or loop, got \"" + of + "\"");
+  const json record = record_or_404("designs", c.param("id"));
+  return bode_response(c, [&] { return design_response(record, load_frf(record.value("frf", "")), of); });
+}
+
+Response App::Impl::bode_response(Ctx& c, const std::function<FrequencyResponseSet()>& set) {
   const std::string unit = c.query("unit", "rad/s");
   if (unit != "rad/s" && unit != "Hz") fail(400, "/query/unit", "unit: expected rad/s or Hz, got \"" + unit + "\"");
   const std::string format = c.query("format", "json");
-  if (format == "json") return json_response(200, bode_payload(load_frf(c.param("id")), unit));
+  if (format == "json") return json_response(200, bode_payload(set(), unit));
   if (format != "float32") fail(400, "/query/format", "format: expected json or float32, got \"" + format + "\"");
   // One buffer: header length (uint32, little-endian), the header JSON padded with spaces to a
   // multiple of 4 bytes, then the float32 data the header describes.
-  const BinaryPayload payload = bode_payload_binary(load_frf(c.param("id")), unit);
+  const BinaryPayload payload = bode_payload_binary(set(), unit);
   std::string header = payload.header.dump();
   header.append((4 - header.size() % 4) % 4, ' ');
   const auto n = static_cast<std::uint32_t>(header.size());

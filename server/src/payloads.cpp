@@ -1,6 +1,9 @@
 // Plot payloads: Bode (JSON and float32), singular values of a design's channels, decimated traces.
 #include "fdtune/server/workflows.h"
 
+#include "fdtune/engine/codecs.h"
+#include "fdtune/engine/lti.h"
+
 #include <algorithm>
 #include <cmath>
 #include <cstring>
@@ -210,6 +213,36 @@ json sigma_payload(const json& design, const FrequencyResponseSet& frf) {
   std::vector<double> f;
   for (const json& v : grid) f.push_back(significant6(v.get<double>()));
   return {{"kind", "sigma"}, {"unit", "rad/s"}, {"frequency", f}, {"points", points}, {"channels", channels}};
+}
+
+FrequencyResponseSet design_response(const json& record, const FrequencyResponseSet& frf, const std::string& of) {
+  if (of != "controller" && of != "loop") throw std::invalid_argument("/query/of: expected controller or loop, got \"" + of + "\"");
+  const json& controllers = record.value("controllers", json::array());
+  const json& names = record.value("controller_names", json::array());
+  const VectorXd w = frf.frequencies_rad_s();
+  FrequencyResponseSet out;
+  out.sample_time = frf.sample_time;
+  out.frequency_unit = frf.frequency_unit;
+  out.frequencies = frf.frequencies;
+  out.inputs = frf.outputs;  // the controller's inputs are the errors of the plant's outputs
+  out.outputs = of == "loop" ? frf.outputs : frf.inputs;
+  for (const auto& op : frf.operating_points) {
+    std::size_t k = 0;
+    while (k < names.size() && names[k] != "K/" + op.point.name) ++k;
+    if (k >= names.size() || k >= controllers.size())
+      throw std::invalid_argument("/operating_points: the design has no controller K at the FRF set's point \"" + op.point.name + "\"");
+    const StateSpace controller = state_space_from_json(controllers[k]);
+    if (controller.inputs() != frf.ny() || controller.outputs() != frf.nu())
+      throw std::invalid_argument("/controllers/" + std::to_string(k) + ": K is " + std::to_string(controller.outputs()) + "×" +
+                                  std::to_string(controller.inputs()) + ", the plant " + std::to_string(frf.ny()) + "×" +
+                                  std::to_string(frf.nu()));
+    FrequencyResponse kr = frequency_response(controller, w);
+    OperatingPointResponse p{op.point, std::move(kr.data), {}};
+    if (of == "loop")
+      for (std::size_t f = 0; f < p.response.size(); ++f) p.response[f] = op.response[f] * p.response[f];  // L = G K
+    out.operating_points.push_back(std::move(p));
+  }
+  return out;
 }
 
 json trace_payload(const json& run, int max_points) {

@@ -14,11 +14,15 @@
 
 #include <unistd.h>
 
+#include <algorithm>
 #include <atomic>
 #include <chrono>
+#include <cmath>
+#include <complex>
 #include <cstring>
 #include <fstream>
 #include <mutex>
+#include <numbers>
 #include <random>
 #include <thread>
 
@@ -348,6 +352,43 @@ TEST_F(AppTest, DesignJobRetuneAndSimulate) {
   const json sigma = get_json("/api/v1/designs/" + design + "/sigma");
   EXPECT_EQ(sigma.at("kind"), "sigma");
   EXPECT_FALSE(sigma.at("channels").empty());
+
+  // Bode of the loop gain and the controller: per point L = G K and K at z = e^{jωT}, evaluated
+  // here from the downloaded controller and the FRF set (payload rounded to 0.01 dB / 0.01°).
+  const FrequencyResponseSet g = frf_set_from_json(json::parse(demo_frf_text()));
+  const VectorXd w = g.frequencies_rad_s();
+  const auto db = [](std::complex<double> x) { return std::max(-400.0, 20 * std::log10(std::abs(x))); };  // the payload's floor
+  const json loop = get_json("/api/v1/designs/" + design + "/bode");
+  const json kbode = get_json("/api/v1/designs/" + design + "/bode?of=controller&unit=Hz");
+  ASSERT_EQ(loop.at("channels").size(), static_cast<std::size_t>(g.ny() * g.ny()));
+  ASSERT_EQ(kbode.at("channels").size(), static_cast<std::size_t>(g.nu() * g.ny()));
+  EXPECT_NEAR(kbode.at("frequency").at(0).get<double>(), w(0) / (2 * std::numbers::pi), 1e-5 * w(0));
+  for (std::size_t p = 0; p < g.operating_points.size(); ++p) {
+    const std::string point = g.operating_points[p].point.name;
+    EXPECT_EQ(loop.at("points").at(p).at("name"), point);
+    const StateSpace kp = state_space_from_json(get_json("/api/v1/designs/" + design + "/controllers/" + point));
+    for (Eigen::Index f = 0; f < w.size(); f += 37) {
+      const MatrixXcd kf = evaluate(kp, frequency_point(w(f), g.sample_time));
+      const MatrixXcd lf = g.operating_points[p].response[static_cast<std::size_t>(f)] * kf;
+      for (Eigen::Index o = 0; o < g.ny(); ++o)
+        for (Eigen::Index i = 0; i < g.ny(); ++i) {
+          const json& ch = loop.at("channels").at(static_cast<std::size_t>(o * g.ny() + i));
+          EXPECT_NEAR(ch.at("magnitude_db").at(p).at(f).get<double>(), db(lf(o, i)), 0.006) << point << " L(" << o << "," << i << ") at " << w(f);
+          const double phase = ch.at("phase_deg").at(p).at(f).get<double>() * std::numbers::pi / 180;
+          EXPECT_LT(std::abs(std::arg(lf(o, i) * std::polar(1.0, -phase))), 2e-4) << point << " ∠L(" << o << "," << i << ")";
+        }
+      for (Eigen::Index o = 0; o < g.nu(); ++o)
+        for (Eigen::Index i = 0; i < g.ny(); ++i)
+          EXPECT_NEAR(kbode.at("channels").at(static_cast<std::size_t>(o * g.ny() + i)).at("magnitude_db").at(p).at(f).get<double>(),
+                      db(kf(o, i)), 0.006) << point << " K(" << o << "," << i << ")";
+    }
+  }
+  const Response binary = call("GET", "/api/v1/designs/" + design + "/bode?format=float32");
+  EXPECT_EQ(binary.status, 200);
+  EXPECT_EQ(binary.content_type, "application/octet-stream");
+  const Response bad_of = call("GET", "/api/v1/designs/" + design + "/bode?of=plant");
+  EXPECT_EQ(bad_of.status, 400);
+  EXPECT_EQ(json::parse(bad_of.body).at("field"), "/query/of");
 
   // Re-tune: a bad change names its field. Three quick requests while the first runs: the first
   // finishes, the second (queued) is superseded by the third, which runs after the first.

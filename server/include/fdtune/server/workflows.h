@@ -162,6 +162,14 @@ BinaryPayload bode_payload_binary(const FrequencyResponseSet& frf, const std::st
 /// the set the design was made on (same grid and points).
 nlohmann::json sigma_payload(const nlohmann::json& design, const FrequencyResponseSet& frf);
 
+/// A design's controllers on the grid of `frf` (the set it was made on), as an FRF set whose
+/// Bode payloads compare designs: per operating point p, `of` = "controller" gives the feedback
+/// K_p(e^{jωT}) (inputs: the plant's outputs, outputs: its inputs), "loop" the loop gain
+/// L_p = G_p K_p (the plant's outputs both ways). `record` is the stored design record (its
+/// "controllers" and "controller_names"). Throws std::invalid_argument naming "/query/of" or the
+/// point without a controller.
+FrequencyResponseSet design_response(const nlohmann::json& record, const FrequencyResponseSet& frf, const std::string& of);
+
 /// A run's trace decimated to at most `max_points` samples per signal (min/max preserving: the
 /// samples fall into max_points/2 consecutive buckets, each keeps its smallest and largest value
 /// in time order): {"kind": "trace", "samples", "deviation": {...}, "signals": [{"name", "unit",
