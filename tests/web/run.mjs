@@ -1,7 +1,7 @@
 // Browser test of the fdtune web page: starts `fdtune serve --port 0` on a fresh workspace and
 // drives the page in headless Chromium (Debian's /usr/bin/chromium via playwright-core) through
 // the engineer's path: upload, measure, edit a weight, design, drag to re-tune, cancel, reload,
-// download, a bad field. Any console error fails. Screenshots go to --artifacts.
+// download, a bad field, compare two designs, simulate. Any console error fails. Screenshots go to --artifacts.
 //   node tests/web/run.mjs --fdtune build/bin/fdtune [--artifacts build/web-artifacts]
 // Exit 77 (skipped) when chromium or playwright-core is absent.
 import { spawn } from 'node:child_process';
@@ -207,6 +207,30 @@ async function main() {
       await shot('result');
     });
 
+    await step('weights are drawn as the engine builds them (discrete, notch)', async () => {
+      // The page's |W| of each H∞ bound weight of the spec against the engine's bound 1/|W| on the
+      // design's grid (the payload rounds to 0.01 dB), at the FRF's sample time.
+      const spec = await api('/specs/web-test');
+      const sigma = await api(`/designs/${design}/sigma`);
+      const ts = (await api('/frfs')).items.find((f) => f.id === spec.frf.id).sample_time;
+      const bounds = [...spec.objectives, ...(spec.feedforward?.objectives || [])].filter((o) => o.norm === 'Hinf')
+        .map((o) => ({ weight: o.weight, bound: sigma.channels.find((c) => c.channel === o.channel).bound_db }));
+      expect(bounds.length > 0, 'the spec has no H∞ bound');
+      const worst = await page.evaluate(async ({ bounds, w, ts }) => {
+        const { weightDb } = await import('/js/weights.js');
+        return Math.max(...bounds.map((b) => Math.max(...weightDb(b.weight, w, ts).map((v, k) => Math.abs(-v - b.bound[k])))));
+      }, { bounds, w: sigma.frequency, ts });
+      expect(worst < 0.011, `the page's 1/|W| differs from the engine's by ${worst} dB`);
+      // A notch weight: at w0 = sqrt(w1 w2), the prewarp frequency, |W| = 1/eps_max exactly; far
+      // from it |W| → 1. The editor offers its parameters with units.
+      const notch = { type: 'notch', omega_min_rad_s: 200, omega_max_rad_s: 450, eps_bar: 0.5, eps_max: 0.1 };
+      const [atW0, far] = await page.evaluate(async ({ notch, ts }) => {
+        const { weightDb } = await import('/js/weights.js');
+        return weightDb(notch, [Math.sqrt(200 * 450), 2], ts);
+      }, { notch, ts });
+      expect(Math.abs(atW0 - 20) < 1e-9 && Math.abs(far) < 0.05, `notch |W| at w0 ${atW0} dB (expected 20), at 2 rad/s ${far} dB`);
+    });
+
     await step('dragging a weight re-tunes and the σ plot follows', async () => {
       const over = page.getByRole('img', { name: /T_yv bound weight .* magnitude/ }).locator('.u-over');
       const box = await over.boundingBox();
@@ -221,6 +245,11 @@ async function main() {
       }, null, { timeout: 120_000 });
       await page.getByRole('status').filter({ hasText: /re-tuned \(request \d+\)/ }).waitFor();
       expect(!(await page.getByRole('button', { name: 'Undo' }).isDisabled()), 'undo is not offered after the drag');
+      // The dragged bound is redrawn on the σ plot at once, before any re-solved result.
+      const marks = await page.evaluate(() => ['drag-move', 'bound-drawn', 'retune-drawn'].map((n) => performance.getEntriesByName(n).map((m) => m.startTime)));
+      const [movesAt, boundAt, resultAt] = marks;
+      expect(movesAt.length === 5 && boundAt.length > 0 && resultAt.length > 0, `marks: ${JSON.stringify(marks.map((m) => m.length))}`);
+      expect(boundAt[0] < resultAt[0], `the first bound redraw (${boundAt[0]} ms) came after the first result (${resultAt[0]} ms)`);
       await shot('retune');
     });
 
@@ -246,15 +275,58 @@ async function main() {
       expect(fs.readFileSync(hfile, 'utf8').includes('fdtune_ctrl_step'), 'the C header has no fdtune_ctrl_step');
     });
 
-    await step('the compare and simulation views draw', async () => {
+    await step('the compare view overlays two designs on the σ and loop Bode plots', async () => {
       const demo = (await api('/designs')).items.find((d) => d.name === 'Demo LPV design');
       await page.goto(`${base}#/compare/${demo.id}/${design}`);
       await ready();
-      expect(await drawnCanvases('#compare-plots') > 0, 'compare draws nothing');
+      const sigma = await api(`/designs/${demo.id}/sigma`);
+      expect(await drawnCanvases('#compare-plots') === sigma.channels.length, 'a compare σ canvas is empty');
+      const loop = await api(`/designs/${demo.id}/bode`);
+      const plots = page.locator('#compare-bode .plot');
+      expect(await plots.count() === 2 * loop.channels.length, `expected ${2 * loop.channels.length} Bode plots, got ${await plots.count()}`);
+      for (let i = 0; i < await plots.count(); ++i) {
+        const n = Number(await plots.nth(i).getAttribute('data-series'));
+        expect(n === 2 * loop.points.length, `Bode plot ${i}: ${n} series, expected A and B per point (${2 * loop.points.length})`);
+      }
+      expect(await drawnCanvases('#compare-bode') === 2 * loop.channels.length, 'a compare Bode canvas is empty');
       await shot('compare');
+      await page.getByLabel('Bode of').selectOption('controller');
+      await page.getByRole('heading', { name: 'Controller K per operating point' }).waitFor();
+      await ready();
+      const k = await api(`/designs/${demo.id}/bode?of=controller`);
+      expect(await page.locator('#compare-bode .plot').count() === 2 * k.channels.length, 'the controller Bode plots are missing');
+      expect(await drawnCanvases('#compare-bode') === 2 * k.channels.length, 'a controller Bode canvas is empty');
+    });
+
+    await step('a short simulation draws the path, δ(t) and the comparison of runs', async () => {
       await page.goto(`${base}#/simulate`);
       await ready();
-      await page.getByRole('table', { name: 'simulation comparison' }).waitFor();
+      const made = [];
+      for (const speed of ['0.2', '0.1']) {
+        await page.getByLabel('Hilbert order').fill('1');
+        await page.getByLabel('max speed (m/s)').fill(speed);
+        await page.getByRole('button', { name: 'Run simulation' }).click();
+        await page.waitForURL((u) => { const run = new URLSearchParams(u.hash.split('?')[1]).get('run'); return !!run && !made.includes(run); }, { timeout: 300_000 });
+        await ready();
+        made.push(new URLSearchParams(new URL(page.url()).hash.split('?')[1]).get('run'));
+        const path = page.getByRole('img', { name: 'path in tool space, desired and actual' });
+        const lines = await path.locator('polyline').evaluateAll((ls) => ls.map((l) => l.points.numberOfItems));
+        expect(lines.length === 2 && lines.every((n) => n > 10), `path: ${JSON.stringify(lines)} (desired and actual, points each)`);
+        const delta = page.getByRole('img', { name: 'deviation over time' });
+        expect(await delta.getAttribute('data-series') === '1', 'δ(t): expected one series');
+        expect(await drawnCanvases('[aria-label="deviation over time"]') === 1, 'the δ(t) canvas is empty');
+      }
+      // The Table-1-style comparison: ‖δ‖₂ per run as the API reports it, normalised by the largest.
+      const runs = (await api('/runs')).items.filter((r) => made.includes(r.id));
+      expect(runs.length === 2, `runs: ${runs.length}`);
+      const largest = Math.max(...runs.map((r) => r.deviation.l2_m));
+      const table = page.getByRole('table', { name: 'simulation comparison' });
+      for (const r of runs) {
+        const cells = await table.getByRole('row').filter({ hasText: r.id }).getByRole('cell').allTextContents();
+        const [l2, normalised] = [Number(cells[2]), Number(cells[3])];
+        expect(Math.abs(l2 - r.deviation.l2_m) <= 1e-3 * r.deviation.l2_m, `${r.id}: ‖δ‖₂ shown ${cells[2]}, the API says ${r.deviation.l2_m}`);
+        expect(Math.abs(normalised - r.deviation.l2_m / largest) <= 1e-3, `${r.id}: normalised ${cells[3]}, expected ${r.deviation.l2_m / largest}`);
+      }
       await shot('simulate');
     });
   } finally {

@@ -67,14 +67,19 @@ export function decodeBode(buffer) {
   return { kind: 'bode', unit: header.unit, frequency, points: header.points, has_variance: header.has_variance, channels };
 }
 
-/** The Bode payload of an FRF set; `received` and `decoded` are performance.now() times (ms). */
-export async function bode(frf, unit) {
-  const res = await fetch(href(`/frfs/${encodeURIComponent(frf)}/bode?unit=${encodeURIComponent(unit)}&format=float32`));
+async function bodeAt(path, unit) {
+  const res = await fetch(href(`${path}${path.includes('?') ? '&' : '?'}unit=${encodeURIComponent(unit)}&format=float32`));
   const buffer = await parse(res);
   const received = performance.now();
   const data = decodeBode(buffer);
   return Object.assign(data, { received, decoded: performance.now() });
 }
+
+/** The Bode payload of an FRF set; `received` and `decoded` are performance.now() times (ms). */
+export const bode = (frf, unit) => bodeAt(`/frfs/${encodeURIComponent(frf)}/bode`, unit);
+
+/** The Bode payload of a design's loop gain G K (of = 'loop') or controller K ('controller'). */
+export const designBode = (design, of, unit) => bodeAt(`/designs/${encodeURIComponent(design)}/bode?of=${of}`, unit);
 
 /** The event stream: one WebSocket, re-opened when lost; handlers per event type. */
 class Stream {
