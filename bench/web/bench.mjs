@@ -11,13 +11,14 @@
 //     `serial` (one request in flight). Breakdown: the server's solve time per re-tune (job
 //     started → finished) and the page's event → σ redrawn time.
 // The demo's 15-point measurement job is cancelled first so that it does not compete for the CPU.
-//   node bench/web/bench.mjs [--fdtune build/bin/fdtune] [--moves 40] [--loads 5]
+//   node bench/web/bench.mjs [--fdtune build/bin/fdtune] [--moves 40] [--loads 5] [--policies every,serial]
 import fs from 'node:fs';
 import { startServer, launch } from '../../tests/web/run.mjs';
 
 const arg = (name, def) => { const i = process.argv.indexOf(name); return i > 0 ? process.argv[i + 1] : def; };
 const moves = Number(arg('--moves', 40));
 const loads = Number(arg('--loads', 5));
+const policies = arg('--policies', 'every,serial').split(',');  // repeat to alternate: every,serial,every,serial
 const quantile = (a, q) => { const s = [...a].sort((x, y) => x - y); return s.length ? s[Math.min(s.length - 1, Math.floor(q * s.length))] : NaN; };
 const ms = (v) => (Number.isFinite(v) ? v.toFixed(1) : '–');
 const stats = (a) => `p50 ${ms(quantile(a, 0.5))}, p95 ${ms(quantile(a, 0.95))} (n ${a.length})`;
@@ -87,7 +88,7 @@ try {
   console.log(`bode 15x500x9 drawn from data receipt (ms), ${loads} loads: ${draws.map(ms).join(' ')}; median ${ms(quantile(draws, 0.5))}`);
   console.log(`  median parts (ms): ${Object.keys(parts[0]).map((k) => `${k} ${ms(quantile(parts.map((p) => p[k]), 0.5))}`).join(', ')}`);
 
-  for (const policy of ['every', 'serial']) {
+  for (const policy of policies) {
     await page.goto(`${base}#/result/${design.id}?retune=${policy}`);
     await page.locator('#view[data-ready=true]').waitFor({ timeout: 60_000 });
     await page.evaluate(() => performance.clearMarks());

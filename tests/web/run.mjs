@@ -29,9 +29,10 @@ const TIMEOUT = 30_000;  // a UI step; job waits give their own
 let passed = 0, failed = 0;
 const log = (s) => process.stdout.write(`${s}\n`);
 
-export function startServer(extra = []) {
+/** `fdtune serve` on a fresh workspace serving `webRoot`; {child, workspace, url (a promise)}. */
+export function startServer(extra = [], webRoot = path.join(source, 'web')) {
   const workspace = fs.mkdtempSync(path.join(os.tmpdir(), 'fdtune-web-ws-'));
-  const child = spawn(fdtune, ['serve', '--host', '127.0.0.1', '--port', '0', '--workers', '2', '--workspace', workspace, '--web-root', path.join(source, 'web'), ...extra], { stdio: ['ignore', 'pipe', 'pipe'] });
+  const child = spawn(fdtune, ['serve', '--host', '127.0.0.1', '--port', '0', '--workers', '2', '--workspace', workspace, '--web-root', webRoot, ...extra], { stdio: ['ignore', 'pipe', 'pipe'] });
   let output = '';
   const url = new Promise((resolve, reject) => {
     const onData = (d) => { output += d; const m = output.match(/open (http:\/\/127\.0\.0\.1:\d+\/)/); if (m) resolve(m[1]); };

@@ -7,6 +7,10 @@ export function palette(n) {
   return Array.from({ length: n }, (_, i) => `hsl(${Math.round((360 * i) / Math.max(n, 1))} 70% 42%)`);
 }
 
+// One plain family for the canvas text: a canvas font with a long fallback list (uPlot's default)
+// is resolved anew each time an axis sets it, which cost more than drawing the axes.
+const FONT = '12px sans-serif', LABEL_FONT = 'bold 12px sans-serif';
+
 const fmt = (v, digits = 4) => (v == null || !Number.isFinite(v) ? '–' : Number(v).toPrecision(digits));
 
 /**
@@ -32,7 +36,7 @@ export function linePlot(el, x, opts) {
     legend: { show: false },
     cursor: { sync: opts.sync ? { key: opts.sync, setSeries: false } : undefined, drag: { x: true, y: false } },
     scales: { x: { time: false, distr: opts.logX === false ? 1 : 3 }, y: opts.yRange ? { range: opts.yRange } : {} },
-    axes: [{ label: opts.xlabel }, { label: opts.ylabel, size: 60 }],
+    axes: [{ label: opts.xlabel, font: FONT, labelFont: LABEL_FONT }, { label: opts.ylabel, size: 60, font: FONT, labelFont: LABEL_FONT }],
     series,
     hooks: {
       drawClear: opts.bands?.length ? [(u) => drawBands(u, opts.bands)] : [],
