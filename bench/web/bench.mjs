@@ -6,19 +6,20 @@
 //  2. drag-to-redraw latency on the demo design: the T_yv bound weight dragged at 20 Hz on its
 //     plot. Per pointer move, the time until a rendered frame shows (a) the dragged bound 1/|W|
 //     on the σ plot (drawn by the page at once) and (b) the re-solved σ of a result that includes
-//     the move (p50/p95 over the moves), for both sending policies of the page: every change sent
-//     at once (the server runs one re-tune at a time and keeps only the newest waiting one) and
-//     `serial` (one request in flight). Breakdown: the server's solve time per re-tune (job
-//     started → finished) and the page's event → σ redrawn time.
+//     the move (p50/p95 over the moves), for both sending policies of the page: `serial` (its
+//     default: one request in flight, the newest change sent when it is answered) and `every`
+//     (each change sent at once; the server runs one re-tune at a time and keeps only the newest
+//     waiting one). Breakdown: the server's solve time per re-tune (job started → finished) and
+//     the page's result event → σ redrawn time.
 // The demo's 15-point measurement job is cancelled first so that it does not compete for the CPU.
-//   node bench/web/bench.mjs [--fdtune build/bin/fdtune] [--moves 40] [--loads 5] [--policies every,serial]
+//   node bench/web/bench.mjs [--fdtune build/bin/fdtune] [--moves 40] [--loads 5] [--policies serial,every]
 import fs from 'node:fs';
 import { startServer, launch } from '../../tests/web/run.mjs';
 
 const arg = (name, def) => { const i = process.argv.indexOf(name); return i > 0 ? process.argv[i + 1] : def; };
 const moves = Number(arg('--moves', 40));
 const loads = Number(arg('--loads', 5));
-const policies = arg('--policies', 'every,serial').split(',');  // repeat to alternate: every,serial,every,serial
+const policies = arg('--policies', 'serial,every').split(',');  // repeat to alternate: every,serial,every,serial
 const quantile = (a, q) => { const s = [...a].sort((x, y) => x - y); return s.length ? s[Math.min(s.length - 1, Math.floor(q * s.length))] : NaN; };
 const ms = (v) => (Number.isFinite(v) ? v.toFixed(1) : '–');
 const stats = (a) => `p50 ${ms(quantile(a, 0.5))}, p95 ${ms(quantile(a, 0.95))} (n ${a.length})`;

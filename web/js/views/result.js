@@ -1,7 +1,7 @@
 // Design result: σ of each channel per operating point against the bound 1/|W|, margins per
-// loop, stability per point, worst H∞ ratio, downloads; drag a weight to re-tune (the server
-// re-solves warm; a running re-tune finishes, a newer request replaces only a waiting one),
-// release keeps, undo goes back.
+// loop, stability per point, worst H∞ ratio, downloads; drag a weight to re-tune (the dragged
+// bound moves on its σ plot at once; the server re-solves warm and σ and margins follow each
+// result), release keeps, undo goes back.
 import { get, href, events } from '../api.js';
 import { linePlot, palette, legend, painted } from '../plot.js';
 import { weightEditor, weightDb } from '../weights.js';
@@ -74,11 +74,12 @@ export async function render(root, [id], query) {
   // 'retune-drawn' when a frame shows the bound or the re-solved σ that includes move `detail.move`.
   let moves = 0;
   const carried = new Map();  // request → the last pointer move it carries
-  // Sending: every change is sent at once; the server runs one re-tune of the design at a time and
-  // a newer request replaces only the waiting one, so a result comes each time a solve ends.
-  // ?retune=serial keeps one request in flight instead and sends the newest change when it is
-  // answered (a round trip more per result; kept to compare the two).
-  const serial = query?.get('retune') === 'serial';
+  // Sending: one request in flight; moves meanwhile only mark the change pending, and the newest
+  // is sent when the request is answered. The server would also take every move (it runs one
+  // re-tune of a design at a time and a newer request replaces only the waiting one, ?retune=every),
+  // but each request costs it a validation, a job and its events, and on a loaded machine that
+  // made results no sooner (BENCHMARKS.md, web page); a result comes once per solve either way.
+  const serial = query?.get('retune') !== 'every';
   let pending = false;
   const requestRetune = () => { if (serial && sent > shown) pending = true; else sendRetune(); };
   const answered = () => { if (pending && sent <= shown) { pending = false; sendRetune(); } };
