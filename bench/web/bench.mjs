@@ -13,6 +13,7 @@
 //     the page's result event → σ redrawn time.
 // The demo's 15-point measurement job is cancelled first so that it does not compete for the CPU.
 //   node bench/web/bench.mjs [--fdtune build/bin/fdtune] [--moves 40] [--loads 5] [--policies serial,every]
+//     [--web-root DIR] [--bode-only]   (DIR: another build of web/, e.g. `git archive main web`)
 import fs from 'node:fs';
 import { startServer, launch } from '../../tests/web/run.mjs';
 
@@ -61,7 +62,9 @@ function moveLatencies(marks, name) {
   return out;
 }
 
-const server = startServer();
+const webRoot = arg('--web-root', undefined);  // another build of the page, e.g. main's web/
+const bodeOnly = process.argv.includes('--bode-only');
+const server = startServer([], webRoot);
 const base = await server.url;
 const api = (p, init) => fetch(new URL(`api/v1${p}`, base), init).then((r) => r.json());
 const { context, userDataDir } = await launch();
@@ -79,17 +82,33 @@ try {
   }
   for (const j of (await api('/jobs')).items) if (j.kind === 'measure' && ['queued', 'running'].includes(j.state)) await api(`/jobs/${j.id}`, { method: 'DELETE' });
 
-  const draws = [], parts = [];
+  const draws = [], parts = [], cpu = [];
   for (let k = 0; k < loads; ++k) {
+    // The renderer main thread's CPU time (trace thread durations) of the navigation: less
+    // sensitive to a loaded machine than the wall-clock draw time.
+    await page.goto(`${base}#/workspace`);
+    await page.locator('#view[data-ready=true]').waitFor({ timeout: 60_000 });
+    const cdp = await context.newCDPSession(page);
+    const events = [];
+    cdp.on('Tracing.dataCollected', (d) => events.push(...d.value));
+    const complete = new Promise((r) => cdp.once('Tracing.tracingComplete', r));
+    await cdp.send('Tracing.start', { categories: 'devtools.timeline,disabled-by-default-devtools.timeline', transferMode: 'ReportEvents' });
     await page.goto(`${base}#/frf/${frf.id}?r=${k}`);
     await page.locator('#view[data-ready=true]').waitFor({ timeout: 60_000 });
+    await cdp.send('Tracing.end');
+    await complete;
+    await cdp.detach();
+    const main = events.find((e) => e.name === 'thread_name' && e.args?.name === 'CrRendererMain');
+    cpu.push(events.filter((e) => main && e.pid === main.pid && e.tid === main.tid && e.ph === 'X' && e.name === 'RunTask' && e.tdur).reduce((t, e) => t + e.tdur / 1000, 0));
     draws.push(Number(await page.locator('#view').getAttribute('data-draw-ms')));
-    parts.push(JSON.parse(await page.locator('#view').getAttribute('data-draw-breakdown')));
+    const breakdown = await page.locator('#view').getAttribute('data-draw-breakdown');
+    if (breakdown) parts.push(JSON.parse(breakdown));
   }
   console.log(`bode 15x500x9 drawn from data receipt (ms), ${loads} loads: ${draws.map(ms).join(' ')}; median ${ms(quantile(draws, 0.5))}`);
-  console.log(`  median parts (ms): ${Object.keys(parts[0]).map((k) => `${k} ${ms(quantile(parts.map((p) => p[k]), 0.5))}`).join(', ')}`);
+  if (parts.length) console.log(`  median parts (ms): ${Object.keys(parts[0]).map((k) => `${k} ${ms(quantile(parts.map((p) => p[k]), 0.5))}`).join(', ')}`);
+  console.log(`  renderer main-thread CPU per navigation to the view (ms): ${cpu.map((v) => v.toFixed(0)).join(' ')}; median ${ms(quantile(cpu, 0.5))}`);
 
-  for (const policy of policies) {
+  for (const policy of bodeOnly ? [] : policies) {
     await page.goto(`${base}#/result/${design.id}?retune=${policy}`);
     await page.locator('#view[data-ready=true]').waitFor({ timeout: 60_000 });
     await page.evaluate(() => performance.clearMarks());
