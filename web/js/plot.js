@@ -53,22 +53,38 @@ export function linePlot(el, x, opts) {
 
 // Bands as one filled polygon each (upper forwards, lower backwards), clipped to the plot area:
 // far cheaper than two uPlot series and a uPlot band per polygon, and they stay out of the y range.
+// The polygon has one vertex pair per BAND_PX-pixel column (the column's highest upper and lowest
+// lower value), so a translucent band costs at most half a vertex per pixel and keeps its extent.
+const BAND_PX = 2;
 function drawBands(u, bands) {
   const { ctx, bbox } = u;
   const x = u.data[0];
   const i0 = Math.max(0, u.valToIdx(u.scales.x.min) - 1), i1 = Math.min(x.length - 1, u.valToIdx(u.scales.x.max) + 1);
   if (i1 <= i0) return;
-  const px = new Float64Array(i1 - i0 + 1);
-  for (let i = i0; i <= i1; ++i) px[i - i0] = u.valToPos(x[i], 'x', true);
+  // Columns: [first index, pixel x] of each run of points within one column.
+  const cols = [];
+  for (let i = i0, last = -Infinity; i <= i1; ++i) {
+    const px = u.valToPos(x[i], 'x', true);
+    if (px - last >= BAND_PX || i === i1) { cols.push(i, px); last = px; }
+  }
+  const n = cols.length / 2;
+  const up = new Float64Array(n), lo = new Float64Array(n);
   ctx.save();
   ctx.beginPath();
   ctx.rect(bbox.left, bbox.top, bbox.width, bbox.height);
   ctx.clip();
   for (const b of bands) {
+    for (let c = 0; c < n; ++c) {
+      const end = c + 1 < n ? cols[2 * c + 2] : i1 + 1;
+      let hi = b.upper[cols[2 * c]], low = b.lower[cols[2 * c]];
+      for (let i = cols[2 * c] + 1; i < end; ++i) { if (b.upper[i] > hi) hi = b.upper[i]; if (b.lower[i] < low) low = b.lower[i]; }
+      up[c] = u.valToPos(hi, 'y', true);
+      lo[c] = u.valToPos(low, 'y', true);
+    }
     const path = new Path2D();
-    path.moveTo(px[0], u.valToPos(b.upper[i0], 'y', true));
-    for (let i = i0 + 1; i <= i1; ++i) path.lineTo(px[i - i0], u.valToPos(b.upper[i], 'y', true));
-    for (let i = i1; i >= i0; --i) path.lineTo(px[i - i0], u.valToPos(b.lower[i], 'y', true));
+    path.moveTo(cols[1], up[0]);
+    for (let c = 1; c < n; ++c) path.lineTo(cols[2 * c + 1], up[c]);
+    for (let c = n - 1; c >= 0; --c) path.lineTo(cols[2 * c + 1], lo[c]);
     path.closePath();
     ctx.fillStyle = b.fill;
     ctx.fill(path);
