@@ -7,8 +7,8 @@ export function palette(n) {
   return Array.from({ length: n }, (_, i) => `hsl(${Math.round((360 * i) / Math.max(n, 1))} 70% 42%)`);
 }
 
-// One plain family for the canvas text: a canvas font with a long fallback list (uPlot's default)
-// is resolved anew each time an axis sets it, which cost more than drawing the axes.
+// One plain family for the canvas text: uPlot's default font, a long fallback list, is resolved
+// on each fresh canvas (about 2 ms more per canvas than a plain family in headless Chromium).
 const FONT = '12px sans-serif', LABEL_FONT = 'bold 12px sans-serif';
 
 const fmt = (v, digits = 4) => (v == null || !Number.isFinite(v) ? '–' : Number(v).toPrecision(digits));

@@ -57,7 +57,10 @@ export async function render(root, [id], query) {
     canvas: committed - created, frame: done - committed });
 }
 
-/** Draws magnitude and phase plots of every channel of a Bode payload into `host`. */
+/**
+ * Draws magnitude and phase plots of every channel of a Bode payload into `host`; `extra(ch, kind)`
+ * adds series to a plot, `timing` receives the time spent building series and creating plots (ms).
+ */
 export function drawBode(host, data, { unit, logX = true, band = true, colors, readout, sync = 'bode', extra, timing = {} }) {
   const xlabel = `frequency (${unit})`;
   const out = [];

@@ -129,8 +129,8 @@ export async function render(root, [id], query) {
       const p = plots.get(ch.channel);
       if (!p) continue;
       const data = [m.sigma.frequency, ...sigmaSeries(ch, m.sigma.points, colors).map((x) => x.y)];
-      // A bound dragged since this request was sent stays where the pointer put it.
-      if (ch.norm === 'Hinf' && bounds.has(ch.channel) && moves > (carried.get(m.request) ?? 0)) data[data.length - 1] = bounds.get(ch.channel);
+      // A bound changed since this request was sent stays where the pointer put it.
+      if (ch.norm === 'Hinf' && bounds.has(ch.channel) && (pending || sent > m.request)) data[data.length - 1] = bounds.get(ch.channel);
       onScreen.set(ch.channel, data);
       p.setData(data);
     }
