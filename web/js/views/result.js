@@ -77,8 +77,8 @@ export async function render(root, [id], query) {
   // Sending: one request in flight; moves meanwhile only mark the change pending, and the newest
   // is sent when the request is answered. The server would also take every move (it runs one
   // re-tune of a design at a time and a newer request replaces only the waiting one, ?retune=every),
-  // but each request costs it a validation, a job and its events, and on a loaded machine that
-  // made results no sooner (BENCHMARKS.md, web page); a result comes once per solve either way.
+  // but each request costs it a validation, a job and its events, for no measurable gain
+  // (BENCHMARKS.md, web page): a result comes once per solve either way.
   const serial = query?.get('retune') !== 'every';
   let pending = false;
   const requestRetune = () => { if (serial && sent > shown) pending = true; else sendRetune(); };
