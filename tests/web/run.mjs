@@ -1,7 +1,8 @@
 // Browser test of the fdtune web page: starts `fdtune serve --port 0` on a fresh workspace and
 // drives the page in headless Chromium (Debian's /usr/bin/chromium via playwright-core) through
 // the engineer's path: upload, measure, edit a weight, design, drag to re-tune, cancel, reload,
-// download, a bad field, compare two designs, simulate. Any console error fails. Screenshots go to --artifacts.
+// download, a bad field, compare two designs, simulate. Any console error fails. Screenshots go to
+// --artifacts.
 //   node tests/web/run.mjs --fdtune build/bin/fdtune [--artifacts build/web-artifacts]
 // Exit 77 (skipped) when chromium or playwright-core is absent.
 import { spawn } from 'node:child_process';
