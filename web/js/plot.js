@@ -19,11 +19,13 @@ const fmt = (v, digits = 4) => (v == null || !Number.isFinite(v) ? '–' : Numbe
  * (cursor-sync key), readout (element), height, width, onDraw}. x is one shared array.
  */
 export function linePlot(el, x, opts) {
+  // Lines default to 1 px: a 1-px stroke takes the rasteriser's thin-line path, several times
+  // cheaper than a 1.25-px one in a software canvas (the canvas flush of the Bode set halved).
   const series = [{ label: opts.xlabel }];
   const data = [x];
   for (const s of opts.series) {
     series.push({
-      label: s.label, stroke: s.color, width: s.width || 1.25, dash: s.dash, fill: s.fill,
+      label: s.label, stroke: s.color, width: s.width || 1, dash: s.dash, fill: s.fill,
       points: { show: !!s.point, size: 5 }, show: s.show !== false,
     });
     data.push(s.y);
