@@ -36,7 +36,9 @@ export function linePlot(el, x, opts) {
     width,
     height: opts.height || 240,
     legend: { show: false },
-    cursor: { sync: opts.sync ? { key: opts.sync, setSeries: false } : undefined, drag: { x: true, y: false } },
+    // Cursor markers on each series only for a few series: a plot of 15+ lines would create and
+    // move one element per line on every pointer move (the readout names the nearest value).
+    cursor: { sync: opts.sync ? { key: opts.sync, setSeries: false } : undefined, drag: { x: true, y: false }, points: { show: opts.series.length <= 8 } },
     scales: { x: { time: false, distr: opts.logX === false ? 1 : 3 }, y: opts.yRange ? { range: opts.yRange } : {} },
     axes: [{ label: opts.xlabel, font: FONT, labelFont: LABEL_FONT }, { label: opts.ylabel, size: 60, font: FONT, labelFont: LABEL_FONT }],
     series,
