@@ -82,7 +82,7 @@ try {
   }
   for (const j of (await api('/jobs')).items) if (j.kind === 'measure' && ['queued', 'running'].includes(j.state)) await api(`/jobs/${j.id}`, { method: 'DELETE' });
 
-  const draws = [], parts = [], cpu = [];
+  const draws = [], parts = [], cpu = [], js = [], flush = [];
   for (let k = 0; k < loads; ++k) {
     // The renderer main thread's CPU time (trace thread durations) of the navigation: less
     // sensitive to a loaded machine than the wall-clock draw time.
@@ -92,21 +92,25 @@ try {
     const events = [];
     cdp.on('Tracing.dataCollected', (d) => events.push(...d.value));
     const complete = new Promise((r) => cdp.once('Tracing.tracingComplete', r));
-    await cdp.send('Tracing.start', { categories: 'devtools.timeline,disabled-by-default-devtools.timeline', transferMode: 'ReportEvents' });
+    await cdp.send('Tracing.start', { categories: 'devtools.timeline,disabled-by-default-devtools.timeline,blink', transferMode: 'ReportEvents' });
     await page.goto(`${base}#/frf/${frf.id}?r=${k}`);
     await page.locator('#view[data-ready=true]').waitFor({ timeout: 60_000 });
     await cdp.send('Tracing.end');
     await complete;
     await cdp.detach();
     const main = events.find((e) => e.name === 'thread_name' && e.args?.name === 'CrRendererMain');
-    cpu.push(events.filter((e) => main && e.pid === main.pid && e.tid === main.tid && e.ph === 'X' && e.name === 'RunTask' && e.tdur).reduce((t, e) => t + e.tdur / 1000, 0));
+    const cpuOf = (name) => events.filter((e) => main && e.pid === main.pid && e.tid === main.tid && e.ph === 'X' && e.name === name && e.tdur).reduce((t, e) => t + e.tdur / 1000, 0);
+    cpu.push(cpuOf('RunTask'));
+    js.push(cpuOf('FunctionCall'));
+    flush.push(cpuOf('CanvasRenderingContext2D::FinalizeFrame'));
     draws.push(Number(await page.locator('#view').getAttribute('data-draw-ms')));
     const breakdown = await page.locator('#view').getAttribute('data-draw-breakdown');
     if (breakdown) parts.push(JSON.parse(breakdown));
   }
   console.log(`bode 15x500x9 drawn from data receipt (ms), ${loads} loads: ${draws.map(ms).join(' ')}; median ${ms(quantile(draws, 0.5))}`);
   if (parts.length) console.log(`  median parts (ms): ${Object.keys(parts[0]).map((k) => `${k} ${ms(quantile(parts.map((p) => p[k]), 0.5))}`).join(', ')}`);
-  console.log(`  renderer main-thread CPU per navigation to the view (ms): ${cpu.map((v) => v.toFixed(0)).join(' ')}; median ${ms(quantile(cpu, 0.5))}`);
+  console.log(`  renderer main-thread CPU per navigation to the view (ms): ${cpu.map((v) => v.toFixed(0)).join(' ')}; median ${ms(quantile(cpu, 0.5))}` +
+    ` (of which JavaScript median ${ms(quantile(js, 0.5))}, canvas flush median ${ms(quantile(flush, 0.5))})`);
 
   for (const policy of bodeOnly ? [] : policies) {
     await page.goto(`${base}#/result/${design.id}?retune=${policy}`);
