@@ -7,19 +7,25 @@ export function palette(n) {
   return Array.from({ length: n }, (_, i) => `hsl(${Math.round((360 * i) / Math.max(n, 1))} 70% 42%)`);
 }
 
+// One plain family for the canvas text: uPlot's default font, a long fallback list, is resolved
+// on each fresh canvas (about 2 ms more per canvas than a plain family in headless Chromium).
+const FONT = '12px sans-serif', LABEL_FONT = 'bold 12px sans-serif';
+
 const fmt = (v, digits = 4) => (v == null || !Number.isFinite(v) ? '–' : Number(v).toPrecision(digits));
 
 /**
  * A line plot in `el`. opts: {title, xlabel, ylabel, logX (default true), series: [{label, y, color,
- * dash, width, point}], bands: [[upperIndex, lowerIndex, fill]] (series indices, 1-based), sync
- * (cursor-sync key), readout (element), height, onDraw}. x is one shared array.
+ * dash, width, point}], bands: [{upper, lower, fill}] (arrays on x, filled under the lines), sync
+ * (cursor-sync key), readout (element), height, width, onDraw}. x is one shared array.
  */
 export function linePlot(el, x, opts) {
+  // Lines default to 1 px: a 1-px stroke takes the rasteriser's thin-line path, several times
+  // cheaper than a 1.25-px one in a software canvas (the canvas flush of the Bode set halved).
   const series = [{ label: opts.xlabel }];
   const data = [x];
   for (const s of opts.series) {
     series.push({
-      label: s.label, stroke: s.color, width: s.width || 1.25, dash: s.dash, fill: s.fill,
+      label: s.label, stroke: s.color, width: s.width || 1, dash: s.dash, fill: s.fill,
       points: { show: !!s.point, size: 5 }, show: s.show !== false,
     });
     data.push(s.y);
@@ -30,12 +36,14 @@ export function linePlot(el, x, opts) {
     width,
     height: opts.height || 240,
     legend: { show: false },
-    cursor: { sync: opts.sync ? { key: opts.sync, setSeries: false } : undefined, drag: { x: true, y: false } },
+    // Cursor markers on each series only for a few series: a plot of 15+ lines would create and
+    // move one element per line on every pointer move (the readout names the nearest value).
+    cursor: { sync: opts.sync ? { key: opts.sync, setSeries: false } : undefined, drag: { x: true, y: false }, points: { show: opts.series.length <= 8 } },
     scales: { x: { time: false, distr: opts.logX === false ? 1 : 3 }, y: opts.yRange ? { range: opts.yRange } : {} },
-    axes: [{ label: opts.xlabel }, { label: opts.ylabel, size: 60 }],
-    bands: (opts.bands || []).map(([a, b, fill]) => ({ series: [a, b], fill })),
+    axes: [{ label: opts.xlabel, font: FONT, labelFont: LABEL_FONT }, { label: opts.ylabel, size: 60, font: FONT, labelFont: LABEL_FONT }],
     series,
     hooks: {
+      drawClear: opts.bands?.length ? [(u) => drawBands(u, opts.bands)] : [],
       setCursor: [(u) => { if (opts.readout) readout(u, opts); }],
       draw: [(u) => { el.dataset.drawn = String(Number(el.dataset.drawn || 0) + 1); opts.onDraw?.(u); }],
       setScale: [(u, key) => { if (key === 'x') propagateZoom(u, opts.sync); }],
@@ -45,6 +53,47 @@ export function linePlot(el, x, opts) {
   el.dataset.series = String(opts.series.length);
   plots.add(plot);
   return plot;
+}
+
+// Bands as one filled polygon each (upper forwards, lower backwards), clipped to the plot area:
+// far cheaper than two uPlot series and a uPlot band per polygon, and they stay out of the y range.
+// The polygon has one vertex pair per BAND_PX-pixel column (the column's highest upper and lowest
+// lower value), so a translucent band costs at most half a vertex per pixel and keeps its extent.
+const BAND_PX = 2;
+function drawBands(u, bands) {
+  const { ctx, bbox } = u;
+  const x = u.data[0];
+  const i0 = Math.max(0, u.valToIdx(u.scales.x.min) - 1), i1 = Math.min(x.length - 1, u.valToIdx(u.scales.x.max) + 1);
+  if (i1 <= i0) return;
+  // Columns: [first index, pixel x] of each run of points within one column.
+  const cols = [];
+  for (let i = i0, last = -Infinity; i <= i1; ++i) {
+    const px = u.valToPos(x[i], 'x', true);
+    if (px - last >= BAND_PX || i === i1) { cols.push(i, px); last = px; }
+  }
+  const n = cols.length / 2;
+  const up = new Float64Array(n), lo = new Float64Array(n);
+  ctx.save();
+  ctx.beginPath();
+  ctx.rect(bbox.left, bbox.top, bbox.width, bbox.height);
+  ctx.clip();
+  for (const b of bands) {
+    for (let c = 0; c < n; ++c) {
+      const end = c + 1 < n ? cols[2 * c + 2] : i1 + 1;
+      let hi = b.upper[cols[2 * c]], low = b.lower[cols[2 * c]];
+      for (let i = cols[2 * c] + 1; i < end; ++i) { if (b.upper[i] > hi) hi = b.upper[i]; if (b.lower[i] < low) low = b.lower[i]; }
+      up[c] = u.valToPos(hi, 'y', true);
+      lo[c] = u.valToPos(low, 'y', true);
+    }
+    const path = new Path2D();
+    path.moveTo(cols[1], up[0]);
+    for (let c = 1; c < n; ++c) path.lineTo(cols[2 * c + 1], up[c]);
+    for (let c = n - 1; c >= 0; --c) path.lineTo(cols[2 * c + 1], lo[c]);
+    path.closePath();
+    ctx.fillStyle = b.fill;
+    ctx.fill(path);
+  }
+  ctx.restore();
 }
 
 function readout(u, opts) {
@@ -98,13 +147,17 @@ export function legend(entries) {
 
 /** Magnitude band |G| ± std (dB) from magnitudes and variances in dB (10 log10 var). */
 export function varianceBand(magDb, varDb) {
-  const up = new Float64Array(magDb.length), lo = new Float64Array(magDb.length);
+  const up = new Float32Array(magDb.length), lo = new Float32Array(magDb.length);
+  const dB = 20 / Math.LN10, toLn = Math.LN10 / 20;
   for (let k = 0; k < magDb.length; ++k) {
-    const g = 10 ** (magDb[k] / 20), s = 10 ** (varDb[k] / 20);
-    up[k] = 20 * Math.log10(g + s);
-    lo[k] = g > s ? 20 * Math.log10(g - s) : magDb[k] - 40;
+    const r = Math.exp((varDb[k] - magDb[k]) * toLn);  // std / |G|: |G| ± std = |G| (1 ± r)
+    up[k] = magDb[k] + dB * Math.log1p(r);
+    lo[k] = r < 1 ? magDb[k] + dB * Math.log1p(-r) : magDb[k] - 40;
   }
   return [up, lo];
 }
+
+/** Resolves after the next frame has been rendered (its animation frame, then a task). */
+export const painted = () => new Promise((resolve) => requestAnimationFrame(() => setTimeout(resolve, 0)));
 
 export { uPlot };
