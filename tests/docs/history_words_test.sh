@@ -30,6 +30,7 @@ patterns_c=(
 # Genuine meanings that match a pattern: extended regular expressions over "path:line:text".
 ALLOW=(
   '^tests/docs/history_words_test\.sh:'          # this check's own patterns
+  '^[^:]+\.(cpp|js|css|html):[0-9]+:.*#[0-9a-fA-F]{3}([0-9a-fA-F]{3})?\\?[";]'  # colours: "#444", #999;
 )
 
 if git rev-parse --is-inside-work-tree >/dev/null 2>&1; then
