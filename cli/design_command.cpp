@@ -72,11 +72,18 @@ void print_result(std::ostream& out, const synthesis::DesignResult& result, bool
     std::snprintf(line, sizeof line, "worst H-inf ratio on the measured grid: %.5f (%s)\n", result.worst_hinf_check,
                   result.worst_hinf_where.c_str());
     out << line;
+    const synthesis::CertificationReport& c = result.certification;
+    if (c.enabled) {
+      std::snprintf(line, sizeof line, "certification: %s, worst ratio %.8f (%s %s/%s at %.6g rad/s), %d round(s), %d sample(s) added\n",
+                    c.certified ? "certified" : "NOT certified", c.worst_ratio, c.stage.c_str(), c.point.c_str(), c.channel.c_str(),
+                    c.frequency_rad_s, c.rounds, static_cast<int>(c.added_frequencies.size()));
+      out << line;
+    }
     for (const auto& p : result.points) out << "point " << p.name << ": " << (p.stable ? "stable" : "UNSTABLE") << "\n";
   }
   for (const auto& s : result.history) {
-    std::snprintf(line, sizeof line, "%s step %d: %s%s, objective %.8g, %.3f s%s\n", s.stage.c_str(), s.step,
-                  sdp::to_string(s.solver_status).c_str(), s.near_optimal ? " (near optimal)" : "", s.objective, s.time_s,
+    std::snprintf(line, sizeof line, "%s step %d: %s%s, objective %.8g, %d certification round(s), %.3f s%s\n", s.stage.c_str(), s.step,
+                  sdp::to_string(s.solver_status).c_str(), s.near_optimal ? " (near optimal)" : "", s.objective, s.certify_rounds, s.time_s,
                   s.accepted ? "" : " (rejected)");
     out << line;
   }

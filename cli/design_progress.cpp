@@ -3,6 +3,7 @@
 
 #include "fdtune/engine/sdp/solver.h"
 
+#include <cmath>
 #include <cstdio>
 
 namespace fdtune {
@@ -10,12 +11,19 @@ namespace fdtune {
 DesignProgressPrinter::DesignProgressPrinter(std::ostream& err, Mode mode, std::ostream* log)
     : err_(err), mode_(mode), log_(log), start_(std::chrono::steady_clock::now()) {}
 
+namespace {
+/// ", certification round R" while a step is solved again with added samples, else "".
+std::string round_text(const synthesis::DesignProgress& p) {
+  return p.round > 0 ? ", certification round " + std::to_string(p.round) : std::string();
+}
+}  // namespace
+
 std::string DesignProgressPrinter::log_line(const synthesis::DesignProgress& p) {
   char line[256];
   if (p.solver)
-    std::snprintf(line, sizeof line, "fdtune design: %s step %d/%d, solver iteration %d, objective %.6g, gap %.2e, %.1f s\n",
-                  p.stage.c_str(), p.step, p.max_steps, p.solver->iteration, p.solver->primal_objective, p.solver->gap,
-                  p.solver->elapsed_s);
+    std::snprintf(line, sizeof line, "fdtune design: %s step %d/%d%s, solver iteration %d, objective %.6g, gap %.2e, %.1f s\n",
+                  p.stage.c_str(), p.step, p.max_steps, round_text(p).c_str(), p.solver->iteration, p.solver->primal_objective,
+                  p.solver->gap, p.solver->elapsed_s);
   else
     std::snprintf(line, sizeof line, "fdtune design: %s\n", p.stage.c_str());
   return line;
@@ -23,10 +31,13 @@ std::string DesignProgressPrinter::log_line(const synthesis::DesignProgress& p) 
 
 std::string DesignProgressPrinter::summary_line(const synthesis::DesignProgress& p) {
   const synthesis::StepRecord& s = *p.finished;
-  char line[320];
-  std::snprintf(line, sizeof line, "fdtune design: %s step %d/%d: %s%s, objective %.8g, %d iterations, gap %.1e, %.3f s, %s\n",
+  char cert[128] = "";
+  if (!std::isnan(s.hinf_measured))
+    std::snprintf(cert, sizeof cert, ", measured H-inf ratio %.6f after %d certification round(s)", s.hinf_measured, s.certify_rounds);
+  char line[448];
+  std::snprintf(line, sizeof line, "fdtune design: %s step %d/%d: %s%s, objective %.8g, %d iterations, gap %.1e%s, %.3f s, %s\n",
                 s.stage.c_str(), s.step, p.max_steps, sdp::to_string(s.solver_status).c_str(), s.near_optimal ? " (near optimal)" : "",
-                s.objective, s.solver_iterations, s.solver_gap, s.time_s, s.accepted ? "accepted" : "rejected");
+                s.objective, s.solver_iterations, s.solver_gap, cert, s.time_s, s.accepted ? "accepted" : "rejected");
   return line;
 }
 
@@ -34,8 +45,8 @@ std::string DesignProgressPrinter::progress_line(const synthesis::DesignProgress
   const double elapsed = std::chrono::duration<double>(std::chrono::steady_clock::now() - start_).count();
   char line[256];
   if (p.solver)
-    std::snprintf(line, sizeof line, "fdtune design: %s step %d/%d, iteration %d, gap %.2e, objective %.6g, %.1f s", p.stage.c_str(),
-                  p.step, p.max_steps, p.solver->iteration, p.solver->gap, p.solver->primal_objective, elapsed);
+    std::snprintf(line, sizeof line, "fdtune design: %s step %d/%d%s, iteration %d, gap %.2e, objective %.6g, %.1f s", p.stage.c_str(),
+                  p.step, p.max_steps, round_text(p).c_str(), p.solver->iteration, p.solver->gap, p.solver->primal_objective, elapsed);
   else
     std::snprintf(line, sizeof line, "fdtune design: %s, %.1f s", p.stage.c_str(), elapsed);
   return line;

@@ -40,6 +40,7 @@ add_library(engine
   src/synthesis/pid_tune.cpp
   src/synthesis/parametrization.cpp
   src/synthesis/convex_step.cpp
+  src/synthesis/certify.cpp
   src/synthesis/design.cpp
   src/synthesis/design_json.cpp
   src/synthesis/design_report.cpp

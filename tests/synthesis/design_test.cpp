@@ -466,11 +466,14 @@ TEST(Design, JsonRoundTripOfFactorsAndWarmStart) {
   EXPECT_LE(w.objective, lpv.objective * (1 + 1e-6)) << "warm " << w.objective << " previous " << lpv.objective;
 }
 
-// The statuses, each provoked on a small instance (3 points, 12 log frequencies, order 2 per output).
+// The statuses of the iteration, each provoked on a small instance (3 points, 12 log frequencies,
+// order 2 per output), without the certification on the measured grid (its rounds and its status:
+// certify_test.cpp).
 json small_spec() {
   json j = base_spec(1);
   j["grid"]["points"] = 12;
   j["grid"]["peak_points"] = 0;
+  j["grid"]["certify"] = false;
   j["controller"]["order_per_output"] = 2;
   return j;
 }

@@ -58,7 +58,7 @@ M channel_value(const M& G11, const M& G12, const M& X, const M& Phi) {
 /// The objective and worst H∞ value of one point's samples (M: the per-sample matrix type).
 template <class M>
 void evaluate_point(const Parametrization& par, const VectorXd& x, const PointData& pt, size_t p, const StageData& st,
-                    const VectorXd& quad, double& jp, double& hinf) {
+                    const VectorXd& quad, double& jp, double& hinf, std::vector<SampleRatio>* ratios) {
   const int nout = par.nout;
   M U, X, Y, Phi, P, S, G11, G12;
   for (size_t k = 0; k < pt.samples.size(); ++k) {
@@ -71,13 +71,21 @@ void evaluate_point(const Parametrization& par, const VectorXd& x, const PointDa
     if (st.feedforward) S = (*st.S)[p][k];
     else Phi.noalias() += P * X;
     const cd delay = std::pow(s.z, -st.preview);
+    SampleRatio worst;
     for (size_t o = 0; o < st.objectives->size(); ++o) {
       const Objective& ob = (*st.objectives)[o];
+      if (ob.norm == Norm::H2 && s.hinf_only) continue;
       channel_blocks(ob.channel, s.W[o], P, st.feedforward ? &S : nullptr, delay, G11, G12);
       const M T = channel_value(G11, G12, X, Phi);
-      if (ob.norm == Norm::H2) jp += quad(static_cast<Eigen::Index>(k)) * T.squaredNorm();
-      else hinf = std::max(hinf, sigma_max(T));
+      if (ob.norm == Norm::H2) {
+        jp += quad(static_cast<Eigen::Index>(k)) * T.squaredNorm();
+      } else {
+        const double v = sigma_max(T);
+        if (worst.objective < 0 || v > worst.ratio) worst = {v, static_cast<int>(o)};
+      }
     }
+    hinf = std::max(hinf, worst.ratio);
+    if (ratios) ratios->push_back(worst);
   }
 }
 
@@ -111,8 +119,9 @@ void build_point(const Parametrization& par, const VectorXd& xc, const PointData
     std::vector<sdp::LmiBlock> blocks;
     for (size_t o = 0; o < st.objectives->size(); ++o) {
       const Objective& ob = (*st.objectives)[o];
-      channel_blocks(ob.channel, s.W[o], P, st.feedforward ? &S : nullptr, delay, G11, G12);
       const bool h2 = ob.norm == Norm::H2;
+      if (h2 && s.hinf_only) continue;
+      channel_blocks(ob.channel, s.W[o], P, st.feedforward ? &S : nullptr, delay, G11, G12);
       if (!h2) {  // design margin against inter-sample peaks: σ̄(W T) ≤ 1/(1 + margin) on the samples
         G11 *= 1.0 + hinf_margin;
         G12 *= 1.0 + hinf_margin;
@@ -234,19 +243,21 @@ Coordinates coordinates_of(const Parametrization& par, const std::vector<PointDa
 }
 
 Evaluation evaluate(const Parametrization& par, const VectorXd& x, const std::vector<PointData>& pts, const StageData& st,
-                    const VectorXd& quad, int threads) {
+                    const VectorXd& quad, int threads, bool per_sample) {
   // Per point in parallel, summed in point order (the same value for any thread count).
   std::vector<double> jps(pts.size(), 0.0), worst(pts.size(), 0.0);
+  Evaluation ev;
+  if (per_sample) ev.ratios.resize(pts.size());
   const bool small = par.rows() <= kSmall;
   fdtune::detail::parallel_for(static_cast<int>(pts.size()), threads, [&](int pi, int) {
     const size_t p = static_cast<size_t>(pi);
     double jp = 0, hinf = 0;
-    if (small) evaluate_point<SmallMat>(par, x, pts[p], p, st, quad, jp, hinf);
-    else evaluate_point<MatrixXcd>(par, x, pts[p], p, st, quad, jp, hinf);
+    std::vector<SampleRatio>* ratios = per_sample ? &ev.ratios[p] : nullptr;
+    if (small) evaluate_point<SmallMat>(par, x, pts[p], p, st, quad, jp, hinf, ratios);
+    else evaluate_point<MatrixXcd>(par, x, pts[p], p, st, quad, jp, hinf, ratios);
     jps[p] = jp;
     worst[p] = hinf;
   });
-  Evaluation ev;
   for (size_t p = 0; p < pts.size(); ++p) {
     ev.objective += jps[p] / static_cast<double>(pts.size());
     ev.hinf_worst = std::max(ev.hinf_worst, worst[p]);

@@ -43,6 +43,9 @@ struct Sample {
   cd z;
   MatrixXcd P;           ///< ny × nu
   std::vector<cd> W;     ///< weight values per objective
+  /// A measured sample added by the certification (certify.h): it carries the H∞ constraints
+  /// only, so that the H2 objective keeps the design grid's quadrature.
+  bool hinf_only = false;
 };
 
 /// One operating point on the design grid.
@@ -76,14 +79,22 @@ struct StageData {
   const std::vector<std::vector<MatrixXcd>>* S = nullptr;  ///< feedforward: S per point and sample
 };
 
+/// The largest σ̄(W T) over the H∞ objectives at one sample and the objective attaining it.
+struct SampleRatio {
+  double ratio = 0;
+  int objective = -1;     ///< index into StageData::objectives (−1: no H∞ objective)
+};
+
 struct Evaluation {
   double objective = 0;   ///< mean over points of Σ_H2 Σ_k w_k ‖W T‖_F²
   double hinf_worst = 0;  ///< max over H∞ objectives, points, samples of σ̄(W T)
+  std::vector<std::vector<SampleRatio>> ratios;  ///< [point][sample], when evaluate's per_sample is set
 };
 
-/// The true sampled objective and worst H∞ value of parameters x (thread-count independent).
+/// The true sampled objective and worst H∞ value of parameters x (thread-count independent);
+/// with per_sample also every sample's worst H∞ ratio.
 Evaluation evaluate(const Parametrization& par, const VectorXd& x, const std::vector<PointData>& pts, const StageData& st,
-                    const VectorXd& quad, int threads);
+                    const VectorXd& quad, int threads, bool per_sample = false);
 
 /// The convex step around Φc = Φ(x_c) (eq. 25/30), H2 weights scaled by `h2_scale`, H∞ bounds
 /// tightened by 1/(1 + hinf_margin), every block congruence-scaled.

@@ -3,6 +3,7 @@
 // design_json.cpp.
 #include "fdtune/engine/synthesis/design.h"
 
+#include "certify.h"
 #include "convex_step.h"
 #include "design_report.h"
 #include "parametrization.h"
@@ -90,6 +91,7 @@ class DesignRun {
       return std::move(res_);
     }
     if (spec_.feedforward.enabled && res_.status != DesignStatus::Cancelled) feedforward_stage(par);
+    certification_report();
     if (options_.analyse) {
       report("analysis", 0, 0, nullptr, res_.objective);
       detail::report_points(frf_, spec_, pts_, didx_, res_);
@@ -100,8 +102,8 @@ class DesignRun {
 
  private:
   const VectorXd& om() const { return res_.design_frequencies; }
-  void report(const std::string& stage, int step, int max_steps, const sdp::IterationInfo* info, double best) const {
-    if (options_.progress) options_.progress(DesignProgress{stage, step, max_steps, info, nullptr, best});
+  void report(const std::string& stage, int step, int max_steps, const sdp::IterationInfo* info, double best, int round = 0) const {
+    if (options_.progress) options_.progress(DesignProgress{stage, step, max_steps, info, nullptr, best, round});
   }
   /// Appends a finished step to the history and reports it.
   void record(const StepRecord& rec, int max_steps, double best) {
@@ -186,6 +188,7 @@ class DesignRun {
   bool feedback_stage(const Parametrization& par) {
     const VectorXd x = initial_parameters(par);
     fb_coords_ = detail::coordinates_of(par, pts_, spec_.threads);
+    if (spec_.grid.certify) fb_meas_.emplace(detail::measured_stage(frf_, pts_, didx_, spec_.objectives, par, spec_.threads));
     StageData fb;
     fb.coords = &fb_coords_;
     fb.objectives = &spec_.objectives;
@@ -210,19 +213,42 @@ class DesignRun {
       if (step == 1) res_.first_step_solver_objective = r.objective;
       StepRecord rec = detail::solver_record("feedback", step, r, h2_scale);
       if (detail::step_usable(prob, r, rec)) {
+        std::optional<detail::CertifyCheck> chk;
+        if (fb_meas_) {
+          const auto build = [&] {
+            return detail::build_problem(par, xc, pts_, fb, quad_, h2_scale, spec_.integral_action, spec_.grid.hinf_margin, spec_.threads);
+          };
+          const auto solve = [&](const sdp::FrequencyLmiProblem& p, int round, const sdp::WarmStart& warm) {
+            sopt_.progress = [this, step, max_steps, round, &best](const sdp::IterationInfo& info) {
+              report("feedback", step, max_steps, &info, best, round);
+            };
+            return sdp::solve(p, sopt_, &warm);
+          };
+          chk = certify_step(par, *fb_meas_, pts_, fb_coords_, nullptr, build, solve, xc, h2_scale, prob, r, rec);
+        }
         const Evaluation ev = detail::evaluate(par, r.x, pts_, fb, quad_, spec_.threads);
         rec.objective = ev.objective;
         rec.hinf_worst = ev.hinf_worst;
         rec.time_s = seconds_since(t0);
-        const bool rose = ev.objective > best;
+        // grid.certify: a certified controller is not replaced by an uncertified one (the next step
+        // linearises around it again, with the samples this step added) and replaces an
+        // uncertified one whatever the objectives.
+        const bool certified = !chk || chk->certified(), best_certified = !fb_check_ || fb_check_->certified();
+        if (best_x.size() > 0 && best_certified && !certified) {
+          record(rec, max_steps, best);
+          continue;
+        }
+        const bool upgrade = best_x.size() > 0 && certified && !best_certified;
+        const bool rose = ev.objective > best && !upgrade;
         if (!rose) {
           rec.accepted = true;
           const double prev = best;
           best = ev.objective;
           best_x = r.x;
           best_r = std::move(r);  // (its per-block Z and local vectors: many small matrices, not copied)
+          if (chk) fb_check_ = std::move(*chk);
           record(rec, max_steps, best);
-          if (std::isfinite(prev) && (prev - best) <= spec_.relative_tolerance * std::abs(prev)) {
+          if (!upgrade && std::isfinite(prev) && (prev - best) <= spec_.relative_tolerance * std::abs(prev)) {
             res_.status = DesignStatus::Converged;
             res_.message = "relative decrease " + format_number((prev - best) / std::abs(prev)) + " below tolerance";
             break;
@@ -288,6 +314,104 @@ class DesignRun {
     return sdp::solve(prob, sopt_, &warm);
   }
 
+  /// grid.certify: checks the step's solve r (of `first`) on the measured grid and, while an H∞
+  /// constraint exceeds 1 + tolerance there, adds the violating measured samples and their
+  /// neighbours to the stage's H∞ samples (pts, coords, S) and solves the step again around the
+  /// same x_c (build: the problem on the samples as they are now; solve(problem, round, warm)).
+  /// r and rec end as the last usable solve's (rec with the rounds' iterations and the measured
+  /// worst ratio); returns that solve's check.
+  template <class Build, class Solve>
+  detail::CertifyCheck certify_step(const Parametrization& par, detail::MeasuredStage& m, std::vector<PointData>& pts, Coordinates& coords,
+                                    std::vector<std::vector<MatrixXcd>>* S, const Build& build, const Solve& solve, const VectorXd& xc,
+                                    double scale, const sdp::FrequencyLmiProblem& first, sdp::Result& r, StepRecord& rec) {
+    detail::CertifyCheck chk = detail::check_measured(par, r.x, m, spec_.grid.certify_tolerance, spec_.threads);
+    std::optional<sdp::FrequencyLmiProblem> last;  // the problem r solved, when not `first`
+    std::string stop;
+    for (int round = 1; round <= spec_.grid.certify_rounds && !chk.certified() && !cancelled(); ++round) {
+      const std::vector<int> add = detail::samples_to_add(chk, m);
+      if (add.empty()) {  // (violations at samples the problem has: the solver's accuracy)
+        chk.stop = "the violating samples are all in the problem";
+        break;
+      }
+      detail::add_samples(m, add, pts, coords, S);
+      rec.added_samples += static_cast<int>(add.size());
+      sdp::FrequencyLmiProblem next = build();
+      // From the last solve's snapshot (an interior iterate of the problem without the added
+      // samples) when there is one, else from x_c as the step's first solve.
+      sdp::WarmStart warm;
+      warm.x = xc;
+      if (r.snapshot.x.size() == xc.size()) {
+        warm.x = r.snapshot.x;
+        warm.local = detail::extend_locals(last ? *last : first, r.snapshot.local, next);
+      }
+      sdp::Result again = solve(next, round, warm);
+      rec.certify_rounds = round;
+      rec.solver_iterations += again.iterations;
+      StepRecord solved = detail::solver_record(rec.stage, rec.step, again, scale);
+      if (!detail::step_usable(next, again, solved)) {  // the previous solve stays the step's result
+        stop = "re-solve " + std::to_string(round) + ": solver " + sdp::to_string(again.status);
+        break;
+      }
+      rec.solver_status = solved.solver_status;
+      rec.solver_gap = solved.solver_gap;
+      rec.convex_bound = solved.convex_bound;
+      rec.near_optimal = solved.near_optimal;
+      r = std::move(again);
+      last = std::move(next);
+      chk = detail::check_measured(par, r.x, m, spec_.grid.certify_tolerance, spec_.threads);
+    }
+    if (!stop.empty()) chk.stop = stop;
+    rec.hinf_measured = chk.worst;
+    res_.certification.rounds += rec.certify_rounds;
+    return chk;
+  }
+
+  /// The status and message when a kept controller's bounds exceed 1 + tolerance on the measured
+  /// grid (the iteration's own outcome stays in the message; a failed step or a cancellation keeps
+  /// its status).
+  void not_certified(const std::string& stage, const detail::CertifyCheck& chk) {
+    const std::vector<Objective>& objs = stage == "feedback" ? spec_.objectives : spec_.feedforward.objectives;
+    if (res_.status == DesignStatus::Converged || res_.status == DesignStatus::IterationLimit || res_.status == DesignStatus::ObjectiveRose)
+      res_.status = DesignStatus::NotCertified;
+    res_.message += (res_.message.empty() ? "" : "; ") + std::string("not certified: ") + stage + " H-inf ratio " +
+                    format_number(chk.worst) + " (" + pts_[static_cast<size_t>(chk.point)].name + "/" +
+                    objs[static_cast<size_t>(chk.objective)].channel + " at " + format_number(res_.check_frequencies(chk.sample)) +
+                    " rad/s) above 1 + " + format_number(spec_.grid.certify_tolerance) + " on the measured grid after the step's " +
+                    "certification rounds" + (chk.stop.empty() ? "" : " (" + chk.stop + ")");
+  }
+
+  /// DesignResult::certification from the kept controllers' checks.
+  void certification_report() {
+    CertificationReport& c = res_.certification;
+    c.enabled = spec_.grid.certify;
+    c.tolerance = spec_.grid.certify_tolerance;
+    if (!c.enabled || !fb_check_) return;
+    c.worst_ratio = -1;
+    auto take = [&](const std::string& stage, const detail::CertifyCheck& chk, const std::vector<Objective>& objs) {
+      if (chk.objective < 0 || !(chk.worst > c.worst_ratio)) return;
+      c.worst_ratio = chk.worst;
+      c.stage = stage;
+      c.point = pts_[static_cast<size_t>(chk.point)].name;
+      c.channel = objs[static_cast<size_t>(chk.objective)].channel;
+      c.frequency_rad_s = res_.check_frequencies(chk.sample);
+    };
+    take("feedback", *fb_check_, spec_.objectives);
+    c.certified = fb_check_->certified();
+    if (!fb_check_->certified()) not_certified("feedback", *fb_check_);
+    if (res_.feedforward && ff_check_) {
+      take("feedforward", *ff_check_, spec_.feedforward.objectives);
+      c.certified = c.certified && ff_check_->certified();
+      if (!ff_check_->certified()) not_certified("feedforward", *ff_check_);
+    }
+    if (c.worst_ratio < 0) c.worst_ratio = 0;  // (no H-inf constraint)
+    std::set<int> added;
+    for (const detail::MeasuredStage* m : {fb_meas_ ? &*fb_meas_ : nullptr, ff_meas_ ? &*ff_meas_ : nullptr})
+      if (m) added.insert(m->added.begin(), m->added.end());
+    c.added_frequencies.resize(static_cast<Eigen::Index>(added.size()));
+    Eigen::Index k = 0;
+    for (int i : added) c.added_frequencies(k++) = res_.check_frequencies(i);
+  }
+
   /// The status and message when the first feedback step gives no usable controller.
   void first_step_failed(const sdp::Result& r) {
     res_.status = r.status == sdp::Status::Infeasible  ? DesignStatus::Infeasible
@@ -304,19 +428,16 @@ class DesignRun {
   /// The feedforward steps (eq. 31-39, preview N_a) with S of the final feedback loop.
   void feedforward_stage(const Parametrization& par) {
     const VectorXd& best_x = res_.feedback_params;
-    std::vector<std::vector<MatrixXcd>> S(pts_.size());
     const std::vector<VectorXcd> wff = weight_values(spec_.feedforward.objectives, om());
     std::vector<PointData> fpts = pts_;
-    fdtune::detail::parallel_for(static_cast<int>(pts_.size()), spec_.threads, [&](int pi, int) {  // each point its own slots
-      const size_t p = static_cast<size_t>(pi);
-      for (size_t k = 0; k < pts_[p].samples.size(); ++k) {
-        const MatrixXcd U = fb_coords_.factors(par, best_x, p, k);
-        const MatrixXcd Y = U.bottomRows(ny_), Phi = Y + pts_[p].samples[k].P * U.topRows(nu_);
-        S[p].push_back(Phi.transpose().partialPivLu().solve(Y.transpose()).transpose());  // Y Φ⁻¹
-        fpts[p].samples[k].W.clear();
-        for (const VectorXcd& w : wff) fpts[p].samples[k].W.push_back(w(static_cast<Eigen::Index>(k)));
+    for (PointData& fp : fpts) {
+      fp.samples.resize(didx_.size());  // (the design grid: the samples the feedback's certification added are its own)
+      for (size_t k = 0; k < fp.samples.size(); ++k) {
+        fp.samples[k].W.clear();
+        for (const VectorXcd& w : wff) fp.samples[k].W.push_back(w(static_cast<Eigen::Index>(k)));
       }
-    });
+    }
+    std::vector<std::vector<MatrixXcd>> S = detail::sensitivities(par, best_x, fpts, fb_coords_, spec_.threads);
     StageData ff;
     ff.feedforward = true;
     ff.objectives = &spec_.feedforward.objectives;
@@ -324,8 +445,14 @@ class DesignRun {
     ff.S = &S;
     Parametrization ffpar = Parametrization::build(nu_, ny_, spec_.scheduling.degree, spec_.feedforward.parametrization, om(), ts_);
     ffpar.unit_static_gain = spec_.feedforward.static_gain_identity;
-    const Coordinates ff_coords = detail::coordinates_of(ffpar, fpts, spec_.threads);
+    Coordinates ff_coords = detail::coordinates_of(ffpar, fpts, spec_.threads);
     ff.coords = &ff_coords;
+    if (fb_meas_) {
+      ff_meas_.emplace(detail::measured_stage(frf_, pts_, didx_, spec_.feedforward.objectives, ffpar, spec_.threads));
+      ff_meas_->S = detail::sensitivities(par, best_x, fb_meas_->pts, fb_meas_->coords, spec_.threads);
+      ff_meas_->stage.feedforward = true;
+      ff_meas_->stage.preview = ff.preview;
+    }
     VectorXd fx = ffpar.identity_denominator();
     sopt_.snapshot_gap = 0;  // (only the feedback steps start from a snapshot)
     const Evaluation f0 = detail::evaluate(ffpar, fx, fpts, ff, quad_, spec_.threads);
@@ -344,18 +471,30 @@ class DesignRun {
       sdp::WarmStart warm;
       warm.x = fx;
       step_tolerances(step, steps);
-      const sdp::Result r = sdp::solve(prob, sopt_, &warm);
+      sdp::Result r = sdp::solve(prob, sopt_, &warm);
       StepRecord rec = detail::solver_record("feedforward", step, r, fscale);
       const bool usable = detail::step_usable(prob, r, rec);
+      std::optional<detail::CertifyCheck> chk;
       if (usable) {
+        if (ff_meas_) {
+          const auto build = [&] { return detail::build_problem(ffpar, fx, fpts, ff, quad_, fscale, false, spec_.grid.hinf_margin, spec_.threads); };
+          const auto solve = [&](const sdp::FrequencyLmiProblem& p, int round, const sdp::WarmStart& w) {
+            sopt_.progress = [&, round](const sdp::IterationInfo& info) { report("feedforward", step, steps, &info, fbest, round); };
+            return sdp::solve(p, sopt_, &w);
+          };
+          chk = certify_step(ffpar, *ff_meas_, fpts, ff_coords, &S, build, solve, fx, fscale, prob, r, rec);
+        }
         const Evaluation ev = detail::evaluate(ffpar, r.x, fpts, ff, quad_, spec_.threads);
         rec.objective = ev.objective;
         rec.hinf_worst = ev.hinf_worst;
-        rec.accepted = !any || ev.objective <= fbest;
+        // (grid.certify: certified before uncertified, then the lower objective; as in the feedback stage)
+        const bool certified = !chk || chk->certified(), best_certified = !ff_check_ || ff_check_->certified();
+        rec.accepted = !any || (certified && !best_certified) || (certified == best_certified && ev.objective <= fbest);
         if (rec.accepted) {
           fbest = ev.objective;
           fx = r.x;
           any = true;
+          ff_check_ = chk;
         }
       }
       rec.time_s = seconds_since(t0);
@@ -393,6 +532,9 @@ class DesignRun {
   std::vector<cd> zs_;           ///< e^{jω Ts} on the design grid
   std::vector<PointData> pts_;
   Coordinates fb_coords_;        ///< of the feedback parametrisation at pts_
+  /// grid.certify: each stage on the measured grid, and the check of its kept controller
+  std::optional<detail::MeasuredStage> fb_meas_, ff_meas_;
+  std::optional<detail::CertifyCheck> fb_check_, ff_check_;
   sdp::Options sopt_;
   sdp::Workspace solver_storage_;
 };
@@ -411,6 +553,7 @@ std::string to_string(DesignStatus s) {
     case DesignStatus::Infeasible: return "infeasible";
     case DesignStatus::Cancelled: return "cancelled";
     case DesignStatus::SolverFailure: return "solver_failure";
+    case DesignStatus::NotCertified: return "not_certified";
   }
   return "unknown";
 }
@@ -425,6 +568,9 @@ std::string meaning(DesignStatus s) {
     case DesignStatus::Infeasible: return "the first feedback step is infeasible (see min_gamma); no controller";
     case DesignStatus::Cancelled: return "cancelled; the best controller so far, if a feedback step finished";
     case DesignStatus::SolverFailure: return "the first feedback step's solver gave no usable solution; no controller";
+    case DesignStatus::NotCertified:
+      return "the kept controller's H-inf bounds exceed 1 + tolerance on the measured grid after the certification rounds (see "
+             "certification); the best uncertified controller is kept";
   }
   return "unknown";
 }

@@ -67,7 +67,21 @@ nlohmann::json to_json(const StepRecord& s) {
   return {{"stage", s.stage}, {"step", s.step}, {"solver_status", sdp::to_string(s.solver_status)},
           {"objective", s.objective}, {"convex_bound", number_or_marker(s.convex_bound)}, {"hinf_worst", s.hinf_worst},
           {"min_gamma", number_or_marker(s.min_gamma)}, {"solver_iterations", s.solver_iterations},
-          {"time_s", s.time_s}, {"accepted", s.accepted}, {"near_optimal", s.near_optimal}, {"solver_gap", s.solver_gap}};
+          {"time_s", s.time_s}, {"accepted", s.accepted}, {"near_optimal", s.near_optimal}, {"solver_gap", s.solver_gap},
+          {"certify_rounds", s.certify_rounds}, {"added_samples", s.added_samples}, {"hinf_measured", number_or_marker(s.hinf_measured)}};
+}
+
+nlohmann::json to_json(const CertificationReport& c) {
+  return {{"enabled", c.enabled},
+          {"certified", c.certified},
+          {"tolerance", c.tolerance},
+          {"worst_ratio", number_or_marker(c.worst_ratio)},
+          {"stage", c.stage},
+          {"point", c.point},
+          {"channel", c.channel},
+          {"frequency_rad_s", number_or_marker(c.frequency_rad_s)},
+          {"rounds", c.rounds},
+          {"added_frequencies_rad_s", std::vector<double>(c.added_frequencies.data(), c.added_frequencies.data() + c.added_frequencies.size())}};
 }
 
 nlohmann::json to_json(const DesignResult& r) {
@@ -85,6 +99,7 @@ nlohmann::json to_json(const DesignResult& r) {
   j["total_time_s"] = r.total_time_s;
   j["worst_hinf_check"] = r.worst_hinf_check;
   j["worst_hinf_where"] = r.worst_hinf_where;
+  j["certification"] = to_json(r.certification);
   if (r.initial_controller.D.size() > 0) j["initial_controller"] = fdtune::to_json(r.initial_controller);
   j["feedback"] = r.feedback.A.size() || r.feedback.D1.size() ? to_json(r.feedback) : json(nullptr);
   j["feedforward"] = r.feedforward ? to_json(*r.feedforward) : json(nullptr);

@@ -164,10 +164,17 @@ DesignSpec parse_design_spec(const json& j, double ts, const std::string& base_d
 
   if (const json* g = member(j, "grid")) {
     if (!g->is_object()) throw_invalid("grid", "expected an object, got " + type_name(*g));
-    check_keys(*g, "grid", {"type", "points", "min_rad_s", "max_rad_s", "peak_points", "hinf_margin"});
+    check_keys(*g, "grid", {"type", "points", "min_rad_s", "max_rad_s", "peak_points", "hinf_margin", "certify", "certify_rounds",
+                            "certify_tolerance"});
     s.grid.hinf_margin = get_number(*g, "hinf_margin", "grid.hinf_margin", 0);
     if (!(s.grid.hinf_margin >= 0 && s.grid.hinf_margin < 1))
       throw_invalid("grid.hinf_margin", "must be in [0, 1), got " + format_number(s.grid.hinf_margin));
+    s.grid.certify = get_bool(*g, "certify", "grid.certify", s.grid.certify);
+    s.grid.certify_rounds = get_int(*g, "certify_rounds", "grid.certify_rounds", s.grid.certify_rounds, 1);
+    if (s.grid.certify_rounds > 100) throw_invalid("grid.certify_rounds", "must be <= 100, got " + std::to_string(s.grid.certify_rounds));
+    s.grid.certify_tolerance = get_number(*g, "certify_tolerance", "grid.certify_tolerance", s.grid.certify_tolerance);
+    if (!(s.grid.certify_tolerance > 0 && s.grid.certify_tolerance <= 0.1))
+      throw_invalid("grid.certify_tolerance", "must be in (0, 0.1], got " + format_number(s.grid.certify_tolerance));
     const std::string type = get_string(*g, "type", "grid.type", "measured");
     if (type == "log") {
       s.grid.log = true;

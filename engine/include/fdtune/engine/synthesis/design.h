@@ -50,8 +50,8 @@ struct LpvFactors {
   StateSpace at_value(double value) const { return quotient(scheduling.sigma(value)); }
 };
 
-/// How a design ended. With Converged, IterationLimit, ObjectiveRose and StepFailed the result
-/// holds the best feedback controller found; FeedforwardFailed has that controller but no
+/// How a design ended. With Converged, IterationLimit, ObjectiveRose, StepFailed and NotCertified
+/// the result holds the best feedback controller found; FeedforwardFailed has that controller but no
 /// feedforward; Infeasible and SolverFailure have no controller; Cancelled has the best controller
 /// if a feedback step finished before the cancellation.
 enum class DesignStatus {
@@ -63,9 +63,15 @@ enum class DesignStatus {
   Infeasible,         ///< the first feedback step is infeasible: see min_gamma
   Cancelled,          ///< DesignOptions::cancel was set
   SolverFailure,      ///< the first feedback step ended with iteration_limit / numerical_trouble / ... unusable
+  /// grid.certify: the kept feedback controller's (or feedforward's) H∞ constraints exceed
+  /// 1 + grid.certify_tolerance on a measured sample: no step of its stage met them within
+  /// grid.certify_rounds re-solves (DesignResult::certification: where). The best uncertified
+  /// controller is kept; a certified one is always preferred to an uncertified one, whatever the
+  /// objectives. Replaces Converged, IterationLimit and ObjectiveRose (the message keeps them).
+  NotCertified,
 };
 /// "converged", "iteration_limit", "objective_rose", "step_failed", "feedforward_failed",
-/// "infeasible", "cancelled", "solver_failure".
+/// "infeasible", "cancelled", "solver_failure", "not_certified".
 std::string to_string(DesignStatus status);
 /// One line on what the status means for the result (the JSON's `status_meaning`, the CLI's output).
 std::string meaning(DesignStatus status);
@@ -86,6 +92,26 @@ struct StepRecord {
   /// at a point whose LMIs were verified to hold; its controller was used.
   bool near_optimal = false;
   double solver_gap = 0;             ///< the solver's final relative duality gap
+  /// grid.certify: re-solves of this step after measured samples were added (solver_iterations,
+  /// time_s and convex_bound include them; solver_status and solver_gap are the last solve's).
+  int certify_rounds = 0;
+  int added_samples = 0;             ///< measured frequencies those rounds added to the stage's H∞ constraints
+  /// grid.certify: max over H∞ constraints, points and measured samples of σ̄(W T) of the step's
+  /// controller (NaN when not evaluated).
+  double hinf_measured = std::numeric_limits<double>::quiet_NaN();
+};
+
+/// The certification of the H∞ constraints on the measured grid (GridSpec::certify) of the kept
+/// feedback controller and feedforward.
+struct CertificationReport {
+  bool enabled = false;
+  bool certified = false;            ///< every H∞ constraint ≤ 1 + tolerance at every measured sample and point
+  double tolerance = 0;
+  double worst_ratio = std::numeric_limits<double>::quiet_NaN();  ///< max of σ̄(W T) over both stages' H∞ constraints
+  std::string stage, point, channel; ///< where worst_ratio is ("feedback"/"feedforward", point name, canonical channel)
+  double frequency_rad_s = std::numeric_limits<double>::quiet_NaN();
+  int rounds = 0;                    ///< re-solves over all steps
+  VectorXd added_frequencies;        ///< rad/s, ascending: measured samples added to either stage's H∞ constraints
 };
 
 /// Singular values of one weighted-channel on one grid at one point.
@@ -141,6 +167,7 @@ struct DesignResult {
   std::vector<ReductionReport> reduction;
   double worst_hinf_check = 0;       ///< max over points/constraints of σ̄(W T) on the check grid
   std::string worst_hinf_where;      ///< "point/channel at ω rad/s"
+  CertificationReport certification;
   double total_time_s = 0;
   /// Warm-start data: last accepted feedback parameters and solver state.
   VectorXd feedback_params;
@@ -155,6 +182,7 @@ struct DesignProgress {
   const sdp::IterationInfo* solver = nullptr;  ///< the solver iteration just done, else null
   const StepRecord* finished = nullptr;        ///< the step just finished (its history record), else null
   double best_objective = 0;         ///< the stage's best objective so far (inf before its first accepted step)
+  int round = 0;                     ///< the step's certification re-solve (grid.certify; 0: its first solve)
 };
 
 struct DesignOptions {

@@ -35,9 +35,17 @@ struct GridSpec {
   /// Log grid: measured samples kept on each side of every resonance peak of σ̄(P_p) of every point (a local
   /// maximum ≥ √2 × the minimum within a factor 1.25 in frequency on one side).
   int peak_points = 0;
-  /// H∞ design margin m ≥ 0: the convex steps enforce σ̄(W T) ≤ 1/(1 + m) on the design samples, so
-  /// that the peaks between samples (checked on a denser grid) stay below 1. Default 0.
+  /// H∞ design margin m ≥ 0: the convex steps enforce σ̄(W T) ≤ 1/(1 + m) on the design samples
+  /// (an option; the certification below is what makes the bounds hold on the measured grid). Default 0.
   double hinf_margin = 0;
+  /// Certification of the H∞ constraints on the measured grid: after a convex step every H∞
+  /// constraint is evaluated on every measured sample of every operating point; the samples where
+  /// σ̄(W T) > 1 + certify_tolerance (with one neighbour on each side) are added to the step's
+  /// H∞ samples and the step is solved again, at most certify_rounds times (design.h,
+  /// DesignStatus::NotCertified).
+  bool certify = true;
+  int certify_rounds = 5;            ///< re-solves per convex step, 1-100
+  double certify_tolerance = 1e-6;   ///< in (0, 0.1]
 };
 
 /// σ(p) = (v_p − center)/half_range for the scheduling value v = `variable`; C(σ) = Σ_i σ^i C_i.

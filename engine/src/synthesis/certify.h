@@ -1,0 +1,73 @@
+#pragma once
+// Internal: the certification of a convex step's H∞ constraints on the measured grid
+// (GridSpec::certify; design.cpp runs the rounds). The LMI of an H∞ constraint is an inner
+// approximation at each design sample, so σ̄(W T) ≤ 1 holds there up to the solver's accuracy;
+// between design samples it may not. Every measured sample of every point is evaluated with the
+// convex step's own channel evaluation (convex_step.h: evaluate), and the samples where a bound
+// is exceeded are added, H∞ constraints only, to the stage's samples for the next solve.
+#include "convex_step.h"
+
+#include "fdtune/engine/frequency_response.h"
+#include "fdtune/engine/sdp/frequency_lmi.h"
+
+#include <string>
+#include <vector>
+
+namespace fdtune::synthesis::detail {
+
+/// Measured samples added on each side of a violating one. The peak of σ̄(W T) between two
+/// design samples does not stay put when the bound is imposed at the sample nearest to it: the
+/// re-solved controller moves it by a fraction of a sample spacing, often to the adjacent
+/// measured sample, which then needs a round of its own. With one neighbour on each side the
+/// peak's region is covered in the round that finds it.
+constexpr int kCertifyNeighbours = 1;
+
+/// One stage's data on the whole measured grid: every measured sample of every operating point
+/// as an H∞-only sample with the stage's weights, the stage parametrisation's coordinates at them,
+/// S there (feedforward), and which measured samples the stage's problem already has.
+struct MeasuredStage {
+  std::vector<PointData> pts;
+  Coordinates coords;
+  std::vector<std::vector<MatrixXcd>> S;  ///< feedforward: S = Y Φ⁻¹ of the final feedback [point][sample]
+  StageData stage;                         ///< objectives, feedforward, preview (its coords and S: the members above)
+  VectorXd frequencies;                    ///< rad/s, the measured grid
+  std::vector<bool> in_problem;            ///< per measured sample: a sample of the stage's problem
+  std::vector<int> added;                  ///< measured samples added so far, in the order added
+};
+
+/// The measured stage of `objectives` (their weights on the measured grid) for the points of
+/// `design_pts` (names, σ) and the parametrisation `par`; `design_indices` are the measured
+/// samples of the design grid. The caller sets S (feedforward) and stage.feedforward/preview.
+MeasuredStage measured_stage(const FrequencyResponseSet& frf, const std::vector<PointData>& design_pts, const std::vector<int>& design_indices,
+                             const std::vector<Objective>& objectives, const Parametrization& par, int threads);
+
+/// S = Y Φ⁻¹ (Φ = Y + P X) of the feedback parameters x at every sample of every point.
+std::vector<std::vector<MatrixXcd>> sensitivities(const Parametrization& par, const VectorXd& x, const std::vector<PointData>& pts,
+                                                  const Coordinates& coords, int threads);
+
+/// A controller's worst H∞ ratio on the measured grid and the samples that exceed the bound.
+struct CertifyCheck {
+  double worst = 0;                  ///< max over points, H∞ objectives and measured samples of σ̄(W T)
+  int point = -1, sample = -1, objective = -1;  ///< where (sample: measured index; −1 if no H∞ objective)
+  std::vector<int> violating;        ///< measured samples (ascending) with σ̄(W T) > 1 + tolerance at some point
+  std::string stop;                  ///< why the certification rounds stopped before the check passed (empty: rounds used up, or passed)
+  bool certified() const { return violating.empty(); }
+};
+
+CertifyCheck check_measured(const Parametrization& par, const VectorXd& x, const MeasuredStage& m, double tolerance, int threads);
+
+/// The violating samples and their kCertifyNeighbours neighbours that the problem does not have yet
+/// (ascending).
+std::vector<int> samples_to_add(const CertifyCheck& check, const MeasuredStage& m);
+
+/// Appends the measured samples `idx` to every point's samples of the stage's problem (`pts`, its
+/// coordinates and, feedforward, its S) and marks them in m.
+void add_samples(MeasuredStage& m, const std::vector<int>& idx, std::vector<PointData>& pts, Coordinates& coords,
+                 std::vector<std::vector<MatrixXcd>>* S);
+
+/// Warm-start locals of a solve of `now` from a result of `before`, whose points had the first
+/// samples of `now`'s: the old blocks' locals in place and none for the appended H∞ blocks.
+std::vector<VectorXd> extend_locals(const sdp::FrequencyLmiProblem& before, const std::vector<VectorXd>& locals,
+                                    const sdp::FrequencyLmiProblem& now);
+
+}  // namespace fdtune::synthesis::detail
