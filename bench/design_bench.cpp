@@ -2,7 +2,9 @@
 // Usage: bench_design [paper [ITERATIONS [FREQUENCIES]]] [warm]   (default: paper 5 500, then warm)
 //   paper: a whole design (feedback iterations + one feedforward step) on the parametric plant
 //          family at the paper's size: 15 operating points, 3x3, order 18 (6 per output), LPV
-//          degree 1, H2 on T_yd + H-inf on T_yv, feedforward H2 on T_eyd + H-inf on T_yyd.
+//          degree 1, H2 on T_yd + H-inf on T_yv, feedforward H2 on T_eyd + H-inf on T_yyd; on the
+//          measured grid, then on a 120-point log grid (with the resonance neighbourhoods), each
+//          with the certification of the H-inf bounds on the measured grid on and off.
 //   warm:  3 operating points x 200 frequencies, order 6 (2 per output): design, change one
 //          weight (T_yv bound gain 2 -> 2.2), re-solve one feedback step from the warm start.
 #include "malloc_setup.h"
@@ -31,10 +33,11 @@ using fdtune::bench::load_average;
 
 double now() { return std::chrono::duration<double>(std::chrono::steady_clock::now().time_since_epoch()).count(); }
 
-json spec_json(int order, int iterations, bool feedforward, double tv_gain) {
+/// grid: {"type": "measured"} unless given.
+json spec_json(int order, int iterations, bool feedforward, double tv_gain, json grid = {{"type", "measured"}}) {
   json j = {{"schema", "fdtune.design_spec/1"},
             {"frf", "bench"},
-            {"grid", {{"type", "measured"}}},
+            {"grid", std::move(grid)},
             {"scheduling", {{"variable", "r"}, {"degree", 1}}},
             {"controller", {{"order_per_output", order}}},
             {"objectives",
@@ -64,17 +67,16 @@ std::vector<double> sigmas(int n) {
 }
 
 void print_steps(const DesignResult& r) {
-  std::printf("| stage | step | solver status | solver iterations | final gap | objective | wall time (s) |\n|---|---|---|---|---|---|---|\n");
+  std::printf("| stage | step | solver status | solver iterations | final gap | objective | certification rounds | wall time (s) |\n"
+              "|---|---|---|---|---|---|---|---|\n");
   for (const StepRecord& s : r.history)
-    std::printf("| %s | %d | %s%s | %d | %.1e | %.8g | %.3f |\n", s.stage.c_str(), s.step, sdp::to_string(s.solver_status).c_str(),
-                s.near_optimal ? " (near optimal)" : "", s.solver_iterations, s.solver_gap, s.objective, s.time_s);
+    std::printf("| %s | %d | %s%s | %d | %.1e | %.8g | %d | %.3f |\n", s.stage.c_str(), s.step, sdp::to_string(s.solver_status).c_str(),
+                s.near_optimal ? " (near optimal)" : "", s.solver_iterations, s.solver_gap, s.objective, s.certify_rounds, s.time_s);
 }
 
-void paper(int iterations, int frequencies) {
-  PlantFamilyOptions fam;
-  fam.damping = 0.05;
-  const FrequencyResponseSet frf = plant_family_frf(fam, sigmas(15), frequencies);
-  DesignSpec spec = parse_design_spec(spec_json(6, iterations, true, 2.0), frf.sample_time);
+/// One paper-size design; returns it and prints its steps.
+DesignResult paper_design(const FrequencyResponseSet& frf, int iterations, const json& grid, double& total) {
+  DesignSpec spec = parse_design_spec(spec_json(6, iterations, true, 2.0, grid), frf.sample_time);
   // (the spec's solver.intermediate_gap_tolerance, for comparisons with other values)
   if (const char* v = std::getenv("BENCH_INTERMEDIATE_GAP")) spec.solver_intermediate_gap_tolerance = std::atof(v);
   DesignOptions opt;
@@ -88,16 +90,52 @@ void paper(int iterations, int frequencies) {
   };
   const std::string load_before = load_average();
   const double t0 = now();
-  const DesignResult r = design(frf, spec, opt);
-  const double total = now() - t0;
-  std::printf("### Whole design at the paper's size: 15 points x %d frequencies, 3x3, order 18, %d feedback step(s) + 1 feedforward step\n\n",
-              frequencies, iterations);
+  DesignResult r = design(frf, spec, opt);
+  total = now() - t0;
+  std::printf("#### grid %s, certification %s\n\n", grid.dump().c_str(), spec.grid.certify ? "on" : "off");
   print_steps(r);
   double steps = 0;
   for (const StepRecord& s : r.history) steps += s.time_s;
   std::printf("\nstatus %s (%s); total wall time %.2f s (convex steps %.2f s, PID/fit/analysis %.2f s); goal <= 5 s: %s; load average before %s, after %s\n\n",
               to_string(r.status).c_str(), r.message.c_str(), total, steps, total - steps, total <= 5 ? "met" : "NOT met", load_before.c_str(),
               load_average().c_str());
+  return r;
+}
+
+/// The paper-size design on the measured grid and on a 120-point log grid, each with the
+/// certification on and off, side by side.
+void paper(int iterations, int frequencies) {
+  PlantFamilyOptions fam;
+  fam.damping = 0.05;
+  const FrequencyResponseSet frf = plant_family_frf(fam, sigmas(15), frequencies);
+  std::printf("### Whole design at the paper's size: 15 points x %d frequencies, 3x3, order 18, %d feedback step(s) + 1 feedforward step\n\n",
+              frequencies, iterations);
+  struct Row {
+    std::string grid;
+    bool certify;
+    DesignResult r;
+    double total;
+  };
+  std::vector<Row> rows;
+  for (const json& g : {json{{"type", "measured"}}, json{{"type", "log"}, {"points", 120}}})
+    for (bool certify : {true, false}) {
+      json grid = g;
+      grid["certify"] = certify;
+      Row row{g.at("type").get<std::string>(), certify, {}, 0};
+      row.r = paper_design(frf, iterations, grid, row.total);
+      rows.push_back(std::move(row));
+    }
+  std::printf("| grid | certification | status | design samples | samples added | rounds | solver iterations | worst H-inf ratio (measured grid) | "
+              "total wall time (s) |\n|---|---|---|---|---|---|---|---|---|\n");
+  for (const Row& row : rows) {
+    int its = 0;
+    for (const StepRecord& s : row.r.history) its += s.solver_iterations;
+    std::printf("| %s | %s | %s | %d | %d | %d | %d | %.7f | %.2f |\n", row.grid.c_str(), row.certify ? "on" : "off",
+                to_string(row.r.status).c_str(), static_cast<int>(row.r.design_frequencies.size()),
+                static_cast<int>(row.r.certification.added_frequencies.size()), row.r.certification.rounds, its, row.r.worst_hinf_check,
+                row.total);
+  }
+  std::printf("\n");
 }
 
 void warm() {

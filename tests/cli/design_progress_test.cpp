@@ -77,5 +77,30 @@ TEST(DesignProgressPrinter, VerbosePrintsTheFullLog) {
   EXPECT_THAT(err.str(), HasSubstr("fdtune design: feedback step 1/2, solver iteration 1, objective 3, gap 1.00e-01"));
 }
 
+TEST(DesignProgressPrinter, ShowsTheCertificationRoundsAndTheMeasuredRatio) {
+  std::ostringstream err, log;
+  DesignProgressPrinter printer(err, DesignProgressPrinter::Mode::Terminal, &log);
+  sdp::IterationInfo info;
+  info.iteration = 3;
+  info.gap = 0.01;
+  info.primal_objective = 2;
+  printer(DesignProgress{"feedback", 1, 2, &info, nullptr, 0, 2});
+  StepRecord rec;
+  rec.stage = "feedback";
+  rec.step = 1;
+  rec.solver_status = sdp::Status::Optimal;
+  rec.objective = 1.5;
+  rec.solver_iterations = 30;
+  rec.accepted = true;
+  rec.solver_gap = 1e-7;
+  rec.certify_rounds = 2;
+  rec.hinf_measured = 0.9999871;
+  printer(DesignProgress{"feedback", 1, 2, nullptr, &rec, rec.objective});
+  printer.finish();
+  EXPECT_THAT(err.str(), HasSubstr("\rfdtune design: feedback step 1/2, certification round 2, iteration 3,"));
+  EXPECT_THAT(err.str(), HasSubstr("gap 1.0e-07, measured H-inf ratio 0.999987 after 2 certification round(s),"));
+  EXPECT_THAT(log.str(), HasSubstr("fdtune design: feedback step 1/2, certification round 2, solver iteration 3,"));
+}
+
 }  // namespace
 }  // namespace fdtune

@@ -230,6 +230,24 @@ TEST(Certification, FeedbackAndFeedforwardBoundsHoldOnTheMeasuredGrid) {
   EXPECT_NO_THROW(dump_json_checked(doc));
 }
 
+TEST(Certification, WarmStartBeginsWithTheAddedSamples) {
+  const FeedforwardCase& c = feedforward_case();
+  const VectorXd& added = c.r.certification.feedback_added;
+  ASSERT_GT(added.size(), 0) << "the case's feedback certification added no sample";
+  DesignOptions opt;
+  opt.warm = &c.r;
+  opt.max_iterations = 1;
+  opt.analyse = false;
+  const DesignResult w = design(c.frf, c.spec, opt);
+  print_design(w, "warm start, 1 feedback step");
+  ASSERT_FALSE(w.history.empty());
+  const VectorXd& again = w.certification.feedback_added;
+  ASSERT_GE(again.size(), added.size());
+  EXPECT_EQ(again.head(added.size()), added) << "the previous samples first, in their order";
+  EXPECT_TRUE(w.certification.certified);
+  EXPECT_LE(w.objective, c.r.objective * (1 + 1e-6)) << "warm " << w.objective << " previous " << c.r.objective;
+}
+
 TEST(Certification, ChannelSingularValuesEqualTheIndependentClosedLoop) {
   const FeedforwardCase& c = feedforward_case();
   ASSERT_TRUE(c.r.feedforward.has_value()) << c.r.message;

@@ -188,7 +188,10 @@ class DesignRun {
   bool feedback_stage(const Parametrization& par) {
     const VectorXd x = initial_parameters(par);
     fb_coords_ = detail::coordinates_of(par, pts_, spec_.threads);
-    if (spec_.grid.certify) fb_meas_.emplace(detail::measured_stage(frf_, pts_, didx_, spec_.objectives, par, spec_.threads));
+    if (spec_.grid.certify) {
+      fb_meas_.emplace(detail::measured_stage(frf_, pts_, didx_, spec_.objectives, par, spec_.threads));
+      if (options_.warm) readd_samples(options_.warm->certification.feedback_added);
+    }
     StageData fb;
     fb.coords = &fb_coords_;
     fb.objectives = &spec_.objectives;
@@ -366,6 +369,19 @@ class DesignRun {
     return chk;
   }
 
+  /// The samples a warm-start result's feedback stage added, in its order (none if one of them is
+  /// not a measured frequency outside the design grid: another FRF or grid).
+  void readd_samples(const VectorXd& frequencies) {
+    std::vector<int> idx;
+    for (Eigen::Index k = 0; k < frequencies.size(); ++k) {
+      const VectorXd& om = res_.check_frequencies;
+      const Eigen::Index i = std::find(om.data(), om.data() + om.size(), frequencies(k)) - om.data();
+      if (i == om.size() || fb_meas_->in_problem[static_cast<size_t>(i)]) return;
+      idx.push_back(static_cast<int>(i));
+    }
+    detail::add_samples(*fb_meas_, idx, pts_, fb_coords_, nullptr);
+  }
+
   /// The status and message when a kept controller's bounds exceed 1 + tolerance on the measured
   /// grid (the iteration's own outcome stays in the message; a failed step or a cancellation keeps
   /// its status).
@@ -410,6 +426,8 @@ class DesignRun {
     c.added_frequencies.resize(static_cast<Eigen::Index>(added.size()));
     Eigen::Index k = 0;
     for (int i : added) c.added_frequencies(k++) = res_.check_frequencies(i);
+    c.feedback_added.resize(static_cast<Eigen::Index>(fb_meas_->added.size()));
+    for (size_t i = 0; i < fb_meas_->added.size(); ++i) c.feedback_added(static_cast<Eigen::Index>(i)) = res_.check_frequencies(fb_meas_->added[i]);
   }
 
   /// The status and message when the first feedback step gives no usable controller.

@@ -81,7 +81,8 @@ nlohmann::json to_json(const CertificationReport& c) {
           {"channel", c.channel},
           {"frequency_rad_s", number_or_marker(c.frequency_rad_s)},
           {"rounds", c.rounds},
-          {"added_frequencies_rad_s", std::vector<double>(c.added_frequencies.data(), c.added_frequencies.data() + c.added_frequencies.size())}};
+          {"added_frequencies_rad_s", std::vector<double>(c.added_frequencies.data(), c.added_frequencies.data() + c.added_frequencies.size())},
+          {"feedback_added_rad_s", std::vector<double>(c.feedback_added.data(), c.feedback_added.data() + c.feedback_added.size())}};
 }
 
 nlohmann::json to_json(const DesignResult& r) {

@@ -112,6 +112,9 @@ struct CertificationReport {
   double frequency_rad_s = std::numeric_limits<double>::quiet_NaN();
   int rounds = 0;                    ///< re-solves over all steps
   VectorXd added_frequencies;        ///< rad/s, ascending: measured samples added to either stage's H∞ constraints
+  /// rad/s, in the order added: those of the feedback stage (a design warm-started from this
+  /// result, DesignOptions::warm, starts with them, so that the solver state fits its problem)
+  VectorXd feedback_added;
 };
 
 /// Singular values of one weighted-channel on one grid at one point.
@@ -193,7 +196,9 @@ struct DesignOptions {
   /// Overrides spec.max_iterations when > 0 (the CLI's --iterations).
   int max_iterations = 0;
   /// Start from a previous result of the same spec structure (same grid, orders, objectives
-  /// count): its feedback controller is K_c and its solver state the warm start.
+  /// count): its feedback controller is K_c and its solver state the warm start; with
+  /// grid.certify its feedback stage's added samples (CertificationReport::feedback_added) are in
+  /// the first step's problem from the start.
   const DesignResult* warm = nullptr;
   /// If set, called with the first feedback convex step before it is solved (e.g. to export it:
   /// sdpa_text in export.h); that step is then solved to the final tolerances, so that its optimum

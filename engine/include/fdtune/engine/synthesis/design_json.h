@@ -15,7 +15,7 @@ nlohmann::json to_json(const DesignResult& result);
 /// certify_rounds, added_samples, hinf_measured).
 nlohmann::json to_json(const StepRecord& step);
 /// The result's `certification` object (enabled, certified, tolerance, worst_ratio, stage, point,
-/// channel, frequency_rad_s, rounds, added_frequencies_rad_s).
+/// channel, frequency_rad_s, rounds, added_frequencies_rad_s, feedback_added_rad_s).
 nlohmann::json to_json(const CertificationReport& certification);
 /// `fdtune.lpv/1` JSON of factors (schema, sample_time, scheduling map, A, B, C_X, C_Y, D1, D2).
 nlohmann::json to_json(const LpvFactors& factors);
