@@ -278,6 +278,7 @@ DesignOutput run_design(const json& spec_doc, const FrequencyResponseSet& frf, c
                  {"stage", p.stage},
                  {"step", p.step},
                  {"max_steps", p.max_steps},
+                 {"round", p.round},
                  {"iteration", p.solver->iteration},
                  {"primal_objective", p.solver->primal_objective},
                  {"dual_objective", p.solver->dual_objective},
@@ -313,6 +314,7 @@ DesignOutput run_design(const json& spec_doc, const FrequencyResponseSet& frf, c
                {"status", out.status},
                {"objective", out.design.at("objective")},
                {"worst_hinf_check", out.design.at("worst_hinf_check")},
+               {"certification", out.design.at("certification")},
                {"history", out.design.at("history")}});
   if (ctx.progress) ctx.progress(1.0, "design " + out.status);
   out.result = std::make_shared<const synthesis::DesignResult>(std::move(result));

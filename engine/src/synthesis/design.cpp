@@ -340,7 +340,8 @@ class DesignRun {
       rec.added_samples += static_cast<int>(add.size());
       sdp::FrequencyLmiProblem next = build();
       // From the last solve's snapshot (an interior iterate of the problem without the added
-      // samples) when there is one, else from x_c as the step's first solve.
+      // samples) when there is one, else from x_c as the step's first solve. (The 9-point family
+      // of certify_test.cpp: its steps 3-5, with 3 rounds, take 58 solver iterations from the snapshot, 68 from x_c.)
       sdp::WarmStart warm;
       warm.x = xc;
       if (r.snapshot.x.size() == xc.size()) {

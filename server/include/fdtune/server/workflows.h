@@ -81,12 +81,13 @@ struct DesignOutput {
 /// not null, is a result kept in memory and is used instead (its solver state too). The engine
 /// uses a warm start only when the parametrisation has the same size (same orders, degree,
 /// outputs). Progress per solver iteration; events: {"type":"iteration", stage, step, max_steps,
-/// iteration, primal_objective, dual_objective, gap, primal_residual, dual_residual, elapsed_s,
+/// round (the step's certification re-solve, 0 for its first solve), iteration, primal_objective, dual_objective, gap, primal_residual, dual_residual, elapsed_s,
 /// best_objective} per solver iteration, {"type":"step", max_steps, best_objective, solver_objective
 /// and the step's history record: stage, step, solver_status, objective, convex_bound, hinf_worst,
-/// min_gamma, solver_iterations, time_s, accepted, near_optimal, solver_gap} as soon as a convex
+/// min_gamma, solver_iterations, time_s, accepted, near_optimal, solver_gap, certify_rounds,
+/// added_samples, hinf_measured} as soon as a convex
 /// step ends (objective: the true sampled objective of its controller; solver_objective = convex_bound,
-/// the convex step's optimum in the same units; best_objective: the stage's best after it), and {"type":"history", "history": [...], status, objective, worst_hinf_check} (all
+/// the convex step's optimum in the same units; best_objective: the stage's best after it), and {"type":"history", "history": [...], status, objective, worst_hinf_check, certification} (all
 /// step records) at the end. Cancelled: status "cancelled" (the best controller so
 /// far, if any, is in the design).
 DesignOutput run_design(const nlohmann::json& spec, const FrequencyResponseSet& frf,
