@@ -15,11 +15,11 @@
 
 namespace fdtune::synthesis::detail {
 
-/// Measured samples added on each side of a violating one. The peak of σ̄(W T) between two
-/// design samples does not stay put when the bound is imposed at the sample nearest to it: the
-/// re-solved controller moves it by a fraction of a sample spacing, often to the adjacent
-/// measured sample, which then needs a round of its own. With one neighbour on each side the
-/// peak's region is covered in the round that finds it.
+/// Measured samples added on each side of a violating one: a guard against the re-solved
+/// controller moving a peak of σ̄(W T) onto the adjacent measured sample, which would then need a
+/// round of its own. Measured (certify_test.cpp): the 9-point family took 3 rounds with 0 and 1
+/// neighbours (6 and 7 samples added), a 20-point log grid's first step 2 rounds with 0, 1 and 2
+/// (65, 80, 90 samples): one costs a few samples and no rounds there; more only add samples.
 constexpr int kCertifyNeighbours = 1;
 
 /// One stage's data on the whole measured grid: every measured sample of every operating point
