@@ -204,7 +204,7 @@ TEST(DesignSpec, RejectsBadFieldsNamingThem) {
   j["objectives"][0]["norm"] = "H3";
   EXPECT_EQ(msg(j).rfind("objectives[0].norm:", 0), 0u) << msg(j);
   j = base_spec(1);
-  j["objectives"][1]["channel"] = "SG";
+  j["objectives"][1]["channel"] = "SGX";
   EXPECT_NE(msg(j).find("objectives[1].channel"), std::string::npos) << msg(j);
   j = base_spec(1);
   j["schema"] = "fdtune.design_spec/2";

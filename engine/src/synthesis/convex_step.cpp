@@ -5,6 +5,7 @@
 #include "../parallel.h"
 
 #include "fdtune/engine/reduction.h"
+#include "fdtune/engine/types.h"
 
 #include <algorithm>
 #include <cmath>
@@ -45,14 +46,13 @@ void channel_blocks(const std::string& ch, cd W, const M& P, const MS* S, cd del
   }
 }
 
-/// The closed-loop channel value T = G11 + G12 X Φ⁻¹ with Φ = Y − G22 X (Φ given).
+/// The per-sample map A (N = A U, U = [X; Y]) of a feedforward channel: [G12 − G11 G22, G11]
+/// with G22 = 0, so N = G11 Φ + G12 X (Φ = Y = D).
 template <class M>
-M channel_value(const M& G11, const M& G12, const M& X, const M& Phi) {
-  M N;
-  N.noalias() = G11 * Phi;
-  N.noalias() += G12 * X;
-  const M PhiT = Phi.transpose(), NT = N.transpose();
-  return Eigen::PartialPivLU<M>(PhiT).solve(NT).transpose();  // N Φ⁻¹
+void feedforward_map(const M& G11, const M& G12, MatrixXcd& A) {
+  A.resize(G11.rows(), G12.cols() + G11.cols());
+  A.leftCols(G12.cols()) = G12;
+  A.rightCols(G11.cols()) = G11;
 }
 
 /// The objective and worst H∞ value of one point's samples (M: the per-sample matrix type).
@@ -61,6 +61,7 @@ void evaluate_point(const Parametrization& par, const VectorXd& x, const PointDa
                     const VectorXd& quad, double& jp, double& hinf) {
   const int nout = par.nout;
   M U, X, Y, Phi, P, S, G11, G12;
+  MatrixXcd A, N, T;
   for (size_t k = 0; k < pt.samples.size(); ++k) {
     const Sample& s = pt.samples[k];
     st.coords->factors_into(par, x, p, k, U);
@@ -70,25 +71,40 @@ void evaluate_point(const Parametrization& par, const VectorXd& x, const PointDa
     Phi = Y;
     if (st.feedforward) S = (*st.S)[p][k];
     else Phi.noalias() += P * X;
+    const Eigen::PartialPivLU<MatrixXcd> lu(MatrixXcd(Phi.transpose()));
     const cd delay = std::pow(s.z, -st.preview);
     for (size_t o = 0; o < st.objectives->size(); ++o) {
       const Objective& ob = (*st.objectives)[o];
-      channel_blocks(ob.channel, s.W[o], P, st.feedforward ? &S : nullptr, delay, G11, G12);
-      const M T = channel_value(G11, G12, X, Phi);
-      if (ob.norm == Norm::H2) jp += quad(static_cast<Eigen::Index>(k)) * T.squaredNorm();
-      else hinf = std::max(hinf, sigma_max(T));
+      const MatrixXcd* R = nullptr;
+      if (st.feedforward) {
+        channel_blocks(ob.channel, s.W[o], P, &S, delay, G11, G12);
+        feedforward_map(G11, G12, A);
+      } else {
+        A = s.ch[o].A;
+        if (s.ch[o].R.size() > 0) R = &s.ch[o].R;
+      }
+      N.noalias() = A * U;
+      T = lu.solve(N.transpose()).transpose();  // N Φ⁻¹
+      if (R) T = T * *R;
+      if (ob.norm == Norm::H2) {
+        if (!st.minimize_hinf) jp += quad(static_cast<Eigen::Index>(k)) * T.squaredNorm();
+      } else {
+        hinf = std::max(hinf, sigma_max(T));
+      }
     }
   }
 }
 
 /// One point's LMI blocks of the convex step around Φc = Φ(x_c) (M: the per-sample matrix type).
+/// Each block is eq. 25/30 in N = A U and Ψ = L⁻¹ Φ (ChannelSample): K = [A; Ψcᴴ L⁻¹ [−G22, I]],
+/// F0 = diag(0, −Ψcᴴ Ψc).
 template <class M>
 void build_point(const Parametrization& par, const VectorXd& xc, const PointData& pt, size_t p, const StageData& st,
                  const VectorXd& quad, double h2_scale, double hinf_margin, double np,
                  std::vector<std::vector<sdp::LmiBlock>>& samples) {
   const int nout = par.nout, nin = par.nin;
   M U, P, S, G22, Phic, G11, G12;
-  MatrixXcd G11d, G12d, G22d, Phicd;  // make_lmi_block's arguments (their storage reused)
+  MatrixXcd A, Psic, Bphi(nin, nout + nin);
   for (size_t k = 0; k < pt.samples.size(); ++k) {
     const Sample& s = pt.samples[k];
     st.coords->factors_into(par, xc, p, k, U);
@@ -101,27 +117,37 @@ void build_point(const Parametrization& par, const VectorXd& xc, const PointData
     }
     Phic = U.bottomRows(nin);
     Phic.noalias() -= G22 * U.topRows(nout);
+    Bphi.leftCols(nout) = -G22;  // Φ = [−G22, I] U
+    Bphi.rightCols(nin).setIdentity();
     const cd delay = std::pow(s.z, -st.preview);
-    // Every block is congruence-scaled (sdp::scale_lmi_block): Φc → 0 towards z = 1 with integral
-    // action and the quadrature weights span decades; unscaled, the iterations stall at a dual
-    // residual near 1e-5.
-    const double phic_norm = sigma_max(Phic);
-    G22d = G22;
-    Phicd = Phic;
     std::vector<sdp::LmiBlock> blocks;
     for (size_t o = 0; o < st.objectives->size(); ++o) {
       const Objective& ob = (*st.objectives)[o];
-      channel_blocks(ob.channel, s.W[o], P, st.feedforward ? &S : nullptr, delay, G11, G12);
       const bool h2 = ob.norm == Norm::H2;
-      if (!h2) {  // design margin against inter-sample peaks: σ̄(W T) ≤ 1/(1 + margin) on the samples
-        G11 *= 1.0 + hinf_margin;
-        G12 *= 1.0 + hinf_margin;
+      if (h2 && st.minimize_hinf) continue;
+      const MatrixXcd* Linv = nullptr;
+      if (st.feedforward) {
+        channel_blocks(ob.channel, s.W[o], P, &S, delay, G11, G12);
+        feedforward_map(G11, G12, A);
+      } else {
+        A = s.ch[o].A;
+        if (s.ch[o].Linv.size() > 0) Linv = &s.ch[o].Linv;
       }
-      G11d = G11;
-      G12d = G12;
-      const double w = h2 ? quad(static_cast<Eigen::Index>(k)) * h2_scale / np : 0.0;
-      sdp::LmiBlock blk = sdp::make_lmi_block(h2 ? sdp::LmiKind::H2 : sdp::LmiKind::Hinf, G11d, G12d, G22d, Phicd, w);
-      sdp::scale_lmi_block(blk, phic_norm);
+      if (!h2) A *= 1.0 + hinf_margin;  // design margin against inter-sample peaks: σ̄ ≤ 1/(1 + margin) on the samples
+      Psic = Linv ? MatrixXcd(*Linv * Phic) : MatrixXcd(Phic);
+      sdp::LmiBlock blk;
+      blk.kind = h2 ? sdp::LmiKind::H2 : sdp::LmiKind::Hinf;
+      blk.nz = static_cast<int>(A.rows());
+      blk.weight = h2 ? quad(static_cast<Eigen::Index>(k)) * h2_scale / np : 0.0;
+      blk.K.resize(A.rows() + nin, nout + nin);
+      blk.K.topRows(A.rows()) = A;
+      blk.K.bottomRows(nin) = Linv ? MatrixXcd(Psic.adjoint() * *Linv * Bphi) : MatrixXcd(Psic.adjoint() * Bphi);
+      blk.F0 = MatrixXcd::Zero(A.rows() + nin, A.rows() + nin);
+      blk.F0.bottomRightCorner(nin, nin) = -Psic.adjoint() * Psic;
+      // Every block is congruence-scaled (sdp::scale_lmi_block): Ψc → 0 towards z = 1 with integral
+      // action and the quadrature weights span decades; unscaled, the iterations stall at a dual
+      // residual near 1e-5.
+      sdp::scale_lmi_block(blk, sigma_max(Psic));
       blocks.push_back(std::move(blk));
     }
     samples.push_back(std::move(blocks));
@@ -208,6 +234,72 @@ cd m_value(const VectorXcd& poles, const MatrixXd& A, cd z) {
 
 }  // namespace
 
+ObjectiveWeights objective_weights(const Objective& ob, int ny, int nu, const VectorXd& om) {
+  ObjectiveWeights w;
+  auto dims = [&](const WeightMatrix& m, int n, bool left, const std::string& field) {
+    const bool diag = m.form == WeightMatrix::Form::Diagonal;
+    const int given = diag ? static_cast<int>(m.entries[0].size()) : left ? m.cols(n) : m.rows(n);
+    if (given != n)
+      throw_invalid(field, "has " + std::to_string(given) + (diag ? " diagonal entries" : left ? " columns" : " rows") +
+                               ", the channel has " + std::to_string(n) + (left ? " outputs" : " inputs"));
+  };
+  for (size_t r = 0; r < ob.blocks.size(); ++r) {
+    const ChannelTerm& t = ob.blocks[r][0];
+    const int n = t.channel == "T_ud" || t.channel == "KSG" ? nu : ny;
+    dims(t.left, n, true, t.field + ".weight");
+    w.left.push_back(evaluate_weight_matrix(t.left, n, om));
+  }
+  for (size_t c = 0; c < ob.blocks[0].size(); ++c) {
+    const ChannelTerm& t = ob.blocks[0][c];
+    const int n = t.channel == "SG" || t.channel == "KSG" ? nu : ny;
+    dims(t.right, n, false, t.field + ".right_weight");
+    w.right.push_back(evaluate_weight_matrix(t.right, n, om));
+  }
+  return w;
+}
+
+ChannelSample channel_sample(const Objective& ob, const ObjectiveWeights& w, size_t k, const MatrixXcd& P, double omega_rad_s) {
+  const Eigen::Index ny = P.rows(), nu = P.cols();
+  const ChannelTerm& t00 = ob.blocks[0][0];
+  Eigen::Index nz = 0, m = 0;
+  for (const auto& wl : w.left) nz += wl[k].rows();
+  for (const auto& wr : w.right) m += wr[k].cols();
+  ChannelSample cs;
+  cs.A = MatrixXcd::Zero(nz, nu + ny);
+  cs.R.resize(ny, m);
+  Eigen::Index row = 0, col = 0;
+  for (size_t r = 0; r < ob.blocks.size(); ++r) {  // row r: a_r W_L [0, I] (Y), [P, 0] (P X) or [I, 0] (X)
+    const ChannelTerm& t = ob.blocks[r][0];
+    const MatrixXcd& WL = w.left[r][k];
+    const cd a = t.gain;
+    if (t.channel == "T_yd" || t.channel == "SG") cs.A.block(row, nu, WL.rows(), ny) = a * WL;
+    else if (t.channel == "T_yv") cs.A.block(row, 0, WL.rows(), nu) = a * WL * P;
+    else cs.A.block(row, 0, WL.rows(), nu) = a * WL;
+    row += WL.rows();
+  }
+  for (size_t c = 0; c < ob.blocks[0].size(); ++c) {  // column c: b_c I W_R or b_c P W_R
+    const ChannelTerm& t = ob.blocks[0][c];
+    const MatrixXcd& WR = w.right[c][k];
+    const cd b = t.gain / t00.gain;
+    if (t.channel == "SG" || t.channel == "KSG") cs.R.middleCols(col, WR.cols()) = b * P * WR;
+    else cs.R.middleCols(col, WR.cols()) = b * WR;
+    col += WR.cols();
+  }
+  if (cs.R.rows() == cs.R.cols() && cs.R.isIdentity(1e-15)) {
+    cs.R.resize(0, 0);
+    return cs;
+  }
+  const MatrixXcd RR = cs.R * cs.R.adjoint();
+  const Eigen::LLT<MatrixXcd> llt(RR);
+  const VectorXd d = llt.matrixLLT().diagonal().real();
+  if (llt.info() != Eigen::Success || !(d.minCoeff() > 1e-7 * d.maxCoeff()))
+    throw_invalid(ob.field, "the right factor R (I or P times the right weight, " + std::to_string(ny) + "x" + std::to_string(m) +
+                                ") has no full row rank at " + format_number(omega_rad_s) +
+                                " rad/s: the inner approximation needs R R^H > 0 (SG and KSG need as many plant inputs as outputs and P of full row rank)");
+  cs.Linv = llt.matrixL().solve(MatrixXcd::Identity(ny, ny));
+  return cs;
+}
+
 VectorXd h2_weights(const VectorXd& om, double ts) {
   const Eigen::Index n = om.size();
   VectorXd w = VectorXd::Zero(n);
@@ -251,6 +343,7 @@ Evaluation evaluate(const Parametrization& par, const VectorXd& x, const std::ve
     ev.objective += jps[p] / static_cast<double>(pts.size());
     ev.hinf_worst = std::max(ev.hinf_worst, worst[p]);
   }
+  if (st.minimize_hinf) ev.objective = ev.hinf_worst;
   return ev;
 }
 
@@ -270,6 +363,7 @@ sdp::FrequencyLmiProblem build_problem(const Parametrization& par, const VectorX
     else build_point<MatrixXcd>(par, xc, pts[p], p, st, quad, h2_scale, hinf_margin, np, prob.points[p].samples);
   });
   par.equalities(integral, prob.A_eq, prob.b_eq);
+  prob.minimize_gamma = st.minimize_hinf;
   return prob;
 }
 

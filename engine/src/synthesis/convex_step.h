@@ -38,11 +38,37 @@ double sigma_max(const M& m) {
   return s * std::sqrt(std::max(l, 0.0));
 }
 
+/// A feedback objective at one sample in the form T = N Φ⁻¹ R (docs/DESIGN_SPEC.md, "Inner
+/// approximations"): N = A U with U = [X; Y], Φ = Y + P X, the right factor R (ny × m). With
+/// L Lᴴ = R Rᴴ (R of full row rank), σ̄(T) = σ̄(N Ψ⁻¹) and ‖T‖_F = ‖N Ψ⁻¹‖_F for Ψ = L⁻¹ Φ, affine
+/// in U, so the block of eq. 25/30 holds with Ψ and Ψc = L⁻¹ Φc in place of Φ and Φc.
+struct ChannelSample {
+  MatrixXcd A;           ///< nz × (nu + ny)
+  MatrixXcd R;           ///< ny × m; empty: R = I
+  MatrixXcd Linv;        ///< L⁻¹ (ny × ny); empty: R = I
+};
+
+/// The weights of a feedback objective on a grid: per block row the left weight, per block
+/// column the right weight, one matrix per frequency.
+struct ObjectiveWeights {
+  std::vector<std::vector<MatrixXcd>> left, right;  ///< [row or column][frequency]
+};
+
+/// Checks the weights' dimensions against the plant (ny outputs, nu inputs) and evaluates them on
+/// the grid. Throws std::invalid_argument naming the objective's field.
+ObjectiveWeights objective_weights(const Objective& ob, int ny, int nu, const VectorXd& om);
+
+/// N's map A and the right factor R of a feedback objective at a plant value P with the weights'
+/// values at frequency index k (omega_rad_s for the error). Throws std::invalid_argument naming the
+/// objective's field when R Rᴴ is singular (SG/KSG need P of full row rank there).
+ChannelSample channel_sample(const Objective& ob, const ObjectiveWeights& w, size_t k, const MatrixXcd& P, double omega_rad_s);
+
 /// Everything known about one design sample: plant and weights.
 struct Sample {
   cd z;
   MatrixXcd P;           ///< ny × nu
-  std::vector<cd> W;     ///< weight values per objective
+  std::vector<cd> W;     ///< scalar weight values per objective (feedforward)
+  std::vector<ChannelSample> ch;  ///< feedback objectives (the feedback stage's samples)
 };
 
 /// One operating point on the design grid.
@@ -74,10 +100,11 @@ struct StageData {
   const std::vector<Objective>* objectives = nullptr;
   int preview = 0;
   const std::vector<std::vector<MatrixXcd>>* S = nullptr;  ///< feedforward: S per point and sample
+  bool minimize_hinf = false;  ///< the common bound of the H∞ entries is the objective (min-γ form)
 };
 
 struct Evaluation {
-  double objective = 0;   ///< mean over points of Σ_H2 Σ_k w_k ‖W T‖_F²
+  double objective = 0;   ///< mean over points of Σ_H2 Σ_k w_k ‖W T‖_F² (min-γ stage: hinf_worst)
   double hinf_worst = 0;  ///< max over H∞ objectives, points, samples of σ̄(W T)
 };
 

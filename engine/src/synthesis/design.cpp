@@ -122,7 +122,8 @@ class DesignRun {
     quad_ = detail::h2_weights(om(), ts_);
     for (Eigen::Index k = 0; k < om().size(); ++k) zs_.push_back(std::exp(cd(0, om()(k) * ts_)));
     pts_.resize(frf_.operating_points.size());
-    const std::vector<VectorXcd> wfb = weight_values(spec_.objectives, om());
+    std::vector<detail::ObjectiveWeights> wfb;
+    for (const Objective& ob : spec_.objectives) wfb.push_back(detail::objective_weights(ob, ny_, nu_, om()));
     for (size_t p = 0; p < pts_.size(); ++p) {
       pts_[p].name = frf_.operating_points[p].point.name;
       pts_[p].value = values[p];
@@ -131,7 +132,7 @@ class DesignRun {
         Sample s;
         s.z = zs_[k];
         s.P = frf_.operating_points[p].response[static_cast<size_t>(didx_[k])];
-        for (const VectorXcd& w : wfb) s.W.push_back(w(static_cast<Eigen::Index>(k)));
+        for (size_t o = 0; o < wfb.size(); ++o) s.ch.push_back(detail::channel_sample(spec_.objectives[o], wfb[o], k, s.P, om()(static_cast<Eigen::Index>(k))));
         pts_[p].samples.push_back(std::move(s));
       }
     }
@@ -189,6 +190,7 @@ class DesignRun {
     StageData fb;
     fb.coords = &fb_coords_;
     fb.objectives = &spec_.objectives;
+    fb.minimize_hinf = spec_.minimize_hinf;
     const Evaluation ev0 = detail::evaluate(par, x, pts_, fb, quad_, spec_.threads);
     res_.initial_objective = ev0.objective;
     const double h2_scale = ev0.objective > 0 && std::isfinite(ev0.objective) ? 1.0 / ev0.objective : 1.0;
@@ -206,9 +208,13 @@ class DesignRun {
       const VectorXd& xc = best_x.size() ? best_x : x;
       const sdp::FrequencyLmiProblem prob =
           detail::build_problem(par, xc, pts_, fb, quad_, h2_scale, spec_.integral_action, spec_.grid.hinf_margin, spec_.threads);
-      sdp::Result r = solve_feedback_step(prob, step, max_steps, xc, best_r, best);
+      const double hinf_c = best_x.size() ? best : ev0.objective;  // min-γ: the linearisation point's γ
+      sdp::Result r = solve_feedback_step(prob, step, max_steps, xc, best_r, best, hinf_c);
       if (step == 1) res_.first_step_solver_objective = r.objective;
       StepRecord rec = detail::solver_record("feedback", step, r, h2_scale);
+      if (fb.minimize_hinf) {  // the solver's γ bounds σ̄² (the blocks' top-left is γ I)
+        rec.convex_bound = std::sqrt(std::max(r.objective, 0.0)) / (1.0 + spec_.grid.hinf_margin);
+      }
       if (detail::step_usable(prob, r, rec)) {
         const Evaluation ev = detail::evaluate(par, r.x, pts_, fb, quad_, spec_.threads);
         rec.objective = ev.objective;
@@ -219,7 +225,7 @@ class DesignRun {
           rec.accepted = true;
           const double prev = best;
           best = ev.objective;
-          best_x = r.x;
+          best_x = r.x.head(par.num_params);  // (min-γ form: γ follows the parameters)
           best_r = std::move(r);  // (its per-block Z and local vectors: many small matrices, not copied)
           record(rec, max_steps, best);
           if (std::isfinite(prev) && (prev - best) <= spec_.relative_tolerance * std::abs(prev)) {
@@ -251,6 +257,7 @@ class DesignRun {
       return false;
     }
     res_.objective = best;
+    if (fb.minimize_hinf) res_.gamma = best;
     res_.feedback_params = best_x;
     res_.feedback_solver = std::move(best_r);
     res_.feedback = par.to_factors(best_x, ts_, map_);
@@ -259,7 +266,7 @@ class DesignRun {
 
   /// Solves one feedback step around x_c, warm-started as described below.
   sdp::Result solve_feedback_step(const sdp::FrequencyLmiProblem& prob, int step, int max_steps, const VectorXd& xc,
-                                  const sdp::Result& last, const double& best) {
+                                  const sdp::Result& last, const double& best, double hinf_c) {
     const bool inspected = step == 1 && options_.first_step;
     if (inspected) options_.first_step(prob);
     sopt_.progress = [this, step, max_steps, &best](const sdp::IterationInfo& info) { report("feedback", step, max_steps, &info, best); };
@@ -269,6 +276,10 @@ class DesignRun {
     // 2-5 of the paper-size design take 28-41 iterations each.
     sdp::WarmStart warm;
     warm.x = xc;
+    if (prob.minimize_gamma) {  // γ (a bound on σ̄²) appended, above the linearisation point's
+      warm.x.conservativeResize(xc.size() + 1);
+      warm.x(xc.size()) = 1.1 * std::pow((1.0 + spec_.grid.hinf_margin) * hinf_c, 2) + 1e-9;
+    }
     const sdp::Result* resumed = options_.warm && options_.warm->feedback_solver.x.size() > 0 ? &options_.warm->feedback_solver : nullptr;
     if (step == 1 && resumed && resumed->x.size() == xc.size()) {
       warm.local = resumed->local;
@@ -279,7 +290,7 @@ class DesignRun {
     // linearisation at its optimum keeps that iterate feasible with about the same slack). Its Z
     // is left out: it is scaled by the old step's congruence (scale_lmi_block) and, measured on
     // the paper-size design, the steps took more iterations with it than without.
-    if (step > 1 && last.snapshot.x.size() == xc.size()) {
+    if (step > 1 && last.snapshot.x.size() == warm.x.size()) {
       warm.x = last.snapshot.x;
       warm.local = last.snapshot.local;
     }
@@ -314,6 +325,7 @@ class DesignRun {
         const MatrixXcd Y = U.bottomRows(ny_), Phi = Y + pts_[p].samples[k].P * U.topRows(nu_);
         S[p].push_back(Phi.transpose().partialPivLu().solve(Y.transpose()).transpose());  // Y Φ⁻¹
         fpts[p].samples[k].W.clear();
+        fpts[p].samples[k].ch.clear();
         for (const VectorXcd& w : wff) fpts[p].samples[k].W.push_back(w(static_cast<Eigen::Index>(k)));
       }
     });

@@ -78,6 +78,7 @@ nlohmann::json to_json(const DesignResult& r) {
   j["status_meaning"] = meaning(r.status);
   j["message"] = r.message;
   j["min_gamma"] = number_or_marker(r.min_gamma);
+  j["gamma"] = number_or_marker(r.gamma);
   j["preview_horizon"] = r.preview_horizon;
   j["initial_objective"] = r.initial_objective;
   j["objective"] = r.objective;

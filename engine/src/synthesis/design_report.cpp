@@ -34,16 +34,56 @@ struct LoopValues {
   std::vector<MatrixXcd> S, K, F;
 };
 
-std::vector<MatrixXcd> channel_on_grid(const std::string& ch, const std::vector<MatrixXcd>& P, const LoopValues& lv,
+/// A feedback channel's value from S = (I + P K)⁻¹, K and P at one frequency.
+MatrixXcd feedback_channel(const std::string& ch, const MatrixXcd& S, const MatrixXcd& K, const MatrixXcd& P) {
+  if (ch == "T_yd") return S;
+  if (ch == "T_yv") return MatrixXcd::Identity(S.rows(), S.cols()) - S;
+  if (ch == "T_ud") return K * S;
+  if (ch == "SG") return S * P;
+  return K * S * P;  // KSG
+}
+
+/// The weighted block matrix [gain W_L T W_R] of a feedback objective at frequency index k.
+MatrixXcd weighted_blocks(const Objective& ob, const ObjectiveWeights& w, size_t k, const MatrixXcd& S, const MatrixXcd& K,
+                          const MatrixXcd& P) {
+  std::vector<std::vector<MatrixXcd>> grid;
+  Eigen::Index nz = 0, m = 0;
+  for (size_t r = 0; r < ob.blocks.size(); ++r) {
+    std::vector<MatrixXcd> row;
+    for (size_t c = 0; c < ob.blocks[r].size(); ++c) {
+      const ChannelTerm& t = ob.blocks[r][c];
+      row.push_back(t.gain * w.left[r][k] * feedback_channel(t.channel, S, K, P) * w.right[c][k]);
+    }
+    nz += row.front().rows();
+    if (r == 0)
+      for (const MatrixXcd& b : row) m += b.cols();
+    grid.push_back(std::move(row));
+  }
+  MatrixXcd T(nz, m);
+  Eigen::Index i = 0;
+  for (const auto& row : grid) {
+    Eigen::Index j = 0;
+    for (const MatrixXcd& b : row) {
+      T.block(i, j, b.rows(), b.cols()) = b;
+      j += b.cols();
+    }
+    i += row.front().rows();
+  }
+  return T;
+}
+
+/// A channel's values on the grid: feedback objectives without a scalar weight weighted (their
+/// weights w), the others unweighted.
+std::vector<MatrixXcd> channel_on_grid(const Objective& ob, const ObjectiveWeights* w, const std::vector<MatrixXcd>& P, const LoopValues& lv,
                                        const std::vector<cd>& zs, int preview) {
+  const std::string& ch = ob.channel;
   std::vector<MatrixXcd> out;
   for (size_t k = 0; k < P.size(); ++k) {
     const MatrixXcd& S = lv.S[k];
     const MatrixXcd I = MatrixXcd::Identity(S.rows(), S.cols());
     const cd d = std::pow(zs[k], -preview);
-    if (ch == "T_yd") out.push_back(S);
-    else if (ch == "T_yv") out.push_back(I - S);
-    else if (ch == "T_ud") out.push_back(lv.K[k] * S);
+    if (w) out.push_back(weighted_blocks(ob, *w, k, S, lv.K[k], P[k]));
+    else if (ch != "T_eyd" && ch != "T_yyd") out.push_back(feedback_channel(ch, S, lv.K[k], P[k]));
     else if (ch == "T_eyd") out.push_back(S * (d * I - P[k] * lv.F[k]));
     else out.push_back(S * P[k] * (lv.K[k] * d + lv.F[k]));
   }
@@ -77,7 +117,11 @@ class PointAnalysis {
     for (const Objective& o : spec.objectives) all_obj_.push_back(&o);
     if (res.feedforward)
       for (const Objective& o : spec.feedforward.objectives) all_obj_.push_back(&o);
-    for (const Objective* o : all_obj_) wcheck_.push_back(evaluate_weight(o->weight, om_all_));
+    for (const Objective* o : all_obj_) {
+      wcheck_.push_back(evaluate_weight(o->weight, om_all_));  // (the constant 1 without a scalar weight)
+      matrix_weights_.push_back(o->scalar_weight ? std::nullopt
+                                                 : std::optional<ObjectiveWeights>(objective_weights(*o, ny_, static_cast<int>(frf.nu()), om_all_)));
+    }
   }
 
   /// One point's report and reduction (independent of the other points).
@@ -157,7 +201,8 @@ class PointAnalysis {
     hinf = 0;
     for (size_t o = 0; o < all_obj_.size(); ++o) {
       const bool is_fb = o < spec_.objectives.size();
-      const std::vector<MatrixXcd> T = channel_on_grid(all_obj_[o]->channel, P, lv, zc_, res_.preview_horizon);
+      const std::vector<MatrixXcd> T =
+          channel_on_grid(*all_obj_[o], matrix_weights_[o] ? &*matrix_weights_[o] : nullptr, P, lv, zc_, res_.preview_horizon);
       if (all_obj_[o]->norm == Norm::H2 && is_fb) h2 += channel_h2(T, wcheck_[o], quad_check_);
       ChannelResponse cr;
       cr.channel = all_obj_[o]->channel;
@@ -210,6 +255,7 @@ class PointAnalysis {
   VectorXd quad_check_;
   std::vector<const Objective*> all_obj_;
   std::vector<VectorXcd> wcheck_;
+  std::vector<std::optional<ObjectiveWeights>> matrix_weights_;  ///< objectives without a scalar weight, on the check grid
 };
 
 }  // namespace

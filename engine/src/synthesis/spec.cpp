@@ -5,6 +5,7 @@
 #include "fdtune/engine/types.h"
 #include "fdtune/engine/weights.h"
 
+#include <algorithm>
 #include <cmath>
 #include <filesystem>
 #include <set>
@@ -99,12 +100,110 @@ std::string canonical_channel(const std::string& c) {
   if (c == "T_yd" || c == "S") return "T_yd";
   if (c == "T_yv" || c == "T") return "T_yv";
   if (c == "T_ud" || c == "KS") return "T_ud";
+  if (c == "SG") return "SG";
+  if (c == "KSG" || c == "T_u") return "KSG";
   if (c == "T_eyd") return "T_eyd";
   if (c == "T_yyd") return "T_yyd";
   return "";
 }
 
-std::vector<Objective> parse_objectives(const json& arr, const std::string& field, double ts, bool feedforward) {
+bool is_feedback_channel(const std::string& c) { return c == "T_yd" || c == "T_yv" || c == "T_ud" || c == "SG" || c == "KSG"; }
+
+TransferFunction weight_entry(json w, const std::string& f, double ts) {
+  if (!w.is_object()) throw_invalid(f, "expected a weight spec object, got " + type_name(w));
+  if (!w.contains("sample_time")) w["sample_time"] = ts;
+  TransferFunction tf = make_weight(w, f);
+  if (tf.sample_time != ts) throw_invalid(f + ".sample_time", "must equal the FRF's " + format_number(ts) + " s, got " + format_number(tf.sample_time));
+  return tf;
+}
+
+/// A weight: absent = the constant 1; an object (scalar), an array of objects (diagonal) or an
+/// array of equally long arrays of objects (full matrix).
+WeightMatrix parse_weight(const json* w, const std::string& f, double ts) {
+  WeightMatrix m;
+  if (!w) {
+    m.entries = {{weight_entry(json{{"type", "constant"}, {"gain", 1.0}}, f, ts)}};
+    return m;
+  }
+  m.spec = *w;
+  if (w->is_object()) {
+    m.entries = {{weight_entry(*w, f, ts)}};
+    return m;
+  }
+  if (!w->is_array() || w->empty()) throw_invalid(f, "expected a weight spec, an array of specs (diagonal) or an array of rows of specs, got " +
+                                                         (w->is_array() ? std::string("an empty array") : type_name(*w)));
+  const bool full = (*w)[0].is_array();
+  m.form = full ? WeightMatrix::Form::Full : WeightMatrix::Form::Diagonal;
+  for (size_t r = 0; r < (full ? w->size() : 1); ++r) {
+    const json& row = full ? (*w)[r] : *w;
+    const std::string fr = full ? f + "[" + std::to_string(r) + "]" : f;
+    if (!row.is_array() || row.empty()) throw_invalid(fr, "expected a non-empty array of weight specs, got " + type_name(row));
+    if (full && row.size() != (*w)[0].size())
+      throw_invalid(fr, "has " + std::to_string(row.size()) + " entries, row 0 has " + std::to_string((*w)[0].size()));
+    std::vector<TransferFunction> out;
+    for (size_t c = 0; c < row.size(); ++c) out.push_back(weight_entry(row[c], fr + "[" + std::to_string(c) + "]", ts));
+    m.entries.push_back(std::move(out));
+  }
+  return m;
+}
+
+/// The controller factor a feedback channel's numerator holds (Y, P X or X) and its right factor (I or P).
+char left_class(const std::string& ch) { return ch == "T_ud" || ch == "KSG" ? 'X' : ch == "T_yv" ? 'T' : 'Y'; }
+char right_class(const std::string& ch) { return ch == "SG" || ch == "KSG" ? 'P' : 'I'; }
+
+ChannelTerm parse_term(const json& o, const std::string& f, double ts) {
+  ChannelTerm t;
+  t.field = f;
+  const std::string ch = get_string(o, "channel", f + ".channel", "", true);
+  t.channel = canonical_channel(ch);
+  if (!is_feedback_channel(t.channel))
+    throw_invalid(f + ".channel", "\"" + ch + "\" is not a feedback channel (T_yd/S, T_yv/T, T_ud/KS, SG, KSG/T_u)");
+  t.left = parse_weight(member(o, "weight"), f + ".weight", ts);
+  t.right = parse_weight(member(o, "right_weight"), f + ".right_weight", ts);
+  t.gain = get_number(o, "gain", f + ".gain", 1.0);
+  if (t.gain == 0) throw_invalid(f + ".gain", "must be nonzero");
+  return t;
+}
+
+/// The blocks of a stacked objective: rows × columns of terms with a shared left side per row
+/// and a shared right side per column (so that the block is N Φ⁻¹ R, docs/DESIGN_SPEC.md).
+std::vector<std::vector<ChannelTerm>> parse_blocks(const json& b, const std::string& f, double ts) {
+  if (!b.is_array() || b.empty()) throw_invalid(f, "expected a non-empty array of block rows, got " + type_name(b));
+  std::vector<std::vector<ChannelTerm>> rows;
+  for (size_t r = 0; r < b.size(); ++r) {
+    const std::string fr = f + "[" + std::to_string(r) + "]";
+    if (!b[r].is_array() || b[r].empty()) throw_invalid(fr, "expected a non-empty array of channel terms, got " + type_name(b[r]));
+    if (b[r].size() != b[0].size()) throw_invalid(fr, "has " + std::to_string(b[r].size()) + " blocks, row 0 has " + std::to_string(b[0].size()));
+    std::vector<ChannelTerm> row;
+    for (size_t c = 0; c < b[r].size(); ++c) {
+      const std::string fc = fr + "[" + std::to_string(c) + "]";
+      if (!b[r][c].is_object()) throw_invalid(fc, "expected an object, got " + type_name(b[r][c]));
+      check_keys(b[r][c], fc, {"channel", "weight", "right_weight", "gain"});
+      row.push_back(parse_term(b[r][c], fc, ts));
+    }
+    rows.push_back(std::move(row));
+  }
+  const ChannelTerm& t00 = rows[0][0];
+  for (size_t r = 0; r < rows.size(); ++r)
+    for (size_t c = 0; c < rows[r].size(); ++c) {
+      const ChannelTerm& t = rows[r][c];
+      const ChannelTerm& first_in_row = rows[r][0];
+      const ChannelTerm& first_in_col = rows[0][c];
+      if (left_class(t.channel) != left_class(first_in_row.channel) || t.left.spec != first_in_row.left.spec)
+        throw_invalid(t.field, "a block row needs one left side: " + t.channel + " and its weight differ from " + first_in_row.channel +
+                                   " at " + first_in_row.field + " (T_yd and SG share Y, T_ud and KSG share X, T_yv stands alone)");
+      if (right_class(t.channel) != right_class(first_in_col.channel) || t.right.spec != first_in_col.right.spec)
+        throw_invalid(t.field, "a block column needs one right side: " + t.channel + " and its right_weight differ from " + first_in_col.channel +
+                                   " at " + first_in_col.field + " (T_yd, T_yv, T_ud end in I, SG and KSG in P)");
+      const double expected = first_in_row.gain * first_in_col.gain / t00.gain;
+      if (std::abs(t.gain - expected) > 1e-12 * std::max(1.0, std::abs(expected)))
+        throw_invalid(t.field + ".gain", "the gains must be a product of a row and a column factor: expected " + format_number(expected) +
+                                             " from the first row and column, got " + format_number(t.gain));
+    }
+  return rows;
+}
+
+std::vector<Objective> parse_objectives(const json& arr, const std::string& field, double ts, bool feedforward, bool need_h2) {
   if (!arr.is_array()) throw_invalid(field, "expected an array, got " + type_name(arr));
   if (arr.empty()) throw_invalid(field, "needs at least one objective");
   std::vector<Objective> out;
@@ -113,37 +212,68 @@ std::vector<Objective> parse_objectives(const json& arr, const std::string& fiel
     const std::string f = field + "[" + std::to_string(i) + "]";
     const json& o = arr[i];
     if (!o.is_object()) throw_invalid(f, "expected an object, got " + type_name(o));
-    check_keys(o, f, {"channel", "norm", "weight"});
+    if (feedforward) check_keys(o, f, {"channel", "norm", "weight"});
+    else check_keys(o, f, {"channel", "norm", "weight", "right_weight", "blocks"});
     Objective ob;
-    const std::string ch = get_string(o, "channel", f + ".channel", "", true);
-    ob.channel = canonical_channel(ch);
-    const bool fb_channel = ob.channel == "T_yd" || ob.channel == "T_yv" || ob.channel == "T_ud";
-    if (ob.channel.empty()) {
-      if (ch == "SG" || ch == "T_yd_P" || ch == "KSG")
-        throw_invalid(f + ".channel", "\"" + ch + "\" ends in P: not expressible with right factors K = X Y^-1 "
-                                          "(the LMI needs G21 = I); use T_yd, T_yv or T_ud");
-      throw_invalid(f + ".channel", "unknown channel \"" + ch + "\" (feedback: T_yd/S, T_yv/T, T_ud/KS; feedforward: T_eyd, T_yyd)");
-    }
-    if (feedforward == fb_channel)
-      throw_invalid(f + ".channel", "\"" + ch + "\" is a " + (fb_channel ? "feedback" : "feedforward") + " channel, not allowed here");
+    ob.field = f;
     const std::string norm = get_string(o, "norm", f + ".norm", "", true);
     if (norm == "H2") ob.norm = Norm::H2;
     else if (norm == "Hinf") ob.norm = Norm::Hinf;
     else throw_invalid(f + ".norm", "expected \"H2\" or \"Hinf\", got \"" + norm + "\"");
     any_h2 = any_h2 || ob.norm == Norm::H2;
+    if (const json* b = member(o, "blocks")) {
+      for (const char* k : {"channel", "weight", "right_weight"})
+        if (o.contains(k)) throw_invalid(f + "." + k, "not with \"blocks\" (each block names its channel and weights)");
+      ob.channel = "stacked";
+      ob.blocks = parse_blocks(*b, f + ".blocks", ts);
+      ob.scalar_weight = false;
+      ob.weight = parse_weight(nullptr, f + ".weight", ts).entries[0][0];
+      out.push_back(std::move(ob));
+      continue;
+    }
+    const std::string ch = get_string(o, "channel", f + ".channel", "", true);
+    ob.channel = canonical_channel(ch);
+    if (ob.channel.empty())
+      throw_invalid(f + ".channel", "unknown channel \"" + ch + "\" (feedback: T_yd/S, T_yv/T, T_ud/KS, SG, KSG/T_u; feedforward: T_eyd, T_yyd)");
+    const bool fb_channel = is_feedback_channel(ob.channel);
+    if (feedforward == fb_channel)
+      throw_invalid(f + ".channel", "\"" + ch + "\" is a " + (fb_channel ? "feedback" : "feedforward") + " channel, not allowed here");
     ob.weight_spec = o.contains("weight") ? o["weight"] : json{{"type", "constant"}, {"gain", 1.0}};
-    json w = ob.weight_spec;
-    if (!w.is_object()) throw_invalid(f + ".weight", "expected an object, got " + type_name(w));
-    if (!w.contains("sample_time")) w["sample_time"] = ts;
-    ob.weight = make_weight(w, f + ".weight");
-    if (ob.weight.sample_time != ts)
-      throw_invalid(f + ".weight.sample_time", "must equal the FRF's " + format_number(ts) + " s, got " + format_number(ob.weight.sample_time));
+    if (feedforward) {
+      if (!ob.weight_spec.is_object()) throw_invalid(f + ".weight", "expected an object, got " + type_name(ob.weight_spec));
+      ob.weight = weight_entry(ob.weight_spec, f + ".weight", ts);
+      out.push_back(std::move(ob));
+      continue;
+    }
+    ChannelTerm t = parse_term(o, f, ts);
+    ob.scalar_weight = t.left.form == WeightMatrix::Form::Scalar && !o.contains("right_weight");
+    ob.weight = ob.scalar_weight ? t.left.entries[0][0] : parse_weight(nullptr, f + ".weight", ts).entries[0][0];
+    ob.blocks = {{std::move(t)}};
     out.push_back(std::move(ob));
   }
-  if (!any_h2) throw_invalid(field, "needs at least one H2 objective (the H-inf entries are constraints)");
+  if (need_h2 && !any_h2) throw_invalid(field, "needs at least one H2 objective (the H-inf entries are constraints)");
   return out;
 }
 }  // namespace
+
+int WeightMatrix::rows(int n) const { return form == Form::Full ? static_cast<int>(entries.size()) : n; }
+int WeightMatrix::cols(int n) const { return form == Form::Full ? static_cast<int>(entries[0].size()) : n; }
+
+std::vector<MatrixXcd> evaluate_weight_matrix(const WeightMatrix& w, int n, const VectorXd& om) {
+  const int r = w.rows(n), c = w.cols(n);
+  std::vector<MatrixXcd> out(static_cast<size_t>(om.size()), MatrixXcd::Zero(r, c));
+  for (size_t i = 0; i < w.entries.size(); ++i)
+    for (size_t j = 0; j < w.entries[i].size(); ++j) {
+      const VectorXcd v = evaluate_weight(w.entries[i][j], om);
+      for (Eigen::Index k = 0; k < om.size(); ++k) {
+        MatrixXcd& m = out[static_cast<size_t>(k)];
+        if (w.form == WeightMatrix::Form::Scalar) m.diagonal().setConstant(v(k));
+        else if (w.form == WeightMatrix::Form::Diagonal) m(static_cast<Eigen::Index>(j), static_cast<Eigen::Index>(j)) = v(k);
+        else m(static_cast<Eigen::Index>(i), static_cast<Eigen::Index>(j)) = v(k);
+      }
+    }
+  return out;
+}
 
 std::string to_string(Norm norm) { return norm == Norm::H2 ? "H2" : "Hinf"; }
 
@@ -156,7 +286,7 @@ DesignSpec parse_design_spec(const json& j, double ts, const std::string& base_d
   if (!j.is_object()) throw_invalid("spec", "expected an object, got " + type_name(j));
   if (!(ts > 0)) throw_invalid("frf.sample_time", "the design needs sampled data (> 0), got " + format_number(ts));
   check_keys(j, "", {"schema", "frf", "grid", "scheduling", "controller", "objectives", "constraints", "initial_controller",
-                     "iterations", "feedforward", "reduction", "plant_unstable_poles", "solver", "description"});
+                     "iterations", "feedforward", "reduction", "plant_unstable_poles", "solver", "description", "minimize"});
   const std::string schema = get_string(j, "schema", "schema", "", true);
   if (schema != DesignSpec::kSchema) throw_invalid("schema", std::string("expected \"") + DesignSpec::kSchema + "\", got \"" + schema + "\"");
   DesignSpec s;
@@ -206,7 +336,12 @@ DesignSpec parse_design_spec(const json& j, double ts, const std::string& base_d
 
   const json* obj = member(j, "objectives");
   if (!obj) throw_invalid("objectives", "missing");
-  s.objectives = parse_objectives(*obj, "objectives", ts, false);
+  const std::string minimize = get_string(j, "minimize", "minimize", "h2");
+  if (minimize != "h2" && minimize != "hinf") throw_invalid("minimize", "expected \"h2\" or \"hinf\", got \"" + minimize + "\"");
+  s.minimize_hinf = minimize == "hinf";
+  s.objectives = parse_objectives(*obj, "objectives", ts, false, !s.minimize_hinf);
+  if (s.minimize_hinf && std::none_of(s.objectives.begin(), s.objectives.end(), [](const Objective& o) { return o.norm == Norm::Hinf; }))
+    throw_invalid("minimize", "\"hinf\" needs at least one Hinf entry in objectives (their common bound is minimised)");
 
   if (const json* c = member(j, "constraints")) {
     if (!c->is_object()) throw_invalid("constraints", "expected an object, got " + type_name(*c));
@@ -275,7 +410,7 @@ DesignSpec parse_design_spec(const json& j, double ts, const std::string& base_d
     if (s.feedforward.enabled) {
       const json* fo = member(*ff, "objectives");
       if (!fo) throw_invalid("feedforward.objectives", "missing");
-      s.feedforward.objectives = parse_objectives(*fo, "feedforward.objectives", ts, true);
+      s.feedforward.objectives = parse_objectives(*fo, "feedforward.objectives", ts, true, true);
     }
   }
 

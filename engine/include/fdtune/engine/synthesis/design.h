@@ -90,10 +90,12 @@ struct StepRecord {
 
 /// Singular values of one weighted-channel on one grid at one point.
 struct ChannelResponse {
-  std::string channel;
+  std::string channel;               ///< canonical name, "stacked" for a block objective
   Norm norm = Norm::H2;
   VectorXd frequencies;              ///< rad/s
-  MatrixXd singular_values;          ///< nf × min(rows, cols) of T (unweighted), descending
+  /// nf × min(rows, cols) of T, descending: unweighted for a channel with a scalar weight, else of
+  /// the weighted (stacked) matrix W_L T W_R (then bound = 1)
+  MatrixXd singular_values;
   VectorXd bound;                    ///< 1/|W(e^{jω Ts})|: H∞ constraint bound on σ̄(T)
   double peak_ratio = 0;             ///< max_k σ̄(W T) (H∞: must be ≤ 1)
   double peak_frequency = 0;         ///< rad/s
@@ -133,7 +135,10 @@ struct DesignResult {
   StateSpace initial_controller;     ///< K_c (PID or given)
   double initial_objective = 0;      ///< objective of the fitted K_c
   double first_step_solver_objective = std::numeric_limits<double>::quiet_NaN();  ///< raw optimum of step 1 (the units of the problem given to DesignOptions::first_step; solved to the final tolerances when that is set, else to the intermediate ones if more steps follow)
-  double objective = 0;              ///< best feedback objective
+  double objective = 0;              ///< best feedback objective (minimize "hinf": its gamma)
+  /// minimize "hinf": the common bound γ of the best controller, max over the H∞ entries, points
+  /// and design samples of σ̄(W T) (the constraints hold with weights W/γ); NaN otherwise.
+  double gamma = std::numeric_limits<double>::quiet_NaN();
   double feedforward_objective = 0;
   std::vector<StepRecord> history;
   VectorXd design_frequencies, check_frequencies;  ///< rad/s

@@ -15,16 +15,55 @@ enum class Norm { H2, Hinf };
 /// "H2" / "Hinf".
 std::string to_string(Norm norm);
 
+/// A weight on one side of a channel: a SISO weight spec times I ("scalar"), an array of n specs
+/// (diagonal) or an array of rows of specs (full matrix). Left weights act on the channel's
+/// outputs (their columns = the channel's outputs), right weights on its inputs (their rows =
+/// the channel's inputs). All entries discrete, at the FRF's sample time.
+struct WeightMatrix {
+  enum class Form { Scalar, Diagonal, Full };
+  Form form = Form::Scalar;
+  nlohmann::json spec;                                 ///< as given (null: the constant 1)
+  std::vector<std::vector<TransferFunction>> entries;  ///< Scalar 1×1, Diagonal 1×n, Full rows×cols
+  /// Rows and columns when it acts on an n-dimensional signal (Scalar and Diagonal: n × n).
+  int rows(int n) const;
+  int cols(int n) const;
+};
+
+/// Values of a weight acting on an n-dimensional signal at the frequencies (rad/s): one matrix
+/// per frequency.
+std::vector<MatrixXcd> evaluate_weight_matrix(const WeightMatrix& w, int n, const VectorXd& frequencies_rad_s);
+
+/// One feedback channel with its weights and a real gain: gain · W_left · T · W_right, where T is
+/// "T_yd" = S = (I+PK)⁻¹, "T_yv" = T = PKS, "T_ud" = KS, "SG" = S P (plant-input disturbance to
+/// output) or "KSG" = K S P (alias "T_u": plant-input disturbance to control).
+struct ChannelTerm {
+  std::string channel;           ///< canonical name
+  WeightMatrix left, right;
+  double gain = 1;
+  std::string field;             ///< the spec's JSON path of the term (for errors found later)
+};
+
 /// One objective (H2: averaged over the operating points, eq. 11/31) or constraint (H∞ ≤ 1 at
-/// every point, eq. 16/34) on a closed-loop channel, shaped by a SISO weight W (times I).
+/// every point, eq. 16/34) on a closed-loop channel.
 /// Feedback channels (K = X Y⁻¹, u = K e): "T_yd" = S = (I+PK)⁻¹ (alias "S"),
-/// "T_yv" = T = PK(I+PK)⁻¹ (alias "T"), "T_ud" = K S (alias "KS").
-/// Feedforward channels (F = N D⁻¹): "T_eyd" (eq. 32), "T_yyd" (eq. 35).
+/// "T_yv" = T = PK(I+PK)⁻¹ (alias "T"), "T_ud" = K S (alias "KS"), "SG" = S P, "KSG" = K S P
+/// (alias "T_u"), each with a left and a right weight; or a stacked block of them ("blocks",
+/// channel "stacked", H∞ or H2 on the whole block matrix).
+/// Feedforward channels (F = N D⁻¹): "T_eyd" (eq. 32), "T_yyd" (eq. 35), scalar weight only.
 struct Objective {
-  std::string channel;           ///< canonical name (aliases resolved)
+  std::string channel;           ///< canonical name (aliases resolved); "stacked" for a block
   Norm norm = Norm::H2;
-  nlohmann::json weight_spec;    ///< as given (weights.h forms)
-  TransferFunction weight;       ///< discrete, at the FRF's sample time
+  nlohmann::json weight_spec;    ///< the left weight as given (weights.h forms, or arrays of them)
+  /// The scalar left weight (discrete, at the FRF's sample time); the constant 1 when the
+  /// objective has matrix or right weights or blocks (then `scalar_weight` is false).
+  TransferFunction weight;
+  bool scalar_weight = true;     ///< one channel, scalar left weight, no right weight
+  /// Feedback: the block matrix [blocks[r][c]] (1×1 for one channel). In every block row the
+  /// terms share the left weight and the controller factor (Y for T_yd/SG, P X for T_yv, X for
+  /// T_ud/KSG); in every block column the right weight and the right factor (I for T_yd/T_yv/T_ud,
+  /// P for SG/KSG); the gains are a product a_r b_c.
+  std::vector<std::vector<ChannelTerm>> blocks;
+  std::string field;             ///< the spec's JSON path ("objectives[2]")
 };
 
 /// Frequency samples of the design (Remark 3). The check grid is always the measured grid.
@@ -81,7 +120,10 @@ struct DesignSpec {
   GridSpec grid;
   SchedulingSpec scheduling;
   ParametrizationSpec controller;
-  std::vector<Objective> objectives;     ///< feedback: over T_yd / T_yv / T_ud
+  std::vector<Objective> objectives;     ///< feedback: over T_yd / T_yv / T_ud / SG / KSG and blocks of them
+  /// "minimize": "hinf": the objective is the common bound γ of the H∞ constraints (σ̄ ≤ γ, the
+  /// H2 entries are ignored); else the sum of the H2 objectives.
+  bool minimize_hinf = false;
   bool integral_action = true;   ///< Y(1) = 0 for every σ (eq. 15/18b)
   bool d2_identity = true;       ///< D2 = I (Y biproper, eq. 29 well defined)
   InitialControllerSpec initial;
