@@ -4,6 +4,7 @@
 // measured sample, the four-block problem of the elastic-joint paper (eq. 17-25) and spec errors.
 #include "fdtune/engine/analysis.h"
 #include "fdtune/engine/codecs.h"
+#include "fdtune/engine/discretize.h"
 #include "fdtune/engine/interconnect.h"
 #include "fdtune/engine/synthesis/design.h"
 #include "fdtune/engine/synthesis/design_json.h"
@@ -15,6 +16,7 @@
 #include <gtest/gtest.h>
 
 #include <cmath>
+#include <algorithm>
 #include <cstdio>
 #include <string>
 #include <vector>
@@ -211,6 +213,139 @@ TEST(Channels, GangOfFourWithRightWeightsMatchesTheStateSpaceClosedLoop) {
               worst_design, step_hinf);
   EXPECT_NEAR(step_hinf, worst_design, 1e-9 * worst_design);
   EXPECT_LE(worst_design, 1.0 + 1e-6);
+}
+
+// ---- The four-block problem of the elastic-joint paper (eq. 17-25) ----
+
+constexpr double kPiT = 3.14159265358979323846;
+constexpr double kTs4 = 0.004;  // the paper's 4 ms
+
+/// A double integrator with one anti-resonance/resonance pair (collocated joint: 4.5 Hz, 6 Hz),
+/// low-frequency gain 1/s², ZOH at 4 ms.
+StateSpace elastic_joint() {
+  const double wz = 2 * kPiT * 4.5, wp = 2 * kPiT * 6.0, zeta = 0.02;
+  VectorXd num(3), den(5);
+  num << 1, 2 * zeta * wz, wz * wz;
+  num *= wp * wp / (wz * wz);
+  den << 1, 2 * zeta * wp, wp * wp, 0, 0;
+  return discretize(to_state_space(TransferFunction(num, den)), kTs4);
+}
+
+const FrequencyResponseSet& joint_frf() {
+  static const FrequencyResponseSet set = [] {
+    FrequencyResponseSet f;
+    f.sample_time = kTs4;
+    f.frequency_unit = FrequencyUnit::RadPerSecond;
+    const int nf = 300;
+    const double wmin = 2 * kPiT * 0.01, wmax = kPiT / kTs4;
+    VectorXd om(nf);
+    for (int k = 0; k < nf; ++k) {
+      om(k) = wmin * std::pow(wmax / wmin, double(k) / (nf - 1));
+      f.frequencies.push_back(om(k));
+    }
+    f.inputs = {"u"};
+    f.outputs = {"theta"};
+    OperatingPointResponse op;
+    op.point.name = "nominal";
+    op.response = frequency_response(elastic_joint(), om).data;
+    f.operating_points.push_back(op);
+    f.validate();
+    return f;
+  }();
+  return set;
+}
+
+/// A lead controller (crossover 1 Hz, phase lead from a factor 3 around it), Tustin at 4 ms.
+StateSpace lead_controller() {
+  const double wc = 2 * kPiT * 1.0;
+  VectorXd num(2), den(2);
+  num << wc * wc / 3.0 / (wc / 3.0), wc * wc / 3.0;  // kp (s/ωa + 1), ωa = ωc/3
+  den << 1.0 / (3.0 * wc), 1.0;                      // s/ωb + 1, ωb = 3 ωc
+  DiscretizationOptions d;
+  d.method = DiscretizationMethod::Tustin;
+  return discretize(to_state_space(TransferFunction(num, den)), kTs4, d);
+}
+
+/// eq. 22-25: W1 = k1 W_notch, W2 = k2 W_Δ, W3 = 1/(W13 W1) with 1/W13 = k13 (K s + ω ε)/(s + ω).
+json four_block(double scale) {
+  const double w1 = 2 * kPiT * 5.0, w2 = 2 * kPiT * 7.0, eps_bar = 0.5, eps_max = 0.1, k1 = 0.5;
+  const double alpha = (w2 - w1) / eps_bar * std::sqrt((1 - eps_bar * eps_bar) / (1 - eps_max * eps_max));
+  const json notch = {{"type", "notch"}, {"omega_min_rad_s", w1}, {"omega_max_rad_s", w2}, {"eps_bar", eps_bar}, {"eps_max", eps_max}};
+  const json W1 = {{"type", "product"}, {"factors", {notch, constant(k1)}}};
+  const json W2 = {{"type", "product"}, {"factors", {lowpass(30.0, 50.0, true), lowpass(700.0, 1.0)}}};
+  const double k13 = 0.3, K13 = 1.0, w13 = 2 * kPiT * 2.0, e13 = 0.01;
+  const json inv_W13 = {{"type", "tf"}, {"domain", "s"}, {"num", {k13 * K13, k13 * w13 * e13}}, {"den", {1.0, w13}}};
+  const json inv_W1 = {{"type", "tf"}, {"domain", "s"}, {"num", {1.0 / k1, eps_max * alpha / k1, w1 * w2 / k1}}, {"den", {1.0, alpha, w1 * w2}}};
+  const json W3 = {{"type", "product"}, {"factors", {inv_W13, inv_W1}}};
+  return {{"norm", "Hinf"},
+          {"blocks",
+           {{{{"channel", "S"}, {"weight", W1}, {"gain", scale}}, {{"channel", "SG"}, {"weight", W1}, {"right_weight", W3}, {"gain", -scale}}},
+            {{{"channel", "KS"}, {"weight", W2}, {"gain", scale}}, {{"channel", "KSG"}, {"weight", W2}, {"right_weight", W3}, {"gain", -scale}}}}}};
+}
+
+json joint_spec() {
+  return {{"schema", "fdtune.design_spec/1"},
+          {"frf", "joint.json"},
+          {"controller", {{"order_per_output", 6}}},
+          {"constraints", {{"integral_action", false}}},
+          {"minimize", "hinf"},
+          {"objectives", {four_block(1.0)}},
+          {"initial_controller", {{"type", "state_space"}, {"state_space", to_json(lead_controller())}}},
+          {"iterations", {{"max", 6}, {"relative_tolerance", 1e-3}}}};
+}
+
+/// The stacked σ̄ of objective 0 on every measured sample from the long-double closed loop; checks
+/// closed-loop stability by eigenvalues and the agreement with the design's report.
+std::vector<double> joint_sigma(const DesignResult& r, const DesignSpec& spec, size_t objective) {
+  const StateSpace P = elastic_joint(), K = r.points.front().controller;
+  const EigenStabilityResult st = closed_loop_stability(P, K);
+  EXPECT_TRUE(st.stable) << "spectral radius " << st.spectral_abscissa;
+  for (Eigen::Index i = 0; i < st.poles.size(); ++i)
+    if (std::abs(st.poles(i)) > 0.98) std::printf("  closed-loop pole %.6f%+.6fi (|z| %.6f, %.4g rad/s)\n", st.poles(i).real(), st.poles(i).imag(), std::abs(st.poles(i)), std::arg(st.poles(i)) / kTs4);
+  const std::vector<double> sv = independent_sigma(spec.objectives[objective], P, K, r.check_frequencies);
+  const ChannelResponse& cr = r.points.front().check_grid[objective];
+  for (size_t k = 0; k < sv.size(); ++k)
+    EXPECT_NEAR(cr.singular_values(static_cast<Eigen::Index>(k), 0), sv[k], 1e-9 * sv[k]) << "at " << r.check_frequencies(static_cast<Eigen::Index>(k));
+  return sv;
+}
+
+TEST(Channels, FourBlockMinimumGammaOfTheElasticJoint) {
+  const DesignSpec spec = parse_design_spec(joint_spec(), kTs4);
+  const DesignResult r = design(joint_frf(), spec);
+  print_history(r, "four-block min gamma");
+  ASSERT_TRUE(has_controller(r)) << r.message;
+  ASSERT_TRUE(std::isfinite(r.gamma));
+  EXPECT_LT(r.gamma, r.initial_objective) << "no step lowered the lead controller's gamma";
+  for (const StepRecord& s : r.history)  // the inner approximation: the true σ̄ never exceeds the step's bound
+    if (s.stage == "feedback") EXPECT_LE(s.objective, s.convex_bound * (1 + 1e-6)) << "step " << s.step;
+  const std::vector<double> sv = joint_sigma(r, spec, 0);
+  const double worst = *std::max_element(sv.begin(), sv.end());
+  std::printf("lead controller gamma %.6f, designed gamma %.6f, worst on the measured grid (closed loop) %.9f\n", r.initial_objective, r.gamma, worst);
+  EXPECT_NEAR(worst, r.gamma, 1e-9 * r.gamma);  // the measured grid is the design grid
+  const json out = to_json(r);
+  EXPECT_DOUBLE_EQ(out.at("gamma").get<double>(), r.gamma);
+}
+
+TEST(Channels, FourBlockBoundHoldsOnEveryMeasuredSample) {
+  // The block scaled by 1/(1.25 γ of the lead controller), a constraint beside an H2 objective on S.
+  const DesignResult start = [] {
+    json j = joint_spec();
+    j["iterations"]["max"] = 1;
+    return design(joint_frf(), parse_design_spec(j, kTs4));
+  }();
+  ASSERT_TRUE(std::isfinite(start.initial_objective));
+  json j = joint_spec();
+  j.erase("minimize");
+  j["objectives"] = {{{"channel", "S"}, {"norm", "H2"}, {"weight", {{"type", "integrator"}}}}, four_block(1.0 / (1.25 * start.initial_objective))};
+  const DesignSpec spec = parse_design_spec(j, kTs4);
+  const DesignResult r = design(joint_frf(), spec);
+  print_history(r, "four-block constraint");
+  ASSERT_TRUE(has_controller(r)) << r.message;
+  const std::vector<double> sv = joint_sigma(r, spec, 1);
+  const double worst = *std::max_element(sv.begin(), sv.end());
+  std::printf("worst stacked sigma on the %zu measured samples: %.9f\n", sv.size(), worst);
+  EXPECT_LE(worst, 1.0 + 1e-6);
+  EXPECT_LT(r.objective, r.initial_objective);
 }
 
 TEST(Channels, BadWeightsAndBlocksNameTheirField) {

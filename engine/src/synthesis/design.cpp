@@ -208,8 +208,7 @@ class DesignRun {
       const VectorXd& xc = best_x.size() ? best_x : x;
       const sdp::FrequencyLmiProblem prob =
           detail::build_problem(par, xc, pts_, fb, quad_, h2_scale, spec_.integral_action, spec_.grid.hinf_margin, spec_.threads);
-      const double hinf_c = best_x.size() ? best : ev0.objective;  // min-γ: the linearisation point's γ
-      sdp::Result r = solve_feedback_step(prob, step, max_steps, xc, best_r, best, hinf_c);
+      sdp::Result r = solve_feedback_step(prob, step, max_steps, xc, best_r, best);
       if (step == 1) res_.first_step_solver_objective = r.objective;
       StepRecord rec = detail::solver_record("feedback", step, r, h2_scale);
       if (fb.minimize_hinf) {  // the solver's γ bounds σ̄² (the blocks' top-left is γ I)
@@ -266,7 +265,7 @@ class DesignRun {
 
   /// Solves one feedback step around x_c, warm-started as described below.
   sdp::Result solve_feedback_step(const sdp::FrequencyLmiProblem& prob, int step, int max_steps, const VectorXd& xc,
-                                  const sdp::Result& last, const double& best, double hinf_c) {
+                                  const sdp::Result& last, const double& best) {
     const bool inspected = step == 1 && options_.first_step;
     if (inspected) options_.first_step(prob);
     sopt_.progress = [this, step, max_steps, &best](const sdp::IterationInfo& info) { report("feedback", step, max_steps, &info, best); };
@@ -276,10 +275,10 @@ class DesignRun {
     // 2-5 of the paper-size design take 28-41 iterations each.
     sdp::WarmStart warm;
     warm.x = xc;
-    if (prob.minimize_gamma) {  // γ (a bound on σ̄²) appended, above the linearisation point's
-      warm.x.conservativeResize(xc.size() + 1);
-      warm.x(xc.size()) = 1.1 * std::pow((1.0 + spec_.grid.hinf_margin) * hinf_c, 2) + 1e-9;
-    }
+    // The min-γ form's first step starts cold: from K_c's parameters with γ above its σ̄² the
+    // four-block design of the tests made no progress (numerical_trouble after 5 iterations),
+    // cold it solves in 16 iterations. Its later steps start from the snapshots (with γ).
+    if (prob.minimize_gamma) warm.x.resize(0);
     const sdp::Result* resumed = options_.warm && options_.warm->feedback_solver.x.size() > 0 ? &options_.warm->feedback_solver : nullptr;
     if (step == 1 && resumed && resumed->x.size() == xc.size()) {
       warm.local = resumed->local;
@@ -290,7 +289,7 @@ class DesignRun {
     // linearisation at its optimum keeps that iterate feasible with about the same slack). Its Z
     // is left out: it is scaled by the old step's congruence (scale_lmi_block) and, measured on
     // the paper-size design, the steps took more iterations with it than without.
-    if (step > 1 && last.snapshot.x.size() == warm.x.size()) {
+    if (step > 1 && last.snapshot.x.size() == xc.size() + (prob.minimize_gamma ? 1 : 0)) {
       warm.x = last.snapshot.x;
       warm.local = last.snapshot.local;
     }
