@@ -18,7 +18,9 @@
 #include <cmath>
 #include <algorithm>
 #include <cstdio>
+#include <fstream>
 #include <string>
+#include <tuple>
 #include <vector>
 
 namespace fdtune::synthesis {
@@ -346,6 +348,145 @@ TEST(Channels, FourBlockBoundHoldsOnEveryMeasuredSample) {
   std::printf("worst stacked sigma on the %zu measured samples: %.9f\n", sv.size(), worst);
   EXPECT_LE(worst, 1.0 + 1e-6);
   EXPECT_LT(r.objective, r.initial_objective);
+}
+
+// ---- Generalized plants against Octave's hinfsyn (tests/golden/hinfsyn_refs.json) ----
+
+MatrixXd rows_to_matrix(const json& j) {
+  const Eigen::Index r = static_cast<Eigen::Index>(j.size()), c = r ? static_cast<Eigen::Index>(j[0].size()) : 0;
+  MatrixXd m(r, c);
+  for (Eigen::Index i = 0; i < r; ++i)
+    for (Eigen::Index k = 0; k < c; ++k) m(i, k) = j[static_cast<size_t>(i)][static_cast<size_t>(k)].get<double>();
+  return m;
+}
+
+/// The FRF of a state-space generalized plant on a log grid of nf points from 1e-5 rad/s (the
+/// weights put the worst case at DC, and the stability argument needs the circle covered) to π/Ts.
+FrequencyResponseSet frf_of(const StateSpace& P, int nf) {
+  FrequencyResponseSet f;
+  f.sample_time = P.sample_time;
+  f.frequency_unit = FrequencyUnit::RadPerSecond;
+  const double w1 = 1.0, wn = kPiT / P.sample_time;
+  std::vector<double> w;
+  for (int k = 0; k < nf / 4; ++k) w.push_back(1e-5 * std::pow(w1 / 1e-5, double(k) / (nf / 4)));
+  const int nl = nf - nf / 4;
+  for (int k = 0; k < nl; ++k) w.push_back(w1 + (wn - w1) * double(k) / (nl - 1));
+  VectorXd om = Eigen::Map<VectorXd>(w.data(), static_cast<Eigen::Index>(w.size()));
+  f.frequencies = w;
+  for (Eigen::Index i = 0; i < P.inputs(); ++i) f.inputs.push_back("in" + std::to_string(i));
+  for (Eigen::Index i = 0; i < P.outputs(); ++i) f.outputs.push_back("out" + std::to_string(i));
+  OperatingPointResponse op;
+  op.point.name = "plant";
+  op.response = frequency_response(P, om).data;
+  f.operating_points.push_back(op);
+  f.validate();
+  return f;
+}
+
+/// fdtune's minimum γ of every reference plant: (name, γ, hinfsyn's γ), checking closed-loop
+/// stability by eigenvalues (lower_lft of the exact plant and K).
+std::vector<std::tuple<std::string, double, double>> hinfsyn_comparison() {
+  std::vector<std::tuple<std::string, double, double>> out;
+  std::ifstream in(std::string(FDTUNE_SOURCE_DIR) + "/tests/golden/hinfsyn_refs.json");
+  EXPECT_TRUE(in.good());
+  const json refs = json::parse(in);
+  EXPECT_GE(refs.at("plants").size(), 6u);
+  for (const json& c : refs.at("plants")) {
+    const std::string name = c.at("name");
+    const StateSpace P(rows_to_matrix(c.at("A")), rows_to_matrix(c.at("B")), rows_to_matrix(c.at("C")), rows_to_matrix(c.at("D")),
+                       c.at("Ts").get<double>());
+    const int nz = c.at("nz"), nw = c.at("nw"), ny = c.at("ny"), nu = c.at("nu");
+    const double gamma_ref = c.at("gamma");
+    const FrequencyResponseSet frf = frf_of(P, 1200);
+    const StateSpace K0(MatrixXd(0, 0), MatrixXd(0, ny), MatrixXd(nu, 0), MatrixXd::Zero(nu, ny), P.sample_time);
+    // Full order per output (the plant's states), the fixed poles α at the moduli of the plant's
+    // poles: the controller's dynamics live there (the default spread in [0.1, 0.9] sits at
+    // 10-230 rad/s, far from these plants' 0.05-10 rad/s, and the iterations stall at twice the optimum).
+    const int order = (static_cast<int>(P.states()) + ny - 1) / ny;  // ny · order ≥ the plant's states
+    std::vector<double> moduli, alpha;
+    const VectorXcd pp = P.poles();
+    for (Eigen::Index i = 0; i < pp.size(); ++i) moduli.push_back(std::abs(pp(i)));
+    std::sort(moduli.begin(), moduli.end());
+    for (int i = 0; i < order; ++i)  // evenly through the sorted moduli, the slowest included
+      alpha.push_back(moduli[static_cast<size_t>(order == 1 ? moduli.size() - 1 : (moduli.size() - 1) * i / (order - 1))]);
+    const json j = {{"schema", "fdtune.design_spec/1"},
+                    {"frf", name + ".json"},
+                    {"generalized_plant", {{"performance_outputs", nz}, {"exogenous_inputs", nw}}},
+                    {"minimize", "hinf"},
+                    {"objectives", {{{"channel", "F_l"}, {"norm", "Hinf"}}}},
+                    {"controller", {{"order_per_output", order}, {"poles", alpha}}},
+                    {"constraints", {{"integral_action", false}}},
+                    {"initial_controller", {{"type", "state_space"}, {"state_space", to_json(K0)}}},
+                    {"iterations", {{"max", 20}, {"relative_tolerance", 1e-6}}}};
+    const DesignResult r = design(frf, parse_design_spec(j, P.sample_time));
+    EXPECT_TRUE(has_controller(r)) << name << ": " << r.message;
+    if (!has_controller(r)) continue;
+    const StateSpace K = r.feedback.at_value(0);
+    const StateSpace cl = lower_lft(P, K);
+    const double rho = cl.states() ? cl.poles().cwiseAbs().maxCoeff() : 0.0;
+    std::printf("%-16s %s order %2d: fdtune gamma %.10f after %zu steps, hinfsyn %.10f (ratio %.8f), closed-loop spectral radius %.6f\n",
+                name.c_str(), to_string(r.status).c_str(), static_cast<int>(K.states()), r.gamma, r.history.size(), gamma_ref, r.gamma / gamma_ref, rho);
+    EXPECT_LT(rho, 1.0) << name << ": closed loop unstable";
+    out.emplace_back(name, r.gamma, gamma_ref);
+  }
+  return out;
+}
+
+TEST(Channels, MinimumGammaOfGeneralizedPlantsNeverBelowOctaveHinfsyn) {
+  for (const auto& [name, gamma, gamma_ref] : hinfsyn_comparison())
+    EXPECT_GE(gamma, gamma_ref * (1 - 1e-6)) << name << ": below the H-inf optimum (a false certificate)";
+}
+
+// Not met yet: siso_lag stalls at 1.33 times the optimum (20 steps; after 35 its closed loop is
+// unstable), mimo_coupled at 1.07 (a step failed at the final tolerances); the other five come
+// within 1.3 % (the SISO ones within 1e-8).
+TEST(Channels, DISABLED_MinimumGammaOfGeneralizedPlantsWithinFivePercentOfHinfsyn) {
+  for (const auto& [name, gamma, gamma_ref] : hinfsyn_comparison()) EXPECT_LE(gamma, 1.05 * gamma_ref) << name;
+}
+
+TEST(Channels, GeneralizedPlantErrorsNameTheirField) {
+  std::ifstream in(std::string(FDTUNE_SOURCE_DIR) + "/tests/golden/hinfsyn_refs.json");
+  const json c = json::parse(in).at("plants").at(4);  // mimo_coupled: nz 4, nw 2, ny 2, nu 2
+  ASSERT_EQ(c.at("name"), "mimo_coupled");
+  const StateSpace P(rows_to_matrix(c.at("A")), rows_to_matrix(c.at("B")), rows_to_matrix(c.at("C")), rows_to_matrix(c.at("D")),
+                     c.at("Ts").get<double>());
+  const FrequencyResponseSet frf = frf_of(P, 200);
+  const StateSpace K0(MatrixXd(0, 0), MatrixXd(0, 2), MatrixXd(2, 0), MatrixXd::Zero(2, 2), P.sample_time);
+  const json base = {{"schema", "fdtune.design_spec/1"},
+                     {"frf", "p.json"},
+                     {"generalized_plant", {{"performance_outputs", 4}, {"exogenous_inputs", 2}}},
+                     {"minimize", "hinf"},
+                     {"objectives", {{{"channel", "F_l"}, {"norm", "Hinf"}}}},
+                     {"constraints", {{"integral_action", false}}},
+                     {"initial_controller", {{"type", "state_space"}, {"state_space", to_json(K0)}}}};
+  auto design_error = [&](const json& j) {
+    try {
+      design(frf, parse_design_spec(j, P.sample_time));
+    } catch (const std::invalid_argument& e) {
+      return std::string(e.what());
+    }
+    return std::string("(no error)");
+  };
+  auto starts = [](const std::string& msg, const std::string& field) { return msg.rfind(field + ":", 0) == 0; };
+  json j = base;
+  j["objectives"][0]["right_weight"] = {constant(1.0), constant(0.0)};  // P21 W_R of rank 1 < ny = 2
+  EXPECT_TRUE(starts(design_error(j), "generalized_plant")) << design_error(j);
+  EXPECT_NE(design_error(j).find("full row rank"), std::string::npos) << design_error(j);
+  j = base;
+  j["generalized_plant"]["exogenous_inputs"] = 4;  // no control inputs left
+  EXPECT_TRUE(starts(design_error(j), "generalized_plant")) << design_error(j);
+  j = base;
+  j["objectives"][0]["channel"] = "S";
+  EXPECT_TRUE(starts(error_of(j, P.sample_time), "objectives[0].channel")) << error_of(j, P.sample_time);
+  j = base;
+  j.erase("generalized_plant");
+  EXPECT_TRUE(starts(error_of(j, P.sample_time), "objectives[0].channel")) << error_of(j, P.sample_time);
+  j = base;
+  j["generalized_plant"].erase("exogenous_inputs");
+  EXPECT_TRUE(starts(error_of(j, P.sample_time), "generalized_plant.exogenous_inputs")) << error_of(j, P.sample_time);
+  j = base;
+  j["generalized_plant"]["inputs"] = 1;
+  EXPECT_TRUE(starts(error_of(j, P.sample_time), "generalized_plant.inputs")) << error_of(j, P.sample_time);
 }
 
 TEST(Channels, BadWeightsAndBlocksNameTheirField) {

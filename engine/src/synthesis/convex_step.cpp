@@ -21,6 +21,15 @@ MatrixXd identity(Eigen::Index n) { return MatrixXd::Identity(n, n); }
 constexpr int kSmall = 8;
 using SmallMat = Eigen::Matrix<cd, Eigen::Dynamic, Eigen::Dynamic, 0, kSmall, kSmall>;
 
+/// L⁻¹ for the Cholesky factor L Lᴴ = R Rᴴ; false when R has no full row rank (relative 1e-7 on L's diagonal).
+bool right_factor_inverse(const MatrixXcd& R, MatrixXcd& Linv) {
+  const Eigen::LLT<MatrixXcd> llt(R * R.adjoint());
+  const VectorXd d = llt.matrixLLT().diagonal().real();
+  if (llt.info() != Eigen::Success || !(d.minCoeff() > 1e-7 * d.maxCoeff())) return false;
+  Linv = llt.matrixL().solve(MatrixXcd::Identity(R.rows(), R.rows()));
+  return true;
+}
+
 /// Augmented-plant blocks (G11, G12) of a channel at a sample (G21 = I).
 /// Feedback (G22 = −P): T_yd [W I, −W P], T_yv [0, W P], T_ud [0, W I].
 /// Feedforward (G22 = 0, S = Y Φ⁻¹ of the final feedback, d = z^{−N_a}):
@@ -75,17 +84,19 @@ void evaluate_point(const Parametrization& par, const VectorXd& x, const PointDa
     const cd delay = std::pow(s.z, -st.preview);
     for (size_t o = 0; o < st.objectives->size(); ++o) {
       const Objective& ob = (*st.objectives)[o];
-      const MatrixXcd* R = nullptr;
+      const MatrixXcd *R = nullptr, *B = nullptr;
       if (st.feedforward) {
         channel_blocks(ob.channel, s.W[o], P, &S, delay, G11, G12);
         feedforward_map(G11, G12, A);
       } else {
         A = s.ch[o].A;
         if (s.ch[o].R.size() > 0) R = &s.ch[o].R;
+        if (s.ch[o].B.size() > 0) B = &s.ch[o].B;
       }
       N.noalias() = A * U;
       T = lu.solve(N.transpose()).transpose();  // N Φ⁻¹
       if (R) T = T * *R;
+      if (B) T += *B;
       if (ob.norm == Norm::H2) {
         if (!st.minimize_hinf) jp += quad(static_cast<Eigen::Index>(k)) * T.squaredNorm();
       } else {
@@ -125,13 +136,14 @@ void build_point(const Parametrization& par, const VectorXd& xc, const PointData
       const Objective& ob = (*st.objectives)[o];
       const bool h2 = ob.norm == Norm::H2;
       if (h2 && st.minimize_hinf) continue;
-      const MatrixXcd* Linv = nullptr;
+      const MatrixXcd *Linv = nullptr, *B = nullptr;
       if (st.feedforward) {
         channel_blocks(ob.channel, s.W[o], P, &S, delay, G11, G12);
         feedforward_map(G11, G12, A);
       } else {
         A = s.ch[o].A;
         if (s.ch[o].Linv.size() > 0) Linv = &s.ch[o].Linv;
+        if (!h2 && s.ch[o].B.size() > 0) B = &s.ch[o].B;  // (H2: ‖B‖_F² is a constant of the objective)
       }
       if (!h2) A *= 1.0 + hinf_margin;  // design margin against inter-sample peaks: σ̄ ≤ 1/(1 + margin) on the samples
       Psic = Linv ? MatrixXcd(*Linv * Phic) : MatrixXcd(Phic);
@@ -144,6 +156,7 @@ void build_point(const Parametrization& par, const VectorXd& xc, const PointData
       blk.K.bottomRows(nin) = Linv ? MatrixXcd(Psic.adjoint() * *Linv * Bphi) : MatrixXcd(Psic.adjoint() * Bphi);
       blk.F0 = MatrixXcd::Zero(A.rows() + nin, A.rows() + nin);
       blk.F0.bottomRightCorner(nin, nin) = -Psic.adjoint() * Psic;
+      if (B) blk.F0.topLeftCorner(A.rows(), A.rows()) = -std::pow(1.0 + hinf_margin, 2) * (*B * B->adjoint());  // σ̄²(T) = λ_max(N Ψ⁻¹ Ψ⁻ᴴ Nᴴ + B Bᴴ)
       // Every block is congruence-scaled (sdp::scale_lmi_block): Ψc → 0 towards z = 1 with integral
       // action and the quadrature weights span decades; unscaled, the iterations stall at a dual
       // residual near 1e-5.
@@ -234,7 +247,7 @@ cd m_value(const VectorXcd& poles, const MatrixXd& A, cd z) {
 
 }  // namespace
 
-ObjectiveWeights objective_weights(const Objective& ob, int ny, int nu, const VectorXd& om) {
+ObjectiveWeights objective_weights(const Objective& ob, int ny, int nu, const VectorXd& om, int nz, int nw) {
   ObjectiveWeights w;
   auto dims = [&](const WeightMatrix& m, int n, bool left, const std::string& field) {
     const bool diag = m.form == WeightMatrix::Form::Diagonal;
@@ -245,13 +258,13 @@ ObjectiveWeights objective_weights(const Objective& ob, int ny, int nu, const Ve
   };
   for (size_t r = 0; r < ob.blocks.size(); ++r) {
     const ChannelTerm& t = ob.blocks[r][0];
-    const int n = t.channel == "T_ud" || t.channel == "KSG" ? nu : ny;
+    const int n = t.channel == "F_l" ? nz : t.channel == "T_ud" || t.channel == "KSG" ? nu : ny;
     dims(t.left, n, true, t.field + ".weight");
     w.left.push_back(evaluate_weight_matrix(t.left, n, om));
   }
   for (size_t c = 0; c < ob.blocks[0].size(); ++c) {
     const ChannelTerm& t = ob.blocks[0][c];
-    const int n = t.channel == "SG" || t.channel == "KSG" ? nu : ny;
+    const int n = t.channel == "F_l" ? nw : t.channel == "SG" || t.channel == "KSG" ? nu : ny;
     dims(t.right, n, false, t.field + ".right_weight");
     w.right.push_back(evaluate_weight_matrix(t.right, n, om));
   }
@@ -289,14 +302,35 @@ ChannelSample channel_sample(const Objective& ob, const ObjectiveWeights& w, siz
     cs.R.resize(0, 0);
     return cs;
   }
-  const MatrixXcd RR = cs.R * cs.R.adjoint();
-  const Eigen::LLT<MatrixXcd> llt(RR);
-  const VectorXd d = llt.matrixLLT().diagonal().real();
-  if (llt.info() != Eigen::Success || !(d.minCoeff() > 1e-7 * d.maxCoeff()))
+  if (!right_factor_inverse(cs.R, cs.Linv))
     throw_invalid(ob.field, "the right factor R (I or P times the right weight, " + std::to_string(ny) + "x" + std::to_string(m) +
                                 ") has no full row rank at " + format_number(omega_rad_s) +
                                 " rad/s: the inner approximation needs R R^H > 0 (SG and KSG need as many plant inputs as outputs and P of full row rank)");
-  cs.Linv = llt.matrixL().solve(MatrixXcd::Identity(ny, ny));
+  return cs;
+}
+
+ChannelSample generalized_sample(const Objective& ob, const ObjectiveWeights& w, size_t k, const MatrixXcd& G, int nz, int nw,
+                                 double omega_rad_s) {
+  const Eigen::Index ny = G.rows() - nz, nu = G.cols() - nw;
+  const MatrixXcd& WL = w.left[0][k];
+  const MatrixXcd& WR = w.right[0][k];
+  const double g = ob.blocks[0][0].gain;
+  const MatrixXcd P11 = g * WL * G.topLeftCorner(nz, nw) * WR, P12 = g * WL * G.topRightCorner(nz, nu);
+  const MatrixXcd P21 = G.bottomLeftCorner(ny, nw) * WR, P22 = G.bottomRightCorner(ny, nu);
+  ChannelSample cs;
+  cs.R = P21;
+  if (!right_factor_inverse(cs.R, cs.Linv))
+    throw_invalid("generalized_plant", "P21 (times the right weight of " + ob.field + ", " + std::to_string(ny) + "x" + std::to_string(P21.cols()) +
+                                           ") has no full row rank at " + format_number(omega_rad_s) +
+                                           " rad/s: the inner approximation needs P21 P21^H > 0 at every design sample (at least as many exogenous "
+                                           "inputs as measured outputs, each measurement disturbed)");
+  const MatrixXcd P21pinv = P21.adjoint() * (cs.Linv.adjoint() * cs.Linv);  // P21ᴴ (P21 P21ᴴ)⁻¹
+  const MatrixXcd M = P11 * P21pinv;
+  cs.B = P11 - M * P21;
+  cs.A.resize(nz, nu + ny);  // N = M Φ + P12 X with Φ = Y − P22 X
+  cs.A.leftCols(nu) = P12 - M * P22;
+  cs.A.rightCols(ny) = M;
+  if (cs.B.norm() <= 1e-14 * std::max(1.0, P11.norm())) cs.B.resize(0, 0);
   return cs;
 }
 

@@ -42,10 +42,14 @@ double sigma_max(const M& m) {
 /// approximations"): N = A U with U = [X; Y], Φ = Y + P X, the right factor R (ny × m). With
 /// L Lᴴ = R Rᴴ (R of full row rank), σ̄(T) = σ̄(N Ψ⁻¹) and ‖T‖_F = ‖N Ψ⁻¹‖_F for Ψ = L⁻¹ Φ, affine
 /// in U, so the block of eq. 25/30 holds with Ψ and Ψc = L⁻¹ Φc in place of Φ and Φc.
+/// A generalized plant's T_zw = P11 + P12 X Φ⁻¹ P21 is N Φ⁻¹ P21 + B with N = M Φ + P12 X,
+/// M = P11 P21⁺ and the controller-independent B = P11 (I − P21⁺ P21), whose rows are orthogonal
+/// to P21's: σ̄(T)² = λ_max(N Ψ⁻¹ Ψ⁻ᴴ Nᴴ + B Bᴴ), ‖T‖_F² = ‖N Ψ⁻¹‖_F² + ‖B‖_F².
 struct ChannelSample {
   MatrixXcd A;           ///< nz × (nu + ny)
   MatrixXcd R;           ///< ny × m; empty: R = I
   MatrixXcd Linv;        ///< L⁻¹ (ny × ny); empty: R = I
+  MatrixXcd B;           ///< nz × m, the generalized plant's constant part; empty: 0
 };
 
 /// The weights of a feedback objective on a grid: per block row the left weight, per block
@@ -56,12 +60,20 @@ struct ObjectiveWeights {
 
 /// Checks the weights' dimensions against the plant (ny outputs, nu inputs) and evaluates them on
 /// the grid. Throws std::invalid_argument naming the objective's field.
-ObjectiveWeights objective_weights(const Objective& ob, int ny, int nu, const VectorXd& om);
+/// For "F_l" (generalized plant) the left weight acts on nz performance outputs, the right on nw
+/// exogenous inputs.
+ObjectiveWeights objective_weights(const Objective& ob, int ny, int nu, const VectorXd& om, int nz = 0, int nw = 0);
 
 /// N's map A and the right factor R of a feedback objective at a plant value P with the weights'
 /// values at frequency index k (omega_rad_s for the error). Throws std::invalid_argument naming the
 /// objective's field when R Rᴴ is singular (SG/KSG need P of full row rank there).
 ChannelSample channel_sample(const Objective& ob, const ObjectiveWeights& w, size_t k, const MatrixXcd& P, double omega_rad_s);
+
+/// The "F_l" objective at one sample of the generalized plant G ((nz+ny) × (nw+nu), z and w
+/// first); the loop's plant is −G22. Throws std::invalid_argument naming "generalized_plant" when
+/// P21 W_R has no full row rank there (the inner approximation needs P21 P21ᴴ ≻ 0).
+ChannelSample generalized_sample(const Objective& ob, const ObjectiveWeights& w, size_t k, const MatrixXcd& G, int nz, int nw,
+                                 double omega_rad_s);
 
 /// Everything known about one design sample: plant and weights.
 struct Sample {

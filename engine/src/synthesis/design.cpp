@@ -71,8 +71,10 @@ SchedulingMap scheduling_map(const FrequencyResponseSet& frf, const SchedulingSp
 /// One run of design(): the data its stages share and the result they fill.
 class DesignRun {
  public:
-  DesignRun(const FrequencyResponseSet& frf, const DesignSpec& spec, const DesignOptions& options)
-      : frf_(frf), spec_(spec), options_(options), t_start_(Clock::now()) {}
+  /// `generalized`: the generalized plant's FRF when spec.generalized is enabled (frf is then its −P22).
+  DesignRun(const FrequencyResponseSet& frf, const DesignSpec& spec, const DesignOptions& options,
+            const FrequencyResponseSet* generalized = nullptr)
+      : frf_(frf), spec_(spec), options_(options), generalized_(generalized), t_start_(Clock::now()) {}
 
   DesignResult run() {
     frf_.validate();
@@ -92,7 +94,7 @@ class DesignRun {
     if (spec_.feedforward.enabled && res_.status != DesignStatus::Cancelled) feedforward_stage(par);
     if (options_.analyse) {
       report("analysis", 0, 0, nullptr, res_.objective);
-      detail::report_points(frf_, spec_, pts_, didx_, res_);
+      detail::report_points(frf_, spec_, pts_, didx_, res_, generalized_);
     }
     res_.total_time_s = seconds_since(t_start_);
     return std::move(res_);
@@ -123,7 +125,8 @@ class DesignRun {
     for (Eigen::Index k = 0; k < om().size(); ++k) zs_.push_back(std::exp(cd(0, om()(k) * ts_)));
     pts_.resize(frf_.operating_points.size());
     std::vector<detail::ObjectiveWeights> wfb;
-    for (const Objective& ob : spec_.objectives) wfb.push_back(detail::objective_weights(ob, ny_, nu_, om()));
+    const int nz = spec_.generalized.performance_outputs, nw = spec_.generalized.exogenous_inputs;
+    for (const Objective& ob : spec_.objectives) wfb.push_back(detail::objective_weights(ob, ny_, nu_, om(), nz, nw));
     for (size_t p = 0; p < pts_.size(); ++p) {
       pts_[p].name = frf_.operating_points[p].point.name;
       pts_[p].value = values[p];
@@ -132,7 +135,14 @@ class DesignRun {
         Sample s;
         s.z = zs_[k];
         s.P = frf_.operating_points[p].response[static_cast<size_t>(didx_[k])];
-        for (size_t o = 0; o < wfb.size(); ++o) s.ch.push_back(detail::channel_sample(spec_.objectives[o], wfb[o], k, s.P, om()(static_cast<Eigen::Index>(k))));
+        const double w = om()(static_cast<Eigen::Index>(k));
+        for (size_t o = 0; o < wfb.size(); ++o) {
+          const Objective& ob = spec_.objectives[o];
+          s.ch.push_back(generalized_ ? detail::generalized_sample(ob, wfb[o], k, generalized_->operating_points[p].response[static_cast<size_t>(didx_[k])], nz, nw, w)
+                                      : detail::channel_sample(ob, wfb[o], k, s.P, w));
+          if (ob.norm == Norm::H2 && s.ch.back().B.size() > 0)  // ‖B‖_F², the controller-independent part of the objective
+            h2_offset_ += quad_(static_cast<Eigen::Index>(k)) * s.ch.back().B.squaredNorm() / static_cast<double>(pts_.size());
+        }
         pts_[p].samples.push_back(std::move(s));
       }
     }
@@ -151,7 +161,9 @@ class DesignRun {
   /// Steps before a stage's last are linearised again: a looser gap and dual residual
   /// (DesignSpec); their x stays primal feasible to solver_feasibility_tolerance.
   void step_tolerances(int step, int last) {
-    const bool intermediate = step < last;
+    // (min-γ: every step to the final tolerances; at the intermediate gap the steps' γ rose by
+    // the solver's slack within a few steps, ending the iterations short of the optimum)
+    const bool intermediate = step < last && !spec_.minimize_hinf;
     sopt_.gap_tolerance = intermediate ? std::max(spec_.solver_gap_tolerance, spec_.solver_intermediate_gap_tolerance) : spec_.solver_gap_tolerance;
     sopt_.dual_feasibility_tolerance =
         intermediate ? std::max(spec_.solver_feasibility_tolerance, spec_.solver_intermediate_gap_tolerance) : 0.0;
@@ -211,6 +223,7 @@ class DesignRun {
       sdp::Result r = solve_feedback_step(prob, step, max_steps, xc, best_r, best);
       if (step == 1) res_.first_step_solver_objective = r.objective;
       StepRecord rec = detail::solver_record("feedback", step, r, h2_scale);
+      rec.convex_bound += h2_offset_;
       if (fb.minimize_hinf) {  // the solver's γ bounds σ̄² (the blocks' top-left is γ I)
         rec.convex_bound = std::sqrt(std::max(r.objective, 0.0)) / (1.0 + spec_.grid.hinf_margin);
       }
@@ -392,6 +405,7 @@ class DesignRun {
   }
 
   const FrequencyResponseSet& frf_;
+  const FrequencyResponseSet* generalized_;
   const DesignSpec& spec_;
   const DesignOptions& options_;
   const Clock::time_point t_start_;
@@ -401,6 +415,7 @@ class DesignRun {
   SchedulingMap map_;
   std::vector<int> didx_;        ///< design grid: indices into the measured grid
   VectorXd quad_;                ///< H2 quadrature weights on the design grid
+  double h2_offset_ = 0;         ///< generalized plant: the objective's controller-independent part (mean over points of Σ_k w_k ‖B‖_F²)
   std::vector<cd> zs_;           ///< e^{jω Ts} on the design grid
   std::vector<PointData> pts_;
   Coordinates fb_coords_;        ///< of the feedback parametrisation at pts_
@@ -496,9 +511,30 @@ std::vector<int> design_grid_indices(const FrequencyResponseSet& frf, const Grid
   return {idx.begin(), idx.end()};
 }
 
+namespace {
+/// The loop's plant −P22 of a generalized plant's FRF (z and w first).
+FrequencyResponseSet loop_plant(const FrequencyResponseSet& frf, const GeneralizedPlantSpec& g) {
+  frf.validate();
+  const int nz = g.performance_outputs, nw = g.exogenous_inputs;
+  if (static_cast<int>(frf.ny()) <= nz || static_cast<int>(frf.nu()) <= nw)
+    throw_invalid("generalized_plant", "the FRF is " + std::to_string(frf.ny()) + "x" + std::to_string(frf.nu()) + ": it needs more than " +
+                                           std::to_string(nz) + " outputs (z, then y) and more than " + std::to_string(nw) + " inputs (w, then u)");
+  FrequencyResponseSet out = frf;
+  out.outputs.assign(frf.outputs.begin() + nz, frf.outputs.end());
+  out.inputs.assign(frf.inputs.begin() + nw, frf.inputs.end());
+  for (auto& op : out.operating_points) {
+    for (MatrixXcd& m : op.response) m = -m.bottomRightCorner(m.rows() - nz, m.cols() - nw).eval();
+    op.variance.clear();
+  }
+  return out;
+}
+
+}  // namespace
 
 DesignResult design(const FrequencyResponseSet& frf, const DesignSpec& spec, const DesignOptions& options) {
-  return DesignRun(frf, spec, options).run();
+  if (!spec.generalized.enabled) return DesignRun(frf, spec, options).run();
+  const FrequencyResponseSet loop = loop_plant(frf, spec.generalized);
+  return DesignRun(loop, spec, options, &frf).run();
 }
 
 }  // namespace fdtune::synthesis

@@ -43,6 +43,15 @@ MatrixXcd feedback_channel(const std::string& ch, const MatrixXcd& S, const Matr
   return K * S * P;  // KSG
 }
 
+/// gain W_L F_l(G, K) W_R of a generalized plant's value G (z and w first) at frequency index k.
+MatrixXcd weighted_lft(const Objective& ob, const ObjectiveWeights& w, size_t k, const MatrixXcd& G, const MatrixXcd& K, int nz, int nw) {
+  const Eigen::Index ny = G.rows() - nz, nu = G.cols() - nw;
+  const MatrixXcd P22 = G.bottomRightCorner(ny, nu);
+  const MatrixXcd T = G.topLeftCorner(nz, nw) +
+                      G.topRightCorner(nz, nu) * K * (MatrixXcd::Identity(ny, ny) - P22 * K).partialPivLu().solve(G.bottomLeftCorner(ny, nw));
+  return ob.blocks[0][0].gain * w.left[0][k] * T * w.right[0][k];
+}
+
 /// The weighted block matrix [gain W_L T W_R] of a feedback objective at frequency index k.
 MatrixXcd weighted_blocks(const Objective& ob, const ObjectiveWeights& w, size_t k, const MatrixXcd& S, const MatrixXcd& K,
                           const MatrixXcd& P) {
@@ -75,14 +84,15 @@ MatrixXcd weighted_blocks(const Objective& ob, const ObjectiveWeights& w, size_t
 /// A channel's values on the grid: feedback objectives without a scalar weight weighted (their
 /// weights w), the others unweighted.
 std::vector<MatrixXcd> channel_on_grid(const Objective& ob, const ObjectiveWeights* w, const std::vector<MatrixXcd>& P, const LoopValues& lv,
-                                       const std::vector<cd>& zs, int preview) {
+                                       const std::vector<cd>& zs, int preview, const std::vector<MatrixXcd>* G, int nz, int nw) {
   const std::string& ch = ob.channel;
   std::vector<MatrixXcd> out;
   for (size_t k = 0; k < P.size(); ++k) {
     const MatrixXcd& S = lv.S[k];
     const MatrixXcd I = MatrixXcd::Identity(S.rows(), S.cols());
     const cd d = std::pow(zs[k], -preview);
-    if (w) out.push_back(weighted_blocks(ob, *w, k, S, lv.K[k], P[k]));
+    if (ch == "F_l") out.push_back(weighted_lft(ob, *w, k, (*G)[k], lv.K[k], nz, nw));
+    else if (w) out.push_back(weighted_blocks(ob, *w, k, S, lv.K[k], P[k]));
     else if (ch != "T_eyd" && ch != "T_yyd") out.push_back(feedback_channel(ch, S, lv.K[k], P[k]));
     else if (ch == "T_eyd") out.push_back(S * (d * I - P[k] * lv.F[k]));
     else out.push_back(S * P[k] * (lv.K[k] * d + lv.F[k]));
@@ -108,8 +118,9 @@ struct Outcome {
 /// The report's context: the measured grid, its weights and the objectives of both stages.
 class PointAnalysis {
  public:
-  PointAnalysis(const FrequencyResponseSet& frf, const DesignSpec& spec, const std::vector<int>& didx, const DesignResult& res)
-      : frf_(frf), spec_(spec), didx_(didx), res_(res), om_all_(res.check_frequencies), om_(res.design_frequencies),
+  PointAnalysis(const FrequencyResponseSet& frf, const DesignSpec& spec, const std::vector<int>& didx, const DesignResult& res,
+                const FrequencyResponseSet* generalized)
+      : frf_(frf), spec_(spec), didx_(didx), res_(res), generalized_(generalized), om_all_(res.check_frequencies), om_(res.design_frequencies),
         ny_(static_cast<int>(frf.ny())) {
     const double ts = frf.sample_time;
     for (Eigen::Index k = 0; k < om_all_.size(); ++k) zc_.push_back(std::exp(cd(0, om_all_(k) * ts)));
@@ -120,7 +131,8 @@ class PointAnalysis {
     for (const Objective* o : all_obj_) {
       wcheck_.push_back(evaluate_weight(o->weight, om_all_));  // (the constant 1 without a scalar weight)
       matrix_weights_.push_back(o->scalar_weight ? std::nullopt
-                                                 : std::optional<ObjectiveWeights>(objective_weights(*o, ny_, static_cast<int>(frf.nu()), om_all_)));
+                                                 : std::optional<ObjectiveWeights>(objective_weights(*o, ny_, static_cast<int>(frf.nu()), om_all_,
+                                                                                        spec.generalized.performance_outputs, spec.generalized.exogenous_inputs)));
     }
   }
 
@@ -136,7 +148,8 @@ class PointAnalysis {
     const std::vector<MatrixXcd>& P = frf_.operating_points[p].response;
     double h2 = 0, hinf = 0;
     std::string where;
-    metrics(pr.controller, pr.feedforward, P, h2, hinf, &where, &pr.check_grid, &pr.design_grid);
+    const std::vector<MatrixXcd>* G = generalized_ ? &generalized_->operating_points[p].response : nullptr;
+    metrics(pr.controller, pr.feedforward, P, G, h2, hinf, &where, &pr.check_grid, &pr.design_grid);
     o.hinf = hinf;
     o.where = pr.name + "/" + where;
     const FrequencyResponse Pf = frf_.response(p);
@@ -146,14 +159,15 @@ class PointAnalysis {
     pr.margins = loop.margins;
     pr.max_sensitivity = std::pow(10.0, loop.peaks.max_sensitivity_db / 20);
     pr.max_complementary = std::pow(10.0, loop.peaks.max_complementary_db / 20);
-    if (spec_.reduction_order > 0) o.reduction = reduce(pr, loop, P, Pf, h2, hinf, o.note);
+    if (spec_.reduction_order > 0) o.reduction = reduce(pr, loop, P, G, Pf, h2, hinf, o.note);
     return o;
   }
 
  private:
   /// Balanced truncation of the point's controller to spec.reduction_order (at least its unstable
   /// part and integrators), compared before and after on the measured grid.
-  ReductionReport reduce(const PointReport& pr, const LoopReport& loop, const std::vector<MatrixXcd>& P, const FrequencyResponse& Pf,
+  ReductionReport reduce(const PointReport& pr, const LoopReport& loop, const std::vector<MatrixXcd>& P, const std::vector<MatrixXcd>* G,
+                         const FrequencyResponse& Pf,
                          double h2, double hinf, std::string& note) const {
     ReductionReport rr;
     rr.point = pr.name;
@@ -168,7 +182,7 @@ class PointAnalysis {
       rr.order_after = static_cast<int>(bt.reduced.states());
       rr.error_bound = bt.error_bound;
       double h2r = 0, hinfr = 0;
-      metrics(bt.reduced, pr.feedforward, P, h2r, hinfr, nullptr, nullptr, nullptr);
+      metrics(bt.reduced, pr.feedforward, P, G, h2r, hinfr, nullptr, nullptr, nullptr);
       rr.objective_after = h2r;
       rr.hinf_after = hinfr;
       const LoopReport reduced = analyze_loop(Pf, bt.reduced, loop_options());
@@ -194,7 +208,8 @@ class PointAnalysis {
 
   /// The H2 objective (feedback objectives) and the worst H∞ ratio of K, F on the measured grid;
   /// optionally where that worst ratio is and every channel on both grids.
-  void metrics(const StateSpace& K, const std::optional<StateSpace>& F, const std::vector<MatrixXcd>& P, double& h2, double& hinf,
+  void metrics(const StateSpace& K, const std::optional<StateSpace>& F, const std::vector<MatrixXcd>& P, const std::vector<MatrixXcd>* G,
+               double& h2, double& hinf,
                std::string* where, std::vector<ChannelResponse>* check, std::vector<ChannelResponse>* design) const {
     const LoopValues lv = loop_values(K, F, P);
     h2 = 0;
@@ -202,7 +217,8 @@ class PointAnalysis {
     for (size_t o = 0; o < all_obj_.size(); ++o) {
       const bool is_fb = o < spec_.objectives.size();
       const std::vector<MatrixXcd> T =
-          channel_on_grid(*all_obj_[o], matrix_weights_[o] ? &*matrix_weights_[o] : nullptr, P, lv, zc_, res_.preview_horizon);
+          channel_on_grid(*all_obj_[o], matrix_weights_[o] ? &*matrix_weights_[o] : nullptr, P, lv, zc_, res_.preview_horizon, G,
+                          spec_.generalized.performance_outputs, spec_.generalized.exogenous_inputs);
       if (all_obj_[o]->norm == Norm::H2 && is_fb) h2 += channel_h2(T, wcheck_[o], quad_check_);
       ChannelResponse cr;
       cr.channel = all_obj_[o]->channel;
@@ -249,6 +265,7 @@ class PointAnalysis {
   const DesignSpec& spec_;
   const std::vector<int>& didx_;
   const DesignResult& res_;
+  const FrequencyResponseSet* generalized_;  ///< the generalized plant (frf_ is its −P22), or null
   const VectorXd &om_all_, &om_;
   const int ny_;
   std::vector<cd> zc_;
@@ -261,8 +278,8 @@ class PointAnalysis {
 }  // namespace
 
 void report_points(const FrequencyResponseSet& frf, const DesignSpec& spec, const std::vector<PointData>& pts,
-                   const std::vector<int>& didx, DesignResult& res) {
-  const PointAnalysis analysis(frf, spec, didx, res);
+                   const std::vector<int>& didx, DesignResult& res, const FrequencyResponseSet* generalized) {
+  const PointAnalysis analysis(frf, spec, didx, res, generalized);
   // The points in parallel (each writes its own slot), merged in point order: the result does
   // not depend on the thread count.
   std::vector<Outcome> out(pts.size());

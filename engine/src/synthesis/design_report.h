@@ -17,7 +17,8 @@ namespace fdtune::synthesis::detail {
 /// failures to result.message, from result.feedback (and result.feedforward) at the points `pts`
 /// on the measured grid of `frf` (result.check_frequencies) and its design subset `didx`
 /// (result.design_frequencies). Points run in parallel on spec.threads threads, merged in order.
+/// With a generalized plant, `frf` is its −P22 and `generalized` the whole plant (F_l objectives).
 void report_points(const FrequencyResponseSet& frf, const DesignSpec& spec, const std::vector<PointData>& pts,
-                   const std::vector<int>& didx, DesignResult& result);
+                   const std::vector<int>& didx, DesignResult& result, const FrequencyResponseSet* generalized = nullptr);
 
 }  // namespace fdtune::synthesis::detail

@@ -102,12 +102,15 @@ std::string canonical_channel(const std::string& c) {
   if (c == "T_ud" || c == "KS") return "T_ud";
   if (c == "SG") return "SG";
   if (c == "KSG" || c == "T_u") return "KSG";
+  if (c == "F_l" || c == "T_zw") return "F_l";
   if (c == "T_eyd") return "T_eyd";
   if (c == "T_yyd") return "T_yyd";
   return "";
 }
 
-bool is_feedback_channel(const std::string& c) { return c == "T_yd" || c == "T_yv" || c == "T_ud" || c == "SG" || c == "KSG"; }
+bool is_feedback_channel(const std::string& c) {
+  return c == "T_yd" || c == "T_yv" || c == "T_ud" || c == "SG" || c == "KSG" || c == "F_l";
+}
 
 TransferFunction weight_entry(json w, const std::string& f, double ts) {
   if (!w.is_object()) throw_invalid(f, "expected a weight spec object, got " + type_name(w));
@@ -158,6 +161,8 @@ ChannelTerm parse_term(const json& o, const std::string& f, double ts) {
   t.channel = canonical_channel(ch);
   if (!is_feedback_channel(t.channel))
     throw_invalid(f + ".channel", "\"" + ch + "\" is not a feedback channel (T_yd/S, T_yv/T, T_ud/KS, SG, KSG/T_u)");
+  if (t.channel == "F_l" && f.find(".blocks") != std::string::npos)
+    throw_invalid(f + ".channel", "F_l is one channel of its own, not a block of a stacked objective");
   t.left = parse_weight(member(o, "weight"), f + ".weight", ts);
   t.right = parse_weight(member(o, "right_weight"), f + ".right_weight", ts);
   t.gain = get_number(o, "gain", f + ".gain", 1.0);
@@ -246,7 +251,7 @@ std::vector<Objective> parse_objectives(const json& arr, const std::string& fiel
       continue;
     }
     ChannelTerm t = parse_term(o, f, ts);
-    ob.scalar_weight = t.left.form == WeightMatrix::Form::Scalar && !o.contains("right_weight");
+    ob.scalar_weight = t.left.form == WeightMatrix::Form::Scalar && !o.contains("right_weight") && ob.channel != "F_l";
     ob.weight = ob.scalar_weight ? t.left.entries[0][0] : parse_weight(nullptr, f + ".weight", ts).entries[0][0];
     ob.blocks = {{std::move(t)}};
     out.push_back(std::move(ob));
@@ -286,7 +291,8 @@ DesignSpec parse_design_spec(const json& j, double ts, const std::string& base_d
   if (!j.is_object()) throw_invalid("spec", "expected an object, got " + type_name(j));
   if (!(ts > 0)) throw_invalid("frf.sample_time", "the design needs sampled data (> 0), got " + format_number(ts));
   check_keys(j, "", {"schema", "frf", "grid", "scheduling", "controller", "objectives", "constraints", "initial_controller",
-                     "iterations", "feedforward", "reduction", "plant_unstable_poles", "solver", "description", "minimize"});
+                     "iterations", "feedforward", "reduction", "plant_unstable_poles", "solver", "description", "minimize",
+                     "generalized_plant"});
   const std::string schema = get_string(j, "schema", "schema", "", true);
   if (schema != DesignSpec::kSchema) throw_invalid("schema", std::string("expected \"") + DesignSpec::kSchema + "\", got \"" + schema + "\"");
   DesignSpec s;
@@ -340,6 +346,20 @@ DesignSpec parse_design_spec(const json& j, double ts, const std::string& base_d
   if (minimize != "h2" && minimize != "hinf") throw_invalid("minimize", "expected \"h2\" or \"hinf\", got \"" + minimize + "\"");
   s.minimize_hinf = minimize == "hinf";
   s.objectives = parse_objectives(*obj, "objectives", ts, false, !s.minimize_hinf);
+  if (const json* g = member(j, "generalized_plant")) {
+    if (!g->is_object()) throw_invalid("generalized_plant", "expected an object, got " + type_name(*g));
+    check_keys(*g, "generalized_plant", {"performance_outputs", "exogenous_inputs"});
+    s.generalized.enabled = true;
+    s.generalized.performance_outputs = get_int(*g, "performance_outputs", "generalized_plant.performance_outputs", 0, 1);
+    s.generalized.exogenous_inputs = get_int(*g, "exogenous_inputs", "generalized_plant.exogenous_inputs", 0, 1);
+    if (!g->contains("performance_outputs")) throw_invalid("generalized_plant.performance_outputs", "missing");
+    if (!g->contains("exogenous_inputs")) throw_invalid("generalized_plant.exogenous_inputs", "missing");
+    if (j.contains("feedforward")) throw_invalid("feedforward", "not with a generalized plant (its objectives are on F_l(P, K) only)");
+  }
+  for (const Objective& o : s.objectives)
+    if ((o.channel == "F_l") != s.generalized.enabled)
+      throw_invalid(o.field + ".channel", s.generalized.enabled ? "a generalized plant takes \"F_l\" objectives only, got \"" + o.channel + "\""
+                                                                : "\"F_l\" needs a \"generalized_plant\" (the split of the FRF into z, y and w, u)");
   if (s.minimize_hinf && std::none_of(s.objectives.begin(), s.objectives.end(), [](const Objective& o) { return o.norm == Norm::Hinf; }))
     throw_invalid("minimize", "\"hinf\" needs at least one Hinf entry in objectives (their common bound is minimised)");
 

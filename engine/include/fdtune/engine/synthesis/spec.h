@@ -48,7 +48,8 @@ struct ChannelTerm {
 /// Feedback channels (K = X Y⁻¹, u = K e): "T_yd" = S = (I+PK)⁻¹ (alias "S"),
 /// "T_yv" = T = PK(I+PK)⁻¹ (alias "T"), "T_ud" = K S (alias "KS"), "SG" = S P, "KSG" = K S P
 /// (alias "T_u"), each with a left and a right weight; or a stacked block of them ("blocks",
-/// channel "stacked", H∞ or H2 on the whole block matrix).
+/// channel "stacked", H∞ or H2 on the whole block matrix). With a generalized plant: "F_l"
+/// (alias "T_zw") = F_l(P, K), left weight on z, right weight on w.
 /// Feedforward channels (F = N D⁻¹): "T_eyd" (eq. 32), "T_yyd" (eq. 35), scalar weight only.
 struct Objective {
   std::string channel;           ///< canonical name (aliases resolved); "stacked" for a block
@@ -114,6 +115,16 @@ struct FeedforwardSpec {
   bool static_gain_identity = false;
 };
 
+/// A generalized plant P = [P11 P12; P21 P22] given as the FRF: its first `performance_outputs`
+/// outputs are z, the rest the measured y; its first `exogenous_inputs` inputs are w, the rest
+/// the controls u. The objectives ("F_l") are on T_zw = F_l(P, K) = P11 + P12 K (I − P22 K)⁻¹ P21
+/// with u = K y (robotic-arm eq. 22); the loop's plant (PID start, margins, Nyquist) is −P22.
+struct GeneralizedPlantSpec {
+  bool enabled = false;
+  int performance_outputs = 0;   ///< nz ≥ 1
+  int exogenous_inputs = 0;      ///< nw ≥ 1 (the inner approximation needs nw ≥ ny: P21 of full row rank)
+};
+
 struct DesignSpec {
   static constexpr const char* kSchema = "fdtune.design_spec/1";
   std::string frf;               ///< FRF file (resolved by the caller, relative to the spec file)
@@ -124,6 +135,7 @@ struct DesignSpec {
   /// "minimize": "hinf": the objective is the common bound γ of the H∞ constraints (σ̄ ≤ γ, the
   /// H2 entries are ignored); else the sum of the H2 objectives.
   bool minimize_hinf = false;
+  GeneralizedPlantSpec generalized;  ///< enabled: the objectives are "F_l" entries on F_l(P, K)
   bool integral_action = true;   ///< Y(1) = 0 for every σ (eq. 15/18b)
   bool d2_identity = true;       ///< D2 = I (Y biproper, eq. 29 well defined)
   InitialControllerSpec initial;
