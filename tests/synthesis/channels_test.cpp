@@ -489,6 +489,44 @@ TEST(Channels, GeneralizedPlantErrorsNameTheirField) {
   EXPECT_TRUE(starts(error_of(j, P.sample_time), "generalized_plant.inputs")) << error_of(j, P.sample_time);
 }
 
+// ---- Low orders: a static controller and one state per output ----
+
+TEST(Channels, StaticAndFirstOrderControllers) {
+  const double ts = frf2().sample_time;
+  for (int order : {0, 1}) {
+    json j = gang_spec();
+    j["controller"] = {{"order_per_output", order}};
+    j["grid"] = {{"type", "measured"}};
+    j["objectives"] = {{{"channel", "S"}, {"norm", "H2"}, {"weight", lowpass(20.0, 1.0)}},
+                       {{"channel", "KS"}, {"norm", "Hinf"}, {"weight", constant(0.5)}}};
+    if (order == 1) j["constraints"] = {{"integral_action", false}};
+    j["initial_controller"] = {{"type", "state_space"},
+                               {"state_space", to_json(StateSpace(MatrixXd(0, 0), MatrixXd(0, 2), MatrixXd(2, 0), 0.2 * MatrixXd::Identity(2, 2), ts))}};
+    const DesignSpec spec = parse_design_spec(j, ts);
+    EXPECT_FALSE(spec.integral_action);
+    const DesignResult r = design(frf2(), spec);
+    print_history(r, "order " + std::to_string(order));
+    ASSERT_TRUE(has_controller(r)) << r.message;
+    EXPECT_LT(r.objective, r.initial_objective);
+    for (size_t p = 0; p < kSigma2.size(); ++p) {
+      const StateSpace K = r.feedback.at_value(family_value(kSigma2[p]));
+      EXPECT_EQ(K.states(), 2 * order);
+      EXPECT_TRUE(closed_loop_stability(plant_at(family2(), kSigma2[p]), K).stable) << "order " << order << ", sigma " << kSigma2[p];
+      if (order == 0) {  // K = D1 D2⁻¹
+        const MatrixXd D = r.feedback.D1 * r.feedback.D2.inverse();
+        EXPECT_LE((K.D - D).norm(), 1e-12 * D.norm());
+      }
+      EXPECT_LE(r.points[p].check_grid[1].peak_ratio, 1.0 + 1e-6) << "KS bound on the measured grid (here the design grid)";
+    }
+  }
+  json j = gang_spec();
+  j["controller"] = {{"order_per_output", 0}};
+  j["constraints"] = {{"integral_action", true}};
+  EXPECT_EQ(error_of(j, ts).rfind("constraints.integral_action:", 0), 0u) << error_of(j, ts);
+  j["controller"] = {{"order_per_output", -1}};
+  EXPECT_EQ(error_of(j, ts).rfind("controller.order_per_output:", 0), 0u) << error_of(j, ts);
+}
+
 TEST(Channels, BadWeightsAndBlocksNameTheirField) {
   const double ts = frf2().sample_time;
   auto starts = [](const std::string& msg, const std::string& field) { return msg.rfind(field + ":", 0) == 0; };

@@ -73,11 +73,11 @@ const json& get_object(const json& obj, const std::string& key, const std::strin
   return *v;
 }
 
-ParametrizationSpec parse_parametrization(const json& j, const std::string& field, ParametrizationSpec dflt) {
+ParametrizationSpec parse_parametrization(const json& j, const std::string& field, ParametrizationSpec dflt, int min_order = 1) {
   if (!j.is_object()) throw_invalid(field, "expected an object, got " + type_name(j));
   check_keys(j, field, {"order_per_output", "poles"});
   ParametrizationSpec p = dflt;
-  p.order_per_output = get_int(j, "order_per_output", field + ".order_per_output", dflt.order_per_output, 1);
+  p.order_per_output = get_int(j, "order_per_output", field + ".order_per_output", dflt.order_per_output, min_order);
   if (p.order_per_output > 60) throw_invalid(field + ".order_per_output", "must be <= 60, got " + std::to_string(p.order_per_output));
   if (const json* poles = member(j, "poles")) {
     if (!poles->is_array()) throw_invalid(field + ".poles", "expected an array, got " + type_name(*poles));
@@ -338,8 +338,9 @@ DesignSpec parse_design_spec(const json& j, double ts, const std::string& base_d
     s.scheduling.degree = 0;
   }
 
-  if (const json* c = member(j, "controller")) s.controller = parse_parametrization(*c, "controller", s.controller);
+  if (const json* c = member(j, "controller")) s.controller = parse_parametrization(*c, "controller", s.controller, 0);
 
+  if (s.controller.order_per_output == 0) s.integral_action = false;  // static K = D1 D2⁻¹: no integrator
   const json* obj = member(j, "objectives");
   if (!obj) throw_invalid("objectives", "missing");
   const std::string minimize = get_string(j, "minimize", "minimize", "h2");
@@ -366,7 +367,9 @@ DesignSpec parse_design_spec(const json& j, double ts, const std::string& base_d
   if (const json* c = member(j, "constraints")) {
     if (!c->is_object()) throw_invalid("constraints", "expected an object, got " + type_name(*c));
     check_keys(*c, "constraints", {"integral_action", "d2_identity"});
-    s.integral_action = get_bool(*c, "integral_action", "constraints.integral_action", true);
+    s.integral_action = get_bool(*c, "integral_action", "constraints.integral_action", s.controller.order_per_output > 0);
+    if (s.integral_action && s.controller.order_per_output == 0)
+      throw_invalid("constraints.integral_action", "needs controller states: a static controller (order_per_output 0) has Y = D2 = I, Y(1) = 0 is impossible");
     s.d2_identity = get_bool(*c, "d2_identity", "constraints.d2_identity", true);
     if (!s.d2_identity) throw_invalid("constraints.d2_identity", "only true is supported (eq. 29 needs D2 invertible)");
   }

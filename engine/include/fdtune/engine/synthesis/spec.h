@@ -92,7 +92,7 @@ struct SchedulingSpec {
 /// Fixed A, B of eq. 26-28: one bidiagonal chain per output (A_b = α_i on the diagonal, 2α_i
 /// above it), B_b = ones(n, 1), so B = blkdiag(B_b) has full column rank.
 struct ParametrizationSpec {
-  int order_per_output = 6;      ///< n (controller order = outputs × n)
+  int order_per_output = 6;      ///< n (controller order = outputs × n); feedback 0: static K = D1 D2⁻¹
   std::vector<double> poles;     ///< α_1..α_n in (-1, 1); empty = spread evenly in [0.1, 0.9]
 };
 
@@ -136,7 +136,7 @@ struct DesignSpec {
   /// H2 entries are ignored); else the sum of the H2 objectives.
   bool minimize_hinf = false;
   GeneralizedPlantSpec generalized;  ///< enabled: the objectives are "F_l" entries on F_l(P, K)
-  bool integral_action = true;   ///< Y(1) = 0 for every σ (eq. 15/18b)
+  bool integral_action = true;   ///< Y(1) = 0 for every σ (eq. 15/18b); off for a static controller
   bool d2_identity = true;       ///< D2 = I (Y biproper, eq. 29 well defined)
   InitialControllerSpec initial;
   int max_iterations = 5;        ///< feedback convex steps (Remark 4)
