@@ -319,7 +319,9 @@ TEST(Channels, FourBlockMinimumGammaOfTheElasticJoint) {
   ASSERT_TRUE(std::isfinite(r.gamma));
   EXPECT_LT(r.gamma, r.initial_objective) << "no step lowered the lead controller's gamma";
   for (const StepRecord& s : r.history)  // the inner approximation: the true σ̄ never exceeds the step's bound
-    if (s.stage == "feedback") EXPECT_LE(s.objective, s.convex_bound * (1 + 1e-6)) << "step " << s.step;
+    if (s.stage == "feedback") {
+      EXPECT_LE(s.objective, s.convex_bound * (1 + 1e-6)) << "step " << s.step;
+    }
   const std::vector<double> sv = joint_sigma(r, spec, 0);
   const double worst = *std::max_element(sv.begin(), sv.end());
   std::printf("lead controller gamma %.6f, designed gamma %.6f, worst on the measured grid (closed loop) %.9f\n", r.initial_objective, r.gamma, worst);

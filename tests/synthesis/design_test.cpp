@@ -210,7 +210,7 @@ TEST(DesignSpec, RejectsBadFieldsNamingThem) {
   j["schema"] = "fdtune.design_spec/2";
   EXPECT_EQ(msg(j).rfind("schema:", 0), 0u) << msg(j);
   j = base_spec(1);
-  j["controller"]["order_per_output"] = 0;
+  j["controller"]["order_per_output"] = -1;  // (0 is a static controller)
   EXPECT_EQ(msg(j).rfind("controller.order_per_output:", 0), 0u) << msg(j);
   j = base_spec(1);
   j["controller"]["poles"] = {0.1, 0.2, 1.5, 0.3};

@@ -64,6 +64,20 @@ void feedforward_map(const M& G11, const M& G12, MatrixXcd& A) {
   A.rightCols(G11.cols()) = G11;
 }
 
+/// Objective o's map A at a sample (N = A U): a feedback objective's precomputed one (its
+/// ChannelSample returned), or the feedforward channel's built from S (null returned).
+template <class M>
+const ChannelSample* objective_at(const StageData& st, const Sample& s, size_t o, const M& P, const M& S, cd delay, M& G11, M& G12,
+                                  MatrixXcd& A) {
+  if (!st.feedforward) {
+    A = s.ch[o].A;
+    return &s.ch[o];
+  }
+  channel_blocks((*st.objectives)[o].channel, s.W[o], P, &S, delay, G11, G12);
+  feedforward_map(G11, G12, A);
+  return nullptr;
+}
+
 /// The objective and worst H∞ value of one point's samples (M: the per-sample matrix type).
 template <class M>
 void evaluate_point(const Parametrization& par, const VectorXd& x, const PointData& pt, size_t p, const StageData& st,
@@ -84,15 +98,9 @@ void evaluate_point(const Parametrization& par, const VectorXd& x, const PointDa
     const cd delay = std::pow(s.z, -st.preview);
     for (size_t o = 0; o < st.objectives->size(); ++o) {
       const Objective& ob = (*st.objectives)[o];
-      const MatrixXcd *R = nullptr, *B = nullptr;
-      if (st.feedforward) {
-        channel_blocks(ob.channel, s.W[o], P, &S, delay, G11, G12);
-        feedforward_map(G11, G12, A);
-      } else {
-        A = s.ch[o].A;
-        if (s.ch[o].R.size() > 0) R = &s.ch[o].R;
-        if (s.ch[o].B.size() > 0) B = &s.ch[o].B;
-      }
+      const ChannelSample* cs = objective_at(st, s, o, P, S, delay, G11, G12, A);
+      const MatrixXcd* R = cs && cs->R.size() > 0 ? &cs->R : nullptr;
+      const MatrixXcd* B = cs && cs->B.size() > 0 ? &cs->B : nullptr;
       N.noalias() = A * U;
       T = lu.solve(N.transpose()).transpose();  // N Φ⁻¹
       if (R) T = T * *R;
@@ -136,15 +144,9 @@ void build_point(const Parametrization& par, const VectorXd& xc, const PointData
       const Objective& ob = (*st.objectives)[o];
       const bool h2 = ob.norm == Norm::H2;
       if (h2 && st.minimize_hinf) continue;
-      const MatrixXcd *Linv = nullptr, *B = nullptr;
-      if (st.feedforward) {
-        channel_blocks(ob.channel, s.W[o], P, &S, delay, G11, G12);
-        feedforward_map(G11, G12, A);
-      } else {
-        A = s.ch[o].A;
-        if (s.ch[o].Linv.size() > 0) Linv = &s.ch[o].Linv;
-        if (!h2 && s.ch[o].B.size() > 0) B = &s.ch[o].B;  // (H2: ‖B‖_F² is a constant of the objective)
-      }
+      const ChannelSample* cs = objective_at(st, s, o, P, S, delay, G11, G12, A);
+      const MatrixXcd* Linv = cs && cs->Linv.size() > 0 ? &cs->Linv : nullptr;
+      const MatrixXcd* B = !h2 && cs && cs->B.size() > 0 ? &cs->B : nullptr;  // (H2: ‖B‖_F² is a constant of the objective)
       if (!h2) A *= 1.0 + hinf_margin;  // design margin against inter-sample peaks: σ̄ ≤ 1/(1 + margin) on the samples
       Psic = Linv ? MatrixXcd(*Linv * Phic) : MatrixXcd(Phic);
       sdp::LmiBlock blk;
