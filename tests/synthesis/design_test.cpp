@@ -204,13 +204,13 @@ TEST(DesignSpec, RejectsBadFieldsNamingThem) {
   j["objectives"][0]["norm"] = "H3";
   EXPECT_EQ(msg(j).rfind("objectives[0].norm:", 0), 0u) << msg(j);
   j = base_spec(1);
-  j["objectives"][1]["channel"] = "SG";
+  j["objectives"][1]["channel"] = "SGX";
   EXPECT_NE(msg(j).find("objectives[1].channel"), std::string::npos) << msg(j);
   j = base_spec(1);
   j["schema"] = "fdtune.design_spec/2";
   EXPECT_EQ(msg(j).rfind("schema:", 0), 0u) << msg(j);
   j = base_spec(1);
-  j["controller"]["order_per_output"] = 0;
+  j["controller"]["order_per_output"] = -1;  // (0 is a static controller)
   EXPECT_EQ(msg(j).rfind("controller.order_per_output:", 0), 0u) << msg(j);
   j = base_spec(1);
   j["controller"]["poles"] = {0.1, 0.2, 1.5, 0.3};

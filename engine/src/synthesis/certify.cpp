@@ -10,13 +10,19 @@
 
 namespace fdtune::synthesis::detail {
 
+SampleFill scalar_weights_fill(const std::vector<Objective>& objectives, const VectorXd& frequencies_rad_s) {
+  std::vector<VectorXcd> w;
+  for (const Objective& o : objectives) w.push_back(evaluate_weight(o.weight, frequencies_rad_s));
+  return [w = std::move(w)](size_t, Eigen::Index i, Sample& s) {
+    for (const VectorXcd& wo : w) s.W.push_back(wo(i));
+  };
+}
+
 MeasuredStage measured_stage(const FrequencyResponseSet& frf, const std::vector<PointData>& design_pts, const std::vector<int>& design_indices,
-                             const std::vector<Objective>& objectives, const Parametrization& par, int threads) {
+                             const std::vector<Objective>& objectives, const Parametrization& par, const SampleFill& fill, int threads) {
   MeasuredStage m;
   m.frequencies = frf.frequencies_rad_s();
   const Eigen::Index nf = m.frequencies.size();
-  std::vector<VectorXcd> w;
-  for (const Objective& o : objectives) w.push_back(evaluate_weight(o.weight, m.frequencies));
   m.pts.resize(design_pts.size());
   for (size_t p = 0; p < design_pts.size(); ++p) {
     PointData& pt = m.pts[p];
@@ -27,7 +33,7 @@ MeasuredStage measured_stage(const FrequencyResponseSet& frf, const std::vector<
       Sample s;
       s.z = std::exp(cd(0, m.frequencies(i) * frf.sample_time));
       s.P = frf.operating_points[p].response[static_cast<size_t>(i)];
-      for (const VectorXcd& wo : w) s.W.push_back(wo(i));
+      fill(p, i, s);
       s.hinf_only = true;
       pt.samples.push_back(std::move(s));
     }

@@ -10,6 +10,7 @@
 #include "fdtune/engine/frequency_response.h"
 #include "fdtune/engine/sdp/frequency_lmi.h"
 
+#include <functional>
 #include <string>
 #include <vector>
 
@@ -35,11 +36,18 @@ struct MeasuredStage {
   std::vector<int> added;                  ///< measured samples added so far, in the order added
 };
 
-/// The measured stage of `objectives` (their weights on the measured grid) for the points of
-/// `design_pts` (names, σ) and the parametrisation `par`; `design_indices` are the measured
-/// samples of the design grid. The caller sets S (feedforward) and stage.feedforward/preview.
+/// Sets a measured sample's objective data (Sample::ch for the feedback objectives, Sample::W
+/// for the feedforward ones) at point p and measured sample i; z and P are already set.
+using SampleFill = std::function<void(size_t p, Eigen::Index i, Sample& s)>;
+
+/// Sample::W of `objectives`' scalar weights on the measured grid (the feedforward stage's fill).
+SampleFill scalar_weights_fill(const std::vector<Objective>& objectives, const VectorXd& frequencies_rad_s);
+
+/// The measured stage of `objectives` (their data on the measured grid set by `fill`) for the
+/// points of `design_pts` (names, σ) and the parametrisation `par`; `design_indices` are the
+/// measured samples of the design grid. The caller sets S (feedforward) and stage.feedforward/preview.
 MeasuredStage measured_stage(const FrequencyResponseSet& frf, const std::vector<PointData>& design_pts, const std::vector<int>& design_indices,
-                             const std::vector<Objective>& objectives, const Parametrization& par, int threads);
+                             const std::vector<Objective>& objectives, const Parametrization& par, const SampleFill& fill, int threads);
 
 /// S = Y Φ⁻¹ (Φ = Y + P X) of the feedback parameters x at every sample of every point.
 std::vector<std::vector<MatrixXcd>> sensitivities(const Parametrization& par, const VectorXd& x, const std::vector<PointData>& pts,

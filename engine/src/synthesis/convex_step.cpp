@@ -5,6 +5,7 @@
 #include "../parallel.h"
 
 #include "fdtune/engine/reduction.h"
+#include "fdtune/engine/types.h"
 
 #include <algorithm>
 #include <cmath>
@@ -19,6 +20,15 @@ MatrixXd identity(Eigen::Index n) { return MatrixXd::Identity(n, n); }
 /// up to this size (a 3×3 plant's U is 6 × 3): the same code with heap matrices above it.
 constexpr int kSmall = 8;
 using SmallMat = Eigen::Matrix<cd, Eigen::Dynamic, Eigen::Dynamic, 0, kSmall, kSmall>;
+
+/// L⁻¹ for the Cholesky factor L Lᴴ = R Rᴴ; false when R has no full row rank (relative 1e-7 on L's diagonal).
+bool right_factor_inverse(const MatrixXcd& R, MatrixXcd& Linv) {
+  const Eigen::LLT<MatrixXcd> llt(R * R.adjoint());
+  const VectorXd d = llt.matrixLLT().diagonal().real();
+  if (llt.info() != Eigen::Success || !(d.minCoeff() > 1e-7 * d.maxCoeff())) return false;
+  Linv = llt.matrixL().solve(MatrixXcd::Identity(R.rows(), R.rows()));
+  return true;
+}
 
 /// Augmented-plant blocks (G11, G12) of a channel at a sample (G21 = I).
 /// Feedback (G22 = −P): T_yd [W I, −W P], T_yv [0, W P], T_ud [0, W I].
@@ -45,14 +55,27 @@ void channel_blocks(const std::string& ch, cd W, const M& P, const MS* S, cd del
   }
 }
 
-/// The closed-loop channel value T = G11 + G12 X Φ⁻¹ with Φ = Y − G22 X (Φ given).
+/// The per-sample map A (N = A U, U = [X; Y]) of a feedforward channel: [G12 − G11 G22, G11]
+/// with G22 = 0, so N = G11 Φ + G12 X (Φ = Y = D).
 template <class M>
-M channel_value(const M& G11, const M& G12, const M& X, const M& Phi) {
-  M N;
-  N.noalias() = G11 * Phi;
-  N.noalias() += G12 * X;
-  const M PhiT = Phi.transpose(), NT = N.transpose();
-  return Eigen::PartialPivLU<M>(PhiT).solve(NT).transpose();  // N Φ⁻¹
+void feedforward_map(const M& G11, const M& G12, MatrixXcd& A) {
+  A.resize(G11.rows(), G12.cols() + G11.cols());
+  A.leftCols(G12.cols()) = G12;
+  A.rightCols(G11.cols()) = G11;
+}
+
+/// Objective o's map A at a sample (N = A U): a feedback objective's precomputed one (its
+/// ChannelSample returned), or the feedforward channel's built from S (null returned).
+template <class M>
+const ChannelSample* objective_at(const StageData& st, const Sample& s, size_t o, const M& P, const M& S, cd delay, M& G11, M& G12,
+                                  MatrixXcd& A) {
+  if (!st.feedforward) {
+    A = s.ch[o].A;
+    return &s.ch[o];
+  }
+  channel_blocks((*st.objectives)[o].channel, s.W[o], P, &S, delay, G11, G12);
+  feedforward_map(G11, G12, A);
+  return nullptr;
 }
 
 /// The objective and worst H∞ value of one point's samples (M: the per-sample matrix type).
@@ -61,6 +84,7 @@ void evaluate_point(const Parametrization& par, const VectorXd& x, const PointDa
                     const VectorXd& quad, double& jp, double& hinf, std::vector<SampleRatio>* ratios) {
   const int nout = par.nout;
   M U, X, Y, Phi, P, S, G11, G12;
+  MatrixXcd A, N, T;
   for (size_t k = 0; k < pt.samples.size(); ++k) {
     const Sample& s = pt.samples[k];
     st.coords->factors_into(par, x, p, k, U);
@@ -70,15 +94,21 @@ void evaluate_point(const Parametrization& par, const VectorXd& x, const PointDa
     Phi = Y;
     if (st.feedforward) S = (*st.S)[p][k];
     else Phi.noalias() += P * X;
+    const Eigen::PartialPivLU<MatrixXcd> lu(MatrixXcd(Phi.transpose()));
     const cd delay = std::pow(s.z, -st.preview);
     SampleRatio worst;
     for (size_t o = 0; o < st.objectives->size(); ++o) {
       const Objective& ob = (*st.objectives)[o];
       if (ob.norm == Norm::H2 && s.hinf_only) continue;
-      channel_blocks(ob.channel, s.W[o], P, st.feedforward ? &S : nullptr, delay, G11, G12);
-      const M T = channel_value(G11, G12, X, Phi);
+      const ChannelSample* cs = objective_at(st, s, o, P, S, delay, G11, G12, A);
+      const MatrixXcd* R = cs && cs->R.size() > 0 ? &cs->R : nullptr;
+      const MatrixXcd* B = cs && cs->B.size() > 0 ? &cs->B : nullptr;
+      N.noalias() = A * U;
+      T = lu.solve(N.transpose()).transpose();  // N Φ⁻¹
+      if (R) T = T * *R;
+      if (B) T += *B;
       if (ob.norm == Norm::H2) {
-        jp += quad(static_cast<Eigen::Index>(k)) * T.squaredNorm();
+        if (!st.minimize_hinf) jp += quad(static_cast<Eigen::Index>(k)) * T.squaredNorm();
       } else {
         const double v = sigma_max(T);
         if (worst.objective < 0 || v > worst.ratio) worst = {v, static_cast<int>(o)};
@@ -90,13 +120,15 @@ void evaluate_point(const Parametrization& par, const VectorXd& x, const PointDa
 }
 
 /// One point's LMI blocks of the convex step around Φc = Φ(x_c) (M: the per-sample matrix type).
+/// Each block is eq. 25/30 in N = A U and Ψ = L⁻¹ Φ (ChannelSample): K = [A; Ψcᴴ L⁻¹ [−G22, I]],
+/// F0 = diag(0, −Ψcᴴ Ψc).
 template <class M>
 void build_point(const Parametrization& par, const VectorXd& xc, const PointData& pt, size_t p, const StageData& st,
                  const VectorXd& quad, double h2_scale, double hinf_margin, double np,
                  std::vector<std::vector<sdp::LmiBlock>>& samples) {
   const int nout = par.nout, nin = par.nin;
   M U, P, S, G22, Phic, G11, G12;
-  MatrixXcd G11d, G12d, G22d, Phicd;  // make_lmi_block's arguments (their storage reused)
+  MatrixXcd A, Psic, Bphi(nin, nout + nin);
   for (size_t k = 0; k < pt.samples.size(); ++k) {
     const Sample& s = pt.samples[k];
     st.coords->factors_into(par, xc, p, k, U);
@@ -109,28 +141,33 @@ void build_point(const Parametrization& par, const VectorXd& xc, const PointData
     }
     Phic = U.bottomRows(nin);
     Phic.noalias() -= G22 * U.topRows(nout);
+    Bphi.leftCols(nout) = -G22;  // Φ = [−G22, I] U
+    Bphi.rightCols(nin).setIdentity();
     const cd delay = std::pow(s.z, -st.preview);
-    // Every block is congruence-scaled (sdp::scale_lmi_block): Φc → 0 towards z = 1 with integral
-    // action and the quadrature weights span decades; unscaled, the iterations stall at a dual
-    // residual near 1e-5.
-    const double phic_norm = sigma_max(Phic);
-    G22d = G22;
-    Phicd = Phic;
     std::vector<sdp::LmiBlock> blocks;
     for (size_t o = 0; o < st.objectives->size(); ++o) {
       const Objective& ob = (*st.objectives)[o];
       const bool h2 = ob.norm == Norm::H2;
-      if (h2 && s.hinf_only) continue;
-      channel_blocks(ob.channel, s.W[o], P, st.feedforward ? &S : nullptr, delay, G11, G12);
-      if (!h2) {  // design margin against inter-sample peaks: σ̄(W T) ≤ 1/(1 + margin) on the samples
-        G11 *= 1.0 + hinf_margin;
-        G12 *= 1.0 + hinf_margin;
-      }
-      G11d = G11;
-      G12d = G12;
-      const double w = h2 ? quad(static_cast<Eigen::Index>(k)) * h2_scale / np : 0.0;
-      sdp::LmiBlock blk = sdp::make_lmi_block(h2 ? sdp::LmiKind::H2 : sdp::LmiKind::Hinf, G11d, G12d, G22d, Phicd, w);
-      sdp::scale_lmi_block(blk, phic_norm);
+      if (h2 && (st.minimize_hinf || s.hinf_only)) continue;
+      const ChannelSample* cs = objective_at(st, s, o, P, S, delay, G11, G12, A);
+      const MatrixXcd* Linv = cs && cs->Linv.size() > 0 ? &cs->Linv : nullptr;
+      const MatrixXcd* B = !h2 && cs && cs->B.size() > 0 ? &cs->B : nullptr;  // (H2: ‖B‖_F² is a constant of the objective)
+      if (!h2) A *= 1.0 + hinf_margin;  // design margin against inter-sample peaks: σ̄ ≤ 1/(1 + margin) on the samples
+      Psic = Linv ? MatrixXcd(*Linv * Phic) : MatrixXcd(Phic);
+      sdp::LmiBlock blk;
+      blk.kind = h2 ? sdp::LmiKind::H2 : sdp::LmiKind::Hinf;
+      blk.nz = static_cast<int>(A.rows());
+      blk.weight = h2 ? quad(static_cast<Eigen::Index>(k)) * h2_scale / np : 0.0;
+      blk.K.resize(A.rows() + nin, nout + nin);
+      blk.K.topRows(A.rows()) = A;
+      blk.K.bottomRows(nin) = Linv ? MatrixXcd(Psic.adjoint() * *Linv * Bphi) : MatrixXcd(Psic.adjoint() * Bphi);
+      blk.F0 = MatrixXcd::Zero(A.rows() + nin, A.rows() + nin);
+      blk.F0.bottomRightCorner(nin, nin) = -Psic.adjoint() * Psic;
+      if (B) blk.F0.topLeftCorner(A.rows(), A.rows()) = -std::pow(1.0 + hinf_margin, 2) * (*B * B->adjoint());  // σ̄²(T) = λ_max(N Ψ⁻¹ Ψ⁻ᴴ Nᴴ + B Bᴴ)
+      // Every block is congruence-scaled (sdp::scale_lmi_block): Ψc → 0 towards z = 1 with integral
+      // action and the quadrature weights span decades; unscaled, the iterations stall at a dual
+      // residual near 1e-5.
+      sdp::scale_lmi_block(blk, sigma_max(Psic));
       blocks.push_back(std::move(blk));
     }
     samples.push_back(std::move(blocks));
@@ -217,6 +254,93 @@ cd m_value(const VectorXcd& poles, const MatrixXd& A, cd z) {
 
 }  // namespace
 
+ObjectiveWeights objective_weights(const Objective& ob, int ny, int nu, const VectorXd& om, int nz, int nw) {
+  ObjectiveWeights w;
+  auto dims = [&](const WeightMatrix& m, int n, bool left, const std::string& field) {
+    const bool diag = m.form == WeightMatrix::Form::Diagonal;
+    const int given = diag ? static_cast<int>(m.entries[0].size()) : left ? m.cols(n) : m.rows(n);
+    if (given != n)
+      throw_invalid(field, "has " + std::to_string(given) + (diag ? " diagonal entries" : left ? " columns" : " rows") +
+                               ", the channel has " + std::to_string(n) + (left ? " outputs" : " inputs"));
+  };
+  for (size_t r = 0; r < ob.blocks.size(); ++r) {
+    const ChannelTerm& t = ob.blocks[r][0];
+    const int n = t.channel == "F_l" ? nz : t.channel == "T_ud" || t.channel == "KSG" ? nu : ny;
+    dims(t.left, n, true, t.field + ".weight");
+    w.left.push_back(evaluate_weight_matrix(t.left, n, om));
+  }
+  for (size_t c = 0; c < ob.blocks[0].size(); ++c) {
+    const ChannelTerm& t = ob.blocks[0][c];
+    const int n = t.channel == "F_l" ? nw : t.channel == "SG" || t.channel == "KSG" ? nu : ny;
+    dims(t.right, n, false, t.field + ".right_weight");
+    w.right.push_back(evaluate_weight_matrix(t.right, n, om));
+  }
+  return w;
+}
+
+ChannelSample channel_sample(const Objective& ob, const ObjectiveWeights& w, size_t k, const MatrixXcd& P, double omega_rad_s) {
+  const Eigen::Index ny = P.rows(), nu = P.cols();
+  const ChannelTerm& t00 = ob.blocks[0][0];
+  Eigen::Index nz = 0, m = 0;
+  for (const auto& wl : w.left) nz += wl[k].rows();
+  for (const auto& wr : w.right) m += wr[k].cols();
+  ChannelSample cs;
+  cs.A = MatrixXcd::Zero(nz, nu + ny);
+  cs.R.resize(ny, m);
+  Eigen::Index row = 0, col = 0;
+  for (size_t r = 0; r < ob.blocks.size(); ++r) {  // row r: a_r W_L [0, I] (Y), [P, 0] (P X) or [I, 0] (X)
+    const ChannelTerm& t = ob.blocks[r][0];
+    const MatrixXcd& WL = w.left[r][k];
+    const cd a = t.gain;
+    if (t.channel == "T_yd" || t.channel == "SG") cs.A.block(row, nu, WL.rows(), ny) = a * WL;
+    else if (t.channel == "T_yv") cs.A.block(row, 0, WL.rows(), nu) = a * WL * P;
+    else cs.A.block(row, 0, WL.rows(), nu) = a * WL;
+    row += WL.rows();
+  }
+  for (size_t c = 0; c < ob.blocks[0].size(); ++c) {  // column c: b_c I W_R or b_c P W_R
+    const ChannelTerm& t = ob.blocks[0][c];
+    const MatrixXcd& WR = w.right[c][k];
+    const cd b = t.gain / t00.gain;
+    if (t.channel == "SG" || t.channel == "KSG") cs.R.middleCols(col, WR.cols()) = b * P * WR;
+    else cs.R.middleCols(col, WR.cols()) = b * WR;
+    col += WR.cols();
+  }
+  if (cs.R.rows() == cs.R.cols() && cs.R.isIdentity(1e-15)) {
+    cs.R.resize(0, 0);
+    return cs;
+  }
+  if (!right_factor_inverse(cs.R, cs.Linv))
+    throw_invalid(ob.field, "the right factor R (I or P times the right weight, " + std::to_string(ny) + "x" + std::to_string(m) +
+                                ") has no full row rank at " + format_number(omega_rad_s) +
+                                " rad/s: the inner approximation needs R R^H > 0 (SG and KSG need as many plant inputs as outputs and P of full row rank)");
+  return cs;
+}
+
+ChannelSample generalized_sample(const Objective& ob, const ObjectiveWeights& w, size_t k, const MatrixXcd& G, int nz, int nw,
+                                 double omega_rad_s) {
+  const Eigen::Index ny = G.rows() - nz, nu = G.cols() - nw;
+  const MatrixXcd& WL = w.left[0][k];
+  const MatrixXcd& WR = w.right[0][k];
+  const double g = ob.blocks[0][0].gain;
+  const MatrixXcd P11 = g * WL * G.topLeftCorner(nz, nw) * WR, P12 = g * WL * G.topRightCorner(nz, nu);
+  const MatrixXcd P21 = G.bottomLeftCorner(ny, nw) * WR, P22 = G.bottomRightCorner(ny, nu);
+  ChannelSample cs;
+  cs.R = P21;
+  if (!right_factor_inverse(cs.R, cs.Linv))
+    throw_invalid("generalized_plant", "P21 (times the right weight of " + ob.field + ", " + std::to_string(ny) + "x" + std::to_string(P21.cols()) +
+                                           ") has no full row rank at " + format_number(omega_rad_s) +
+                                           " rad/s: the inner approximation needs P21 P21^H > 0 at every design sample (at least as many exogenous "
+                                           "inputs as measured outputs, each measurement disturbed)");
+  const MatrixXcd P21pinv = P21.adjoint() * (cs.Linv.adjoint() * cs.Linv);  // P21ᴴ (P21 P21ᴴ)⁻¹
+  const MatrixXcd M = P11 * P21pinv;
+  cs.B = P11 - M * P21;
+  cs.A.resize(nz, nu + ny);  // N = M Φ + P12 X with Φ = Y − P22 X
+  cs.A.leftCols(nu) = P12 - M * P22;
+  cs.A.rightCols(ny) = M;
+  if (cs.B.norm() <= 1e-14 * std::max(1.0, P11.norm())) cs.B.resize(0, 0);
+  return cs;
+}
+
 VectorXd h2_weights(const VectorXd& om, double ts) {
   const Eigen::Index n = om.size();
   VectorXd w = VectorXd::Zero(n);
@@ -262,6 +386,7 @@ Evaluation evaluate(const Parametrization& par, const VectorXd& x, const std::ve
     ev.objective += jps[p] / static_cast<double>(pts.size());
     ev.hinf_worst = std::max(ev.hinf_worst, worst[p]);
   }
+  if (st.minimize_hinf) ev.objective = ev.hinf_worst;
   return ev;
 }
 
@@ -281,6 +406,7 @@ sdp::FrequencyLmiProblem build_problem(const Parametrization& par, const VectorX
     else build_point<MatrixXcd>(par, xc, pts[p], p, st, quad, h2_scale, hinf_margin, np, prob.points[p].samples);
   });
   par.equalities(integral, prob.A_eq, prob.b_eq);
+  prob.minimize_gamma = st.minimize_hinf;
   return prob;
 }
 

@@ -38,11 +38,49 @@ double sigma_max(const M& m) {
   return s * std::sqrt(std::max(l, 0.0));
 }
 
+/// A feedback objective at one sample in the form T = N Φ⁻¹ R (docs/DESIGN_SPEC.md, "Inner
+/// approximations"): N = A U with U = [X; Y], Φ = Y + P X, the right factor R (ny × m). With
+/// L Lᴴ = R Rᴴ (R of full row rank), σ̄(T) = σ̄(N Ψ⁻¹) and ‖T‖_F = ‖N Ψ⁻¹‖_F for Ψ = L⁻¹ Φ, affine
+/// in U, so the block of eq. 25/30 holds with Ψ and Ψc = L⁻¹ Φc in place of Φ and Φc.
+/// A generalized plant's T_zw = P11 + P12 X Φ⁻¹ P21 is N Φ⁻¹ P21 + B with N = M Φ + P12 X,
+/// M = P11 P21⁺ and the controller-independent B = P11 (I − P21⁺ P21), whose rows are orthogonal
+/// to P21's: σ̄(T)² = λ_max(N Ψ⁻¹ Ψ⁻ᴴ Nᴴ + B Bᴴ), ‖T‖_F² = ‖N Ψ⁻¹‖_F² + ‖B‖_F².
+struct ChannelSample {
+  MatrixXcd A;           ///< nz × (nu + ny)
+  MatrixXcd R;           ///< ny × m; empty: R = I
+  MatrixXcd Linv;        ///< L⁻¹ (ny × ny); empty: R = I
+  MatrixXcd B;           ///< nz × m, the generalized plant's constant part; empty: 0
+};
+
+/// The weights of a feedback objective on a grid: per block row the left weight, per block
+/// column the right weight, one matrix per frequency.
+struct ObjectiveWeights {
+  std::vector<std::vector<MatrixXcd>> left, right;  ///< [row or column][frequency]
+};
+
+/// Checks the weights' dimensions against the plant (ny outputs, nu inputs) and evaluates them on
+/// the grid. Throws std::invalid_argument naming the objective's field.
+/// For "F_l" (generalized plant) the left weight acts on nz performance outputs, the right on nw
+/// exogenous inputs.
+ObjectiveWeights objective_weights(const Objective& ob, int ny, int nu, const VectorXd& om, int nz = 0, int nw = 0);
+
+/// N's map A and the right factor R of a feedback objective at a plant value P with the weights'
+/// values at frequency index k (omega_rad_s for the error). Throws std::invalid_argument naming the
+/// objective's field when R Rᴴ is singular (SG/KSG need P of full row rank there).
+ChannelSample channel_sample(const Objective& ob, const ObjectiveWeights& w, size_t k, const MatrixXcd& P, double omega_rad_s);
+
+/// The "F_l" objective at one sample of the generalized plant G ((nz+ny) × (nw+nu), z and w
+/// first); the loop's plant is −G22. Throws std::invalid_argument naming "generalized_plant" when
+/// P21 W_R has no full row rank there (the inner approximation needs P21 P21ᴴ ≻ 0).
+ChannelSample generalized_sample(const Objective& ob, const ObjectiveWeights& w, size_t k, const MatrixXcd& G, int nz, int nw,
+                                 double omega_rad_s);
+
 /// Everything known about one design sample: plant and weights.
 struct Sample {
   cd z;
   MatrixXcd P;           ///< ny × nu
-  std::vector<cd> W;     ///< weight values per objective
+  std::vector<cd> W;     ///< scalar weight values per objective (feedforward)
+  std::vector<ChannelSample> ch;  ///< feedback objectives (the feedback stage's samples)
   /// A measured sample added by the certification (certify.h): it carries the H∞ constraints
   /// only, so that the H2 objective keeps the design grid's quadrature.
   bool hinf_only = false;
@@ -77,6 +115,7 @@ struct StageData {
   const std::vector<Objective>* objectives = nullptr;
   int preview = 0;
   const std::vector<std::vector<MatrixXcd>>* S = nullptr;  ///< feedforward: S per point and sample
+  bool minimize_hinf = false;  ///< the common bound of the H∞ entries is the objective (min-γ form)
 };
 
 /// The largest σ̄(W T) over the H∞ objectives at one sample and the objective attaining it.
@@ -86,7 +125,7 @@ struct SampleRatio {
 };
 
 struct Evaluation {
-  double objective = 0;   ///< mean over points of Σ_H2 Σ_k w_k ‖W T‖_F²
+  double objective = 0;   ///< mean over points of Σ_H2 Σ_k w_k ‖W T‖_F² (min-γ stage: hinf_worst)
   double hinf_worst = 0;  ///< max over H∞ objectives, points, samples of σ̄(W T)
   std::vector<std::vector<SampleRatio>> ratios;  ///< [point][sample], when evaluate's per_sample is set
 };

@@ -72,8 +72,10 @@ SchedulingMap scheduling_map(const FrequencyResponseSet& frf, const SchedulingSp
 /// One run of design(): the data its stages share and the result they fill.
 class DesignRun {
  public:
-  DesignRun(const FrequencyResponseSet& frf, const DesignSpec& spec, const DesignOptions& options)
-      : frf_(frf), spec_(spec), options_(options), t_start_(Clock::now()) {}
+  /// `generalized`: the generalized plant's FRF when spec.generalized is enabled (frf is then its −P22).
+  DesignRun(const FrequencyResponseSet& frf, const DesignSpec& spec, const DesignOptions& options,
+            const FrequencyResponseSet* generalized = nullptr)
+      : frf_(frf), spec_(spec), options_(options), generalized_(generalized), t_start_(Clock::now()) {}
 
   DesignResult run() {
     frf_.validate();
@@ -94,7 +96,7 @@ class DesignRun {
     certification_report();
     if (options_.analyse) {
       report("analysis", 0, 0, nullptr, res_.objective);
-      detail::report_points(frf_, spec_, pts_, didx_, res_);
+      detail::report_points(frf_, spec_, pts_, didx_, res_, generalized_);
     }
     res_.total_time_s = seconds_since(t_start_);
     return std::move(res_);
@@ -124,7 +126,7 @@ class DesignRun {
     quad_ = detail::h2_weights(om(), ts_);
     for (Eigen::Index k = 0; k < om().size(); ++k) zs_.push_back(std::exp(cd(0, om()(k) * ts_)));
     pts_.resize(frf_.operating_points.size());
-    const std::vector<VectorXcd> wfb = weight_values(spec_.objectives, om());
+    const std::vector<detail::ObjectiveWeights> wfb = feedback_weights(om());
     for (size_t p = 0; p < pts_.size(); ++p) {
       pts_[p].name = frf_.operating_points[p].point.name;
       pts_[p].value = values[p];
@@ -133,9 +135,31 @@ class DesignRun {
         Sample s;
         s.z = zs_[k];
         s.P = frf_.operating_points[p].response[static_cast<size_t>(didx_[k])];
-        for (const VectorXcd& w : wfb) s.W.push_back(w(static_cast<Eigen::Index>(k)));
+        fill_channels(p, static_cast<size_t>(didx_[k]), wfb, k, om()(static_cast<Eigen::Index>(k)), s);
+        for (size_t o = 0; o < wfb.size(); ++o)
+          if (spec_.objectives[o].norm == Norm::H2 && s.ch[o].B.size() > 0)  // ‖B‖_F², the controller-independent part of the objective
+            h2_offset_ += quad_(static_cast<Eigen::Index>(k)) * s.ch[o].B.squaredNorm() / static_cast<double>(pts_.size());
         pts_[p].samples.push_back(std::move(s));
       }
+    }
+  }
+
+  /// The feedback objectives' weights on the grid `om` (rad/s).
+  std::vector<detail::ObjectiveWeights> feedback_weights(const VectorXd& om) const {
+    std::vector<detail::ObjectiveWeights> w;
+    for (const Objective& ob : spec_.objectives)
+      w.push_back(detail::objective_weights(ob, ny_, nu_, om, spec_.generalized.performance_outputs, spec_.generalized.exogenous_inputs));
+    return w;
+  }
+
+  /// Sample::ch of every feedback objective at point p and measured sample m (s.P already set),
+  /// with the weights `w` at their index k (frequency omega_rad_s).
+  void fill_channels(size_t p, size_t m, const std::vector<detail::ObjectiveWeights>& w, size_t k, double omega_rad_s, Sample& s) const {
+    const int nz = spec_.generalized.performance_outputs, nw = spec_.generalized.exogenous_inputs;
+    for (size_t o = 0; o < w.size(); ++o) {
+      const Objective& ob = spec_.objectives[o];
+      s.ch.push_back(generalized_ ? detail::generalized_sample(ob, w[o], k, generalized_->operating_points[p].response[m], nz, nw, omega_rad_s)
+                                  : detail::channel_sample(ob, w[o], k, s.P, omega_rad_s));
     }
   }
 
@@ -152,7 +176,9 @@ class DesignRun {
   /// Steps before a stage's last are linearised again: a looser gap and dual residual
   /// (DesignSpec); their x stays primal feasible to solver_feasibility_tolerance.
   void step_tolerances(int step, int last) {
-    const bool intermediate = step < last;
+    // (min-γ: every step to the final tolerances; at the intermediate gap the steps' γ rose by
+    // the solver's slack within a few steps, ending the iterations short of the optimum)
+    const bool intermediate = step < last && !spec_.minimize_hinf;
     sopt_.gap_tolerance = intermediate ? std::max(spec_.solver_gap_tolerance, spec_.solver_intermediate_gap_tolerance) : spec_.solver_gap_tolerance;
     sopt_.dual_feasibility_tolerance =
         intermediate ? std::max(spec_.solver_feasibility_tolerance, spec_.solver_intermediate_gap_tolerance) : 0.0;
@@ -188,13 +214,19 @@ class DesignRun {
   bool feedback_stage(const Parametrization& par) {
     const VectorXd x = initial_parameters(par);
     fb_coords_ = detail::coordinates_of(par, pts_, spec_.threads);
-    if (spec_.grid.certify) {
-      fb_meas_.emplace(detail::measured_stage(frf_, pts_, didx_, spec_.objectives, par, spec_.threads));
+    if (certifies()) {
+      const VectorXd om_all = frf_.frequencies_rad_s();
+      const std::vector<detail::ObjectiveWeights> w_all = feedback_weights(om_all);
+      const detail::SampleFill fill = [&](size_t p, Eigen::Index i, Sample& s) {
+        fill_channels(p, static_cast<size_t>(i), w_all, static_cast<size_t>(i), om_all(i), s);
+      };
+      fb_meas_.emplace(detail::measured_stage(frf_, pts_, didx_, spec_.objectives, par, fill, spec_.threads));
       if (options_.warm) readd_samples(options_.warm->certification.feedback_added);
     }
     StageData fb;
     fb.coords = &fb_coords_;
     fb.objectives = &spec_.objectives;
+    fb.minimize_hinf = spec_.minimize_hinf;
     const Evaluation ev0 = detail::evaluate(par, x, pts_, fb, quad_, spec_.threads);
     res_.initial_objective = ev0.objective;
     const double h2_scale = ev0.objective > 0 && std::isfinite(ev0.objective) ? 1.0 / ev0.objective : 1.0;
@@ -215,6 +247,10 @@ class DesignRun {
       sdp::Result r = solve_feedback_step(prob, step, max_steps, xc, best_r, best);
       if (step == 1) res_.first_step_solver_objective = r.objective;
       StepRecord rec = detail::solver_record("feedback", step, r, h2_scale);
+      rec.convex_bound += h2_offset_;
+      if (fb.minimize_hinf) {  // the solver's γ bounds σ̄² (the blocks' top-left is γ I)
+        rec.convex_bound = std::sqrt(std::max(r.objective, 0.0)) / (1.0 + spec_.grid.hinf_margin);
+      }
       if (detail::step_usable(prob, r, rec)) {
         std::optional<detail::CertifyCheck> chk;
         if (fb_meas_) {
@@ -247,7 +283,7 @@ class DesignRun {
           rec.accepted = true;
           const double prev = best;
           best = ev.objective;
-          best_x = r.x;
+          best_x = r.x.head(par.num_params);  // (min-γ form: γ follows the parameters)
           best_r = std::move(r);  // (its per-block Z and local vectors: many small matrices, not copied)
           if (chk) fb_check_ = std::move(*chk);
           record(rec, max_steps, best);
@@ -280,6 +316,7 @@ class DesignRun {
       return false;
     }
     res_.objective = best;
+    if (fb.minimize_hinf) res_.gamma = best;
     res_.feedback_params = best_x;
     res_.feedback_solver = std::move(best_r);
     res_.feedback = par.to_factors(best_x, ts_, map_);
@@ -298,6 +335,10 @@ class DesignRun {
     // 2-5 of the paper-size design take 28-41 iterations each.
     sdp::WarmStart warm;
     warm.x = xc;
+    // The min-γ form's first step starts cold: from K_c's parameters with γ above its σ̄² the
+    // four-block design of the tests made no progress (numerical_trouble after 5 iterations),
+    // cold it solves in 16 iterations. Its later steps start from the snapshots (with γ).
+    if (prob.minimize_gamma) warm.x.resize(0);
     const sdp::Result* resumed = options_.warm && options_.warm->feedback_solver.x.size() > 0 ? &options_.warm->feedback_solver : nullptr;
     if (step == 1 && resumed && resumed->x.size() == xc.size()) {
       warm.local = resumed->local;
@@ -308,7 +349,7 @@ class DesignRun {
     // linearisation at its optimum keeps that iterate feasible with about the same slack). Its Z
     // is left out: it is scaled by the old step's congruence (scale_lmi_block) and, measured on
     // the paper-size design, the steps took more iterations with it than without.
-    if (step > 1 && last.snapshot.x.size() == xc.size()) {
+    if (step > 1 && last.snapshot.x.size() == xc.size() + (prob.minimize_gamma ? 1 : 0)) {
       warm.x = last.snapshot.x;
       warm.local = last.snapshot.local;
     }
@@ -397,10 +438,14 @@ class DesignRun {
                     "certification rounds" + (chk.stop.empty() ? "" : " (" + chk.stop + ")");
   }
 
+  /// grid.certify applies to designs whose H∞ constraints are bounded by 1; a minimum-γ design's
+  /// bound is its own result (gamma, on the design samples).
+  bool certifies() const { return spec_.grid.certify && !spec_.minimize_hinf; }
+
   /// DesignResult::certification from the kept controllers' checks.
   void certification_report() {
     CertificationReport& c = res_.certification;
-    c.enabled = spec_.grid.certify;
+    c.enabled = certifies();
     c.tolerance = spec_.grid.certify_tolerance;
     if (!c.enabled || !fb_check_) return;
     c.worst_ratio = -1;
@@ -453,6 +498,7 @@ class DesignRun {
       fp.samples.resize(didx_.size());  // (the design grid: the samples the feedback's certification added are its own)
       for (size_t k = 0; k < fp.samples.size(); ++k) {
         fp.samples[k].W.clear();
+        fp.samples[k].ch.clear();
         for (const VectorXcd& w : wff) fp.samples[k].W.push_back(w(static_cast<Eigen::Index>(k)));
       }
     }
@@ -467,7 +513,8 @@ class DesignRun {
     Coordinates ff_coords = detail::coordinates_of(ffpar, fpts, spec_.threads);
     ff.coords = &ff_coords;
     if (fb_meas_) {
-      ff_meas_.emplace(detail::measured_stage(frf_, pts_, didx_, spec_.feedforward.objectives, ffpar, spec_.threads));
+      ff_meas_.emplace(detail::measured_stage(frf_, pts_, didx_, spec_.feedforward.objectives, ffpar,
+                                              detail::scalar_weights_fill(spec_.feedforward.objectives, frf_.frequencies_rad_s()), spec_.threads));
       ff_meas_->S = detail::sensitivities(par, best_x, fb_meas_->pts, fb_meas_->coords, spec_.threads);
       ff_meas_->stage.feedforward = true;
       ff_meas_->stage.preview = ff.preview;
@@ -539,6 +586,7 @@ class DesignRun {
   }
 
   const FrequencyResponseSet& frf_;
+  const FrequencyResponseSet* generalized_;
   const DesignSpec& spec_;
   const DesignOptions& options_;
   const Clock::time_point t_start_;
@@ -548,6 +596,7 @@ class DesignRun {
   SchedulingMap map_;
   std::vector<int> didx_;        ///< design grid: indices into the measured grid
   VectorXd quad_;                ///< H2 quadrature weights on the design grid
+  double h2_offset_ = 0;         ///< generalized plant: the objective's controller-independent part (mean over points of Σ_k w_k ‖B‖_F²)
   std::vector<cd> zs_;           ///< e^{jω Ts} on the design grid
   std::vector<PointData> pts_;
   Coordinates fb_coords_;        ///< of the feedback parametrisation at pts_
@@ -650,9 +699,30 @@ std::vector<int> design_grid_indices(const FrequencyResponseSet& frf, const Grid
   return {idx.begin(), idx.end()};
 }
 
+namespace {
+/// The loop's plant −P22 of a generalized plant's FRF (z and w first).
+FrequencyResponseSet loop_plant(const FrequencyResponseSet& frf, const GeneralizedPlantSpec& g) {
+  frf.validate();
+  const int nz = g.performance_outputs, nw = g.exogenous_inputs;
+  if (static_cast<int>(frf.ny()) <= nz || static_cast<int>(frf.nu()) <= nw)
+    throw_invalid("generalized_plant", "the FRF is " + std::to_string(frf.ny()) + "x" + std::to_string(frf.nu()) + ": it needs more than " +
+                                           std::to_string(nz) + " outputs (z, then y) and more than " + std::to_string(nw) + " inputs (w, then u)");
+  FrequencyResponseSet out = frf;
+  out.outputs.assign(frf.outputs.begin() + nz, frf.outputs.end());
+  out.inputs.assign(frf.inputs.begin() + nw, frf.inputs.end());
+  for (auto& op : out.operating_points) {
+    for (MatrixXcd& m : op.response) m = -m.bottomRightCorner(m.rows() - nz, m.cols() - nw).eval();
+    op.variance.clear();
+  }
+  return out;
+}
+
+}  // namespace
 
 DesignResult design(const FrequencyResponseSet& frf, const DesignSpec& spec, const DesignOptions& options) {
-  return DesignRun(frf, spec, options).run();
+  if (!spec.generalized.enabled) return DesignRun(frf, spec, options).run();
+  const FrequencyResponseSet loop = loop_plant(frf, spec.generalized);
+  return DesignRun(loop, spec, options, &frf).run();
 }
 
 }  // namespace fdtune::synthesis
