@@ -158,7 +158,7 @@ async function main() {
       await page.goto(`${base}#/design/demo-spec`);
       await ready();
       const order = page.getByLabel('order per output').first();
-      await order.fill('0');
+      await order.fill('61');  // (the engine accepts 0-60)
       cleanup = () => order.fill('4');
       expectedStatus = 422;
       const [response] = await Promise.all([
