@@ -11,6 +11,10 @@ target_link_libraries(test_server_workflows PRIVATE fdtune::server GTest::gmock)
 fdtune_test(test_net net_http_test.cpp net_access_test.cpp net_websocket_test.cpp)
 target_link_libraries(test_net PRIVATE fdtune::server)
 
+# The real App behind the network layer: measure, design, simulate, cancel, restart, list again.
+fdtune_test(test_net_app net_app_test.cpp)
+target_link_libraries(test_net_app PRIVATE fdtune::server)
+
 # docker/Dockerfile's RUN steps call only the scripts CI runs (no Docker engine needed), and the
 # check rejects a Dockerfile that breaks each rule.
 add_test(NAME dockerfile_check COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/dockerfile_check.sh ${PROJECT_SOURCE_DIR})
