@@ -77,6 +77,16 @@ json wait_job(unsigned short port, const std::string& id, std::chrono::seconds t
   }
 }
 
+/// Posts a job and waits for it; its final record ({} when the POST was refused).
+json run_job(unsigned short port, const json& body) {
+  const Reply posted = call(port, http::verb::post, "/api/v1/jobs", body);
+  if (posted.status != 202) {
+    ADD_FAILURE() << "POST /api/v1/jobs " << body.value("kind", "") << ": " << posted.status << " " << posted.body.dump();
+    return json::object();
+  }
+  return wait_job(port, posted.body.at("id"));
+}
+
 std::set<std::string> ids_of(unsigned short port, const std::string& kind) {
   const Reply r = call(port, http::verb::get, "/api/v1/" + kind);
   std::set<std::string> ids;
@@ -117,9 +127,7 @@ TEST(NetApp, MeasureDesignSimulateCancelRestartListAgainOverRealSockets) {
                           {"model", "cylindrical"},
                           {"compensation", false},
                           {"grid", {{{"name", "near"}, {"r_m", 0.30}, {"h_m", 0.3}}, {{"name", "far"}, {"r_m", 0.45}, {"h_m", 0.3}}}}};
-    Reply posted = call(port, http::verb::post, "/api/v1/jobs", measure);
-    ASSERT_EQ(posted.status, 202) << posted.body.dump();
-    json done = wait_job(port, posted.body.at("id"));
+    json done = run_job(port, measure);
     ASSERT_EQ(done.value("state", ""), "succeeded") << done.dump();
     succeeded.insert(done.at("id").get<std::string>());
     frf = done.at("result").at("frf");
@@ -130,17 +138,12 @@ TEST(NetApp, MeasureDesignSimulateCancelRestartListAgainOverRealSockets) {
     // Design on the measured set (the spec references it by id), then simulate the design.
     const Reply put = call(port, http::verb::put, "/api/v1/specs/" + spec, robust_spec(frf));
     ASSERT_EQ(put.status / 100, 2) << put.body.dump();
-    posted = call(port, http::verb::post, "/api/v1/jobs", {{"kind", "design"}, {"name", "net design"}, {"spec", spec}});
-    ASSERT_EQ(posted.status, 202) << posted.body.dump();
-    done = wait_job(port, posted.body.at("id"));
+    done = run_job(port, {{"kind", "design"}, {"name", "net design"}, {"spec", spec}});
     ASSERT_EQ(done.value("state", ""), "succeeded") << done.dump();
     succeeded.insert(done.at("id").get<std::string>());
     design = done.at("result").at("design");
     EXPECT_EQ(call(port, http::verb::get, "/api/v1/designs/" + design + "/sigma").status, 200);
-    posted = call(port, http::verb::post, "/api/v1/jobs",
-                  {{"kind", "simulate"}, {"design", design}, {"hilbert_order", 1}, {"compensation", false}});
-    ASSERT_EQ(posted.status, 202) << posted.body.dump();
-    done = wait_job(port, posted.body.at("id"));
+    done = run_job(port, {{"kind", "simulate"}, {"design", design}, {"hilbert_order", 1}, {"compensation", false}});
     ASSERT_EQ(done.value("state", ""), "succeeded") << done.dump();
     succeeded.insert(done.at("id").get<std::string>());
     run = done.at("result").at("run");
@@ -148,7 +151,7 @@ TEST(NetApp, MeasureDesignSimulateCancelRestartListAgainOverRealSockets) {
 
     // Cancel: the 15-point default grid runs for minutes. A WebSocket client subscribed to the
     // job sees it running, then cancelled within 1 s of the DELETE.
-    posted = call(port, http::verb::post, "/api/v1/jobs", {{"kind", "measure"}, {"model", "cylindrical"}, {"grid", "default"}});
+    const Reply posted = call(port, http::verb::post, "/api/v1/jobs", {{"kind", "measure"}, {"model", "cylindrical"}, {"grid", "default"}});
     ASSERT_EQ(posted.status, 202) << posted.body.dump();
     cancelled = posted.body.at("id");
     WsClient ws(port, {.origin = "http://" + loopback_host(port)}, 60000ms);
