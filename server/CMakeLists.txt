@@ -4,6 +4,13 @@ add_library(server
   src/problem.cpp
   # application (router, resources, jobs, workspace, events, OpenAPI)
   src/app.cpp
+  src/app_support.cpp
+  src/app_frfs.cpp
+  src/app_specs.cpp
+  src/app_jobs.cpp
+  src/app_designs.cpp
+  src/app_runs.cpp
+  src/app_stream.cpp
   src/events.cpp
   src/jobs.cpp
   src/openapi.cpp

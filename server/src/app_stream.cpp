@@ -1,0 +1,92 @@
+// The WebSocket stream protocol: subscribe, unsubscribe, retune, ping.
+#include "app_impl.h"
+
+namespace fdtune::server {
+
+std::string App::Impl::stream_message(int subscriber, const std::string& text) {
+  json reply_request = nullptr;
+  const auto error = [&](const std::string& field, const std::string& message) {
+    json e = {{"type", "error"}, {"field", field}, {"message", message}};
+    if (!reply_request.is_null()) e["request"] = reply_request;
+    return e.dump(-1, ' ', false, json::error_handler_t::replace);
+  };
+  json m;
+  try {
+    m = parse_json(text, "message", static_cast<int>(config.max_json_depth));
+  } catch (const std::invalid_argument& e) {
+    return error("", e.what());
+  }
+  if (!m.is_object()) return error("", "message: expected a JSON object");
+  if (m.contains("request")) {
+    if (!m["request"].is_number_integer()) return error("/request", "/request: expected an integer");
+    reply_request = m["request"];
+  }
+  if (!m.contains("type") || !m["type"].is_string()) return error("/type", "/type: missing or not a string (subscribe, unsubscribe, retune, ping)");
+  const std::string type = m["type"];
+  const auto topics_of = [&](std::set<std::string>& out) -> std::string {
+    const auto it = m.find("topics");
+    if (it == m.end() || !it->is_array()) return "/topics: expected an array of topic strings";
+    for (std::size_t i = 0; i < it->size(); ++i) {
+      const json& t = (*it)[i];
+      const std::string field = "/topics/" + std::to_string(i);
+      if (!t.is_string()) return field + ": expected a string";
+      const std::string s = t;
+      const auto colon = s.find(':');
+      const std::string family = s.substr(0, colon);
+      const bool plain = s == "*" || s == "jobs" || s == "resources" || s == "designs";
+      const bool scoped = colon != std::string::npos && (family == "job" || family == "design") &&
+                          Workspace::valid_id(s.substr(colon + 1));
+      if (!plain && !scoped) return field + ": unknown topic \"" + s + "\" (jobs, job:<id>, designs, design:<id>, resources, *)";
+      out.insert(s);
+    }
+    return "";
+  };
+  const auto with_request = [&](json j) {
+    if (!reply_request.is_null()) j["request"] = reply_request;
+    return j.dump(-1, ' ', false, json::error_handler_t::replace);
+  };
+  if (type == "ping") {
+    for (auto it = m.begin(); it != m.end(); ++it)
+      if (it.key() != "type" && it.key() != "request") return error("/" + it.key(), "/" + it.key() + ": unknown field");
+    return with_request({{"type", "pong"}});
+  }
+  if (type == "subscribe" || type == "unsubscribe") {
+    for (auto it = m.begin(); it != m.end(); ++it)
+      if (it.key() != "type" && it.key() != "request" && it.key() != "topics")
+        return error("/" + it.key(), "/" + it.key() + ": unknown field");
+    std::set<std::string> topics;
+    if (const std::string problem = topics_of(topics); !problem.empty()) return error(problem.substr(0, problem.find(':')), problem);
+    std::set<std::string> now = hub.topics(subscriber);
+    if (type == "subscribe") {
+      now.insert(topics.begin(), topics.end());
+    } else {
+      for (const auto& t : topics) now.erase(t);
+    }
+    hub.set_topics(subscriber, now);
+    return with_request({{"type", type == "subscribe" ? "subscribed" : "unsubscribed"}, {"topics", now}});
+  }
+  if (type == "retune") {
+    for (auto it = m.begin(); it != m.end(); ++it)
+      if (it.key() != "type" && it.key() != "request" && it.key() != "design" && it.key() != "change" && it.key() != "save")
+        return error("/" + it.key(), "/" + it.key() + ": unknown field");
+    if (!m.contains("design") || !m["design"].is_string()) return error("/design", "/design: missing or not a string (a design id)");
+    if (!m.contains("change")) return error("/change", "/change: missing");
+    if (m.contains("save") && !m["save"].is_boolean()) return error("/save", "/save: expected true or false");
+    const std::string design = m["design"];
+    try {
+      const json job = retune(design, m["change"], reply_request, m.value("save", false), "/change");
+      hub.add_topic(subscriber, "design:" + design);
+      return with_request({{"type", "retune_accepted"}, {"design", design}, {"job", job.at("id")}});
+    } catch (const ApiError& e) {
+      json j = {{"type", "error"}, {"status", e.status}, {"field", e.field}, {"message", e.detail}};
+      if (!reply_request.is_null()) j["request"] = reply_request;
+      return j.dump(-1, ' ', false, json::error_handler_t::replace);
+    } catch (const std::invalid_argument& e) {
+      const auto [field, detail] = split_field(e.what());
+      return error(to_pointer("/change", field), detail);
+    }
+  }
+  return error("/type", "/type: unknown message type \"" + type + "\" (subscribe, unsubscribe, retune, ping)");
+}
+
+}  // namespace fdtune::server
