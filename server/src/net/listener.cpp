@@ -42,6 +42,12 @@ void Listener::stop() {
   });
 }
 
+void Listener::close_stopped() {
+  boost::system::error_code ignored;
+  acceptor_.close(ignored);
+  retry_.cancel();
+}
+
 void Listener::do_accept() {
   // Each connection gets its own strand: its handlers never run concurrently.
   acceptor_.async_accept(asio::make_strand(ioc_),

@@ -20,6 +20,9 @@ class Listener : public std::enable_shared_from_this<Listener> {
   void run(std::shared_ptr<SharedState> state);
   /// Thread-safe: closes the acceptor (pending accept ends).
   void stop();
+  /// Closes the acceptor at once, for when no I/O thread runs any more (a stop() posted just
+  /// before the I/O context stopped may never have run).
+  void close_stopped();
 
  private:
   void do_accept();

@@ -95,6 +95,7 @@ void Server::stop() {
   impl_->ioc.stop();
   for (auto& t : impl_->threads) t.join();
   impl_->threads.clear();
+  impl_->listener->close_stopped();
 }
 
 }  // namespace fdtune::server

@@ -46,14 +46,17 @@ void WebSocketSession::close() {
   asio::post(ws_.get_executor(), [self = shared_from_this()] {
     if (self->open_) {
       self->do_close(websocket::close_code::going_away);
-    } else {
+    } else if (!self->accepting_) {
       beast::error_code ignored;
       beast::get_lowest_layer(self->ws_).socket().close(ignored);
     }
+    // While the handshake is in flight the client may already hold the 101: on_accept sees
+    // `stopping` and closes with 1001 (the handshake timeout and stop_grace bound the wait).
   });
 }
 
 void WebSocketSession::on_accept(beast::error_code ec) {
+  accepting_ = false;
   if (ec) return;  // the handshake failed; the session ends
   open_ = true;
   std::weak_ptr<WebSocketSession> weak = shared_from_this();

@@ -44,6 +44,7 @@ class WebSocketSession : public Session, public std::enable_shared_from_this<Web
   std::deque<std::shared_ptr<const std::string>> queue_;
   std::size_t queued_bytes_ = 0;
   int subscriber_ = 0;
+  bool accepting_ = true;  ///< the handshake's response is being written
   bool open_ = false;
   bool closing_ = false;
 };
