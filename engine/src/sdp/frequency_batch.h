@@ -30,26 +30,37 @@ struct Nonzero {
 };
 using Extras = std::vector<std::vector<Nonzero>>;
 
+// Two-source lane shuffle with constant indices: GCC's __builtin_shuffle (a mask vector I of the
+// lane type's width), clang's __builtin_shufflevector (the indices as arguments).
+#if defined(__clang__)
+#define FDTUNE_SHUFFLE(a, b, ...) __builtin_shufflevector(a, b, __VA_ARGS__)
+#else
+#define FDTUNE_SHUFFLE(a, b, ...) __builtin_shuffle(a, b, I{__VA_ARGS__})
+#endif
+
 /// In place: the 8×8 transpose of r (r[i] lane j ↔ r[j] lane i), 24 two-source shuffles.
 inline void transpose8(V r[kLanes]) {
   static_assert(kLanes == 8, "the transpose is written for 8 lanes");
+#if !defined(__clang__)
   typedef long long I __attribute__((vector_size(kLanes * sizeof(long long))));
+#endif
   V t[8], u[8];
   for (int i = 0; i < 8; i += 2) {  // pairs of rows: even and odd columns interleaved
-    t[i] = __builtin_shuffle(r[i], r[i + 1], I{0, 8, 2, 10, 4, 12, 6, 14});
-    t[i + 1] = __builtin_shuffle(r[i], r[i + 1], I{1, 9, 3, 11, 5, 13, 7, 15});
+    t[i] = FDTUNE_SHUFFLE(r[i], r[i + 1], 0, 8, 2, 10, 4, 12, 6, 14);
+    t[i + 1] = FDTUNE_SHUFFLE(r[i], r[i + 1], 1, 9, 3, 11, 5, 13, 7, 15);
   }
   for (int i = 0; i < 8; i += 4)  // quadruples of rows
     for (int h = 0; h < 2; ++h) {
-      u[i + h] = __builtin_shuffle(t[i + h], t[i + 2 + h], I{0, 1, 8, 9, 4, 5, 12, 13});
-      u[i + 2 + h] = __builtin_shuffle(t[i + h], t[i + 2 + h], I{2, 3, 10, 11, 6, 7, 14, 15});
+      u[i + h] = FDTUNE_SHUFFLE(t[i + h], t[i + 2 + h], 0, 1, 8, 9, 4, 5, 12, 13);
+      u[i + 2 + h] = FDTUNE_SHUFFLE(t[i + h], t[i + 2 + h], 2, 3, 10, 11, 6, 7, 14, 15);
     }
   // u[0..3]: rows 0-3 at columns {0,4}, {1,5}, {2,6}, {3,7}; u[4..7] the same for rows 4-7
   for (int c = 0; c < 4; ++c) {
-    r[c] = __builtin_shuffle(u[c], u[4 + c], I{0, 1, 2, 3, 8, 9, 10, 11});
-    r[c + 4] = __builtin_shuffle(u[c], u[4 + c], I{4, 5, 6, 7, 12, 13, 14, 15});
+    r[c] = FDTUNE_SHUFFLE(u[c], u[4 + c], 0, 1, 2, 3, 8, 9, 10, 11);
+    r[c + 4] = FDTUNE_SHUFFLE(u[c], u[4 + c], 4, 5, 6, 7, 12, 13, 14, 15);
   }
 }
+#undef FDTUNE_SHUFFLE
 
 /// at(k) lane l = src[l][k] for k in [0, n): whole 8×8 tiles by transposes, the rest scalar.
 template <typename At>
