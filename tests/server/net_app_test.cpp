@@ -1,7 +1,7 @@
 // The real App behind the real network layer on a free loopback port, driven only over HTTP and
-// WebSocket connections: measure on a small grid, design on the measured set, simulate the design,
-// cancel a long measurement (the engine stops within 1 s of the DELETE, the subscriber sees the
-// state change), restart on the same workspace and list everything again.
+// WebSocket connections: measure on a small grid, design on the measured set, analyze and simulate
+// the design, cancel a long measurement (the engine stops within 1 s of the DELETE, the subscriber
+// sees the state change), restart on the same workspace and list everything again.
 #include "net_client.h"
 
 #include "fdtune/server/app.h"
@@ -143,6 +143,18 @@ TEST(NetApp, MeasureDesignSimulateCancelRestartListAgainOverRealSockets) {
     succeeded.insert(done.at("id").get<std::string>());
     design = done.at("result").at("design");
     EXPECT_EQ(call(port, http::verb::get, "/api/v1/designs/" + design + "/sigma").status, 200);
+    // Analyze the design on its FRF set: the loop verdict per point is the design's own.
+    done = run_job(port, {{"kind", "analyze"}, {"design", design}});
+    ASSERT_EQ(done.value("state", ""), "succeeded") << done.dump();
+    succeeded.insert(done.at("id").get<std::string>());
+    const json analysis = done.at("result").at("analysis");
+    const json designed = call(port, http::verb::get, "/api/v1/designs/" + design).body;
+    ASSERT_EQ(analysis.at("operating_points").size(), 2u) << analysis.dump();
+    ASSERT_EQ(designed.at("operating_points").size(), 2u);
+    for (std::size_t i = 0; i < 2; ++i) {
+      EXPECT_EQ(analysis["operating_points"][i].at("name"), designed["operating_points"][i].at("name"));
+      EXPECT_EQ(analysis["operating_points"][i].at("stable"), designed["operating_points"][i].at("stable"));
+    }
     done = run_job(port, {{"kind", "simulate"}, {"design", design}, {"hilbert_order", 1}, {"compensation", false}});
     ASSERT_EQ(done.value("state", ""), "succeeded") << done.dump();
     succeeded.insert(done.at("id").get<std::string>());
