@@ -7,6 +7,7 @@
 //          weight (T_yv bound gain 2 -> 2.2), re-solve one feedback step from the warm start.
 #include "malloc_setup.h"
 #include "load_average.h"
+#include "fdtune/engine/sdp/isa.h"
 #include "fdtune/engine/synthesis/design.h"
 #include "fdtune/testing/plant_family.h"
 #include "fdtune/engine/synthesis/spec.h"
@@ -90,8 +91,9 @@ void paper(int iterations, int frequencies) {
   const double t0 = now();
   const DesignResult r = design(frf, spec, opt);
   const double total = now() - t0;
-  std::printf("### Whole design at the paper's size: 15 points x %d frequencies, 3x3, order 18, %d feedback step(s) + 1 feedforward step\n\n",
-              frequencies, iterations);
+  std::printf("### Whole design at the paper's size: 15 points x %d frequencies, 3x3, order 18, %d feedback step(s) + 1 feedforward step\n\n"
+              "solver instruction set %s\n\n",
+              frequencies, iterations, fdtune::sdp::isa_level());
   print_steps(r);
   double steps = 0;
   for (const StepRecord& s : r.history) steps += s.time_s;

@@ -8,6 +8,7 @@
 // iterates_paths: the same for the SISO shapes and the min-gamma phase I, and SDPA export digests)
 #include "malloc_setup.h"
 #include "fdtune/engine/sdp/frequency_lmi.h"
+#include "fdtune/engine/sdp/isa.h"
 #include "fdtune/engine/sdp/sdpa_format.h"
 #include "fdtune/testing/synthetic.h"
 
@@ -93,9 +94,9 @@ double parse_after(const std::string& text, const std::string& key) {
 void paper(const std::vector<int>& thread_counts) {
   const SyntheticInstance inst = make_synthetic_instance(paper_options(15, 500));
   std::printf("### Paper-size convex step (15 points x 500 frequencies, 3x3, order 18, LPV, H2 + Hinf, Y(1)=0)\n\n");
-  std::printf("%d parameters (%d after the %d equalities), %zu samples, %zu LMI blocks (6x6 complex)\n\n",
+  std::printf("%d parameters (%d after the %d equalities), %zu samples, %zu LMI blocks (6x6 complex); solver instruction set %s\n\n",
               num_params(inst.problem), num_params(inst.problem) - static_cast<int>(inst.problem.A_eq.rows()),
-              static_cast<int>(inst.problem.A_eq.rows()), size_t(15 * 500), size_t(2 * 15 * 500));
+              static_cast<int>(inst.problem.A_eq.rows()), size_t(15 * 500), size_t(2 * 15 * 500), isa_level());
   std::printf("Kernels: `batched` = SIMD across samples (the default), `per block` = the block-by-block\n"
               "reference path (the baseline). Storage: `fresh` = allocated by this solve\n"
               "(a lane store of >= 32 MB may be one an earlier solve released, zeroed anew),\n"

@@ -4,6 +4,7 @@
 
 #include "fdtune/engine/loop_analysis.h"
 #include "fdtune/engine/codecs.h"
+#include "fdtune/engine/sdp/isa.h"
 
 #include <nlohmann/json.hpp>
 
@@ -43,6 +44,8 @@ constexpr const char* kMainHelp =
     "  healthcheck [--url URL]           Exit 0 if the server's health endpoint answers 200\n"
     "  reproduce arm --out DIR [--quick] [--seed N]\n"
     "                                    The robotic-arm paper's Table 1 end to end on the simulated arm\n"
+    "\n"
+    "  --version                         Version and the SDP solver's instruction set\n"
     "\n"
     "Run 'fdtune <command> --help' for details. Exit status: 0 ok, 2 usage or input error, 1 internal error.\n";
 
@@ -276,6 +279,11 @@ int run_cli(const std::vector<std::string>& args, std::ostream& out, std::ostrea
     }
     if (args[0] == "--help" || args[0] == "-h" || args[0] == "help") {
       out << kMainHelp;
+      return 0;
+    }
+    if (args[0] == "--version") {
+      const char* isa = sdp::isa_level();  // (throws for a bad FDTUNE_ISA before anything is printed)
+      out << "fdtune " << FDTUNE_VERSION << "\nSDP solver instruction set: " << isa << "\n";
       return 0;
     }
     if (args[0] == "frf") {

@@ -1,5 +1,6 @@
 #!/usr/bin/env bash
-# Configures and builds fdtune into build/ (Release by default, portable; BUILD_TYPE overrides).
+# Configures and builds fdtune into build/ (Release by default, portable: the SDP solver is
+# compiled per instruction-set level and runs at the CPU's, docs/SOLVER.md; BUILD_TYPE overrides).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 build_dir="${BUILD_DIR:-build}"

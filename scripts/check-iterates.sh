@@ -9,8 +9,11 @@
 # A revision is anything git accepts, or `.` for the working tree as it is (uncommitted changes
 # included). CMAKE_ARGS adds configure options (e.g. CMAKE_ARGS=-DFDTUNE_NATIVE=ON compares the
 # -march=native builds, where inlining across files can change which multiply-adds fuse);
-# CHECK_DIR (default build-check/) holds the sources, builds and outputs. Exit status 0 when the
-# outputs are identical, 1 when they differ (the diff is printed), 2 on a build error.
+# FDTUNE_ISA in the environment reaches both runs: FDTUNE_ISA=generic holds a revision with
+# run-time instruction-set dispatch to the baseline level, which a revision without it runs
+# (docs/SOLVER.md, "Instruction-set dispatch"). CHECK_DIR (default build-check/) holds the
+# sources, builds and outputs. Exit status 0 when the outputs are identical, 1 when they differ
+# (the diff is printed), 2 on a build error.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 root=$(pwd)
@@ -40,7 +43,7 @@ run_rev() {
   # shellcheck disable=SC2086  # CMAKE_ARGS is a list of options
   cmake -S "$src" -B "$build" -G Ninja -DCMAKE_BUILD_TYPE=Release -DFDTUNE_BUILD_TESTS=OFF ${CMAKE_ARGS:-} >/dev/null
   cmake --build "$build" -j "${JOBS:-2}" --target bench_sdp >/dev/null || { echo "build of $rev failed" >&2; exit 2; }
-  echo "running bench_sdp of $rev ($name)" >&2
+  echo "running bench_sdp of $rev ($name)${FDTUNE_ISA:+ with FDTUNE_ISA=$FDTUNE_ISA}" >&2
   "$build/bin/bench_sdp" iterates iterates_paths >"$out"
   if ! grep -q '^it 1 ' "$out"; then
     echo "bench_sdp of $rev printed no iterates (no iterates mode at that revision?)" >&2

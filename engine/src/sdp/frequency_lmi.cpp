@@ -4,6 +4,7 @@
 #include "fdtune/engine/types.h"
 #include "frequency_problem.h"
 #include "ipm_core.h"
+#include "isa.h"
 
 #include <Eigen/Eigenvalues>
 #include <Eigen/QR>
@@ -317,7 +318,7 @@ void validate(const FrequencyLmiProblem& p, int threads) {
   if (!p.A_eq.allFinite() || !p.b_eq.allFinite()) throw_invalid("A_eq/b_eq", "not finite");
 }
 
-Result solve(const FrequencyLmiProblem& p, const Options& options, const WarmStart* warm) {
+Result detail::solve_structured(const FrequencyLmiProblem& p, const Options& options, const WarmStart* warm) {
   validate(p, options.threads);
   Built B;
   build(p, B, options.batched, std::max(1, options.threads),
@@ -342,7 +343,7 @@ Result solve(const FrequencyLmiProblem& p, const Options& options, const WarmSta
   if (r.status == Status::Infeasible && !p.minimize_gamma) {
     FrequencyLmiProblem g = p;
     g.minimize_gamma = true;
-    const Result rg = solve(g, options);
+    const Result rg = solve_structured(g, options, nullptr);
     if (rg.status == Status::Optimal) r.min_gamma = rg.objective;
     r.message += "; min-gamma phase I: " + to_string(rg.status) + ", gamma* = " + std::to_string(rg.objective);
   }

@@ -3,6 +3,7 @@
 
 #include "fdtune/engine/types.h"
 #include "ipm_core.h"
+#include "isa.h"
 
 #include <Eigen/Eigenvalues>
 
@@ -170,7 +171,7 @@ std::vector<double> block_min_eigenvalues(const SdpaProblem& p, const Eigen::Vec
   return out;
 }
 
-Result solve(const SdpaProblem& p, const Options& options, const WarmStart* warm) {
+Result detail::solve_sdpa(const SdpaProblem& p, const Options& options, const WarmStart* warm) {
   validate(options);
   validate(p);
   const Layout L = make_layout(p);
