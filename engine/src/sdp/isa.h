@@ -1,10 +1,10 @@
 #pragma once
-// Internal: run-time choice of the instruction set the SDP solver runs at. The solver's
-// translation units (the interior-point core, the structured mode's blocks, kernels and maps,
-// the generic mode's problem) are compiled once per level: for baseline x86-64 into the engine
-// itself, and for x86-64-v3 (AVX2, FMA) and x86-64-v4 (AVX-512) into one relocatable object
-// each, whose symbols are all local except its entry table (IsaEntry). The public solve
-// functions call the entry of the level chosen once per process (active_isa). See
+// Internal: run-time choice of the instruction set the SDP solver runs at. The solver's files
+// (the interior-point core, the structured mode's blocks, kernels and maps, the generic mode's
+// problem) are compiled once per level: for baseline x86-64 into the engine itself, and for
+// each level of FDTUNE_ISA_LEVELS (x86-64-v4, AVX-512; x86-64-v3, AVX2 + FMA) into one
+// relocatable object whose symbols are all local except its entry table (IsaEntry). The public
+// solve functions call the entry of the level chosen once per process (active_isa). See
 // docs/SOLVER.md, "Instruction-set dispatch".
 
 #include "fdtune/engine/sdp/frequency_lmi.h"

@@ -1,8 +1,8 @@
 #pragma once
 // Internal: SIMD lanes for batched per-block work. One lane per block of a batch; a complex
 // number is a pair of lanes (structure of arrays), so a complex multiply-add is four lane FMAs
-// with no shuffles. GCC vector extensions: AVX-512 with -march=native, split into narrower
-// instructions otherwise (same results, lane by lane).
+// with no shuffles. GCC vector extensions: AVX-512 at the x86-64-v4 level (isa.h) or with
+// -march=native, split into narrower instructions otherwise (the same formulas, lane by lane).
 
 // -Wpsabi notes that 64-byte vector arguments change the ABI without AVX-512: these helpers are
 // inline and internal to the solver, so the ABI note does not apply (left ignored for includers).
