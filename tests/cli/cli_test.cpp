@@ -3,6 +3,7 @@
 #include "run_cli.h"
 
 #include "fdtune/engine/codecs.h"
+#include "fdtune/engine/sdp/isa.h"
 #include "test_utilities.h"
 
 #include <gmock/gmock.h>
@@ -95,6 +96,14 @@ TEST_F(CliTest, HelpForEveryCommand) {
   const Result analyze = RunCli({"analyze", "--help"});
   EXPECT_EQ(analyze.code, 0);
   EXPECT_THAT(analyze.out, StartsWith("Usage: fdtune analyze --frf FRF --controller SS"));
+}
+
+TEST_F(CliTest, VersionNamesTheSolversInstructionSet) {
+  const Result r = RunCli({"--version"});
+  EXPECT_EQ(r.code, 0);
+  EXPECT_THAT(r.out, StartsWith("fdtune "));
+  EXPECT_THAT(r.out, HasSubstr(std::string("\nSDP solver instruction set: ") + sdp::isa_level() + "\n"));
+  EXPECT_EQ(r.err, "");
 }
 
 TEST_F(CliTest, UsageErrorsExitTwoWithOneLine) {
