@@ -41,8 +41,8 @@ if(FDTUNE_NATIVE)
   add_compile_options(-march=native -Wno-maybe-uninitialized -Wno-uninitialized)
 endif()
 
-# The SDP solver compiled for x86-64-v4 (AVX-512; and x86-64-v3, AVX2 + FMA, on request) besides
-# baseline x86-64, the level chosen at run time (engine/CMakeLists.txt; docs/SOLVER.md). Not with
+# The SDP solver compiled for x86-64-v3 (AVX2, FMA) and x86-64-v4 (AVX-512) besides baseline
+# x86-64, the level chosen at run time (engine/CMakeLists.txt; docs/SOLVER.md). Not with
 # FDTUNE_NATIVE (one build for the build machine) nor off x86-64 or under the fuzzing build.
 set(_isa_default OFF)
 if(CMAKE_SYSTEM_PROCESSOR MATCHES "^(x86_64|AMD64|amd64)$" AND CMAKE_CXX_COMPILER_ID MATCHES "GNU|Clang"
@@ -50,8 +50,8 @@ if(CMAKE_SYSTEM_PROCESSOR MATCHES "^(x86_64|AMD64|amd64)$" AND CMAKE_CXX_COMPILE
   set(_isa_default ON)
 endif()
 option(FDTUNE_ISA_DISPATCH "Compile the SDP solver per instruction-set level, chosen at run time" ${_isa_default})
-# (v4 by default; "v3;v4" adds the AVX2 level for CPUs without AVX-512, see docs/SOLVER.md)
-set(FDTUNE_ISA_LEVELS "v4" CACHE STRING "The levels besides baseline x86-64 (v3 = x86-64-v3, v4 = x86-64-v4) with FDTUNE_ISA_DISPATCH")
+# (v3 for CPUs with AVX2 but without AVX-512; "v4" alone builds faster, see docs/SOLVER.md)
+set(FDTUNE_ISA_LEVELS "v3;v4" CACHE STRING "The levels besides baseline x86-64 (v3 = x86-64-v3, v4 = x86-64-v4) with FDTUNE_ISA_DISPATCH")
 
 # Warning flags live on an interface target that every fdtune target links, not globally.
 add_library(fdtune_warnings INTERFACE)
