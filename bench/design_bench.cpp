@@ -9,6 +9,7 @@
 //          weight (T_yv bound gain 2 -> 2.2), re-solve one feedback step from the warm start.
 #include "malloc_setup.h"
 #include "load_average.h"
+#include "fdtune/engine/sdp/isa.h"
 #include "fdtune/engine/synthesis/design.h"
 #include "fdtune/testing/plant_family.h"
 #include "fdtune/engine/synthesis/spec.h"
@@ -108,8 +109,9 @@ void paper(int iterations, int frequencies) {
   PlantFamilyOptions fam;
   fam.damping = 0.05;
   const FrequencyResponseSet frf = plant_family_frf(fam, sigmas(15), frequencies);
-  std::printf("### Whole design at the paper's size: 15 points x %d frequencies, 3x3, order 18, %d feedback step(s) + 1 feedforward step\n\n",
-              frequencies, iterations);
+  std::printf("### Whole design at the paper's size: 15 points x %d frequencies, 3x3, order 18, %d feedback step(s) + 1 feedforward step\n\n"
+              "solver instruction set %s\n\n",
+              frequencies, iterations, fdtune::sdp::isa_level());
   struct Row {
     std::string grid;
     bool certify;
