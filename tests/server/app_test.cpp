@@ -370,12 +370,18 @@ TEST_F(AppTest, DesignJobRetuneAndSimulate) {
     for (Eigen::Index f = 0; f < w.size(); f += 37) {
       const MatrixXcd kf = evaluate(kp, frequency_point(w(f), g.sample_time));
       const MatrixXcd lf = g.operating_points[p].response[static_cast<std::size_t>(f)] * kf;
+      const double lmax = lf.cwiseAbs().maxCoeff();
       for (Eigen::Index o = 0; o < g.ny(); ++o)
         for (Eigen::Index i = 0; i < g.ny(); ++i) {
           const json& ch = loop.at("channels").at(static_cast<std::size_t>(o * g.ny() + i));
           EXPECT_NEAR(ch.at("magnitude_db").at(p).at(f).get<double>(), db(lf(o, i)), 0.006) << point << " L(" << o << "," << i << ") at " << w(f);
+          // The phase to its 0.01° rounding (8.7e-5 rad) plus the two evaluations' difference
+          // (the server's K from the design's factors, here the downloaded realisation: ~1e-7 of
+          // the largest entry), which turns the phase of an entry far below the largest.
           const double phase = ch.at("phase_deg").at(p).at(f).get<double>() * std::numbers::pi / 180;
-          EXPECT_LT(std::abs(std::arg(lf(o, i) * std::polar(1.0, -phase))), 2e-4) << point << " ∠L(" << o << "," << i << ")";
+          const double tol = 1e-4 + 1e-6 * lmax / std::max(std::abs(lf(o, i)), 1e-300);
+          EXPECT_LT(std::abs(std::arg(lf(o, i) * std::polar(1.0, -phase))), tol)
+              << point << " ∠L(" << o << "," << i << ") at " << w(f) << ", |L| " << std::abs(lf(o, i)) << " of " << lmax;
         }
       for (Eigen::Index o = 0; o < g.nu(); ++o)
         for (Eigen::Index i = 0; i < g.ny(); ++i)

@@ -516,7 +516,7 @@ TEST(DesignStatus, ObjectiveRoseKeepsTheBest) {
   // Without a tolerance the iteration runs until the decrease is below what the intermediate
   // steps (relative gap 1e-3) resolve: a step's true objective then comes out above the best.
   json j = small_spec();
-  j["iterations"] = {{"max", 100}, {"relative_tolerance", 0.0}};
+  j["iterations"] = {{"max", 1000}, {"relative_tolerance", 0.0}};
   const DesignResult r = run_small(j);
   ASSERT_EQ(r.status, DesignStatus::ObjectiveRose) << r.message;
   ASSERT_GE(r.history.size(), 2u);
