@@ -287,17 +287,10 @@ std::string spec_frf_path(const json& j) {
   return get_string(j, "frf", "frf", "", true);
 }
 
-DesignSpec parse_design_spec(const json& j, double ts, const std::string& base_dir) {
-  if (!j.is_object()) throw_invalid("spec", "expected an object, got " + type_name(j));
-  if (!(ts > 0)) throw_invalid("frf.sample_time", "the design needs sampled data (> 0), got " + format_number(ts));
-  check_keys(j, "", {"schema", "frf", "grid", "scheduling", "controller", "objectives", "constraints", "initial_controller",
-                     "iterations", "feedforward", "reduction", "plant_unstable_poles", "solver", "description", "minimize",
-                     "generalized_plant"});
-  const std::string schema = get_string(j, "schema", "schema", "", true);
-  if (schema != DesignSpec::kSchema) throw_invalid("schema", std::string("expected \"") + DesignSpec::kSchema + "\", got \"" + schema + "\"");
-  DesignSpec s;
-  s.frf = spec_frf_path(j);
+namespace {
 
+/// The spec's "grid" section (defaults where absent).
+void parse_grid(const json& j, DesignSpec& s) {
   if (const json* g = member(j, "grid")) {
     if (!g->is_object()) throw_invalid("grid", "expected an object, got " + type_name(*g));
     check_keys(*g, "grid", {"type", "points", "min_rad_s", "max_rad_s", "peak_points", "hinf_margin", "certify", "certify_rounds",
@@ -325,7 +318,10 @@ DesignSpec parse_design_spec(const json& j, double ts, const std::string& base_d
       throw_invalid("grid.type", "expected \"measured\" or \"log\", got \"" + type + "\"");
     }
   }
+}
 
+/// The spec's "scheduling" section; absent: the robust controller (degree 0).
+void parse_scheduling(const json& j, DesignSpec& s) {
   if (const json* sc = member(j, "scheduling")) {
     if (!sc->is_object()) throw_invalid("scheduling", "expected an object, got " + type_name(*sc));
     check_keys(*sc, "scheduling", {"variable", "degree", "min", "max"});
@@ -344,6 +340,102 @@ DesignSpec parse_design_spec(const json& j, double ts, const std::string& base_d
   } else {
     s.scheduling.degree = 0;
   }
+}
+
+/// The spec's "initial_controller" section (required); a file is read relative to base_dir.
+void parse_initial_controller(const json& j, double ts, const std::string& base_dir, DesignSpec& s) {
+  const json& ic = get_object(j, "initial_controller", "initial_controller");
+  check_keys(ic, "initial_controller", {"type", "bandwidth_rad_s", "phase_margin_deg", "file", "state_space"});
+  const std::string ictype = get_string(ic, "type", "initial_controller.type", "", true);
+  if (ictype == "pid") {
+    s.initial.pid = true;
+    s.initial.bandwidth_rad_s = get_number(ic, "bandwidth_rad_s", "initial_controller.bandwidth_rad_s", 0, true);
+    if (!(s.initial.bandwidth_rad_s > 0) || s.initial.bandwidth_rad_s >= M_PI / ts)
+      throw_invalid("initial_controller.bandwidth_rad_s", "must be in (0, pi/Ts = " + format_number(M_PI / ts) + "), got " +
+                                                              format_number(s.initial.bandwidth_rad_s));
+    s.initial.phase_margin_deg = get_number(ic, "phase_margin_deg", "initial_controller.phase_margin_deg", 60);
+    if (!(s.initial.phase_margin_deg > 0 && s.initial.phase_margin_deg < 90))
+      throw_invalid("initial_controller.phase_margin_deg", "must be in (0, 90), got " + format_number(s.initial.phase_margin_deg));
+  } else if (ictype == "state_space") {
+    s.initial.pid = false;
+    if (ic.contains("state_space")) {
+      try {
+        s.initial.state_space = state_space_from_json(ic["state_space"]);
+      } catch (const std::invalid_argument& e) {
+        throw std::invalid_argument(std::string("initial_controller.state_space.") + e.what());
+      }
+    } else {
+      const std::string file = get_string(ic, "file", "initial_controller.file", "", true);
+      const std::filesystem::path p = base_dir.empty() || std::filesystem::path(file).is_absolute()
+                                          ? std::filesystem::path(file) : std::filesystem::path(base_dir) / file;
+      try {
+        s.initial.state_space = read_state_space_file(p.string());
+      } catch (const std::invalid_argument& e) {
+        throw std::invalid_argument(std::string("initial_controller.file: ") + e.what());
+      }
+    }
+    if (s.initial.state_space.sample_time != ts)
+      throw_invalid("initial_controller.sample_time", "must equal the FRF's " + format_number(ts) + " s, got " +
+                                                          format_number(s.initial.state_space.sample_time));
+  } else {
+    throw_invalid("initial_controller.type", "expected \"pid\" or \"state_space\", got \"" + ictype + "\"");
+  }
+}
+
+/// The spec's "feedforward" section (absent: none).
+void parse_feedforward(const json& j, double ts, DesignSpec& s) {
+  if (const json* ff = member(j, "feedforward")) {
+    if (!ff->is_object()) throw_invalid("feedforward", "expected an object, got " + type_name(*ff));
+    check_keys(*ff, "feedforward", {"enabled", "controller", "objectives", "preview_horizon", "iterations", "static_gain_identity"});
+    s.feedforward.enabled = get_bool(*ff, "enabled", "feedforward.enabled", true);
+    if (const json* c = member(*ff, "controller"))
+      s.feedforward.parametrization = parse_parametrization(*c, "feedforward.controller", s.feedforward.parametrization);
+    s.feedforward.preview_horizon = get_int(*ff, "preview_horizon", "feedforward.preview_horizon", 0, 0);
+    if (s.feedforward.preview_horizon > 1000)
+      throw_invalid("feedforward.preview_horizon", "must be <= 1000 samples, got " + std::to_string(s.feedforward.preview_horizon));
+    s.feedforward.iterations = get_int(*ff, "iterations", "feedforward.iterations", 1, 1);
+    s.feedforward.static_gain_identity = get_bool(*ff, "static_gain_identity", "feedforward.static_gain_identity", false);
+    if (s.feedforward.enabled) {
+      const json* fo = member(*ff, "objectives");
+      if (!fo) throw_invalid("feedforward.objectives", "missing");
+      s.feedforward.objectives = parse_objectives(*fo, "feedforward.objectives", ts, true, true);
+    }
+  }
+}
+
+/// The spec's "solver" section (absent: the defaults).
+void parse_solver(const json& j, DesignSpec& s) {
+  if (const json* so = member(j, "solver")) {
+    if (!so->is_object()) throw_invalid("solver", "expected an object, got " + type_name(*so));
+    check_keys(*so, "solver", {"max_iterations", "threads", "gap_tolerance", "intermediate_gap_tolerance", "feasibility_tolerance"});
+    s.solver_max_iterations = get_int(*so, "max_iterations", "solver.max_iterations", 100, 1);
+    s.threads = get_int(*so, "threads", "solver.threads", 1, 1);
+    for (auto [key, dst] : {std::pair<const char*, double*>{"gap_tolerance", &s.solver_gap_tolerance},
+                            {"intermediate_gap_tolerance", &s.solver_intermediate_gap_tolerance},
+                            {"feasibility_tolerance", &s.solver_feasibility_tolerance}}) {
+      *dst = get_number(*so, key, std::string("solver.") + key, *dst);
+      if (!(*dst > 0 && *dst < 1))
+        throw_invalid(std::string("solver.") + key, "must be in (0, 1), got " + std::to_string(*dst));
+    }
+  }
+}
+
+}  // namespace
+
+DesignSpec parse_design_spec(const json& j, double ts, const std::string& base_dir) {
+  if (!j.is_object()) throw_invalid("spec", "expected an object, got " + type_name(j));
+  if (!(ts > 0)) throw_invalid("frf.sample_time", "the design needs sampled data (> 0), got " + format_number(ts));
+  check_keys(j, "", {"schema", "frf", "grid", "scheduling", "controller", "objectives", "constraints", "initial_controller",
+                     "iterations", "feedforward", "reduction", "plant_unstable_poles", "solver", "description", "minimize",
+                     "generalized_plant"});
+  const std::string schema = get_string(j, "schema", "schema", "", true);
+  if (schema != DesignSpec::kSchema) throw_invalid("schema", std::string("expected \"") + DesignSpec::kSchema + "\", got \"" + schema + "\"");
+  DesignSpec s;
+  s.frf = spec_frf_path(j);
+
+  parse_grid(j, s);
+
+  parse_scheduling(j, s);
 
   if (const json* c = member(j, "controller")) s.controller = parse_parametrization(*c, "controller", s.controller, 0);
 
@@ -381,42 +473,7 @@ DesignSpec parse_design_spec(const json& j, double ts, const std::string& base_d
     if (!s.d2_identity) throw_invalid("constraints.d2_identity", "only true is supported (eq. 29 needs D2 invertible)");
   }
 
-  const json& ic = get_object(j, "initial_controller", "initial_controller");
-  check_keys(ic, "initial_controller", {"type", "bandwidth_rad_s", "phase_margin_deg", "file", "state_space"});
-  const std::string ictype = get_string(ic, "type", "initial_controller.type", "", true);
-  if (ictype == "pid") {
-    s.initial.pid = true;
-    s.initial.bandwidth_rad_s = get_number(ic, "bandwidth_rad_s", "initial_controller.bandwidth_rad_s", 0, true);
-    if (!(s.initial.bandwidth_rad_s > 0) || s.initial.bandwidth_rad_s >= M_PI / ts)
-      throw_invalid("initial_controller.bandwidth_rad_s", "must be in (0, pi/Ts = " + format_number(M_PI / ts) + "), got " +
-                                                              format_number(s.initial.bandwidth_rad_s));
-    s.initial.phase_margin_deg = get_number(ic, "phase_margin_deg", "initial_controller.phase_margin_deg", 60);
-    if (!(s.initial.phase_margin_deg > 0 && s.initial.phase_margin_deg < 90))
-      throw_invalid("initial_controller.phase_margin_deg", "must be in (0, 90), got " + format_number(s.initial.phase_margin_deg));
-  } else if (ictype == "state_space") {
-    s.initial.pid = false;
-    if (ic.contains("state_space")) {
-      try {
-        s.initial.state_space = state_space_from_json(ic["state_space"]);
-      } catch (const std::invalid_argument& e) {
-        throw std::invalid_argument(std::string("initial_controller.state_space.") + e.what());
-      }
-    } else {
-      const std::string file = get_string(ic, "file", "initial_controller.file", "", true);
-      const std::filesystem::path p = base_dir.empty() || std::filesystem::path(file).is_absolute()
-                                          ? std::filesystem::path(file) : std::filesystem::path(base_dir) / file;
-      try {
-        s.initial.state_space = read_state_space_file(p.string());
-      } catch (const std::invalid_argument& e) {
-        throw std::invalid_argument(std::string("initial_controller.file: ") + e.what());
-      }
-    }
-    if (s.initial.state_space.sample_time != ts)
-      throw_invalid("initial_controller.sample_time", "must equal the FRF's " + format_number(ts) + " s, got " +
-                                                          format_number(s.initial.state_space.sample_time));
-  } else {
-    throw_invalid("initial_controller.type", "expected \"pid\" or \"state_space\", got \"" + ictype + "\"");
-  }
+  parse_initial_controller(j, ts, base_dir, s);
 
   if (const json* it = member(j, "iterations")) {
     if (!it->is_object()) throw_invalid("iterations", "expected an object, got " + type_name(*it));
@@ -426,23 +483,7 @@ DesignSpec parse_design_spec(const json& j, double ts, const std::string& base_d
     if (!(s.relative_tolerance >= 0)) throw_invalid("iterations.relative_tolerance", "must be >= 0, got " + format_number(s.relative_tolerance));
   }
 
-  if (const json* ff = member(j, "feedforward")) {
-    if (!ff->is_object()) throw_invalid("feedforward", "expected an object, got " + type_name(*ff));
-    check_keys(*ff, "feedforward", {"enabled", "controller", "objectives", "preview_horizon", "iterations", "static_gain_identity"});
-    s.feedforward.enabled = get_bool(*ff, "enabled", "feedforward.enabled", true);
-    if (const json* c = member(*ff, "controller"))
-      s.feedforward.parametrization = parse_parametrization(*c, "feedforward.controller", s.feedforward.parametrization);
-    s.feedforward.preview_horizon = get_int(*ff, "preview_horizon", "feedforward.preview_horizon", 0, 0);
-    if (s.feedforward.preview_horizon > 1000)
-      throw_invalid("feedforward.preview_horizon", "must be <= 1000 samples, got " + std::to_string(s.feedforward.preview_horizon));
-    s.feedforward.iterations = get_int(*ff, "iterations", "feedforward.iterations", 1, 1);
-    s.feedforward.static_gain_identity = get_bool(*ff, "static_gain_identity", "feedforward.static_gain_identity", false);
-    if (s.feedforward.enabled) {
-      const json* fo = member(*ff, "objectives");
-      if (!fo) throw_invalid("feedforward.objectives", "missing");
-      s.feedforward.objectives = parse_objectives(*fo, "feedforward.objectives", ts, true, true);
-    }
-  }
+  parse_feedforward(j, ts, s);
 
   if (const json* r = member(j, "reduction")) {
     if (!r->is_object()) throw_invalid("reduction", "expected an object, got " + type_name(*r));
@@ -450,19 +491,7 @@ DesignSpec parse_design_spec(const json& j, double ts, const std::string& base_d
     s.reduction_order = get_int(*r, "order", "reduction.order", 0, 1);
   }
   s.plant_unstable_poles = get_int(j, "plant_unstable_poles", "plant_unstable_poles", 0, 0);
-  if (const json* so = member(j, "solver")) {
-    if (!so->is_object()) throw_invalid("solver", "expected an object, got " + type_name(*so));
-    check_keys(*so, "solver", {"max_iterations", "threads", "gap_tolerance", "intermediate_gap_tolerance", "feasibility_tolerance"});
-    s.solver_max_iterations = get_int(*so, "max_iterations", "solver.max_iterations", 100, 1);
-    s.threads = get_int(*so, "threads", "solver.threads", 1, 1);
-    for (auto [key, dst] : {std::pair<const char*, double*>{"gap_tolerance", &s.solver_gap_tolerance},
-                            {"intermediate_gap_tolerance", &s.solver_intermediate_gap_tolerance},
-                            {"feasibility_tolerance", &s.solver_feasibility_tolerance}}) {
-      *dst = get_number(*so, key, std::string("solver.") + key, *dst);
-      if (!(*dst > 0 && *dst < 1))
-        throw_invalid(std::string("solver.") + key, "must be in (0, 1), got " + std::to_string(*dst));
-    }
-  }
+  parse_solver(j, s);
   return s;
 }
 
