@@ -1,5 +1,7 @@
-// The WebSocket stream protocol: subscribe, unsubscribe, retune, ping.
+// The WebSocket stream protocol: subscribe, unsubscribe, retune, plot, ping.
 #include "app_impl.h"
+
+#include <regex>
 
 namespace fdtune::server {
 
@@ -21,7 +23,7 @@ std::string App::Impl::stream_message(int subscriber, const std::string& text) {
     if (!m["request"].is_number_integer()) return error("/request", "/request: expected an integer");
     reply_request = m["request"];
   }
-  if (!m.contains("type") || !m["type"].is_string()) return error("/type", "/type: missing or not a string (subscribe, unsubscribe, retune, ping)");
+  if (!m.contains("type") || !m["type"].is_string()) return error("/type", "/type: missing or not a string (subscribe, unsubscribe, retune, plot, ping)");
   const std::string type = m["type"];
   const auto topics_of = [&](std::set<std::string>& out) -> std::string {
     const auto it = m.find("topics");
@@ -86,7 +88,41 @@ std::string App::Impl::stream_message(int subscriber, const std::string& text) {
       return error(to_pointer("/change", field), detail);
     }
   }
-  return error("/type", "/type: unknown message type \"" + type + "\" (subscribe, unsubscribe, retune, ping)");
+  if (type == "plot") {  // a plot payload over the stream: the JSON body of the same GET
+    for (auto it = m.begin(); it != m.end(); ++it)
+      if (it.key() != "type" && it.key() != "request" && it.key() != "path") return error("/" + it.key(), "/" + it.key() + ": unknown field");
+    if (!m.contains("path") || !m["path"].is_string())
+      return error("/path", "/path: missing or not a string (e.g. /api/v1/frfs/<id>/bode?unit=Hz)");
+    const std::string target = m["path"];
+    const std::string path = target.substr(0, target.find('?'));
+    static const std::regex plots(R"(^/api/v1/(frfs/[^/]+/bode|designs/[^/]+/(bode|sigma)|runs/[^/]+/trace)$)");
+    if (!std::regex_match(path, plots))
+      return error("/path", "/path: not a plot payload (/api/v1/frfs/<id>/bode, /api/v1/designs/<id>/bode or /sigma, "
+                            "/api/v1/runs/<id>/trace), got \"" + path.substr(0, 200) + "\"");
+    if (target.find("format=float32") != std::string::npos)
+      return error("/path", "/path: the stream sends JSON payloads; fetch format=float32 over HTTP");
+    Request get;
+    get.method = "GET";
+    get.target = target;
+    Response r;
+    try {
+      r = route(get);
+    } catch (const ApiError& e) {
+      r = problem_response(e, path);
+    } catch (const std::invalid_argument& e) {
+      const auto [field, detail] = split_field(e.what());
+      r = problem_response({422, title_of(422), detail, to_pointer("", field)}, path);
+    }
+    if (r.status != 200) {
+      const json problem = json::parse(r.body, nullptr, false);
+      json j = {{"type", "error"}, {"status", r.status}, {"field", "/path"},
+                {"message", problem.is_object() ? problem.value("detail", "") : std::string("HTTP ") + std::to_string(r.status)}};
+      if (!reply_request.is_null()) j["request"] = reply_request;
+      return j.dump(-1, ' ', false, json::error_handler_t::replace);
+    }
+    return with_request({{"type", "plot"}, {"path", target}, {"payload", json::parse(r.body)}});
+  }
+  return error("/type", "/type: unknown message type \"" + type + "\" (subscribe, unsubscribe, retune, plot, ping)");
 }
 
 }  // namespace fdtune::server

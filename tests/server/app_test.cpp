@@ -884,7 +884,7 @@ TEST_F(AppTest, StreamMessagesSubscribePingAndNameTheBadField) {
   EXPECT_EQ(r.at("type"), "subscribed");
   EXPECT_EQ(r.at("request"), 1);
   EXPECT_EQ(r.at("topics"), json::array({"jobs", "resources"}));
-  upload_demo_frf();
+  const std::string frf = upload_demo_frf();
   ASSERT_EQ(got.size(), 1u);
   EXPECT_EQ(json::parse(got[0]).at("type"), "resource");
   r = send(R"({"type":"unsubscribe","topics":["resources"]})");
@@ -892,6 +892,11 @@ TEST_F(AppTest, StreamMessagesSubscribePingAndNameTheBadField) {
   upload_demo_frf();
   EXPECT_EQ(got.size(), 1u);
   EXPECT_EQ(send(R"({"type":"ping","request":7})"), json::parse(R"({"type":"pong","request":7})"));
+  // A plot payload over the stream is the JSON body the same GET answers.
+  r = send(R"({"type":"plot","path":"/api/v1/frfs/)" + frf + R"(/bode?unit=Hz","request":8})");
+  EXPECT_EQ(r.at("type"), "plot") << r.dump().substr(0, 300);
+  EXPECT_EQ(r.at("request"), 8);
+  EXPECT_EQ(r.value("payload", json()), get_json("/api/v1/frfs/" + frf + "/bode?unit=Hz"));
   struct Bad {
     std::string text, field, message;
   };
@@ -910,6 +915,13 @@ TEST_F(AppTest, StreamMessagesSubscribePingAndNameTheBadField) {
            {R"({"type":"retune","change":{}})", "/design", "missing"},
            {R"({"type":"retune","design":"d"})", "/change", "missing"},
            {R"({"type":"retune","design":"nope","change":{}})", "", "no such resource"},
+           {R"({"type":"plot"})", "/path", "missing"},
+           {R"({"type":"plot","path":"/api/v1/frfs"})", "/path", "not a plot payload"},
+           {R"({"type":"plot","path":"/api/v1/frfs/../bode"})", "/path", "not a valid id"},
+           {R"({"type":"plot","path":"/api/v1/frfs/nope/bode"})", "/path", "no such"},
+           {R"({"type":"plot","path":"/api/v1/frfs/)" + frf + R"(/bode?unit=furlong"})", "/path", "unit"},
+           {R"({"type":"plot","path":"/api/v1/frfs/demo-frf/bode?format=float32"})", "/path", "over HTTP"},
+           {R"({"type":"plot","path":"/api/v1/frfs/demo-frf/bode","x":1})", "/x", "unknown field"},
        }) {
     const json e = send(b.text);
     EXPECT_EQ(e.at("type"), "error") << b.text.substr(0, 60);
