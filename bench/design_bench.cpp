@@ -98,7 +98,7 @@ DesignResult paper_design(const FrequencyResponseSet& frf, int iterations, const
   double steps = 0;
   for (const StepRecord& s : r.history) steps += s.time_s;
   std::printf("\nstatus %s (%s); total wall time %.2f s (convex steps %.2f s, PID/fit/analysis %.2f s); goal <= 5 s: %s; load average before %s, after %s\n\n",
-              to_string(r.status).c_str(), r.message.c_str(), total, steps, total - steps, total <= 5 ? "met" : "NOT met", load_before.c_str(),
+              to_string(r.status).c_str(), (r.message.empty() ? meaning(r.status) : r.message).c_str(), total, steps, total - steps, total <= 5 ? "met" : "NOT met", load_before.c_str(),
               load_average().c_str());
   return r;
 }
