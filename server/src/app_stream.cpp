@@ -99,8 +99,6 @@ std::string App::Impl::stream_message(int subscriber, const std::string& text) {
     if (!std::regex_match(path, plots))
       return error("/path", "/path: not a plot payload (/api/v1/frfs/<id>/bode, /api/v1/designs/<id>/bode or /sigma, "
                             "/api/v1/runs/<id>/trace), got \"" + path.substr(0, 200) + "\"");
-    if (target.find("format=float32") != std::string::npos)
-      return error("/path", "/path: the stream sends JSON payloads; fetch format=float32 over HTTP");
     Request get;
     get.method = "GET";
     get.target = target;
@@ -120,7 +118,12 @@ std::string App::Impl::stream_message(int subscriber, const std::string& text) {
       if (!reply_request.is_null()) j["request"] = reply_request;
       return j.dump(-1, ' ', false, json::error_handler_t::replace);
     }
-    return with_request({{"type", "plot"}, {"path", target}, {"payload", json::parse(r.body)}});
+    if (r.content_type != "application/json")
+      return error("/path", "/path: the stream sends JSON payloads; fetch " + r.content_type + " (format=float32) over HTTP");
+    // The body is the payload as served: spliced in, not parsed and written again.
+    std::string reply = with_request({{"type", "plot"}, {"path", target}});
+    reply.pop_back();
+    return reply + ",\"payload\":" + r.body + "}";
   }
   return error("/type", "/type: unknown message type \"" + type + "\" (subscribe, unsubscribe, retune, plot, ping)");
 }

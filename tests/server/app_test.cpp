@@ -920,7 +920,7 @@ TEST_F(AppTest, StreamMessagesSubscribePingAndNameTheBadField) {
            {R"({"type":"plot","path":"/api/v1/frfs/../bode"})", "/path", "not a valid id"},
            {R"({"type":"plot","path":"/api/v1/frfs/nope/bode"})", "/path", "no such"},
            {R"({"type":"plot","path":"/api/v1/frfs/)" + frf + R"(/bode?unit=furlong"})", "/path", "unit"},
-           {R"({"type":"plot","path":"/api/v1/frfs/demo-frf/bode?format=float32"})", "/path", "over HTTP"},
+           {R"({"type":"plot","path":"/api/v1/frfs/)" + frf + R"(/bode?format=float32"})", "/path", "over HTTP"},
            {R"({"type":"plot","path":"/api/v1/frfs/demo-frf/bode","x":1})", "/x", "unknown field"},
        }) {
     const json e = send(b.text);
